@@ -281,19 +281,15 @@ def assert_converging(errs, finest_tol):
 
 @pytest.mark.parametrize("orientation", ORIENTATIONS)
 @pytest.mark.parametrize("family, EI", [("bend_xy", STEEL.E * RECT.Iz), ("bend_xz", STEEL.E * RECT.Iy)])
-def test_clamped_free_bending_frequencies(orientation, family, EI):
-    assert CLAMPED_FREE == pytest.approx([1.8751, 4.6941], abs=1e-4)
-    errs = errors_by_mesh(orientation, True, bending_omega(CLAMPED_FREE, EI), family, 2, (2, 4, 8, 16))
-    assert_converging(errs, 1e-5)
-
-
-@pytest.mark.parametrize("orientation", ORIENTATIONS)
-@pytest.mark.parametrize("family, EI", [("bend_xy", STEEL.E * RECT.Iz), ("bend_xz", STEEL.E * RECT.Iy)])
-def test_free_free_bending_frequencies(orientation, family, EI):
-    """After the 6 rigid-body modes (zero frequency)."""
-    assert FREE_FREE == pytest.approx([4.7300, 7.8532], abs=1e-4)
-    errs = errors_by_mesh(orientation, False, bending_omega(FREE_FREE, EI), family, 2, (2, 4, 8, 16))
-    assert_converging(errs, 1e-4)
+@pytest.mark.parametrize("clamped, roots, nominal, finest_tol", [
+    (True, CLAMPED_FREE, [1.8751, 4.6941], 1e-5),
+    (False, FREE_FREE, [4.7300, 7.8532], 1e-4),  # after the 6 rigid-body modes
+], ids=["clamped-free", "free-free"])
+def test_bending_frequencies(orientation, family, EI, clamped, roots, nominal, finest_tol):
+    """omega = (beta L)^2 / L^2 sqrt(E I / (rho A)), both bending planes."""
+    assert roots == pytest.approx(nominal, abs=1e-4)
+    errs = errors_by_mesh(orientation, clamped, bending_omega(roots, EI), family, 2, (2, 4, 8, 16))
+    assert_converging(errs, finest_tol)
 
 
 @pytest.mark.parametrize("orientation", ORIENTATIONS)
@@ -312,39 +308,43 @@ def rod_second_moment(a, d, L, rhoA):
     return rhoA * (L * np.outer(a, a) + L**2 / 2 * (np.outer(a, d) + np.outer(d, a)) + L**3 / 3 * np.outer(d, d))
 
 
-@pytest.mark.parametrize("orientation", ORIENTATIONS)
-@pytest.mark.parametrize("n", MESHES)
-def test_mass_field_of_a_rod(orientation, n):
-    mesh, frame = straight_beam(orientation, n)
+def field_moments(F, u):
+    """3x3 matrix u^T Mkl u."""
+    return np.array([[u @ F.Mkl[k][l] @ u for l in range(3)] for k in range(3)])
+
+
+@pytest.fixture(params=[(o, n) for o in ORIENTATIONS for n in MESHES], ids=lambda p: f"{p[0]}-{p[1]}")
+def rod(request):
+    """(mesh, start a, direction d, rho A, L, mass field) of the straight RECT beam."""
+    orientation, n = request.param
+    mesh, _ = straight_beam(orientation, n)
     a, d, _ = ORIENTATIONS[orientation]
-    rhoA, L = STEEL.rho * RECT.A, LENGTH
-    F = mesh.mass_field()
+    return mesh, a, d, STEEL.rho * RECT.A, LENGTH, mesh.mass_field()
+
+
+def test_mass_field_of_a_rod(rod):
+    mesh, a, d, rhoA, L, F = rod
     x0 = mesh.x0
     assert F.m == pytest.approx(rhoA * L) and mesh.structural_mass() == pytest.approx(rhoA * L)
     assert np.allclose(F.s @ x0 / F.m, a + L / 2 * d)
     assert abs(sum(F.Mkl[k][k] for k in range(3)) + F.Mrot - mesh.mass()).max() < 1e-12 * abs(mesh.mass()).max()
-    second = np.array([[x0 @ F.Mkl[k][l] @ x0 for l in range(3)] for k in range(3)])
+    second = field_moments(F, x0)
     assert np.allclose(second, rod_second_moment(a, d, L, rhoA), rtol=1e-12, atol=0)
-    if orientation == "aligned":
+    if not a.any():  # the aligned rod from the origin: rho A L^3 / 3 about its end
         assert second[0, 0] == pytest.approx(rhoA * L**3 / 3)
 
 
-@pytest.mark.parametrize("orientation", ORIENTATIONS)
-@pytest.mark.parametrize("n", MESHES)
-def test_mass_field_of_rigid_fields(orientation, n):
+def test_mass_field_of_rigid_fields(rod):
     """Rigid translation c and rigid rotation w (u_i = w x x_i, theta_i = w) integrate exactly."""
-    mesh, frame = straight_beam(orientation, n)
-    a, d, _ = ORIENTATIONS[orientation]
-    rhoA, L = STEEL.rho * RECT.A, LENGTH
-    F = mesh.mass_field()
+    mesh, a, d, rhoA, L, F = rod
     c, w = np.array([0.3, -1.1, 0.7]), np.array([0.4, 0.9, -0.5])
     u_c = np.tile(np.concatenate([c, np.zeros(3)]), mesh.n_nodes)
     u_w = np.concatenate([np.concatenate([np.cross(w, x), w]) for x in mesh.nodes])
     assert np.allclose(F.s @ u_c, F.m * c)
-    assert np.allclose([[u_c @ F.Mkl[k][l] @ u_c for l in range(3)] for k in range(3)], F.m * np.outer(c, c))
+    assert np.allclose(field_moments(F, u_c), F.m * np.outer(c, c))
     S2 = rod_second_moment(a, d, L, rhoA)
     inertia = np.trace(S2) * np.eye(3) - S2  # integral rho A (r.r I - r r^T)
-    assert sum(u_w @ F.Mkl[k][k] @ u_w for k in range(3)) == pytest.approx(w @ inertia @ w, rel=1e-12)
+    assert np.trace(field_moments(F, u_w)) == pytest.approx(w @ inertia @ w, rel=1e-12)
     assert np.allclose(F.s @ u_w, np.cross(w, F.s @ mesh.x0))
     J0 = STEEL.rho * RECT.Ip * L * np.outer(d, d)
     assert np.allclose(F.J0, J0) and np.allclose(F.J1 @ u_w, J0 @ w)
