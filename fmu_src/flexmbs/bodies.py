@@ -1,0 +1,219 @@
+"""FFRF bodies: equations of motion in residual form and their exact Jacobians.
+
+Coordinates of a body: R (3, global), Euler parameters p (4), elastic q_f (nf, body
+frame).  A rigid body is the same object with nf = 0.  With ω = Ḡ(p)ṗ, ω̇ = Ḡ(p)p̈,
+the body-frame field ū = ū0 + S q_f and the invariants of `invariants.py`
+(St = I1 + S̄ q_f, Π_kl = ∫ρ ū_k ū_l, G_kl = ∫ρ S_kᵀ ū_l = h_kl + S_kl q_f,
+Γ_kl = G_kl·q̇_f, T_kl = G_kl·q̈_f, I_θθ = tr(Π) I − Π + J0), virtual power gives
+
+  translation (global)  R_R = m R̈ + A[ω̇×St + ω×(ω×St) + 2ω×S̄q̇_f + S̄q̈_f] − m g
+  rotation (body)       Rot = St×g_b + I_θθ ω̇ + ω×I_θθ ω + 2(tr Γ ω − Γ ω) + ω×J1 q̇_f
+                              + ε:T + J1 q̈_f ,       R_p = Ḡ(p)ᵀ Rot
+  elastic               R_f = S̄ᵀ g_b + Σ_kl W_kl G_kl + 2 Σ_kl ω̃_kl S_kl q̇_f + M_ff q̈_f
+                              + J1ᵀ ω̇ + K q_f + D q̇_f
+
+with g_b = Aᵀ(R̈ − g), W = ω̇̃ + ω̃ω̃, (ε:T)_i = Σ ε_ijk T_kj and Rayleigh damping
+D = a M_ff + b K.  This is M q̈ − Q_v − Q_e + K q + D q̇ of eq. (1) written out; it is
+linear in the invariants, so `residual(dI, ...)` with invariant tangents dI is the
+design pseudo-load of eq. (3).
+"""
+import numpy as np
+import scipy.sparse as sp
+
+from .kinematics import d_rot_transpose_times, d_rot_times, gbar, gbar_transpose_jacobian, rotation_homogeneous, skew
+
+EPS = np.zeros((3, 3, 3))
+EPS[0, 1, 2] = EPS[1, 2, 0] = EPS[2, 0, 1] = 1.0
+EPS[0, 2, 1] = EPS[2, 1, 0] = EPS[1, 0, 2] = -1.0
+I3 = np.eye(3)
+
+
+def _vec_eps(T):
+    """(ε:T)_i = Σ_jk ε_ijk T_kj."""
+    return np.einsum('ijk,kj->i', EPS, T)
+
+
+class Body:
+    """A floating-frame body; `inv` are its invariants, `offset` its first global coordinate."""
+
+    def __init__(self, name, inv, offset, gravity=(0.0, 0.0, -9.81), rayleigh=(0.0, 0.0),
+                 mesh=None, reference_node=None, elastic_map=None):
+        self.name, self.inv = name, inv
+        self.nf = inv.nf
+        self.n = 7 + self.nf
+        self.offset = offset
+        self.R_idx = np.arange(offset, offset + 3)
+        self.p_idx = np.arange(offset + 3, offset + 7)
+        self.f_idx = np.arange(offset + 7, offset + 7 + self.nf)
+        self.idx = np.arange(offset, offset + self.n)
+        self.gravity = np.asarray(gravity, dtype=float)
+        self.rayleigh = tuple(float(c) for c in rayleigh)
+        self.mesh, self.reference_node = mesh, reference_node
+        self.elastic_map = elastic_map          # full FE DOF -> global coordinate index (-1: clamped)
+        self._basis = self._sparse_basis(inv) if self.nf else None
+
+    @property
+    def is_flexible(self):
+        return self.nf > 0
+
+    def node_elastic_idx(self, node, rotations=False):
+        """Global indices of a node's 3 translations (or rotations); None at the reference node."""
+        dofs = np.arange(self.mesh.n_dof)[self.mesh.node_dofs(node)]
+        sel = dofs[3:6] if rotations else dofs[0:3]
+        gi = self.elastic_map[sel]
+        if np.all(gi < 0):
+            return None
+        return gi
+
+    # ----------------------------------------------------------------------------- sparse block
+    def _sparse_basis(self, inv):
+        """Union pattern of S_kl, K, M_ff and each matrix's data on it (11 × nnz)."""
+        nf = self.nf
+        mats = [inv.S[(3 * k + l) * nf:(3 * k + l + 1) * nf] for k in range(3) for l in range(3)] + [inv.K, inv.Mff]
+        pattern = sum(abs(m) for m in mats).tocsr()
+        pattern.sort_indices()
+        rows = np.repeat(np.arange(nf), np.diff(pattern.indptr))
+        keys = rows * nf + pattern.indices
+        data = np.zeros((len(mats), len(keys)))
+        for i, m in enumerate(mats):
+            c = m.tocoo()
+            data[i, np.searchsorted(keys, c.row * nf + c.col)] += c.data
+        return rows, pattern.indices.copy(), data
+
+    # ----------------------------------------------------------------------------- kinematic terms
+    def _terms(self, inv, q, qd, qdd):
+        nf = self.nf
+        t = {}
+        t['Rdd'] = qdd[self.R_idx]
+        p, pd, pdd = q[self.p_idx], qd[self.p_idx], qdd[self.p_idx]
+        qf, qfd, qfdd = q[self.f_idx], qd[self.f_idx], qdd[self.f_idx]
+        t.update(p=p, pd=pd, pdd=pdd, qf=qf, qfd=qfd, qfdd=qfdd)
+        t['A'] = rotation_homogeneous(p)
+        t['Gp'] = gbar(p)
+        t['w'] = t['Gp'] @ pd
+        t['wd'] = t['Gp'] @ pdd
+        if nf:
+            Sq = (inv.S @ qf).reshape(3, 3, nf)
+            t['Sqd'] = (inv.S @ qfd).reshape(3, 3, nf)
+            t['Sqdd'] = (inv.S @ qfdd).reshape(3, 3, nf)
+            G = inv.h + Sq
+        else:
+            G = np.zeros((3, 3, 0))
+            t['Sqd'] = t['Sqdd'] = G
+        t['G'] = G
+        t['St'] = inv.I1 + inv.Sbar @ qf
+        t['Std'] = inv.Sbar @ qfd
+        t['Stdd'] = inv.Sbar @ qfdd
+        Pi = inv.P0 + np.einsum('lkn,n->kl', inv.h, qf) + G @ qf
+        t['Gam'] = G @ qfd
+        t['Tdd'] = G @ qfdd
+        t['Ith'] = np.trace(Pi) * I3 - Pi + inv.J0
+        t['gb'] = t['A'].T @ (t['Rdd'] - self.gravity)
+        t['J1qd'] = inv.J1 @ qfd
+        return t
+
+    # ----------------------------------------------------------------------------- residual
+    def residual(self, inv, q, qd, qdd):
+        """Body residual [R_R, R_p, R_f] (linear in `inv`)."""
+        t = self._terms(inv, q, qd, qdd)
+        return self._residual_from_terms(inv, t)
+
+    def _residual_from_terms(self, inv, t):
+        w, wd, St, A = t['w'], t['wd'], t['St'], t['A']
+        a_c = np.cross(wd, St) + np.cross(w, np.cross(w, St)) + 2.0 * np.cross(w, t['Std']) + t['Stdd']
+        r_R = inv.m * (t['Rdd'] - self.gravity) + A @ a_c
+        Ith, Gam = t['Ith'], t['Gam']
+        rot = (np.cross(St, t['gb']) + Ith @ wd + np.cross(w, Ith @ w)
+               + 2.0 * (np.trace(Gam) * w - Gam @ w) + np.cross(w, t['J1qd'])
+               + _vec_eps(t['Tdd']) + inv.J1 @ t['qfdd'])
+        r_p = t['Gp'].T @ rot
+        if not self.nf:
+            return np.concatenate([r_R, r_p])
+        W = skew(wd) + np.outer(w, w) - (w @ w) * I3
+        a, b = self.rayleigh
+        r_f = (inv.Sbar.T @ t['gb'] + np.einsum('kl,kln->n', W, t['G'])
+               + 2.0 * np.einsum('kl,kln->n', skew(w), t['Sqd']) + inv.Mff @ t['qfdd']
+               + inv.J1.T @ wd + inv.K @ (t['qf'] + b * t['qfd']) + a * (inv.Mff @ t['qfd']))
+        return np.concatenate([r_R, r_p, r_f])
+
+    # ----------------------------------------------------------------------------- Jacobian
+    def residual_and_jacobian(self, q, qd, qdd):
+        """Residual and its exact partials w.r.t. q, q̇, q̈ of the body's own coordinates.
+
+        Returns r, (Jq, Jqd, Jqdd) as dense `n × n` arrays whose elastic–elastic
+        block is zero, and the coefficient rows (3 × 11) of that block on the basis
+        [S_00 … S_22, K, M_ff] (see `_sparse_basis`).
+        """
+        inv = self.inv
+        t = self._terms(inv, q, qd, qdd)
+        r = self._residual_from_terms(inv, t)
+        n, nf = self.n, self.nf
+        A, Gp, w, wd, St = t['A'], t['Gp'], t['w'], t['wd'], t['St']
+        Wp, Wdp = -gbar(t['pd']), -gbar(t['pdd'])           # ∂ω/∂p, ∂ω̇/∂p
+        dgb_dp = d_rot_transpose_times(t['p'], t['Rdd'] - self.gravity)
+        Jq, Jqd, Jqdd = (np.zeros((n, n)) for _ in range(3))
+        R, P, F = slice(0, 3), slice(3, 7), slice(7, n)
+
+        # translation
+        a_c = np.cross(wd, St) + np.cross(w, np.cross(w, St)) + 2.0 * np.cross(w, t['Std']) + t['Stdd']
+        da_dw = (w @ St) * I3 + np.outer(w, St) - 2.0 * np.outer(St, w) - 2.0 * skew(t['Std'])
+        da_dwd = -skew(St)
+        Jqdd[R, R] = inv.m * I3
+        Jq[R, P] = d_rot_times(t['p'], a_c) + A @ (da_dw @ Wp + da_dwd @ Wdp)
+        Jqd[R, P] = A @ da_dw @ Gp
+        Jqdd[R, P] = A @ da_dwd @ Gp
+        W = skew(wd) + np.outer(w, w) - (w @ w) * I3
+        if nf:
+            Jq[R, F] = A @ W @ inv.Sbar
+            Jqd[R, F] = 2.0 * A @ skew(w) @ inv.Sbar
+            Jqdd[R, F] = A @ inv.Sbar
+
+        # rotation, projected by Ḡᵀ
+        Ith, Gam, G = t['Ith'], t['Gam'], t['G']
+        rot = (np.cross(St, t['gb']) + Ith @ wd + np.cross(w, Ith @ w)
+               + 2.0 * (np.trace(Gam) * w - Gam @ w) + np.cross(w, t['J1qd'])
+               + _vec_eps(t['Tdd']) + inv.J1 @ t['qfdd'])
+        drot_dw = skew(w) @ Ith - skew(Ith @ w) + 2.0 * (np.trace(Gam) * I3 - Gam) - skew(t['J1qd'])
+        StT = skew(St)
+        Jqdd[P, R] = Gp.T @ StT @ A.T
+        Jq[P, P] = Gp.T @ (StT @ dgb_dp + drot_dw @ Wp + Ith @ Wdp) + gbar_transpose_jacobian(rot)
+        Jqd[P, P] = Gp.T @ drot_dw @ Gp
+        Jqdd[P, P] = Gp.T @ Ith @ Gp
+        if nf:
+            cPi = (np.einsum('kl,i->ikl', I3, wd) - np.einsum('ik,l->ikl', I3, wd)
+                   - np.einsum('l,ik->ikl', w, skew(w)))      # ∂Rot_i/∂Π_kl ; (ω×e_k)_i = ω̃_ik
+            cGam = 2.0 * (np.einsum('kl,i->ikl', I3, w) - np.einsum('ik,l->ikl', I3, w))
+            cT = np.transpose(EPS, (0, 2, 1))                  # ∂(ε:T)_i/∂T_kl = ε_ilk
+            Sqd_t = np.transpose(t['Sqd'], (1, 0, 2))
+            Sqdd_t = np.transpose(t['Sqdd'], (1, 0, 2))
+            drot_dq = (-skew(t['gb']) @ inv.Sbar + np.einsum('ikl,kln->in', cPi, G + np.transpose(G, (1, 0, 2)))
+                       + np.einsum('ikl,kln->in', cGam, Sqd_t) + np.einsum('ikl,kln->in', cT, Sqdd_t))
+            Jq[P, F] = Gp.T @ drot_dq
+            Jqd[P, F] = Gp.T @ (np.einsum('ikl,kln->in', cGam, G) + skew(w) @ inv.J1)
+            Jqdd[P, F] = Gp.T @ (np.einsum('ikl,kln->in', cT, G) + inv.J1)
+
+            # elastic rows
+            drf_dwd = -np.einsum('klm,kln->nm', EPS, G) + inv.J1.T
+            drf_dw = (np.einsum('mln,l->nm', G, w) + np.einsum('kmn,k->nm', G, w)
+                      - 2.0 * np.outer(np.einsum('kkn->n', G), w)
+                      - 2.0 * np.einsum('klm,kln->nm', EPS, t['Sqd']))
+            Jqdd[F, R] = inv.Sbar.T @ A.T
+            Jq[F, P] = inv.Sbar.T @ dgb_dp + drf_dw @ Wp + drf_dwd @ Wdp
+            Jqd[F, P] = drf_dw @ Gp
+            Jqdd[F, P] = drf_dwd @ Gp
+            a, b = self.rayleigh
+            coef = np.zeros((3, 11))
+            coef[0, :9] = W.ravel()
+            coef[0, 9] = 1.0
+            coef[1, :9] = 2.0 * skew(w).ravel()
+            coef[1, 9], coef[1, 10] = b, a
+            coef[2, 10] = 1.0
+        else:
+            coef = None
+        return r, (Jq, Jqd, Jqdd), coef
+
+    # ----------------------------------------------------------------------------- outputs
+    def stresses(self, inv, q):
+        """Normal and torsional shear stress at every recovery point [Pa]."""
+        qf = q[self.f_idx]
+        return inv.S_sigma @ qf, inv.S_tau @ qf

@@ -1,0 +1,241 @@
+"""Generalized-α stepper for the index-1 DAE, with direct-differentiation tangents.
+
+Generalized-α (Chung & Hulbert 1993; Arnold & Brüls 2007 for the DAE form) with
+spectral radius ρ∞:  α_m = (2ρ∞ − 1)/(ρ∞ + 1), α_f = ρ∞/(ρ∞ + 1), γ = ½ − α_m + α_f,
+β = ¼(γ + ½)².  Per step the unknowns z = [q̈_{n+1}, λ_{n+1}] solve F(z) = 0 with
+
+    (1 − α_m) a_{n+1} + α_m a_n = (1 − α_f) q̈_{n+1} + α_f q̈_n
+    q_{n+1}  = q_n + h q̇_n + h²(½ − β) a_n + h² β a_{n+1}
+    q̇_{n+1}  = q̇_n + h(1 − γ) a_n + h γ a_{n+1}
+
+so ∂q/∂q̈ = β' = h²β(1 − α_f)/(1 − α_m), ∂q̇/∂q̈ = γ' = hγ(1 − α_f)/(1 − α_m), and the
+Newton iteration matrix is S = J_z + γ' J_q̇ + β' J_q.  Predictor: z⁰ = [q̈_n, λ_n];
+corrector: Newton–Raphson with the exact S.
+
+Design sensitivities (eq. 2–3 of the method, continued through the discrete scheme):
+differentiating F(z_{n+1}(d); q_{n+1}(d), q̇_{n+1}(d), d) = 0 gives, per direction j,
+
+    S ∇z = −(∇_d F + J_q ∇q_pred + J_q̇ ∇q̇_pred)
+
+where ∇q_pred, ∇q̇_pred are the parts of ∇q_{n+1}, ∇q̇_{n+1} that do not depend on
+∇q̈_{n+1}, and ∇_d F is the pseudo-load (body residuals evaluated with the invariant
+tangents, plus −∇u ∂ℓ/∂q of actuator inputs).  All directions reuse the factorised S
+of the step's last Newton iteration.  The tangents are then advanced by the same
+update formulas as the values.
+"""
+import copy
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse.linalg as spla
+
+
+class SolverError(RuntimeError):
+    """A failed step: names the time, the step number and the cause."""
+
+    def __init__(self, t, step, cause):
+        super().__init__(f"solver failed at t = {t:.6g} s (step {step}): {cause}")
+        self.t, self.step, self.cause = t, step, cause
+
+
+def alpha_parameters(rho_inf):
+    """(α_m, α_f, γ, β) of generalized-α for spectral radius ρ∞ ∈ [0, 1]."""
+    if not 0.0 <= rho_inf <= 1.0:
+        raise ValueError(f"rho_inf must be in [0, 1], got {rho_inf}")
+    am = (2.0 * rho_inf - 1.0) / (rho_inf + 1.0)
+    af = rho_inf / (rho_inf + 1.0)
+    gamma = 0.5 - am + af
+    return am, af, gamma, 0.25 * (gamma + 0.5) ** 2
+
+
+class _Factor:
+    """LU of the iteration matrix, dense below `dense_limit` unknowns, SuperLU above."""
+
+    def __init__(self, S):
+        self.dense = isinstance(S, np.ndarray)
+        self.lu = sla.lu_factor(S, check_finite=False) if self.dense else spla.splu(S, permc_spec='COLAMD')
+
+    def solve(self, b):
+        return sla.lu_solve(self.lu, b, check_finite=False) if self.dense else self.lu.solve(b)
+
+
+class GeneralizedAlpha:
+    """Stepper object: `initialize()`, then `step()` advances by h; state in plain attributes.
+
+    `tangents` (optional) is a `DesignTangents`: per-direction invariant tangents of the
+    bodies; with it, ∇q, ∇q̇, ∇q̈, ∇a, ∇λ are advanced with the values.
+    """
+
+    def __init__(self, system, q0, qd0, h, t0=0.0, rho_inf=0.8, tol=1e-10, max_iter=25,
+                 dense_limit=250, tangents=None):
+        if not h > 0.0:
+            raise ValueError(f"step size h must be positive, got {h}")
+        self.sys = system
+        self.h, self.rho_inf, self.tol, self.max_iter = float(h), float(rho_inf), float(tol), int(max_iter)
+        self.am, self.af, self.gamma, self.beta = alpha_parameters(rho_inf)
+        c = (1.0 - self.af) / (1.0 - self.am)
+        self.beta_p, self.gamma_p = h * h * self.beta * c, h * self.gamma * c
+        self.dense = system.N <= dense_limit
+        self.t, self.n_steps = float(t0), 0
+        self.q, self.qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
+        n = system.n
+        self.qdd, self.a, self.lam = np.zeros(n), np.zeros(n), np.zeros(system.m)
+        self.tangents = tangents
+        self.newton_iterations = 0
+        self._factor = None
+
+    # ----------------------------------------------------------------------------- helpers
+    def _factorize(self, S):
+        try:
+            f = _Factor(S)
+        except (RuntimeError, ValueError, sla.LinAlgError) as exc:
+            raise SolverError(self.t, self.n_steps, f"singular iteration matrix ({exc})") from None
+        if f.dense and not np.all(np.isfinite(f.lu[0])):
+            raise SolverError(self.t, self.n_steps, "singular iteration matrix (non-finite LU factors)")
+        return f
+
+    def _check_finite(self, F, what):
+        if not np.all(np.isfinite(F)):
+            bad = int(np.flatnonzero(~np.isfinite(F))[0])
+            raise SolverError(self.t, self.n_steps, f"NaN/Inf in the {what} (equation {bad})")
+
+    def _pseudo_load(self, q, qd, qdd):
+        """∇_d F for every direction (k × N)."""
+        tg = self.tangents
+        P = np.zeros((tg.k, self.sys.N))
+        jets = None
+        for j in range(tg.k):
+            for b, dinv in zip(self.sys.bodies, tg.dinv[j]):
+                if dinv is not None:
+                    P[j, b.idx] += b.residual(dinv, q, qd, qdd)
+            for act, du in tg.input_tangents.items():
+                if du[j] != 0.0:
+                    jets = jets or self.sys.jets(q, qd, qdd)
+                    P[j, act.idx] -= du[j] * act.length_gradient(jets)
+        return P
+
+    # ----------------------------------------------------------------------------- initial values
+    def initialize(self):
+        """Consistent q̈0, λ0 from F(z; q0, q̇0, t0) = 0 (linear in z); a0 = q̈0."""
+        n = self.sys.n
+        z = np.zeros(self.sys.N)
+        for _ in range(3):
+            F = self.sys.evaluate(self.t, self.q, self.qd, z)
+            self._check_finite(F, "initial residual")
+            f = self._factorize(self.sys.iteration_matrix(0.0, 0.0, self.dense))
+            dz = -f.solve(F)
+            z += dz
+            if np.max(np.abs(dz)) <= self.tol * (1.0 + np.max(np.abs(z))):
+                break
+        self.qdd, self.lam = z[:n].copy(), z[n:].copy()
+        self.a = self.qdd.copy()
+        if self.tangents is not None:
+            tg = self.tangents
+            tg.reset(n, self.sys.m)
+            rhs = -self._pseudo_load(self.q, self.qd, self.qdd)
+            dz = f.solve(rhs.T).T
+            tg.dqdd, tg.dlam = dz[:, :n].copy(), dz[:, n:].copy()
+            tg.da = tg.dqdd.copy()
+        return self
+
+    # ----------------------------------------------------------------------------- one step
+    def step(self):
+        """Advance by h: predictor, Newton corrector, then the tangents (if any)."""
+        h, am, af, gam, bet = self.h, self.am, self.af, self.gamma, self.beta
+        n = self.sys.n
+        t1 = self.t + h
+        a_base = (af * self.qdd - am * self.a) / (1.0 - am)           # a_{n+1} = c q̈ + a_base
+        q_pred = self.q + h * self.qd + h * h * (0.5 - bet) * self.a + h * h * bet * a_base
+        qd_pred = self.qd + h * (1.0 - gam) * self.a + h * gam * a_base
+        z = np.concatenate([self.qdd, self.lam])
+        converged, err_hist = False, []
+        for it in range(1, self.max_iter + 1):
+            q = q_pred + self.beta_p * z[:n]
+            qd = qd_pred + self.gamma_p * z[:n]
+            F = self.sys.evaluate(t1, q, qd, z)
+            self._check_finite(F, "residual")
+            f = self._factorize(self.sys.iteration_matrix(self.beta_p, self.gamma_p, self.dense))
+            dz = -f.solve(F)
+            self._check_finite(dz, "Newton correction")
+            z += dz
+            err = max(np.max(np.abs(dz[:n])) / (1.0 + np.max(np.abs(z[:n]))),
+                      np.max(np.abs(dz[n:]), initial=0.0) / (1.0 + np.max(np.abs(z[n:]), initial=0.0)))
+            err_hist.append(err)
+            if err <= self.tol:
+                converged = True
+                break
+            if it >= 4 and err > 1e3 * err_hist[0]:
+                break
+        self.newton_iterations += it
+        if not converged:
+            raise SolverError(t1, self.n_steps + 1,
+                              f"Newton–Raphson diverged or stalled after {it} iterations "
+                              f"(scaled corrections {', '.join(f'{e:.1e}' for e in err_hist[-4:])}); "
+                              f"reduce the step size h = {h:g} s or check the model")
+        qdd = z[:n]
+        a_new = (1.0 - af) / (1.0 - am) * qdd + a_base
+        if self.tangents is not None:
+            self._step_tangents(f, q_pred + self.beta_p * qdd, qd_pred + self.gamma_p * qdd, qdd)
+        self.q = q_pred + self.beta_p * qdd
+        self.qd = qd_pred + self.gamma_p * qdd
+        self.qdd, self.a, self.lam = qdd.copy(), a_new, z[n:].copy()
+        self.t, self.n_steps = t1, self.n_steps + 1
+        self._factor = f
+        return self
+
+    def _step_tangents(self, f, q, qd, qdd):
+        tg, h, am, af, gam, bet = self.tangents, self.h, self.am, self.af, self.gamma, self.beta
+        n = self.sys.n
+        da_base = (af * tg.dqdd - am * tg.da) / (1.0 - am)
+        dq_pred = tg.dq + h * tg.dqd + h * h * (0.5 - bet) * tg.da + h * h * bet * da_base
+        dqd_pred = tg.dqd + h * (1.0 - gam) * tg.da + h * gam * da_base
+        rhs = -self._pseudo_load(q, qd, qdd)
+        for j in range(tg.k):
+            rhs[j] -= self.sys.jacobian_times('q', dq_pred[j]) + self.sys.jacobian_times('qd', dqd_pred[j])
+        dz = f.solve(rhs.T).T
+        dqdd = dz[:, :n]
+        tg.da = (1.0 - af) / (1.0 - am) * dqdd + da_base
+        tg.dq = dq_pred + self.beta_p * dqdd
+        tg.dqd = dqd_pred + self.gamma_p * dqdd
+        tg.dqdd, tg.dlam = dqdd.copy(), dz[:, n:].copy()
+
+    # ----------------------------------------------------------------------------- state
+    def get_state(self):
+        """A deep copy of everything that determines the continuation of the run."""
+        return copy.deepcopy({k: getattr(self, k) for k in ('t', 'n_steps', 'q', 'qd', 'qdd', 'a', 'lam',
+                                                             'newton_iterations')}
+                             | {'tangents': None if self.tangents is None else self.tangents.state()})
+
+    def set_state(self, state):
+        s = copy.deepcopy(state)
+        tg = s.pop('tangents')
+        for k, v in s.items():
+            setattr(self, k, v)
+        if tg is not None:
+            self.tangents.set_state(tg)
+
+
+class DesignTangents:
+    """Seeds and tangent state of the direct differentiation.
+
+    `dinv[j][b]`: tangent of body b's invariants in direction j (None if b is not
+    affected); `input_tangents[actuator]`: per-direction tangent of its input force,
+    set by the co-simulation master every step.
+    """
+
+    def __init__(self, dinv, actuators=()):
+        self.dinv = dinv
+        self.k = len(dinv)
+        self.input_tangents = {a: np.zeros(self.k) for a in actuators}
+
+    def reset(self, n, m):
+        z = np.zeros((self.k, n))
+        self.dq, self.dqd, self.dqdd, self.da = z.copy(), z.copy(), z.copy(), z.copy()
+        self.dlam = np.zeros((self.k, m))
+
+    def state(self):
+        return {k: getattr(self, k).copy() for k in ('dq', 'dqd', 'dqdd', 'da', 'dlam')}
+
+    def set_state(self, s):
+        for k, v in s.items():
+            setattr(self, k, v.copy())

@@ -1,0 +1,182 @@
+"""The assembled DAE: residual of eq. (1) and its sparse Jacobians.
+
+Unknowns of a time step are z = [q̈, λ].  The residual is
+
+    F(z; q, q̇, t) = [ Σ_bodies r_b + Σ_forces (−Q) + Φ_qᵀ λ ;  Φ̈ + 2α_B Φ̇ + β_B² Φ ]
+
+and its partials are assembled as three sparse matrices with fixed patterns:
+J_q = ∂F/∂q, J_q̇ = ∂F/∂q̇ and J_z = ∂F/∂z.  The generalized-α iteration matrix is
+S = J_z + γ' J_q̇ + β' J_q (with the q̈-columns of J_q, J_q̇).  Patterns are recorded on
+the first evaluation; later evaluations only produce data arrays, which are
+scattered into a precomputed CSC structure (no Python loop over elements).
+"""
+import numpy as np
+import scipy.sparse as sp
+
+KINDS = ('q', 'qd', 'z')
+
+
+class _Triplets:
+    """COO data for the three Jacobians, with the index arrays frozen after the first pass."""
+
+    def __init__(self):
+        self.frozen = False
+        self.rows = {k: [] for k in KINDS}
+        self.cols = {k: [] for k in KINDS}
+        self.data = {k: [] for k in KINDS}
+
+    def start(self):
+        for k in KINDS:
+            self.data[k] = []
+
+    def add(self, kind, rows, cols, block):
+        """Dense block on rows × cols, or (1-D block) entries at (rows[i], cols[i])."""
+        block = np.asarray(block)
+        if not self.frozen:
+            if block.ndim == 2:
+                r, c = np.meshgrid(rows, cols, indexing='ij')
+                self.rows[kind].append(r.ravel())
+                self.cols[kind].append(c.ravel())
+            else:
+                self.rows[kind].append(np.asarray(rows))
+                self.cols[kind].append(np.asarray(cols))
+        self.data[kind].append(block.ravel())
+
+    def freeze(self):
+        for k in KINDS:
+            self.rows[k] = np.concatenate(self.rows[k]).astype(np.int64) if self.rows[k] else np.zeros(0, np.int64)
+            self.cols[k] = np.concatenate(self.cols[k]).astype(np.int64) if self.cols[k] else np.zeros(0, np.int64)
+        self.frozen = True
+
+    def values(self, kind):
+        d = self.data[kind]
+        return np.concatenate(d) if d else np.zeros(0)
+
+
+class NormalisationEquation:
+    """Euler-parameter normalisation Φ = p·p − 1 of one body."""
+
+    def __init__(self, body):
+        self.idx = np.asarray(body.p_idx)
+        self.name = f'{body.name}.normalisation'
+
+    def evaluate(self, t, jets, q, qd, qdd, alpha, beta, lam=None):
+        p, pd, pdd = q[self.idx], qd[self.idx], qdd[self.idx]
+        phi = np.array([p @ p - 1.0, 2.0 * p @ pd, 2.0 * (p @ pdd + pd @ pd)])
+        g = phi[2] + 2.0 * alpha * phi[1] + beta * beta * phi[0]
+        phi_q = 2.0 * p
+        g_q = 2.0 * pdd + 2.0 * alpha * 2.0 * pd + beta * beta * 2.0 * p
+        g_qd = 4.0 * pd + 2.0 * alpha * 2.0 * p
+        H = None if lam is None else 2.0 * lam * np.eye(4)
+        return g, phi, phi_q, g_q, g_qd, H
+
+
+class System:
+    """Bodies, markers, joints and forces; evaluates F and its Jacobians at (t, q, q̇, z)."""
+
+    def __init__(self, bodies, markers, joints, forces, baumgarte=(10.0, 10.0)):
+        self.bodies, self.markers, self.joints, self.forces = bodies, markers, joints, forces
+        self.n = sum(b.n for b in bodies)
+        self.norm_equations = [NormalisationEquation(b) for b in bodies]
+        self.equations = [e for j in joints for e in j.equations] + self.norm_equations
+        self.m = len(self.equations)
+        self.N = self.n + self.m
+        self.alpha_B, self.beta_B = (float(c) for c in baumgarte)
+        self._trip = _Triplets()
+        self._structure = None
+
+    # ----------------------------------------------------------------------------- evaluation
+    def jets(self, q, qd, qdd):
+        return {id(m): m.jet(q, qd, qdd) for m in self.markers}
+
+    def residual(self, t, q, qd, z):
+        """F(z; q, q̇, t) only (used for complex-step and finite-difference checks)."""
+        return self._evaluate(t, q, qd, z, jacobian=False)
+
+    def evaluate(self, t, q, qd, z):
+        """F and the Jacobian data; call `iteration_matrix` / `jq_times` afterwards."""
+        return self._evaluate(t, q, qd, z, jacobian=True)
+
+    def _evaluate(self, t, q, qd, z, jacobian):
+        n = self.n
+        qdd, lam = z[:n], z[n:]
+        dt = np.result_type(q, qd, z)
+        F = np.zeros(self.N, dtype=dt)
+        trip = self._trip
+        if jacobian:
+            trip.start()
+        for b in self.bodies:
+            if jacobian:
+                r, (Jq, Jqd, Jqdd), coef = b.residual_and_jacobian(q, qd, qdd)
+                ref, fl = b.idx[:7], b.idx[7:]
+                for kind, J in zip(KINDS, (Jq, Jqd, Jqdd)):
+                    trip.add(kind, ref, b.idx, J[:7])
+                    if b.nf:
+                        trip.add(kind, fl, ref, J[7:, :7])
+                if b.nf:
+                    rows, cols, basis = b._basis
+                    data = coef @ basis
+                    for i, kind in enumerate(KINDS):
+                        trip.add(kind, fl[rows], fl[cols], data[i])
+            else:
+                r = b.residual(b.inv, q, qd, qdd)
+            F[b.idx] += r
+        jets = self.jets(q, qd, qdd)
+        for f in self.forces:
+            r, Jq, Jqd = f.evaluate(t, jets, q, qd)
+            F[f.idx] += r
+            if jacobian:
+                trip.add('q', f.idx, f.idx, Jq)
+                trip.add('qd', f.idx, f.idx, Jqd)
+        for i, eq in enumerate(self.equations):
+            g, _, phi_q, g_q, g_qd, H = eq.evaluate(t, jets, q, qd, qdd, self.alpha_B, self.beta_B,
+                                                    lam[i] if jacobian else None)
+            row = n + i
+            F[row] = g
+            F[eq.idx] += phi_q * lam[i]
+            if jacobian:
+                one = np.array([row])
+                trip.add('q', one, eq.idx, g_q[None, :])
+                trip.add('qd', one, eq.idx, g_qd[None, :])
+                trip.add('z', one, eq.idx, phi_q[None, :])
+                trip.add('z', eq.idx, one, phi_q[:, None])
+                trip.add('q', eq.idx, eq.idx, H)
+        if jacobian and not trip.frozen:
+            trip.freeze()
+            self._build_structure()
+        return F
+
+    # ----------------------------------------------------------------------------- matrices
+    def _build_structure(self):
+        trip, N = self._trip, self.N
+        keys_all = np.concatenate([trip.rows[k] * N + trip.cols[k] for k in KINDS])
+        uniq, pos = np.unique(keys_all, return_inverse=True)
+        rows, cols = uniq // N, uniq % N
+        order = np.lexsort((rows, cols))                 # CSC: by column, then row
+        csc_pos = np.empty_like(order)
+        csc_pos[order] = np.arange(len(order))
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=N))])
+        self._structure = dict(pos=csc_pos[pos], indices=rows[order], indptr=indptr, nnz=len(uniq),
+                               flat=keys_all)
+
+    def iteration_matrix(self, beta_p, gamma_p, dense=False):
+        """S = J_z + γ' J_q̇ + β' J_q from the last `evaluate`."""
+        trip, st = self._trip, self._structure
+        w = np.concatenate([trip.values('q') * beta_p, trip.values('qd') * gamma_p, trip.values('z')])
+        if dense:
+            return np.bincount(st['flat'], weights=w, minlength=self.N * self.N).reshape(self.N, self.N)
+        data = np.bincount(st['pos'], weights=w, minlength=st['nnz'])
+        return sp.csc_matrix((data, st['indices'], st['indptr']), shape=(self.N, self.N))
+
+    def jacobian_times(self, kind, v):
+        """J_kind · v for the last `evaluate` (v over q-coordinates for 'q', 'qd'; over z for 'z')."""
+        trip = self._trip
+        return np.bincount(trip.rows[kind], weights=trip.values(kind) * v[trip.cols[kind]], minlength=self.N)
+
+    def jacobian_dense(self, kind):
+        """Dense J_kind from the last `evaluate` (tests and diagnostics)."""
+        trip = self._trip
+        ncol = self.N if kind == 'z' else self.n
+        J = np.zeros((self.N, ncol))
+        np.add.at(J, (trip.rows[kind], trip.cols[kind]), trip.values(kind))
+        return J
