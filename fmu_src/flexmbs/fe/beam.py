@@ -97,7 +97,7 @@ def centreline_shape(xi, L: float) -> np.ndarray:
 
 
 def transformation(frame) -> np.ndarray:
-    """12x12 block-diagonal of the (3, 3) frame: ``u_local = T u_body``."""
+    """12x12 block-diagonal of the (3, 3) frame: ``u_local = T u_body`` ((..., 3, 3) -> (..., 12, 12))."""
     return np.kron(np.eye(4), np.asarray(frame, float))
 
 

@@ -171,7 +171,7 @@ class BeamMesh:
 
     def _body_blocks(self, local) -> np.ndarray:
         """(Ne, 12, 12) body-frame element matrices T^T local T."""
-        T = np.kron(np.eye(4), self.frames)  # (Ne, 12, 12) block-diagonal frames
+        T = beam.transformation(self.frames)  # (Ne, 12, 12)
         return np.swapaxes(T, 1, 2) @ local @ T
 
     def stiffness(self) -> sp.csr_matrix:
