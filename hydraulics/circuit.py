@@ -1,0 +1,226 @@
+"""Lumped circuit of a double-acting cylinder driven through a proportional valve.
+
+Nodes: pump line P, piston chamber A, rod chamber B; tank T at constant pressure.
+Each node i holds the fluid mass m_i = V_i rho_mix(p_i) (mass is the state, so the
+discrete mass balance is exact); the unknown that fixes its pressure is the
+liquid density rho_l,i, p_i = p_EOS(rho_l,i, T).
+
+Volumetric flows [m^3/s]:
+
+* pump          Q_p = const (mass flow rho_mix(p_T) Q_p: the pump draws from the tank)
+* relief P->T   Q_r = G_r softplus(p_P - p_T - p_cr, dp_reg),  G_r = Q_p / dp_override
+* valve edges   Q_ij = C_v a_ij(u) dp / (dp^2 + dp_reg^2)^(1/4) + G_v dp,  dp = p_i - p_j
+  (critically lapped 4/3 spool: u > 0 opens P->A and B->T, u < 0 opens P->B and A->T)
+* piston leak   Q_L = G_L (p_A - p_B)
+
+Each mass flow is Q times the mean mixture density of the two nodes it joins.
+Rod force (positive extending), with ambient pressure = tank pressure:
+
+    F = (p_A - p_T) A_A - (p_B - p_T) A_B - F_c tanh(v/v_s) - b v + F_stop
+    F_stop = k [s(-x) - s(x - L)] - c v [sigma(-x) + sigma(x - L)]
+
+with s the softplus ramp and sigma the logistic step of width ``end_stop_smoothing``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, fields
+from types import SimpleNamespace
+
+from .dual import logistic, softplus, tanh
+from .fluid import AirMixture, Fluid, FluidError
+
+NODES = ("P", "A", "B")
+
+
+class ParameterError(ValueError):
+    """A circuit parameter is out of range; ``parameter`` names it, the message starts with it."""
+
+    def __init__(self, parameter: str, message: str):
+        super().__init__(f"{parameter}: {message}")
+        self.parameter = parameter
+
+
+@dataclass
+class CircuitParameters:
+    """Circuit parameters, SI units (absolute pressures unless stated). Defaults: see docs/hydraulics.md."""
+
+    fluid: str = "n-Dodecane"                 #: CoolProp EOS fluid name
+    temperature: float = 313.15               #: fluid temperature [K] (isothermal circuit)
+    air_fraction: float = 0.005               #: free-air volume fraction at tank pressure [-]
+    air_polytropic_exponent: float = 1.0      #: polytropic exponent of the air [-]
+    tank_pressure: float = 101325.0           #: tank and ambient pressure [Pa]
+    bore: float = 0.050                       #: piston diameter [m]
+    rod: float = 0.028                        #: rod diameter [m]
+    stroke_length: float = 0.5                #: stroke between end stops [m]
+    dead_volume_a: float = 5.0e-5             #: piston-side volume at stroke 0 [m^3]
+    dead_volume_b: float = 5.0e-5             #: rod-side volume at full stroke [m^3]
+    line_volume_a: float = 2.5e-4             #: valve-to-chamber A line volume [m^3]
+    line_volume_b: float = 2.5e-4             #: valve-to-chamber B line volume [m^3]
+    pump_line_volume: float = 5.0e-4          #: pump-to-valve line volume [m^3]
+    pump_flow: float = 2.0e-4                 #: pump delivery [m^3/s]
+    relief_pressure: float = 1.8e7            #: relief cracking pressure above tank [Pa]
+    relief_override: float = 1.0e6            #: pressure rise over cracking at full pump flow [Pa]
+    valve_flow_coefficient: float = 3.333e-7  #: C_v per metering edge at full opening [m^3/(s Pa^0.5)]
+    valve_leakage: float = 1.0e-13            #: laminar leakage per metering edge [m^3/(s Pa)]
+    piston_leakage: float = 1.0e-14           #: laminar piston leakage A->B [m^3/(s Pa)]
+    regularisation_pressure: float = 1.0e4    #: orifice laminar zone and relief smoothing width [Pa]
+    coulomb_friction: float = 400.0           #: Coulomb seal friction [N]
+    friction_velocity: float = 1.0e-3         #: tanh velocity scale of the Coulomb friction [m/s]
+    viscous_friction: float = 3000.0          #: viscous friction coefficient [N s/m]
+    end_stop_stiffness: float = 1.0e8         #: end stop contact stiffness [N/m]
+    end_stop_damping: float = 1.0e5           #: end stop contact damping [N s/m]
+    end_stop_smoothing: float = 1.0e-4        #: end stop softplus width [m]
+    initial_pressure_p: float = 101325.0      #: initial pump line pressure [Pa]
+    initial_pressure_a: float = 101325.0      #: initial chamber A pressure [Pa]
+    initial_pressure_b: float = 101325.0      #: initial chamber B pressure [Pa]
+    substeps: int = 4                         #: implicit sub-steps per communication step [-]
+    newton_tolerance: float = 1.0e-10         #: Newton pressure tolerance, relative [-]
+    max_newton_iterations: int = 30           #: Newton iterations per stage [-]
+
+    def validate(self) -> None:
+        """Raise ParameterError naming the first parameter out of range."""
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.type == "float" and not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ParameterError(f.name, f"must be a finite number, got {v!r}")
+        positive = ("temperature", "tank_pressure", "bore", "stroke_length", "pump_line_volume",
+                    "relief_pressure", "relief_override", "regularisation_pressure",
+                    "friction_velocity", "end_stop_smoothing", "initial_pressure_p",
+                    "initial_pressure_a", "initial_pressure_b", "newton_tolerance")
+        non_negative = ("rod", "dead_volume_a", "dead_volume_b", "line_volume_a", "line_volume_b",
+                        "pump_flow", "valve_flow_coefficient", "valve_leakage", "piston_leakage",
+                        "coulomb_friction", "viscous_friction", "end_stop_stiffness",
+                        "end_stop_damping")
+        for name in positive:
+            if getattr(self, name) <= 0.0:
+                raise ParameterError(name, f"must be > 0, got {getattr(self, name)!r}")
+        for name in non_negative:
+            if getattr(self, name) < 0.0:
+                raise ParameterError(name, f"must be >= 0, got {getattr(self, name)!r}")
+        if self.rod >= self.bore:
+            raise ParameterError("rod", f"rod diameter {self.rod!r} m must be smaller than bore {self.bore!r} m")
+        if not 0.0 < self.air_fraction < 0.5:
+            raise ParameterError("air_fraction", f"must be in (0, 0.5), got {self.air_fraction!r}")
+        if not 1.0 <= self.air_polytropic_exponent <= 1.4:
+            raise ParameterError("air_polytropic_exponent",
+                                 f"must be in [1, 1.4], got {self.air_polytropic_exponent!r}")
+        for side in ("a", "b"):
+            if getattr(self, f"dead_volume_{side}") + getattr(self, f"line_volume_{side}") <= 0.0:
+                raise ParameterError(f"dead_volume_{side}",
+                                     f"dead_volume_{side} + line_volume_{side} must be > 0")
+        if self.newton_tolerance >= 1e-3:
+            raise ParameterError("newton_tolerance", f"must be < 1e-3, got {self.newton_tolerance!r}")
+        for name in ("substeps", "max_newton_iterations"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ParameterError(name, f"must be an integer >= 1, got {v!r}")
+
+    def replace(self, **changes) -> "CircuitParameters":
+        """Copy with some parameters changed."""
+        return dataclasses.replace(self, **changes)
+
+
+#: Parameters the tangents may be taken with respect to (float model parameters).
+DIFFERENTIABLE = tuple(
+    f.name for f in fields(CircuitParameters)
+    if f.type == "float" and f.name not in ("air_polytropic_exponent", "newton_tolerance"))
+
+
+class Circuit:
+    """Circuit equations for one validated parameter set; values may be floats or duals."""
+
+    def __init__(self, params: CircuitParameters):
+        params.validate()
+        self.params = params
+        try:
+            self.fluid = Fluid(params.fluid)
+            for name in ("tank_pressure", "initial_pressure_p", "initial_pressure_a", "initial_pressure_b"):
+                self.fluid.check_liquid(getattr(params, name), params.temperature)
+            self.fluid.check_liquid(params.tank_pressure + params.relief_pressure + params.relief_override,
+                                    params.temperature)
+        except FluidError as exc:
+            raise ParameterError("fluid", str(exc).removeprefix("fluid: ")) from None
+
+    def constants(self, values: dict) -> SimpleNamespace:
+        """Derived constants from parameter values (floats or duals): areas, mixture, pump mass flow.
+
+        A_A = pi/4 D^2, A_B = pi/4 (D^2 - d^2), mdot_p = rho_mix(p_T) Q_p, G_r = Q_p / dp_override.
+        """
+        c = SimpleNamespace(**values)
+        c.area_a = math.pi / 4.0 * c.bore * c.bore
+        c.area_b = math.pi / 4.0 * (c.bore * c.bore - c.rod * c.rod)
+        c.v0_a = c.dead_volume_a + c.line_volume_a
+        c.v0_b = c.dead_volume_b + c.line_volume_b + c.area_b * c.stroke_length
+        c.mixture = AirMixture(self.fluid, c.temperature, c.air_fraction, c.tank_pressure,
+                               self.params.air_polytropic_exponent)
+        c.rho_tank = c.mixture.density_at_pressure(c.tank_pressure)
+        c.mdot_pump = c.rho_tank * c.pump_flow
+        c.relief_conductance = c.pump_flow / c.relief_override
+        return c
+
+    @staticmethod
+    def volumes(x, c):
+        """Node volumes [V_P, V_A, V_B]: V_A = V0_A + A_A x, V_B = V0_B - A_B x."""
+        return [c.pump_line_volume, c.v0_a + c.area_a * x, c.v0_b - c.area_b * x]
+
+    def initial_masses(self, x, c):
+        """m_i = V_i(x) rho_mix(p_i,0) from the initial pressures (p-T flash)."""
+        p0 = (c.initial_pressure_p, c.initial_pressure_a, c.initial_pressure_b)
+        return [v * c.mixture.density_at_pressure(p) for v, p in zip(self.volumes(x, c), p0)]
+
+    def liquid_densities(self, pressures, c):
+        """Liquid densities at given node pressures (initial Newton guess, floats)."""
+        return [c.mixture.fluid.liquid_density(p, c.temperature) for p in pressures]
+
+    def balance(self, rho_l, x, u: float, c) -> SimpleNamespace:
+        """Pressures, masses m_i = V_i rho_mix,i, net mass inflows and volumetric flows of the nodes.
+
+        rho_l: liquid densities of P, A, B; x: stroke [m]; u: valve command, clipped to [-1, 1].
+        """
+        mix = c.mixture
+        p = [mix.fluid.pressure(r, c.temperature) for r in rho_l]
+        rho = [mix.density(r, pi) for r, pi in zip(rho_l, p)]
+        m = [v * r for v, r in zip(self.volumes(x, c), rho)]
+        p_p, p_a, p_b = p
+        p_t = c.tank_pressure
+        u = min(max(u, -1.0), 1.0)
+        q_pa = self._edge(max(u, 0.0), p_p - p_a, c)
+        q_bt = self._edge(max(u, 0.0), p_b - p_t, c)
+        q_pb = self._edge(max(-u, 0.0), p_p - p_b, c)
+        q_at = self._edge(max(-u, 0.0), p_a - p_t, c)
+        q_r = c.relief_conductance * softplus(p_p - p_t - c.relief_pressure, c.regularisation_pressure)
+        q_l = c.piston_leakage * (p_a - p_b)
+        rho_p, rho_a, rho_b = rho
+        rho_t = c.rho_tank
+        mdot_pa = 0.5 * (rho_p + rho_a) * q_pa
+        mdot_pb = 0.5 * (rho_p + rho_b) * q_pb
+        mdot_at = 0.5 * (rho_a + rho_t) * q_at
+        mdot_bt = 0.5 * (rho_b + rho_t) * q_bt
+        mdot_l = 0.5 * (rho_a + rho_b) * q_l
+        mdot = [c.mdot_pump - 0.5 * (rho_p + rho_t) * q_r - mdot_pa - mdot_pb,
+                mdot_pa - mdot_at - mdot_l,
+                mdot_pb - mdot_bt + mdot_l]
+        return SimpleNamespace(p=p, m=m, mdot=mdot, flow_a=q_pa - q_at, flow_b=q_pb - q_bt,
+                               flow_relief=q_r, flow_leakage=q_l)
+
+    @staticmethod
+    def _edge(opening: float, dp, c):
+        """Valve metering edge: Q = C_v a dp / (dp^2 + dp_reg^2)^(1/4) + G_v dp."""
+        q = c.valve_leakage * dp
+        if opening > 0.0:
+            q = q + (c.valve_flow_coefficient * opening) * dp / (
+                dp * dp + c.regularisation_pressure * c.regularisation_pressure) ** 0.25
+        return q
+
+    @staticmethod
+    def force(p_a, p_b, x, v, c):
+        """Rod force F = (p_A - p_T) A_A - (p_B - p_T) A_B - F_fric(v) + F_stop(x, v) [N]."""
+        p_t = c.tank_pressure
+        eps = c.end_stop_smoothing
+        f_fric = c.coulomb_friction * tanh(v / c.friction_velocity) + c.viscous_friction * v
+        over = x - c.stroke_length
+        f_stop = (c.end_stop_stiffness * (softplus(-x, eps) - softplus(over, eps))
+                  - c.end_stop_damping * v * (logistic(-x, eps) + logistic(over, eps)))
+        return (p_a - p_t) * c.area_a - (p_b - p_t) * c.area_b - f_fric + f_stop

@@ -1,0 +1,156 @@
+"""In-process co-simulation model of the cylinder circuit, with directional derivatives.
+
+A master (or the FMU adapter) calls ``set_inputs`` then ``do_step(t, dt)``, which
+returns :class:`CylinderOutputs`.  Within a step the stroke is x(t) = x_k + v_k (t - t_k)
+and the velocity v_k, so volume changes and velocity stay consistent.
+
+Directions: ``ndir`` design directions i, each with stroke/velocity input tangents
+per step and an optional constant parameter seed (``parameter_seeds[i]``: mapping
+parameter name -> d parameter / d design).  Two further step-local directions give
+the interface Jacobian dF(t_k+1)/dx_k and dF(t_k+1)/dv_k.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Mapping, Optional, Sequence
+
+import numpy as np
+
+from .circuit import DIFFERENTIABLE, Circuit, CircuitParameters, ParameterError
+from .dual import Dual, value
+from .integrator import N_UNKNOWNS, StageSolver, StepError, TRBDF2, padded
+
+
+@dataclass
+class CylinderOutputs:
+    """Outputs at the end of a step; *_tangent arrays hold one entry per design direction."""
+
+    force: float                     #: rod force, positive extending [N]
+    force_tangent: np.ndarray        #: dF/d(design) [N/design unit]
+    pressure_p: float                #: pump line pressure [Pa]
+    pressure_a: float                #: piston chamber pressure [Pa]
+    pressure_b: float                #: rod chamber pressure [Pa]
+    pressure_p_tangent: np.ndarray   #: dp_P/d(design) [Pa/design unit]
+    pressure_a_tangent: np.ndarray   #: dp_A/d(design) [Pa/design unit]
+    pressure_b_tangent: np.ndarray   #: dp_B/d(design) [Pa/design unit]
+    flow_a: float                    #: net valve flow into chamber A [m^3/s]
+    flow_b: float                    #: net valve flow into chamber B [m^3/s]
+    flow_relief: float               #: relief valve flow to tank [m^3/s]
+    flow_leakage: float              #: piston leakage A -> B [m^3/s]
+    dforce_dstroke: float            #: dF(t_k+1)/dx_k [N/m]
+    dforce_dvelocity: float          #: dF(t_k+1)/dv_k [N s/m]
+
+
+@dataclass
+class CylinderState:
+    """Integrator state: node masses and their tangents, last liquid densities, time."""
+
+    time: float
+    mass: np.ndarray          #: node masses P, A, B [kg]
+    mass_tangent: np.ndarray  #: (3, ndir) mass tangents [kg/design unit]
+    rho_liquid: list          #: Newton guess: liquid densities P, A, B [kg/m^3]
+
+
+class HydraulicCylinder:
+    """Cylinder circuit model: parameters, state, inputs with tangents, TR-BDF2 steps."""
+
+    def __init__(self, params: Optional[CircuitParameters] = None, ndir: int = 0,
+                 parameter_seeds: Optional[Sequence[Mapping[str, float]]] = None):
+        self.params = params or CircuitParameters()
+        self.circuit = Circuit(self.params)
+        self.ndir = ndir
+        n_tan = ndir + 2
+        self._ix, self._iv = N_UNKNOWNS + ndir, N_UNKNOWNS + ndir + 1
+        seeds = np.zeros((len(DIFFERENTIABLE), n_tan))
+        for i, seed in enumerate(parameter_seeds or ()):
+            for name, value in seed.items():
+                if name not in DIFFERENTIABLE:
+                    raise ParameterError(name, f"is not a differentiable circuit parameter ({', '.join(DIFFERENTIABLE)})")
+                seeds[DIFFERENTIABLE.index(name), i] = value
+        values = {n: getattr(self.params, n) for n in DIFFERENTIABLE}
+        duals = {n: (padded(v, s) if s.any() else v) for (n, v), s in zip(values.items(), seeds)}
+        self._c_float = self.circuit.constants(values)
+        self._c = self.circuit.constants(duals)
+        solver = StageSolver(self.circuit, self._c_float, self._c, n_tan,
+                             self.params.newton_tolerance, self.params.max_newton_iterations)
+        self._integrator = TRBDF2(solver)
+        self.set_inputs(0.0, 0.0, 0.0)
+        self.state: Optional[CylinderState] = None
+
+    def set_inputs(self, stroke: float, velocity: float, command: float,
+                   stroke_tangent: Optional[Sequence[float]] = None,
+                   velocity_tangent: Optional[Sequence[float]] = None) -> None:
+        """Inputs held over the next step: stroke [m], velocity [m/s], valve command [-1..1], tangents."""
+        self._x = self._input(stroke, stroke_tangent, self._ix)
+        self._v = self._input(velocity, velocity_tangent, self._iv)
+        self._u = float(command)
+
+    def _input(self, value: float, tangent, interface_slot: int) -> Dual:
+        d = np.zeros(N_UNKNOWNS + self.ndir + 2)
+        if tangent is not None:
+            d[N_UNKNOWNS:N_UNKNOWNS + self.ndir] = tangent
+        d[interface_slot] = 1.0
+        return Dual(float(value), d)
+
+    def initialize(self, time: float = 0.0) -> CylinderOutputs:
+        """Fill the chambers at the initial pressures for the current stroke input; outputs now."""
+        m = self.circuit.initial_masses(self._x, self._c)
+        rho = self.circuit.liquid_densities(
+            [self.params.initial_pressure_p, self.params.initial_pressure_a, self.params.initial_pressure_b],
+            self._c_float)
+        self.state = CylinderState(time, np.array([value(mi) for mi in m]),
+                                   np.array([self._design_tangent(mi) for mi in m]), rho)
+        stage = self._integrator.consistent(self._masses(), self._x, self._u, rho)
+        return self._outputs(stage, self._x)
+
+    def _design_tangent(self, y) -> np.ndarray:
+        """Design-direction part of a padded dual's tangent (zeros for a float)."""
+        if isinstance(y, Dual):
+            return y.d[N_UNKNOWNS:N_UNKNOWNS + self.ndir].copy()
+        return np.zeros(self.ndir)
+
+    def _masses(self) -> list:
+        """State masses as padded duals; the interface slots start at zero each step."""
+        s = self.state
+        pad = np.zeros(2)
+        return [padded(m, np.concatenate((dm, pad))) for m, dm in zip(s.mass, s.mass_tangent)]
+
+    def do_step(self, time: float, dt: float) -> CylinderOutputs:
+        """Advance the state from time to time + dt; state unchanged if StepError is raised."""
+        if self.state is None:
+            raise StepError("initialize() must be called before do_step()")
+        if not dt > 0.0:
+            raise StepError(f"communication step must be > 0, got {dt!r}")
+        integ = self._integrator
+        start = integ.consistent(self._masses(), self._x, self._u, self.state.rho_liquid)
+        end = integ.advance(start, self._x, self._v, self._u, dt, self.params.substeps)
+        out = self._outputs(end, self._x + self._v * dt)
+        self.state = CylinderState(time + dt, np.array([m.v for m in end.m_new]),
+                                   np.array([self._design_tangent(m) for m in end.m_new]), list(end.rho))
+        return out
+
+    def _outputs(self, stage, x: Dual) -> CylinderOutputs:
+        b = stage.balance
+        p = [stage.total(pi) for pi in b.p]
+        f = self.circuit.force(p[1], p[2], x, self._v, self._c)
+        nd = slice(N_UNKNOWNS, N_UNKNOWNS + self.ndir)
+        values = [f.v, p[0].v, p[1].v, p[2].v, b.flow_a.v, b.flow_b.v, b.flow_relief.v,
+                  b.flow_leakage.v, f.d[self._ix], f.d[self._iv]]
+        if not (np.isfinite(values).all() and np.isfinite(f.d).all() and all(np.isfinite(pi.d).all() for pi in p)):
+            raise StepError(f"non-finite outputs at t={self.state.time:g} s")
+        return CylinderOutputs(
+            force=f.v, force_tangent=f.d[nd].copy(),
+            pressure_p=p[0].v, pressure_a=p[1].v, pressure_b=p[2].v,
+            pressure_p_tangent=p[0].d[nd].copy(), pressure_a_tangent=p[1].d[nd].copy(),
+            pressure_b_tangent=p[2].d[nd].copy(),
+            flow_a=b.flow_a.v, flow_b=b.flow_b.v, flow_relief=b.flow_relief.v, flow_leakage=b.flow_leakage.v,
+            dforce_dstroke=f.d[self._ix], dforce_dvelocity=f.d[self._iv])
+
+    def get_state(self) -> CylinderState:
+        """Deep copy of the state (for rollback or iteration by a master)."""
+        return copy.deepcopy(self.state)
+
+    def set_state(self, state: CylinderState) -> None:
+        """Restore a state obtained from get_state()."""
+        self.state = copy.deepcopy(state)

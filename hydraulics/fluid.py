@@ -1,0 +1,141 @@
+"""Hydraulic fluid: a CoolProp equation-of-state liquid with entrained free air.
+
+The liquid is one CoolProp ``AbstractState`` updated with density-temperature
+inputs (explicit in the Helmholtz equation of state, no flash), so one
+property call costs about a microsecond.  Pressure-temperature flashes are
+used only at initialisation.  Entrained air is a fixed mass fraction of the
+mixture, a polytropic ideal gas.
+
+All arguments may be floats or :class:`~hydraulics.dual.Dual` numbers; the
+derivatives use the equation of state's analytic partial derivatives.
+"""
+from __future__ import annotations
+
+import CoolProp.CoolProp as CP
+
+from .dual import Dual, value
+
+#: Specific gas constant of dry air [J/(kg K)].
+R_AIR = 287.05
+
+_LIQUID_PHASES = (CP.iphase_liquid, CP.iphase_supercritical_liquid)
+
+
+class FluidError(ValueError):
+    """The fluid name or state is not usable for a hydraulic circuit."""
+
+
+class Fluid:
+    """One CoolProp equation-of-state liquid at a given temperature range.
+
+    ``name`` is a CoolProp fluid name, optionally with a backend prefix
+    (``"n-Dodecane"``, ``"HEOS::Water"``).  Incompressible ``INCOMP::`` fluids
+    are rejected: their density does not depend on pressure, so they have no
+    bulk modulus.
+    """
+
+    def __init__(self, name: str):
+        backend, _, fluid = name.rpartition("::")
+        backend = backend or "HEOS"
+        if backend.upper() == "INCOMP":
+            raise FluidError(
+                f"fluid: '{name}' is a CoolProp incompressible (INCOMP::) fluid; its density does "
+                "not depend on pressure, so it has no bulk modulus. Use an equation-of-state fluid "
+                "such as 'n-Dodecane' (default) or 'Water'.")
+        try:
+            self._state = CP.AbstractState(backend, fluid)
+        except ValueError as exc:
+            raise FluidError(f"fluid: unknown CoolProp fluid '{name}' ({exc})") from None
+        self.name = name
+        self.property_calls = 0
+
+    def check_liquid(self, p: float, temperature: float) -> None:
+        """Raise FluidError unless the fluid is a liquid at (p, T)."""
+        try:
+            self._state.update(CP.PT_INPUTS, p, temperature)
+            phase = self._state.phase()
+        except ValueError as exc:
+            raise FluidError(f"fluid: '{self.name}' has no state at p={p:g} Pa, T={temperature:g} K ({exc})") from None
+        if phase not in _LIQUID_PHASES:
+            raise FluidError(f"fluid: '{self.name}' is not a liquid at p={p:g} Pa, T={temperature:g} K")
+
+    def pressure(self, rho, temperature):
+        """Liquid pressure p(rho, T) from the EOS, dp = (dp/drho)_T drho + (dp/dT)_rho dT."""
+        s = self._state
+        s.update(CP.DmassT_INPUTS, value(rho), value(temperature))
+        self.property_calls += 1
+        p = s.p()
+        if not isinstance(rho, Dual) and not isinstance(temperature, Dual):
+            return p
+        d = 0.0
+        if isinstance(rho, Dual):
+            d = rho.d * s.first_partial_deriv(CP.iP, CP.iDmass, CP.iT)
+        if isinstance(temperature, Dual):
+            d = d + temperature.d * s.first_partial_deriv(CP.iP, CP.iT, CP.iDmass)
+        return Dual(p, d)
+
+    def liquid_density(self, p, temperature):
+        """Liquid density rho(p, T) by a p-T flash (initialisation only), with its derivatives."""
+        s = self._state
+        s.update(CP.PT_INPUTS, value(p), value(temperature))
+        self.property_calls += 1
+        rho = s.rhomass()
+        if not isinstance(p, Dual) and not isinstance(temperature, Dual):
+            return rho
+        d = 0.0
+        if isinstance(p, Dual):
+            d = p.d * s.first_partial_deriv(CP.iDmass, CP.iP, CP.iT)
+        if isinstance(temperature, Dual):
+            d = d + temperature.d * s.first_partial_deriv(CP.iDmass, CP.iT, CP.iP)
+        return Dual(rho, d)
+
+    def isothermal_bulk_modulus(self, p: float, temperature: float) -> float:
+        """Liquid isothermal bulk modulus K_T = rho (dp/drho)_T [Pa]."""
+        self._state.update(CP.PT_INPUTS, p, temperature)
+        return 1.0 / self._state.isothermal_compressibility()
+
+
+class AirMixture:
+    """Liquid with an entrained free-air mass fraction x_a (constant: air travels with the liquid).
+
+    The free-air volume fraction is ``alpha0`` at reference pressure ``p0``.  Air is
+    a polytropic ideal gas, rho_a = rho_a0 (p/p0)^(1/n), rho_a0 = p0/(R_air T).
+    The mixture specific volume is v = (1 - x_a)/rho_l + x_a/rho_a.
+    """
+
+    def __init__(self, fluid: Fluid, temperature, alpha0, p0, n: float):
+        self.fluid = fluid
+        self.temperature = temperature
+        self.p0 = p0
+        self.n = n
+        self.rho_a0 = p0 / (R_AIR * temperature)
+        rho_l0 = fluid.liquid_density(p0, temperature)
+        air = alpha0 * self.rho_a0
+        #: air mass fraction x_a = alpha0 rho_a0 / (alpha0 rho_a0 + (1 - alpha0) rho_l0)
+        self.air_mass_fraction = air / (air + (1.0 - alpha0) * rho_l0)
+
+    def air_density(self, p):
+        """rho_a = rho_a0 (p/p0)^(1/n)."""
+        return self.rho_a0 * (p / self.p0) ** (1.0 / self.n)
+
+    def density(self, rho_l, p):
+        """Mixture density 1/v, v = (1 - x_a)/rho_l + x_a/rho_a(p)."""
+        xa = self.air_mass_fraction
+        return 1.0 / ((1.0 - xa) / rho_l + xa / self.air_density(p))
+
+    def density_at_pressure(self, p):
+        """Mixture density at pressure p, liquid density by p-T flash (initialisation only)."""
+        return self.density(self.fluid.liquid_density(p, self.temperature), p)
+
+    def bulk_modulus(self, p: float) -> float:
+        """Effective bulk modulus K = rho (dp/drho) of the mixture at p [Pa] (reporting, floats)."""
+        xa = self.air_mass_fraction
+        T = value(self.temperature)
+        rho_l = value(self.fluid.liquid_density(p, T))
+        k_l = self.fluid.isothermal_bulk_modulus(p, T)
+        rho_a = value(self.air_density(p))
+        # -dv/dp = (1-x_a)/(rho_l K_l) + x_a/(n p rho_a);  K = v / (-dv/dp)
+        v = (1.0 - value(xa)) / rho_l + value(xa) / rho_a
+        dvdp = (1.0 - value(xa)) / (rho_l * k_l) + value(xa) / (self.n * p * rho_a)
+        return v / dvdp
+

@@ -1,0 +1,135 @@
+"""TR-BDF2 integration of the node mass balances, Newton with exact Jacobian, tangents.
+
+Every implicit stage has the form (three nodes, unknowns the liquid densities rho_l)
+
+    R(rho_l) = m(rho_l, x) - m_known - beta h mdot(rho_l, x) = 0,
+
+and the stage's new masses are *defined* as m_known + beta h mdot(rho_l): mass is
+conserved to round-off whatever the Newton tolerance.  TR-BDF2 (gamma = 2 - sqrt 2,
+L-stable, second order) is
+
+    TR    m_g  = m_n + gamma h/2 (mdot_n + mdot_g)                       at t_n + gamma h
+    BDF2  m_n1 = (m_g - (1-gamma)^2 m_n)/(gamma (2-gamma)) + (1-gamma)/(2-gamma) h mdot_n1.
+
+A stage with beta = 0 makes the pressures consistent with given masses and volumes.
+
+Tangents: with tangent vectors carried by every input of a stage (dual numbers with
+three extra leading slots for the unknowns), one evaluation at the converged point
+gives J = dR/drho_l and B = dR/d(inputs) . tangents; drho_l = -J^-1 B, and the total
+tangent of any stage output Y is dY = Y_inputs + Y_rho drho_l.  This is the exact
+derivative of the discrete scheme (implicit function theorem on each stage).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .dual import Dual
+
+GAMMA = 2.0 - math.sqrt(2.0)
+N_UNKNOWNS = 3
+_SEEDS = np.eye(N_UNKNOWNS)
+
+
+class StepError(RuntimeError):
+    """An implicit stage did not converge; the step must be rejected."""
+
+
+def padded(v: float, tangent: np.ndarray) -> Dual:
+    """Dual with free leading slots for the unknowns' seeds, then the tangent."""
+    return Dual(v, np.concatenate((np.zeros(N_UNKNOWNS), tangent)))
+
+
+class Stage:
+    """Converged stage: liquid densities, the circuit balance as duals, and drho_l."""
+
+    def __init__(self, rho, balance, drho: np.ndarray, m_new):
+        self.rho = rho
+        self.balance = balance
+        self.drho = drho
+        self.m_new = m_new
+
+    def total(self, y: Dual) -> Dual:
+        """Y with its total tangent dY = dY/dinputs + dY/drho_l drho_l (padded)."""
+        return padded(y.v, y.d[N_UNKNOWNS:] + y.d[:N_UNKNOWNS] @ self.drho)
+
+
+class StageSolver:
+    """Newton solver with exact Jacobian for R(rho_l) = m - m_known - beta h mdot = 0."""
+
+    def __init__(self, circuit, c_float, c_dual, n_tangents: int, tolerance: float, max_iterations: int):
+        self.circuit = circuit
+        self.c_float = c_float
+        self.c_dual = c_dual
+        self.tangent_seeds = np.eye(N_UNKNOWNS, N_UNKNOWNS + n_tangents)
+        self.tolerance = tolerance
+        self.max_iterations = max_iterations
+        self.p_floor = c_float.tank_pressure
+
+    def _residual(self, rho, seeds, m_known, beta_h, x, u, c):
+        b = self.circuit.balance([Dual(r, s) for r, s in zip(rho, seeds)], x, u, c)
+        return b, [mi - mk - beta_h * md for mi, mk, md in zip(b.m, m_known, b.mdot)]
+
+    def _newton(self, m_known, beta_h: float, x: float, u: float, rho) -> list:
+        """Converged liquid densities (damped Newton, pressures kept positive)."""
+        rho = list(rho)
+        step = None
+        for _ in range(self.max_iterations):
+            try:
+                b, r = self._residual(rho, _SEEDS, m_known, beta_h, x, u, self.c_float)
+            except ValueError:
+                if step is None:
+                    raise StepError("circuit equations not defined at the initial guess") from None
+                step *= 0.5
+                rho = [ri - si for ri, si in zip(rho, step)]
+                continue
+            jac = np.array([ri.d for ri in r])
+            step = np.linalg.solve(jac, [-ri.v for ri in r])
+            p = [pi.v for pi in b.p]
+            dp = [b.p[i].d[i] * step[i] for i in range(N_UNKNOWNS)]
+            alpha = min([1.0] + [0.9 * pi / -dpi for pi, dpi in zip(p, dp) if pi + dpi < 0.1 * pi])
+            step = alpha * step
+            rho = [ri + si for ri, si in zip(rho, step)]
+            if alpha == 1.0 and all(abs(dpi) <= self.tolerance * max(pi, self.p_floor) for pi, dpi in zip(p, dp)):
+                return rho
+        raise StepError(f"Newton did not converge in {self.max_iterations} iterations "
+                        f"(pressures {[pi.v for pi in b.p] if step is not None else '?'} Pa)")
+
+    def solve(self, m_known, beta_h: float, x: Dual, u: float, rho_guess) -> Stage:
+        """Solve one stage; m_known and x are padded duals (value + tangents)."""
+        rho = self._newton([mk.v for mk in m_known], beta_h, x.v, u, rho_guess)
+        b, r = self._residual(rho, self.tangent_seeds, m_known, beta_h, x, u, self.c_dual)
+        d = np.array([ri.d for ri in r])
+        drho = -np.linalg.solve(d[:, :N_UNKNOWNS], d[:, N_UNKNOWNS:])
+        stage = Stage(rho, b, drho, None)
+        stage.m_new = [stage.total(mk + beta_h * md) for mk, md in zip(m_known, b.mdot)]
+        return stage
+
+
+class TRBDF2:
+    """Sub-stepped TR-BDF2 over one communication step with stroke x(t) = x_k + v_k (t - t_k)."""
+
+    def __init__(self, solver: StageSolver):
+        self.solver = solver
+
+    def consistent(self, m, x: Dual, u: float, rho_guess) -> Stage:
+        """Pressures consistent with masses m at stroke x (stage with beta = 0)."""
+        return self.solver.solve(m, 0.0, x, u, rho_guess)
+
+    def advance(self, start: Stage, x0: Dual, v: Dual, u: float, h_comm: float, substeps: int) -> Stage:
+        """Integrate from a consistent stage over h_comm in `substeps` TR-BDF2 steps; last stage."""
+        solve = self.solver.solve
+        h = h_comm / substeps
+        a = 1.0 / (GAMMA * (2.0 - GAMMA))
+        b = (1.0 - GAMMA) ** 2 * a
+        beta2 = (1.0 - GAMMA) / (2.0 - GAMMA)
+        stage = start
+        for j in range(substeps):
+            m_n = stage.m_new
+            mdot_n = [stage.total(md) for md in stage.balance.mdot]
+            m_tr = [mi + (0.5 * GAMMA * h) * md for mi, md in zip(m_n, mdot_n)]
+            tr = solve(m_tr, 0.5 * GAMMA * h, x0 + v * ((j + GAMMA) * h), u, stage.rho)
+            m_bdf = [a * mg - b * mi for mg, mi in zip(tr.m_new, m_n)]
+            stage = solve(m_bdf, beta2 * h, x0 + v * ((j + 1) * h), u, tr.rho)
+        return stage
