@@ -34,6 +34,11 @@ from .fluid import AirMixture, Fluid, FluidError
 NODES = ("P", "A", "B")
 
 
+def _param(default, unit: str, doc: str):
+    """Dataclass field with its FMI unit name ('' if none) and description (with the SI unit)."""
+    return dataclasses.field(default=default, metadata={"unit": unit, "doc": doc})
+
+
 class ParameterError(ValueError):
     """A circuit parameter is out of range; ``parameter`` names it, the message starts with it."""
 
@@ -46,38 +51,38 @@ class ParameterError(ValueError):
 class CircuitParameters:
     """Circuit parameters, SI units (absolute pressures unless stated). Defaults: see docs/hydraulics.md."""
 
-    fluid: str = "n-Dodecane"                 #: CoolProp EOS fluid name
-    temperature: float = 313.15               #: fluid temperature [K] (isothermal circuit)
-    air_fraction: float = 0.005               #: free-air volume fraction at tank pressure [-]
-    air_polytropic_exponent: float = 1.0      #: polytropic exponent of the air [-]
-    tank_pressure: float = 101325.0           #: tank and ambient pressure [Pa]
-    bore: float = 0.050                       #: piston diameter [m]
-    rod: float = 0.028                        #: rod diameter [m]
-    stroke_length: float = 0.5                #: stroke between end stops [m]
-    dead_volume_a: float = 5.0e-5             #: piston-side volume at stroke 0 [m^3]
-    dead_volume_b: float = 5.0e-5             #: rod-side volume at full stroke [m^3]
-    line_volume_a: float = 2.5e-4             #: valve-to-chamber A line volume [m^3]
-    line_volume_b: float = 2.5e-4             #: valve-to-chamber B line volume [m^3]
-    pump_line_volume: float = 5.0e-4          #: pump-to-valve line volume [m^3]
-    pump_flow: float = 2.0e-4                 #: pump delivery [m^3/s]
-    relief_pressure: float = 1.8e7            #: relief cracking pressure above tank [Pa]
-    relief_override: float = 1.0e6            #: pressure rise over cracking at full pump flow [Pa]
-    valve_flow_coefficient: float = 3.333e-7  #: C_v per metering edge at full opening [m^3/(s Pa^0.5)]
-    valve_leakage: float = 1.0e-13            #: laminar leakage per metering edge [m^3/(s Pa)]
-    piston_leakage: float = 1.0e-14           #: laminar piston leakage A->B [m^3/(s Pa)]
-    regularisation_pressure: float = 1.0e4    #: orifice laminar zone and relief smoothing width [Pa]
-    coulomb_friction: float = 400.0           #: Coulomb seal friction [N]
-    friction_velocity: float = 1.0e-3         #: tanh velocity scale of the Coulomb friction [m/s]
-    viscous_friction: float = 3000.0          #: viscous friction coefficient [N s/m]
-    end_stop_stiffness: float = 1.0e8         #: end stop contact stiffness [N/m]
-    end_stop_damping: float = 1.0e5           #: end stop contact damping [N s/m]
-    end_stop_smoothing: float = 1.0e-4        #: end stop softplus width [m]
-    initial_pressure_p: float = 101325.0      #: initial pump line pressure [Pa]
-    initial_pressure_a: float = 101325.0      #: initial chamber A pressure [Pa]
-    initial_pressure_b: float = 101325.0      #: initial chamber B pressure [Pa]
-    substeps: int = 4                         #: implicit sub-steps per communication step [-]
-    newton_tolerance: float = 1.0e-10         #: Newton pressure tolerance, relative [-]
-    max_newton_iterations: int = 30           #: Newton iterations per stage [-]
+    fluid: str = _param("n-Dodecane", "", "CoolProp EOS fluid name")
+    temperature: float = _param(313.15, "K", "fluid temperature, isothermal circuit [K]")
+    air_fraction: float = _param(0.005, "", "free-air volume fraction at tank pressure [-]")
+    air_polytropic_exponent: float = _param(1.0, "", "polytropic exponent of the air [-]")
+    tank_pressure: float = _param(101325.0, "Pa", "tank and ambient pressure [Pa]")
+    bore: float = _param(0.050, "m", "piston diameter [m]")
+    rod: float = _param(0.028, "m", "rod diameter [m]")
+    stroke_length: float = _param(0.5, "m", "stroke between end stops [m]")
+    dead_volume_a: float = _param(5.0e-5, "m3", "piston-side volume at stroke 0 [m^3]")
+    dead_volume_b: float = _param(5.0e-5, "m3", "rod-side volume at full stroke [m^3]")
+    line_volume_a: float = _param(2.5e-4, "m3", "valve-to-chamber A line volume [m^3]")
+    line_volume_b: float = _param(2.5e-4, "m3", "valve-to-chamber B line volume [m^3]")
+    pump_line_volume: float = _param(5.0e-4, "m3", "pump-to-valve line volume [m^3]")
+    pump_flow: float = _param(2.0e-4, "m3/s", "pump delivery [m^3/s]")
+    relief_pressure: float = _param(1.8e7, "Pa", "relief cracking pressure above tank [Pa]")
+    relief_override: float = _param(1.0e6, "Pa", "pressure rise over cracking at full pump flow [Pa]")
+    valve_flow_coefficient: float = _param(3.333e-7, "", "C_v per metering edge at full opening [m^3/(s Pa^0.5)]")
+    valve_leakage: float = _param(1.0e-13, "m3/(s.Pa)", "laminar leakage per metering edge [m^3/(s Pa)]")
+    piston_leakage: float = _param(1.0e-14, "m3/(s.Pa)", "laminar piston leakage A->B [m^3/(s Pa)]")
+    regularisation_pressure: float = _param(1.0e4, "Pa", "orifice laminar zone and relief smoothing width [Pa]")
+    coulomb_friction: float = _param(400.0, "N", "Coulomb seal friction [N]")
+    friction_velocity: float = _param(1.0e-3, "m/s", "tanh velocity scale of the Coulomb friction [m/s]")
+    viscous_friction: float = _param(3000.0, "N.s/m", "viscous friction coefficient [N s/m]")
+    end_stop_stiffness: float = _param(1.0e8, "N/m", "end stop contact stiffness [N/m]")
+    end_stop_damping: float = _param(1.0e5, "N.s/m", "end stop contact damping [N s/m]")
+    end_stop_smoothing: float = _param(1.0e-4, "m", "end stop softplus width [m]")
+    initial_pressure_p: float = _param(101325.0, "Pa", "initial pump line pressure [Pa]")
+    initial_pressure_a: float = _param(101325.0, "Pa", "initial chamber A pressure [Pa]")
+    initial_pressure_b: float = _param(101325.0, "Pa", "initial chamber B pressure [Pa]")
+    substeps: int = _param(4, "", "implicit sub-steps per communication step [-]")
+    newton_tolerance: float = _param(1.0e-10, "", "Newton pressure tolerance, relative [-]")
+    max_newton_iterations: int = _param(30, "", "Newton iterations per stage [-]")
 
     def validate(self) -> None:
         """Raise ParameterError naming the first parameter out of range."""

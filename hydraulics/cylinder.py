@@ -95,6 +95,7 @@ class HydraulicCylinder:
 
     def initialize(self, time: float = 0.0) -> CylinderOutputs:
         """Fill the chambers at the initial pressures for the current stroke input; outputs now."""
+        self._check_volumes(self._x.v)
         m = self.circuit.initial_masses(self._x, self._c)
         rho = self.circuit.liquid_densities(
             [self.params.initial_pressure_p, self.params.initial_pressure_a, self.params.initial_pressure_b],
@@ -103,6 +104,13 @@ class HydraulicCylinder:
                                    np.array([self._design_tangent(mi) for mi in m]), rho)
         stage = self._integrator.consistent(self._masses(), self._x, self._u, rho)
         return self._outputs(stage, self._x)
+
+    def _check_volumes(self, *strokes: float) -> None:
+        """Raise StepError if a stroke leaves a chamber with no volume (V_i <= 0)."""
+        for x in strokes:
+            v = self.circuit.volumes(x, self._c_float)
+            if min(v) <= 0.0 or not np.isfinite(x):
+                raise StepError(f"stroke {x!r} m empties a chamber (volumes P, A, B = {v} m^3)")
 
     def _design_tangent(self, y) -> np.ndarray:
         """Design-direction part of a padded dual's tangent (zeros for a float)."""
@@ -122,6 +130,7 @@ class HydraulicCylinder:
             raise StepError("initialize() must be called before do_step()")
         if not dt > 0.0:
             raise StepError(f"communication step must be > 0, got {dt!r}")
+        self._check_volumes(self._x.v, self._x.v + self._v.v * dt)
         integ = self._integrator
         start = integ.consistent(self._masses(), self._x, self._u, self.state.rho_liquid)
         end = integ.advance(start, self._x, self._v, self._u, dt, self.params.substeps)

@@ -59,35 +59,28 @@ class Fluid:
         if phase not in _LIQUID_PHASES:
             raise FluidError(f"fluid: '{self.name}' is not a liquid at p={p:g} Pa, T={temperature:g} K")
 
-    def pressure(self, rho, temperature):
-        """Liquid pressure p(rho, T) from the EOS, dp = (dp/drho)_T drho + (dp/dT)_rho dT."""
+    def _property(self, inputs: int, x, y, out: int, ix: int, iy: int):
+        """out(x, y) for the input pair (x, y), d out = (d out/dx)_y dx + (d out/dy)_x dy."""
         s = self._state
-        s.update(CP.DmassT_INPUTS, value(rho), value(temperature))
+        s.update(inputs, value(x), value(y))
         self.property_calls += 1
-        p = s.p()
-        if not isinstance(rho, Dual) and not isinstance(temperature, Dual):
-            return p
+        r = s.keyed_output(out)
+        if not isinstance(x, Dual) and not isinstance(y, Dual):
+            return r
         d = 0.0
-        if isinstance(rho, Dual):
-            d = rho.d * s.first_partial_deriv(CP.iP, CP.iDmass, CP.iT)
-        if isinstance(temperature, Dual):
-            d = d + temperature.d * s.first_partial_deriv(CP.iP, CP.iT, CP.iDmass)
-        return Dual(p, d)
+        if isinstance(x, Dual):
+            d = x.d * s.first_partial_deriv(out, ix, iy)
+        if isinstance(y, Dual):
+            d = d + y.d * s.first_partial_deriv(out, iy, ix)
+        return Dual(r, d)
+
+    def pressure(self, rho, temperature):
+        """Liquid pressure p(rho, T) from the EOS (density-temperature inputs, no flash)."""
+        return self._property(CP.DmassT_INPUTS, rho, temperature, CP.iP, CP.iDmass, CP.iT)
 
     def liquid_density(self, p, temperature):
-        """Liquid density rho(p, T) by a p-T flash (initialisation only), with its derivatives."""
-        s = self._state
-        s.update(CP.PT_INPUTS, value(p), value(temperature))
-        self.property_calls += 1
-        rho = s.rhomass()
-        if not isinstance(p, Dual) and not isinstance(temperature, Dual):
-            return rho
-        d = 0.0
-        if isinstance(p, Dual):
-            d = p.d * s.first_partial_deriv(CP.iDmass, CP.iP, CP.iT)
-        if isinstance(temperature, Dual):
-            d = d + temperature.d * s.first_partial_deriv(CP.iDmass, CP.iT, CP.iP)
-        return Dual(rho, d)
+        """Liquid density rho(p, T) by a p-T flash (initialisation only)."""
+        return self._property(CP.PT_INPUTS, p, temperature, CP.iDmass, CP.iP, CP.iT)
 
     def isothermal_bulk_modulus(self, p: float, temperature: float) -> float:
         """Liquid isothermal bulk modulus K_T = rho (dp/drho)_T [Pa]."""
