@@ -1,0 +1,659 @@
+"""Scene files: a TOML description of a flexible mechanism, validated before the run.
+
+`load_scene(path_or_dict)` reads and checks the whole scene (format, types, physical
+values, references between items; see docs/scene_format.md) and returns a `Scene`.
+`Scene.build(design)` turns it into the engine's `System` through the `Model`
+builder; assembly problems found there (a joint point that is not a beam node) are
+reported with the key path as well, still before any time step.  Every error is a
+`SceneError` whose message starts with the key path, e.g.
+``bodies.crank.members[2].section: unknown section 'arm2' (defined: ['rod'])``.
+
+The FE meshes are a pure function of the scene and the design vector (`Scene.mesh`),
+so the invariants (`Scene.body_invariants`) can be finite-differenced in the design.
+"""
+import math
+import tomllib
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import outputs as out
+from .fe.mesh import BeamMesh, Material
+from .fe.sections import _DIMS as SECTION_DIMS, make_section
+from .functions import make_function
+from .invariants import compute_invariants
+from .model import GROUND, Model, euler_parameters
+
+
+class SceneError(ValueError):
+    """An invalid scene; the message starts with the key path of the offending entry."""
+
+
+_REQUIRED = object()
+
+
+# --------------------------------------------------------------------------------- value checks
+def _fail(path, problem, value):
+    raise SceneError(f"{path}: {problem}, got {value!r}")
+
+
+def number(v, path):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        _fail(path, "must be a finite number", v)
+    return float(v)
+
+
+def positive(v, path):
+    if number(v, path) <= 0.0:
+        _fail(path, "must be positive", v)
+    return float(v)
+
+
+def nonnegative(v, path):
+    if number(v, path) < 0.0:
+        _fail(path, "must be >= 0", v)
+    return float(v)
+
+
+def integer(v, path, minimum=0):
+    if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+        _fail(path, f"must be an integer >= {minimum}", v)
+    return v
+
+
+def count(v, path):
+    return integer(v, path, 1)
+
+
+def string(v, path):
+    if not isinstance(v, str) or not v:
+        _fail(path, "must be a non-empty string", v)
+    return v
+
+
+def text(v, path):
+    if not isinstance(v, str):
+        _fail(path, "must be a string", v)
+    return v
+
+
+def boolean(v, path):
+    if not isinstance(v, bool):
+        _fail(path, "must be true or false", v)
+    return v
+
+
+def array(minimum, what):
+    """Check for a list of at least `minimum` items."""
+    def check(v, path):
+        if not isinstance(v, list) or len(v) < minimum:
+            _fail(path, f"must be a list of {what} (at least {minimum})", v)
+        return v
+    return check
+
+
+def vector(v, path, n=3):
+    if not isinstance(v, list) or len(v) != n:
+        _fail(path, f"must be a list of {n} numbers", v)
+    return np.array([number(x, f"{path}[{i}]") for i, x in enumerate(v)])
+
+
+def direction(v, path):
+    a = vector(v, path)
+    if not np.linalg.norm(a) > 0.0:
+        _fail(path, "must be a non-zero vector", v)
+    return a
+
+
+def time_function(v, path):
+    if isinstance(v, bool):
+        _fail(path, "must be a number or a time function table", v)
+    try:
+        return make_function(v, path)
+    except ValueError as exc:
+        raise SceneError(str(exc)) from None
+
+
+def function_vector(v, path):
+    if not isinstance(v, list) or len(v) != 3:
+        _fail(path, "must be a list of 3 numbers or time functions", v)
+    return [time_function(x, f"{path}[{i}]") for i, x in enumerate(v)]
+
+
+def one_of(*choices):
+    def check(v, path):
+        if v not in choices:
+            _fail(path, f"must be one of {list(choices)}", v)
+        return v
+    return check
+
+
+class Table:
+    """A TOML table being read: typed access by key; `close()` rejects the keys not read."""
+
+    def __init__(self, value, path):
+        if not isinstance(value, dict):
+            _fail(path, "must be a table", value)
+        self.d, self.path, self.used = value, path, []
+
+    def at(self, key):
+        return f"{self.path}.{key}" if self.path else key
+
+    def has(self, key):
+        return key in self.d
+
+    def get(self, key, check, default=_REQUIRED):
+        self.used.append(key)
+        if key not in self.d:
+            if default is _REQUIRED:
+                raise SceneError(f"{self.at(key)}: missing (required)")
+            return default
+        return check(self.d[key], self.at(key))
+
+    def table(self, key, default=_REQUIRED):
+        return self.get(key, Table, Table({}, self.at(key)) if default is None else default)
+
+    def tables(self, key):
+        """An array of tables (empty if absent)."""
+        items = self.get(key, array(0, 'tables'), [])
+        return [Table(v, f"{self.at(key)}[{i}]") for i, v in enumerate(items)]
+
+    def named(self, key):
+        """A table of tables keyed by name, e.g. [materials.steel]."""
+        t = self.table(key, None)
+        return {name: Table(v, t.at(name)) for name, v in t.d.items()}
+
+    def close(self):
+        unknown = [k for k in self.d if k not in self.used]
+        if unknown:
+            raise SceneError(f"{self.at(unknown[0])}: unknown key (allowed here: {self.used})")
+
+
+@contextmanager
+def _at(path):
+    """Re-raise engine ValueErrors as SceneErrors naming `path`."""
+    try:
+        yield
+    except SceneError:
+        raise
+    except ValueError as exc:
+        raise SceneError(f"{path}: {exc}") from None
+
+
+def _reference(names, what, allow_ground=False):
+    """Check for a name in `names` (and 'ground' if allowed)."""
+    def check(v, path):
+        string(v, path)
+        if v == GROUND and allow_ground:
+            return v
+        if v not in names:
+            _fail(path, f"unknown {what} (defined: {sorted(names)}{' and ground' if allow_ground else ''})", v)
+        return v
+    return check
+
+
+def _node(n):
+    """Check for a node index in 0..n-1."""
+    def check(v, path):
+        if integer(v, path) >= n:
+            _fail(path, f"node {v} is not defined (nodes 0..{n - 1})", v)
+        return v
+    return check
+
+
+def _unique_names(tables, kind):
+    """The `name` of each table in a list, rejecting duplicates."""
+    names = []
+    for t in tables:
+        name = t.get('name', string)
+        if name in names:
+            _fail(t.at('name'), f"duplicate {kind} name", name)
+        names.append(name)
+    return names
+
+
+# --------------------------------------------------------------------------------- scene items
+@dataclass(frozen=True)
+class DesignVariable:
+    """A cross-section dimension as design variable: value in [lower, upper] [unit]."""
+    name: str
+    unit: str
+    lower: float
+    upper: float
+    start: float
+    section: str
+    dimension: str
+
+
+@dataclass
+class Member:
+    start: int
+    end: int
+    elements: int
+    section: str
+    material: str
+    vref: np.ndarray
+
+
+@dataclass
+class BodySpec:
+    """A rigid or flexible body; `placement` holds the Model keyword arguments of its initial state."""
+    name: str
+    flexible: bool
+    placement: dict
+    nodes: np.ndarray = None
+    members: list = field(default_factory=list)
+    reference_node: int = 0
+    rayleigh: tuple = (0.0, 0.0)
+    mass: float = 0.0
+    inertia: np.ndarray = None
+    com: np.ndarray = None
+
+    @property
+    def n_mesh_nodes(self):
+        return len(self.nodes) + sum(m.elements - 1 for m in self.members)
+
+
+@dataclass
+class Item:
+    """A joint or force: the Model method and its keyword arguments; `path` for error messages."""
+    name: str
+    kind: str
+    method: str
+    kwargs: dict
+    path: str
+    is_input: bool = False
+
+
+def _orientation(v, path):
+    """Euler parameters from [p0, p1, p2, p3] (unit norm) or {axis, angle [rad]}."""
+    if isinstance(v, dict):
+        t = Table(v, path)
+        p = euler_parameters(t.get('axis', direction), t.get('angle', number))
+        t.close()
+        return p
+    p = vector(v, path, 4)
+    if abs(np.linalg.norm(p) - 1.0) > 1e-6:
+        _fail(path, "Euler parameters must have unit norm (or give {axis = [...], angle = ...})", v)
+    return p
+
+
+def _placement(t):
+    zero = np.zeros(3)
+    return dict(position=t.get('position', vector, zero), orientation=t.get('orientation', _orientation,
+                                                                            np.array([1.0, 0, 0, 0])),
+                velocity=t.get('velocity', vector, zero), angular_velocity=t.get('angular_velocity', vector, zero))
+
+
+def _rayleigh(v, path):
+    """Rayleigh damping coefficients [a_M [1/s], b_K [s]], both >= 0."""
+    vector(v, path, 2)
+    return tuple(nonnegative(c, f"{path}[{i}]") for i, c in enumerate(v))
+
+
+def _inertia(v, path):
+    """[Ixx, Iyy, Izz] or a symmetric 3x3 list; positive definite and physically realisable."""
+    if isinstance(v, list) and len(v) == 3 and all(isinstance(r, list) for r in v):
+        I = np.array([vector(r, f"{path}[{i}]") for i, r in enumerate(v)])
+        if not np.allclose(I, I.T, rtol=1e-9, atol=1e-12 * np.max(np.abs(I))):
+            _fail(path, "inertia matrix must be symmetric", v)
+    else:
+        I = np.diag(vector(v, path))
+    ev = np.linalg.eigvalsh(I)
+    if not ev[0] > 0.0:
+        _fail(path, f"inertia must be positive definite (principal moments {ev.tolist()})", v)
+    if ev[0] + ev[1] < ev[2] * (1.0 - 1e-12):
+        _fail(path, f"principal moments {ev.tolist()} violate the triangle inequality I1 + I2 >= I3", v)
+    return I
+
+
+def _material(name, t):
+    E = t.get('E', positive)
+    if t.has('G') == t.has('nu'):
+        raise SceneError(f"{t.path}: give exactly one of G [Pa] or nu, got {sorted(k for k in ('G', 'nu') if t.has(k))}")
+    G = t.get('G', positive, None)
+    nu = t.get('nu', number, None)
+    if nu is not None:
+        if not -1.0 < nu < 0.5:
+            _fail(t.at('nu'), "Poisson's ratio must be in (-1, 0.5)", nu)
+        G = E / (2.0 * (1.0 + nu))
+    mat = Material(name, E, G, t.get('rho', positive))
+    t.close()
+    return mat
+
+
+def _section(t):
+    kind = t.get('kind', one_of(*SECTION_DIMS))
+    dims = {k: t.get(k, positive, None) for k in SECTION_DIMS[kind]}
+    t.close()
+    return kind, dims
+
+
+def _design(t, sections, taken):
+    name = t.get('name', string)
+    sec = t.get('section', _reference(sections, 'section'))
+    kind, dims = sections[sec]
+    dim = t.get('dimension', one_of(*SECTION_DIMS[kind]))
+    if (sec, dim) in taken:
+        _fail(t.at('dimension'), f"dimension of section '{sec}' already driven by design variable "
+                                 f"'{taken[(sec, dim)]}'", dim)
+    if dims[dim] is not None:
+        raise SceneError(f"sections.{sec}.{dim}: this dimension is the design variable '{name}'; "
+                         f"remove it here and give its value as start, got {dims[dim]!r}")
+    taken[(sec, dim)] = name
+    dv = DesignVariable(name, t.get('unit', string, 'm'), t.get('lower', positive), t.get('upper', positive),
+                        t.get('start', positive), sec, dim)
+    t.close()
+    if not dv.lower < dv.upper:
+        _fail(t.path, f"lower = {dv.lower} must be < upper", dv.upper)
+    if not dv.lower <= dv.start <= dv.upper:
+        _fail(t.at('start'), f"must lie in [lower, upper] = [{dv.lower}, {dv.upper}]", dv.start)
+    return dv
+
+
+def _members(body, t, sections, materials):
+    """Members of a flexible body, checked for references, zero length and orientation."""
+    nodes = body.nodes
+    node = _node(len(nodes))
+    seen = {}
+    for j, m in enumerate(t.tables('members')):
+        a, b = m.get('from', node), m.get('to', node)
+        mem = Member(a, b, m.get('elements', count, 1), m.get('section', _reference(sections, 'section')),
+                     m.get('material', _reference(materials, 'material')), m.get('orientation', direction))
+        m.close()
+        axis = nodes[b] - nodes[a]
+        if a == b or not np.linalg.norm(axis) > 0.0:
+            _fail(m.path, f"zero-length member: nodes {a} and {b} are both at {nodes[a].tolist()}", [a, b])
+        if np.linalg.norm(np.cross(axis, mem.vref)) <= 1e-8 * np.linalg.norm(axis) * np.linalg.norm(mem.vref):
+            _fail(m.at('orientation'), f"must not be parallel to the member axis {axis.tolist()}", mem.vref.tolist())
+        key = (min(a, b), max(a, b))
+        if key in seen:
+            _fail(m.path, f"duplicates members[{seen[key]}] (same nodes)", [a, b])
+        seen[key] = j
+        body.members.append(mem)
+    if not body.members:
+        raise SceneError(f"{t.at('members')}: a flexible body needs at least one member")
+    _check_connected(body, t)
+
+
+def _check_connected(body, t):
+    """Every defined node is distinct and linked to the reference node through members."""
+    nodes = body.nodes
+    for i in range(len(nodes)):
+        d = np.linalg.norm(nodes[:i] - nodes[i], axis=1)
+        if np.any(d == 0.0):
+            _fail(t.at(f'nodes[{i}]'), f"coincides with nodes[{int(np.argmin(d))}]", nodes[i].tolist())
+    reached, front = {body.reference_node}, [body.reference_node]
+    while front:
+        i = front.pop()
+        for m in body.members:
+            for a, b in ((m.start, m.end), (m.end, m.start)):
+                if a == i and b not in reached:
+                    reached.add(b)
+                    front.append(b)
+    loose = sorted(set(range(len(nodes))) - reached)
+    if loose:
+        _fail(t.at(f'nodes[{loose[0]}]'), f"not connected by members to the reference node {body.reference_node}",
+              nodes[loose[0]].tolist())
+
+
+def _body(name, t, sections, materials):
+    kind = t.get('type', one_of('rigid', 'flexible'))
+    if kind == 'rigid':
+        body = BodySpec(name, False, {}, mass=t.get('mass', positive), inertia=t.get('inertia', _inertia),
+                        com=t.get('com', vector, np.zeros(3)))
+    else:
+        nodes = t.get('nodes', array(2, 'points [x, y, z]'))
+        body = BodySpec(name, True, {}, nodes=np.array([vector(x, t.at(f'nodes[{i}]')) for i, x in enumerate(nodes)]))
+        body.reference_node = t.get('reference_node', _node(len(nodes)), 0)
+        body.rayleigh = t.get('rayleigh', _rayleigh, (0.0, 0.0))
+        _members(body, t, sections, materials)
+    body.placement = _placement(t)
+    t.close()
+    return body
+
+
+# joint and force types: Model method and fields (scene key, Model keyword, check, default)
+def _schemas(bodies, body_names):
+    any_body = _reference(body_names, 'body', allow_ground=True)
+    real_body = _reference(body_names, 'body')
+    pair = [('body1', 'body1', any_body, _REQUIRED), ('body2', 'body2', any_body, _REQUIRED)]
+    point = ('point', 'point', vector, _REQUIRED)
+    ends = [('point1', 'point1', vector, _REQUIRED), ('point2', 'point2', vector, _REQUIRED)]
+    joints = {
+        'spherical': ('add_spherical', pair + [point]),
+        'fixed': ('add_fixed', pair + [point]),
+        'revolute': ('add_revolute', pair + [point, ('axis', 'axis', direction, _REQUIRED),
+                                             ('angle', 'angle', time_function, None)]),
+        'prismatic': ('add_prismatic', pair + ends + [('axis', 'axis', direction, _REQUIRED),
+                                                      ('displacement', 'displacement', time_function, None)]),
+    }
+    forces = {
+        'point': ('add_point_force', [('body', 'body', real_body, _REQUIRED), point,
+                                      ('force', 'functions', function_vector, _REQUIRED)]),
+        'torque': ('add_torque', [('body', 'body', real_body, _REQUIRED),
+                                  ('torque', 'functions', function_vector, _REQUIRED),
+                                  ('point', 'point', vector, None)]),
+        'actuator': ('add_actuator', pair + ends + [
+            ('stiffness', 'stiffness', nonnegative, 0.0), ('damping', 'damping', nonnegative, 0.0),
+            ('free_length', 'free_length', positive, None), ('force', 'force', time_function, None)]),
+    }
+    return joints, forces
+
+
+def _item(t, name, schemas, kind_key='type'):
+    kind = t.get(kind_key, one_of(*schemas))
+    method, fields_ = schemas[kind]
+    kwargs = {kw: t.get(key, check, default) for key, kw, check, default in fields_}
+    if 'body1' in kwargs and kwargs['body1'] == kwargs['body2']:
+        _fail(t.at('body2'), "must differ from body1", kwargs['body2'])
+    return Item(name, kind, method, kwargs, t.path)
+
+
+def _output(t, bodies, joints, actuators):
+    """An output spec: dict with type, name and the resolved reference names."""
+    kind = t.get('type', one_of(*out.KINDS))
+    flex = _reference([b for b in bodies if bodies[b].flexible], 'flexible body')
+    spec = {'type': kind}
+    if kind in ('node_position', 'node_displacement'):
+        spec['body'] = t.get('body', flex)
+        spec['node'] = t.get('node', _node(bodies[spec['body']].n_mesh_nodes))
+        default = f"{spec['body']}.node{spec['node']}"
+    elif kind == 'element_stress':
+        spec['body'] = default = t.get('body', flex)
+    elif kind == 'body_position':
+        spec['body'] = default = t.get('body', _reference(bodies, 'body'))
+    elif kind == 'joint_reaction':
+        spec['joint'] = default = t.get('joint', _reference(joints, 'joint'))
+    else:
+        spec['actuator'] = default = t.get('actuator', _reference(actuators, 'actuator'))
+    spec['name'] = t.get('name', string, default)
+    t.close()
+    return spec
+
+
+def _solver(t):
+    s = dict(step_size=t.get('step_size', positive), end_time=t.get('end_time', positive),
+             rho_inf=t.get('rho_inf', number, 0.8), baumgarte_alpha=t.get('baumgarte_alpha', nonnegative, 10.0),
+             baumgarte_beta=t.get('baumgarte_beta', nonnegative, 10.0),
+             newton_tol=t.get('newton_tol', positive, 1e-10), max_iterations=t.get('max_iterations', count, 25),
+             output_every=t.get('output_every', count, 1))
+    t.close()
+    if not 0.0 <= s['rho_inf'] <= 1.0:
+        _fail(t.at('rho_inf'), "must be in [0, 1]", s['rho_inf'])
+    if s['step_size'] > s['end_time']:
+        _fail(t.at('step_size'), f"must not exceed end_time = {s['end_time']}", s['step_size'])
+    return s
+
+
+# --------------------------------------------------------------------------------- the scene
+@dataclass
+class BuiltScene:
+    """A scene built for one design: the engine system, its initial state and the outputs."""
+    scene: 'Scene'
+    system: object
+    q0: np.ndarray
+    qd0: np.ndarray
+    model: Model
+    outputs: list
+    solver: dict
+    design: list
+    design_values: np.ndarray
+    meshes: dict
+    inputs: list          # actuators marked `input = true` (driven by a co-simulation master)
+
+
+class Scene:
+    """A validated scene; `build(design)` assembles it for a design vector."""
+
+    def __init__(self, data, default_name='scene'):
+        root = Table(data, '')
+        head = root.table('scene', None)
+        self.name = head.get('name', string, default_name)
+        self.description = head.get('description', text, '')
+        self.gravity = head.get('gravity', vector, np.array([0.0, 0.0, -9.81]))
+        head.close()
+        self.solver = _solver(root.table('solver'))
+        self.materials = {n: _material(n, t) for n, t in root.named('materials').items()}
+        self.section_specs = {n: _section(t) for n, t in root.named('sections').items()}
+        taken, tables = {}, root.tables('design')
+        _unique_names(tables, 'design variable')
+        self.design = [_design(t, self.section_specs, taken) for t in tables]
+        for sec, (kind, dims) in self.section_specs.items():
+            missing = [k for k, v in dims.items() if v is None and (sec, k) not in taken]
+            if missing:
+                raise SceneError(f"sections.{sec}.{missing[0]}: missing (required for kind '{kind}')")
+        self.sections(self.start)
+        bodies = root.named('bodies')
+        if not bodies:
+            raise SceneError("bodies: a scene needs at least one body")
+        if GROUND in bodies:
+            _fail(f'bodies.{GROUND}', "'ground' is reserved for the fixed frame", GROUND)
+        self.bodies = {n: _body(n, t, self.section_specs, self.materials) for n, t in bodies.items()}
+        joint_schemas, force_schemas = _schemas(self.bodies, list(self.bodies))
+        joints, forces = root.tables('joints'), root.tables('forces')
+        self.joints = [_item(t, n, joint_schemas) for t, n in zip(joints, _unique_names(joints, 'joint'))]
+        self.forces = [_item(t, n, force_schemas) for t, n in zip(forces, _unique_names(forces, 'force'))]
+        for t, f in zip(forces, self.forces):
+            if f.kind == 'actuator':
+                f.is_input = t.get('input', boolean, False)
+        for t in joints + forces:
+            t.close()
+        actuators = [f.name for f in self.forces if f.kind == 'actuator']
+        self.outputs = [_output(t, self.bodies, [j.name for j in self.joints], actuators)
+                        for t in root.tables('outputs')]
+        names = [o['name'] for o in self.outputs]
+        for i, n in enumerate(names):
+            if n in names[:i]:
+                _fail(f'outputs[{i}].name', "duplicate output name", n)
+        root.close()
+
+    # ----------------------------------------------------------------------------- design
+    @property
+    def start(self):
+        return np.array([d.start for d in self.design])
+
+    def _design_vector(self, design):
+        d = self.start if design is None else np.asarray(design, dtype=float)
+        if d.shape != (len(self.design),) or not np.all(np.isfinite(d)):
+            raise SceneError(f"design: expected {len(self.design)} finite values "
+                             f"{[v.name for v in self.design]}, got {design!r}")
+        return d
+
+    def check_design(self, design=None):
+        """The design vector (start values if None), checked against the bounds."""
+        d = self._design_vector(design)
+        for v, x in zip(self.design, d):
+            if not v.lower <= x <= v.upper:
+                raise SceneError(f"design.{v.name}: {x:g} {v.unit} is outside its bounds [{v.lower:g}, {v.upper:g}]")
+        return d
+
+    def sections(self, design):
+        """Section objects for a design vector (no bound check: finite differences may step past a bound)."""
+        dims = {n: dict(d) for n, (_, d) in self.section_specs.items()}
+        for v, x in zip(self.design, self._design_vector(design)):
+            dims[v.section][v.dimension] = float(x)
+        result = {}
+        for n, (kind, _) in self.section_specs.items():
+            with _at(f"sections.{n}"):
+                result[n] = make_section(kind, **dims[n])
+        return result
+
+    def mesh(self, body_name, design=None):
+        """FE mesh of a flexible body: each member split into its `elements`; the defined nodes keep
+        their indices, the intermediate nodes follow member by member (pure in the design)."""
+        return self._mesh(self._flexible(body_name), self.sections(design))
+
+    def _mesh(self, body, sections):
+        nodes, elements, secs, mats, vrefs = [body.nodes], [], [], [], []
+        nxt = len(body.nodes)
+        for m in body.members:
+            a, b = body.nodes[m.start], body.nodes[m.end]
+            t = np.arange(1, m.elements)[:, None] / m.elements
+            nodes.append(a + t * (b - a))
+            chain = np.concatenate([[m.start], np.arange(nxt, nxt + m.elements - 1), [m.end]])
+            nxt += m.elements - 1
+            elements.append(np.column_stack([chain[:-1], chain[1:]]))
+            secs += [sections[m.section]] * m.elements
+            mats += [self.materials[m.material]] * m.elements
+            vrefs += [m.vref] * m.elements
+        with _at(f"bodies.{body.name}"):
+            return BeamMesh(np.vstack(nodes), np.vstack(elements), secs, mats, vrefs)
+
+    def _flexible(self, body_name):
+        b = self.bodies.get(body_name)
+        if b is None or not b.flexible:
+            raise SceneError(f"{body_name!r} is not a flexible body of the scene "
+                             f"(flexible: {[n for n, x in self.bodies.items() if x.flexible]})")
+        return b
+
+    def body_invariants(self, body_name, design=None):
+        """Invariants of a flexible body for a design vector (pure; for finite differences)."""
+        body = self._flexible(body_name)
+        return compute_invariants(self.mesh(body_name, design), body.reference_node)
+
+    def structural_mass(self, design=None):
+        """Mass of all beams [kg] (rigid bodies excluded) for a design vector."""
+        sections = self.sections(design)
+        return sum(self._mesh(b, sections).structural_mass() for b in self.bodies.values() if b.flexible)
+
+    # ----------------------------------------------------------------------------- build
+    def build(self, design=None):
+        """Assemble the System for a design vector (start values if None), checked against the bounds."""
+        d = self.check_design(design)
+        sections = self.sections(d)
+        s = self.solver
+        model = Model(gravity=tuple(self.gravity), baumgarte=(s['baumgarte_alpha'], s['baumgarte_beta']))
+        meshes = {}
+        for name, b in self.bodies.items():
+            if b.flexible:
+                meshes[name] = self._mesh(b, sections)
+                model.add_flexible_body(name, meshes[name], b.reference_node, rayleigh=b.rayleigh, **b.placement)
+            else:
+                model.add_rigid_body(name, b.mass, b.inertia, b.com, **b.placement)
+        inputs = []
+        for item in self.joints + self.forces:
+            with _at(item.path):
+                element = getattr(model, item.method)(item.name, **item.kwargs)
+            if item.is_input:
+                inputs.append(element)
+        system, q0, qd0 = model.build()
+        outputs = [out.make_output(spec, model, system) for spec in self.outputs]
+        return BuiltScene(self, system, q0, qd0, model, outputs, dict(s), list(self.design), d, meshes, inputs)
+
+
+def load_scene(source):
+    """Read and validate a scene from a TOML file path or an already parsed dict."""
+    if isinstance(source, dict):
+        return Scene(source)
+    path = Path(source)
+    try:
+        with path.open('rb') as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise SceneError(f"{path}: cannot read the scene file ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{path}: invalid TOML: {exc}") from None
+    return Scene(data, default_name=path.stem)
