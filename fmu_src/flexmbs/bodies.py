@@ -28,9 +28,23 @@ EPS[0, 2, 1] = EPS[2, 1, 0] = EPS[1, 0, 2] = -1.0
 I3 = np.eye(3)
 
 
+EPS9 = EPS.reshape(3, 9)                       # ε_i,(jk)
+EPS_T9 = np.transpose(EPS, (0, 2, 1)).reshape(3, 9)   # ε_i,(kj)
+
+
 def _vec_eps(T):
     """(ε:T)_i = Σ_jk ε_ijk T_kj."""
-    return np.einsum('ijk,kj->i', EPS, T)
+    return EPS_T9 @ T.ravel()
+
+
+def cross(a, b):
+    """a × b for 3-vectors (np.cross is slow on small arrays)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _contract(c, G):
+    """Σ_kl c[i, k, l] G[k, l, :] for c (3, 3, 3), G (3, 3, nf) -> (3, nf)."""
+    return c.reshape(3, 9) @ G.reshape(9, -1)
 
 
 class Body:
@@ -120,19 +134,19 @@ class Body:
 
     def _residual_from_terms(self, inv, t):
         w, wd, St, A = t['w'], t['wd'], t['St'], t['A']
-        a_c = np.cross(wd, St) + np.cross(w, np.cross(w, St)) + 2.0 * np.cross(w, t['Std']) + t['Stdd']
+        a_c = cross(wd, St) + cross(w, cross(w, St)) + 2.0 * cross(w, t['Std']) + t['Stdd']
         r_R = inv.m * (t['Rdd'] - self.gravity) + A @ a_c
         Ith, Gam = t['Ith'], t['Gam']
-        rot = (np.cross(St, t['gb']) + Ith @ wd + np.cross(w, Ith @ w)
-               + 2.0 * (np.trace(Gam) * w - Gam @ w) + np.cross(w, t['J1qd'])
+        rot = (cross(St, t['gb']) + Ith @ wd + cross(w, Ith @ w)
+               + 2.0 * (np.trace(Gam) * w - Gam @ w) + cross(w, t['J1qd'])
                + _vec_eps(t['Tdd']) + inv.J1 @ t['qfdd'])
         r_p = t['Gp'].T @ rot
         if not self.nf:
             return np.concatenate([r_R, r_p])
         W = skew(wd) + np.outer(w, w) - (w @ w) * I3
         a, b = self.rayleigh
-        r_f = (inv.Sbar.T @ t['gb'] + np.einsum('kl,kln->n', W, t['G'])
-               + 2.0 * np.einsum('kl,kln->n', skew(w), t['Sqd']) + inv.Mff @ t['qfdd']
+        r_f = (inv.Sbar.T @ t['gb'] + W.ravel() @ t['G'].reshape(9, -1)
+               + 2.0 * skew(w).ravel() @ t['Sqd'].reshape(9, -1) + inv.Mff @ t['qfdd']
                + inv.J1.T @ wd + inv.K @ (t['qf'] + b * t['qfd']) + a * (inv.Mff @ t['qfd']))
         return np.concatenate([r_R, r_p, r_f])
 
@@ -155,7 +169,7 @@ class Body:
         R, P, F = slice(0, 3), slice(3, 7), slice(7, n)
 
         # translation
-        a_c = np.cross(wd, St) + np.cross(w, np.cross(w, St)) + 2.0 * np.cross(w, t['Std']) + t['Stdd']
+        a_c = cross(wd, St) + cross(w, cross(w, St)) + 2.0 * cross(w, t['Std']) + t['Stdd']
         da_dw = (w @ St) * I3 + np.outer(w, St) - 2.0 * np.outer(St, w) - 2.0 * skew(t['Std'])
         da_dwd = -skew(St)
         Jqdd[R, R] = inv.m * I3
@@ -170,8 +184,8 @@ class Body:
 
         # rotation, projected by Ḡᵀ
         Ith, Gam, G = t['Ith'], t['Gam'], t['G']
-        rot = (np.cross(St, t['gb']) + Ith @ wd + np.cross(w, Ith @ w)
-               + 2.0 * (np.trace(Gam) * w - Gam @ w) + np.cross(w, t['J1qd'])
+        rot = (cross(St, t['gb']) + Ith @ wd + cross(w, Ith @ w)
+               + 2.0 * (np.trace(Gam) * w - Gam @ w) + cross(w, t['J1qd'])
                + _vec_eps(t['Tdd']) + inv.J1 @ t['qfdd'])
         drot_dw = skew(w) @ Ith - skew(Ith @ w) + 2.0 * (np.trace(Gam) * I3 - Gam) - skew(t['J1qd'])
         StT = skew(St)
@@ -186,17 +200,17 @@ class Body:
             cT = np.transpose(EPS, (0, 2, 1))                  # ∂(ε:T)_i/∂T_kl = ε_ilk
             Sqd_t = np.transpose(t['Sqd'], (1, 0, 2))
             Sqdd_t = np.transpose(t['Sqdd'], (1, 0, 2))
-            drot_dq = (-skew(t['gb']) @ inv.Sbar + np.einsum('ikl,kln->in', cPi, G + np.transpose(G, (1, 0, 2)))
-                       + np.einsum('ikl,kln->in', cGam, Sqd_t) + np.einsum('ikl,kln->in', cT, Sqdd_t))
+            drot_dq = (-skew(t['gb']) @ inv.Sbar + _contract(cPi, G + np.transpose(G, (1, 0, 2)))
+                       + _contract(cGam, Sqd_t) + _contract(cT, Sqdd_t))
             Jq[P, F] = Gp.T @ drot_dq
-            Jqd[P, F] = Gp.T @ (np.einsum('ikl,kln->in', cGam, G) + skew(w) @ inv.J1)
-            Jqdd[P, F] = Gp.T @ (np.einsum('ikl,kln->in', cT, G) + inv.J1)
+            Jqd[P, F] = Gp.T @ (_contract(cGam, G) + skew(w) @ inv.J1)
+            Jqdd[P, F] = Gp.T @ (_contract(cT, G) + inv.J1)
 
             # elastic rows
-            drf_dwd = -np.einsum('klm,kln->nm', EPS, G) + inv.J1.T
+            drf_dwd = -(EPS9 @ G.reshape(9, -1)).T + inv.J1.T
             drf_dw = (np.einsum('mln,l->nm', G, w) + np.einsum('kmn,k->nm', G, w)
-                      - 2.0 * np.outer(np.einsum('kkn->n', G), w)
-                      - 2.0 * np.einsum('klm,kln->nm', EPS, t['Sqd']))
+                      - 2.0 * np.outer(G[0, 0] + G[1, 1] + G[2, 2], w)
+                      - 2.0 * (EPS9 @ t['Sqd'].reshape(9, -1)).T)
             Jqdd[F, R] = inv.Sbar.T @ A.T
             Jq[F, P] = inv.Sbar.T @ dgb_dp + drf_dw @ Wp + drf_dwd @ Wdp
             Jqd[F, P] = drf_dw @ Gp

@@ -15,30 +15,34 @@ import numpy as np
 from .kinematics import d_rot_transpose_times, gbar, gbar_transpose_jacobian, rotation_homogeneous
 
 
-def _union(*markers):
-    idx = np.unique(np.concatenate([m.idx for m in markers]).astype(int))
-    return idx, [np.searchsorted(idx, m.idx) for m in markers]
-
-
 class PointForce:
+    """Global force F(t) at a point marker."""
+
     def __init__(self, name, marker, function_xyz):
         self.name, self.marker, self.f = name, marker, function_xyz
-        self.idx = marker.idx
 
-    def evaluate(self, t, jets, q, qd):
+    def bind(self, ms):
+        self.i = ms.index[id(self.marker)]
+        self.idx = ms.cols[self.i]
+
+    def evaluate(self, t, jets, ms, q, qd):
         F = np.array([f(t)[0] for f in self.f])
-        jt = jets[id(self.marker)]
-        n = len(self.idx)
-        return -(jt.J.T @ F), -self.marker.hessian(q, F), np.zeros((n, n))
+        H = ms.hessians(jets, [self.i], F[None, :])[0]
+        return -(jets.J[self.i].T @ F), -H, np.zeros_like(H)
 
 
 class BodyTorque:
+    """Global torque τ(t) on a body frame or, with `node_rot_idx`, at a beam node."""
+
     def __init__(self, name, body, function_xyz, node_rot_idx=None):
         self.name, self.body, self.f = name, body, function_xyz
         self.node_rot_idx = node_rot_idx
         self.idx = np.concatenate([body.p_idx, [] if node_rot_idx is None else node_rot_idx]).astype(int)
 
-    def evaluate(self, t, jets, q, qd):
+    def bind(self, ms):
+        pass
+
+    def evaluate(self, t, jets, ms, q, qd):
         tau = np.array([f(t)[0] for f in self.f])
         p = q[self.body.p_idx]
         A = rotation_homogeneous(p)
@@ -57,28 +61,27 @@ class BodyTorque:
 
 
 class Actuator:
+    """Spring–damper–actuator between two point markers (local columns [marker1 | marker2])."""
+
     def __init__(self, name, marker1, marker2, stiffness=0.0, damping=0.0, free_length=None, force_function=None):
         self.name, self.m1, self.m2 = name, marker1, marker2
         self.k, self.c, self.l0 = float(stiffness), float(damping), free_length
         self.force_function = force_function
         self.input_force = 0.0
-        self.idx, (self.p1, self.p2) = _union(marker1, marker2)
+
+    def bind(self, ms):
+        self.i1, self.i2 = ms.index[id(self.m1)], ms.index[id(self.m2)]
+        self.idx = np.concatenate([ms.cols[self.i1], ms.cols[self.i2]])
 
     def kinematics(self, jets):
-        """ℓ, ℓ̇, e, d, ḋ and the difference jet's Jacobians (J_d, ∂ḋ/∂q) over `idx`."""
-        j1, j2 = jets[id(self.m1)], jets[id(self.m2)]
-        n = len(self.idx)
-        dt = np.result_type(j1.y, j2.y)
-        Jd = np.zeros((3, n), dtype=dt)
-        Jdd_q = np.zeros((3, n), dtype=dt)
-        Jd[:, self.p2] += j2.J
-        Jd[:, self.p1] -= j1.J
-        Jdd_q[:, self.p2] += j2.yd_q
-        Jdd_q[:, self.p1] -= j1.yd_q
-        d, dd = j2.y - j1.y, j2.yd - j1.yd
+        """ℓ, ℓ̇, e, ḋ and the difference jet's partials J_d, ∂ḋ/∂q over `idx`."""
+        i1, i2 = self.i1, self.i2
+        Jd = np.concatenate([-jets.J[i1], jets.J[i2]], axis=1)
+        Jdd_q = np.concatenate([-jets.yd_q[i1], jets.yd_q[i2]], axis=1)
+        d, dd = jets.y[i2] - jets.y[i1], jets.yd[i2] - jets.yd[i1]
         length = np.sqrt(d @ d)
         e = d / length
-        return length, e @ dd, e, d, dd, Jd, Jdd_q
+        return length, e @ dd, e, dd, Jd, Jdd_q
 
     def external_force(self, t):
         u = self.input_force
@@ -91,22 +94,19 @@ class Actuator:
 
     def length_gradient(self, jets):
         """∂ℓ/∂q over `idx` (the generalized direction of the actuator force)."""
-        length, _, e, _, _, Jd, _ = self.kinematics(jets)
+        _, _, e, _, Jd, _ = self.kinematics(jets)
         return e @ Jd
 
-    def evaluate(self, t, jets, q, qd):
-        length, vel, e, d, dd, Jd, Jdd_q = self.kinematics(jets)
+    def evaluate(self, t, jets, ms, q, qd):
+        length, vel, e, dd, Jd, Jdd_q = self.kinematics(jets)
         F = self.force(t, length, vel)
         P = (np.eye(3) - np.outer(e, e)) / length
         l_q = e @ Jd
         ld_q = dd @ P @ Jd + e @ Jdd_q
-        H = np.zeros((len(self.idx), len(self.idx)), dtype=l_q.dtype)
-        H[np.ix_(self.p2, self.p2)] += self.m2.hessian(q, e)
-        H[np.ix_(self.p1, self.p1)] -= self.m1.hessian(q, e)
+        H = np.zeros((20, 20), dtype=l_q.dtype)
+        H[:10, :10] = -ms.hessians(jets, [self.i1], e[None, :])[0]
+        H[10:, 10:] = ms.hessians(jets, [self.i2], e[None, :])[0]
         l_qq = Jd.T @ P @ Jd + H
         F_q = -self.k * l_q - self.c * ld_q
         F_qd = -self.c * l_q
-        r = -F * l_q
-        Jq = -(np.outer(l_q, F_q) + F * l_qq)
-        Jqd = -np.outer(l_q, F_qd)
-        return r, Jq, Jqd
+        return -F * l_q, -(np.outer(l_q, F_q) + F * l_qq), -np.outer(l_q, F_qd)

@@ -56,7 +56,14 @@ class _Factor:
         self.lu = sla.lu_factor(S, check_finite=False) if self.dense else spla.splu(S, permc_spec='COLAMD')
 
     def solve(self, b):
-        return sla.lu_solve(self.lu, b, check_finite=False) if self.dense else self.lu.solve(b)
+        """Solve for one right-hand side (N,) or several (N, k); columns one by one in the
+        dense case, since multi-RHS BLAS calls spin up threads that cost milliseconds
+        on a loaded machine."""
+        if not self.dense:
+            return self.lu.solve(b)
+        if b.ndim == 1:
+            return sla.lu_solve(self.lu, b, check_finite=False)
+        return np.column_stack([sla.lu_solve(self.lu, b[:, j], check_finite=False) for j in range(b.shape[1])])
 
 
 class GeneralizedAlpha:
@@ -111,7 +118,7 @@ class GeneralizedAlpha:
             for act, du in tg.input_tangents.items():
                 if du[j] != 0.0:
                     jets = jets or self.sys.jets(q, qd, qdd)
-                    P[j, act.idx] -= du[j] * act.length_gradient(jets)
+                    np.add.at(P[j], act.idx, -du[j] * act.length_gradient(jets))
         return P
 
     # ----------------------------------------------------------------------------- initial values
@@ -161,7 +168,8 @@ class GeneralizedAlpha:
             err = max(np.max(np.abs(dz[:n])) / (1.0 + np.max(np.abs(z[:n]))),
                       np.max(np.abs(dz[n:]), initial=0.0) / (1.0 + np.max(np.abs(z[n:]), initial=0.0)))
             err_hist.append(err)
-            if err <= self.tol:
+            # converged, or stagnating at the round-off floor below the tolerance's square root
+            if err <= self.tol or (it > 1 and err >= 0.5 * err_hist[-2] and err <= np.sqrt(self.tol)):
                 converged = True
                 break
             if it >= 4 and err > 1e3 * err_hist[0]:

@@ -21,54 +21,120 @@ from .functions import Constant
 
 
 class Equation:
-    """One scalar constraint: terms [(coef_fn, marker_a, marker_b)], offset function c0."""
+    """One scalar constraint: terms [(coef_fn, marker_a, marker_b)] and an offset function c0."""
 
     def __init__(self, terms, offset=None, name=''):
         self.terms, self.offset, self.name = terms, offset or Constant(value=0.0), name
-        idx = np.unique(np.concatenate([np.concatenate([a.idx, b.idx]) for _, a, b in terms]).astype(int))
-        self.idx = idx
-        self.pos = [(np.searchsorted(idx, a.idx), np.searchsorted(idx, b.idx)) for _, a, b in terms]
 
-    def evaluate(self, t, jets, q, qd, qdd, alpha, beta, lam=None):
-        """g and its partials over the local coordinates; H = λ ∂²Φ/∂q² if λ is given."""
-        nl = len(self.idx)
-        dt = np.result_type(q, *(jets[id(a)].y for _, a, _ in self.terms))
-        phi = np.zeros(3, dtype=dt)                      # Φ, Φ̇, Φ̈
-        phi_q = np.zeros(nl, dtype=dt)
-        phid_q = np.zeros(nl, dtype=dt)
-        phidd_q = np.zeros(nl, dtype=dt)
-        phidd_qd = np.zeros(nl, dtype=dt)
-        H = np.zeros((nl, nl), dtype=dt) if lam is not None else None
-        for (cf, ma, mb), (pa, pb) in zip(self.terms, self.pos):
-            c, cd, cdd = cf(t)
-            ja, jb = jets[id(ma)], jets[id(mb)]
-            D = ja.y @ jb.y
-            Dd = ja.yd @ jb.y + ja.y @ jb.yd
-            Ddd = ja.ydd @ jb.y + 2.0 * ja.yd @ jb.yd + ja.y @ jb.ydd
-            D_q, Dd_q, Ddd_q, Ddd_qd = (np.zeros(nl, dtype=dt) for _ in range(4))
-            for (j1, j2, p1) in ((ja, jb, pa), (jb, ja, pb)):
-                np.add.at(D_q, p1, j2.y @ j1.J)
-                np.add.at(Dd_q, p1, j2.y @ j1.yd_q + j2.yd @ j1.J)
-                np.add.at(Ddd_q, p1, j2.y @ j1.ydd_q + j2.ydd @ j1.J + 2.0 * j2.yd @ j1.yd_q)
-                np.add.at(Ddd_qd, p1, j2.y @ j1.ydd_qd + 2.0 * j2.yd @ j1.J)
-            phi += np.array([c * D, cd * D + c * Dd, cdd * D + 2.0 * cd * Dd + c * Ddd])
-            phi_q += c * D_q
-            phid_q += cd * D_q + c * Dd_q
-            phidd_q += cdd * D_q + 2.0 * cd * Dd_q + c * Ddd_q
-            phidd_qd += 2.0 * cd * D_q + c * Ddd_qd
-            if H is not None and c != 0.0:
-                s = lam * c
-                cross = ja.J.T @ jb.J
-                H[np.ix_(pa, pb)] += s * cross
-                H[np.ix_(pb, pa)] += s * cross.T
-                H[np.ix_(pa, pa)] += s * ma.hessian(q, jb.y)
-                H[np.ix_(pb, pb)] += s * mb.hessian(q, ja.y)
-        o, od, odd = self.offset(t)
-        phi += np.array([o, od, odd])
-        g = phi[2] + 2.0 * alpha * phi[1] + beta * beta * phi[0]
-        g_q = phidd_q + 2.0 * alpha * phid_q + beta * beta * phi_q
-        g_qd = phidd_qd + 2.0 * alpha * phi_q
-        return g, phi, phi_q, g_q, g_qd, H
+
+def _sum_by(index, w, size):
+    """Σ of w over equal `index` (np.bincount, complex-safe)."""
+    if np.iscomplexobj(w):
+        return np.bincount(index, w.real, size) + 1j * np.bincount(index, w.imag, size)
+    return np.bincount(index, w, size)
+
+
+class ConstraintSet:
+    """All joint equations and the Euler-parameter normalisations, evaluated together.
+
+    Terms of all equations are stacked (T terms); marker jets come from the
+    `MarkerSet`; contributions are returned as COO data on fixed index arrays.
+    """
+
+    def __init__(self, equations, markerset, n, bodies):
+        self.equations = list(equations)
+        ms = markerset
+        eq, a, b, coefs = [], [], [], []
+        for i, e in enumerate(self.equations):
+            for cf, ma, mb in e.terms:
+                eq.append(i)
+                a.append(ms.index[id(ma)])
+                b.append(ms.index[id(mb)])
+                coefs.append(cf)
+        self.eq, self.a, self.b = np.array(eq, int), np.array(a, int), np.array(b, int)
+        self.mj = len(self.equations)
+        self.n = n
+        self.c_const = np.array([cf(0.0)[0] if isinstance(cf, Constant) else 0.0 for cf in coefs])
+        self.c_timed = [(t, cf) for t, cf in enumerate(coefs) if not isinstance(cf, Constant)]
+        self.o_const = np.array([e.offset(0.0)[0] if isinstance(e.offset, Constant) else 0.0 for e in self.equations])
+        self.o_timed = [(i, e.offset) for i, e in enumerate(self.equations) if not isinstance(e.offset, Constant)]
+        rows = (n + self.eq)[:, None] * np.ones(10, int)
+        ca, cb = ms.cols[self.a], ms.cols[self.b]
+        self.rows, self.cols_a, self.cols_b = rows, ca, cb
+        sq = lambda r, c: (np.repeat(r[:, :, None], 10, axis=2), np.repeat(c[:, None, :], 10, axis=1))
+        self.h_blocks = [sq(ca, cb), sq(cb, ca), sq(ca, ca), sq(cb, cb)]
+        self.p_idx = np.array([bd.p_idx for bd in bodies], int).reshape(-1, 4)
+        self.m = self.mj + len(bodies)
+        self.norm_rows = (n + self.mj + np.arange(len(bodies)))[:, None] * np.ones(4, int)
+
+    def _coefficients(self, t):
+        T = len(self.eq)
+        c, cd, cdd = self.c_const.copy(), np.zeros(T), np.zeros(T)
+        for k, cf in self.c_timed:
+            c[k], cd[k], cdd[k] = cf(t)
+        o = np.zeros((3, self.mj))
+        o[0] = self.o_const
+        for i, fn in self.o_timed:
+            o[:, i] = fn(t)
+        return c, cd, cdd, o
+
+    def phi(self, t, jets):
+        """Φ, Φ̇, Φ̈ of the joint equations (3, mj)."""
+        c, cd, cdd, o = self._coefficients(t)
+        a, b = self.a, self.b
+        D = np.sum(jets.y[a] * jets.y[b], axis=1)
+        Dd = np.sum(jets.yd[a] * jets.y[b] + jets.y[a] * jets.yd[b], axis=1)
+        Ddd = np.sum(jets.ydd[a] * jets.y[b] + 2.0 * jets.yd[a] * jets.yd[b] + jets.y[a] * jets.ydd[b], axis=1)
+        bc = lambda w: _sum_by(self.eq, w, self.mj)
+        return np.array([bc(c * D), bc(cd * D + c * Dd), bc(cdd * D + 2.0 * cd * Dd + c * Ddd)]) + o, (c, cd, cdd)
+
+    def evaluate(self, t, jets, markerset, q, qd, qdd, lam, alpha, beta, add=None):
+        """g = Φ̈ + 2α Φ̇ + β² Φ (m,), the forces Φ_qᵀλ as (rows, values), and Jacobian data via `add`."""
+        (phi, (c, cd, cdd)) = self.phi(t, jets)
+        g = np.empty(self.m, dtype=phi.dtype)
+        g[:self.mj] = phi[2] + 2.0 * alpha * phi[1] + beta * beta * phi[0]
+        lam_t = lam[self.eq]
+        force_rows, force_vals = [], []
+        for s, o, cols in ((self.a, self.b, self.cols_a), (self.b, self.a, self.cols_b)):
+            D_q = np.einsum('ti,tij->tj', jets.y[o], jets.J[s])
+            phi_q = c[:, None] * D_q
+            force_rows.append(cols.ravel())
+            force_vals.append((lam_t[:, None] * phi_q).ravel())
+            if add is None:
+                continue
+            Dd_q = np.einsum('ti,tij->tj', jets.y[o], jets.yd_q[s]) + np.einsum('ti,tij->tj', jets.yd[o], jets.J[s])
+            Ddd_q = (np.einsum('ti,tij->tj', jets.y[o], jets.ydd_q[s]) + np.einsum('ti,tij->tj', jets.ydd[o], jets.J[s])
+                     + 2.0 * np.einsum('ti,tij->tj', jets.yd[o], jets.yd_q[s]))
+            C, Cd, Cdd = c[:, None], cd[:, None], cdd[:, None]
+            g_q = (Cdd * D_q + 2.0 * Cd * Dd_q + C * Ddd_q + 2.0 * alpha * (Cd * D_q + C * Dd_q)
+                   + beta * beta * C * D_q)
+            g_qd = 2.0 * Cd * D_q + 2.0 * C * Dd_q + 2.0 * alpha * C * D_q      # ∂D̈/∂q̇ = 2 ∂Ḋ/∂q
+            add('q', self.rows.ravel(), cols.ravel(), g_q.ravel())
+            add('qd', self.rows.ravel(), cols.ravel(), g_qd.ravel())
+            add('z', self.rows.ravel(), cols.ravel(), phi_q.ravel())
+            add('z', cols.ravel(), self.rows.ravel(), phi_q.ravel())
+        if add is not None:
+            w = (lam_t * c)[:, None, None]
+            cross = np.einsum('tia,tib->tab', jets.J[self.a], jets.J[self.b])
+            Ha = markerset.hessians(jets, self.a, jets.y[self.b])
+            Hb = markerset.hessians(jets, self.b, jets.y[self.a])
+            for (r, cl), blk in zip(self.h_blocks, (cross, np.transpose(cross, (0, 2, 1)), Ha, Hb)):
+                add('q', r.ravel(), cl.ravel(), (w * blk).ravel())
+        # Euler-parameter normalisation Φ = p·p − 1 of every body
+        p, pd, pdd = q[self.p_idx], qd[self.p_idx], qdd[self.p_idx]
+        phin = np.array([np.sum(p * p, 1) - 1.0, 2.0 * np.sum(p * pd, 1), 2.0 * np.sum(p * pdd + pd * pd, 1)])
+        g[self.mj:] = phin[2] + 2.0 * alpha * phin[1] + beta * beta * phin[0]
+        lam_n = lam[self.mj:, None]
+        force_rows.append(self.p_idx.ravel())
+        force_vals.append((2.0 * lam_n * p).ravel())
+        if add is not None:
+            r, cl = self.norm_rows.ravel(), self.p_idx.ravel()
+            add('q', r, cl, (2.0 * pdd + 4.0 * alpha * pd + 2.0 * beta * beta * p).ravel())
+            add('qd', r, cl, (4.0 * pd + 4.0 * alpha * p).ravel())
+            add('z', r, cl, (2.0 * p).ravel())
+            add('z', cl, r, (2.0 * p).ravel())
+            add('q', cl, cl, (2.0 * lam_n * np.ones_like(p)).ravel())
+        return g, np.concatenate(force_rows), np.concatenate(force_vals)
 
 
 def _const(v):

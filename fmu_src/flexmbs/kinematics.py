@@ -59,38 +59,23 @@ def gbar(p):
 
 C_ROT = _quadratic_tensor()
 G_BAR = _gbar_tensor()
-
-
-def rot_times(p, v):
-    """A(p) v."""
-    return np.einsum('ijab,j,a,b->i', C_ROT, v, p, p)
+# matrix forms of the tensors, so that the hot paths are plain matrix products
+C_IA_JB = np.transpose(C_ROT, (0, 2, 1, 3)).reshape(12, 12)     # (i a), (j b)
+C_JA_IB = np.transpose(C_ROT, (1, 2, 0, 3)).reshape(12, 12)     # (j a), (i b)
+C_AB_IJ = np.transpose(C_ROT, (2, 3, 0, 1)).reshape(16, 9)      # (a b), (i j)
+G_BA_I = np.transpose(G_BAR, (2, 1, 0)).reshape(16, 3)          # (b a), i
 
 
 def d_rot_times(p, v):
-    """∂(A(p) v)/∂p (3×4) = 2 Σ_j C[:, j] v_j p."""
-    return 2.0 * np.einsum('ijab,j,b->ia', C_ROT, v, p)
+    """∂(A(p) v)/∂p (3×4) = 2 Σ_jb C[:, j, :, b] v_j p_b."""
+    return 2.0 * (C_IA_JB @ np.outer(v, p).ravel()).reshape(3, 4)
 
 
 def d_rot_transpose_times(p, v):
-    """∂(A(p)ᵀ v)/∂p (3×4)."""
-    return 2.0 * np.einsum('ijab,i,b->ja', C_ROT, v, p)
-
-
-def rot_bilinear(v, p, w):
-    """Σ_ab C[:, :, a, b] p_a w_b applied to v: the polarised form B(p, w) v (3,)."""
-    return np.einsum('ijab,j,a,b->i', C_ROT, v, p, w)
+    """∂(A(p)ᵀ v)/∂p (3×4) = 2 Σ_ib C[i, :, :, b] v_i p_b."""
+    return 2.0 * (C_JA_IB @ np.outer(v, p).ravel()).reshape(3, 4)
 
 
 def gbar_transpose_jacobian(v):
     """∂(Ḡ(p)ᵀ v)/∂p (4×4), constant in p."""
-    return np.einsum('iab,i->ba', G_BAR, v)
-
-
-def hessian_rot(f, v):
-    """∂²(f · A(p) v)/∂p² (4×4), constant in p."""
-    return 2.0 * np.einsum('ijab,i,j->ab', C_ROT, f, v)
-
-
-def mixed_rot(f, p):
-    """∂²(f · A(p) v)/∂p ∂v (4×3)."""
-    return 2.0 * np.einsum('ijab,i,b->aj', C_ROT, f, p)
+    return (G_BA_I @ v).reshape(4, 4)

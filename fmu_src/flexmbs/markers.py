@@ -15,25 +15,21 @@ order) and δ = 1 for points, 0 for axes.  With A(p) = C(p, p) quadratic in p:
     ẏ = δṘ + 2C(p, ṗ)ū + A u̇
     ÿ = δR̈ + 2C(p, p̈)ū + 2C(ṗ, ṗ)ū + 4C(p, ṗ)u̇ + A ü ,      ū = y0 + L e
 
-All partial derivatives below are exact; local coordinates are ordered [R | p | e].
+All partial derivatives are exact.  `MarkerSet` evaluates every marker of a system
+at once (arrays over markers); local coordinates of a marker are always the ten
+columns [R (3) | p (4) | e (3)], unused columns carry zeros.
 """
 from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import C_ROT, d_rot_times, hessian_rot, mixed_rot, rotation_homogeneous, skew
+from .kinematics import C_AB_IJ, C_IA_JB, C_ROT, skew
 
+# ∂²(f·A(p)v)/∂p_a∂v_j = 2 Σ_ib C[i, j, a, b] f_i p_b as a map (i b) -> (a j)
+C_JA_IB_T = np.transpose(C_ROT, (0, 3, 2, 1)).reshape(12, 12)
 
-@dataclass
-class Jet:
-    """Value, first and second time derivative of a marker vector, and their partials."""
-    y: np.ndarray        # (3,)
-    yd: np.ndarray       # (3,)
-    ydd: np.ndarray      # (3,)
-    J: np.ndarray        # ∂y/∂q = ∂ẏ/∂q̇ = ∂ÿ/∂q̈    (3, nl)
-    yd_q: np.ndarray     # ∂ẏ/∂q                     (3, nl)
-    ydd_q: np.ndarray    # ∂ÿ/∂q                     (3, nl)
-    ydd_qd: np.ndarray   # ∂ÿ/∂q̇ (= 2 ∂ẏ/∂q)          (3, nl)
+N_LOCAL = 10
+_EXT = 7          # appended coordinates: identity quaternion (4) + zeros (3)
 
 
 class Marker:
@@ -54,80 +50,112 @@ class Marker:
             if n == 0.0:
                 raise ValueError(f"marker '{name}': axis vector must be non-zero")
             self.y0 = self.y0 / n
-        self.delta = 1.0 if kind == 'point' else 0.0
-        idx = []
-        if body is not None:
-            if kind == 'point':
-                idx += list(body.R_idx)
-            idx += list(body.p_idx)
-        self.n_ref = len(idx)
-        self.L = None
-        if elastic_idx is not None:
-            idx += list(elastic_idx)
-            self.L = np.eye(3) if kind == 'point' else -skew(self.y0)
-        self.idx = np.array(idx, dtype=int)
-        self.nl = len(idx)
-        np_ = 3 if kind == 'point' else 0
-        self._sl_R = slice(0, np_) if body is not None else slice(0, 0)
-        self._sl_p = slice(np_, np_ + 4) if body is not None else slice(0, 0)
-        self._sl_e = slice(np_ + 4, self.nl) if self.L is not None else slice(0, 0)
+        self.elastic_idx = None if elastic_idx is None else np.asarray(elastic_idx, dtype=int)
+        self.L = np.zeros((3, 3)) if elastic_idx is None else (np.eye(3) if kind == 'point' else -skew(self.y0))
 
-    def jet(self, q, qd, qdd):
-        """Evaluate the marker's jet at global coordinates q, q̇, q̈."""
-        nl = self.nl
-        if self.body is None:
-            z3 = np.zeros(3)
-            zJ = np.zeros((3, 0))
-            return Jet(self.y0.copy(), z3, z3, zJ, zJ, zJ, zJ)
-        b = self.body
-        p, pd, pdd = q[b.p_idx], qd[b.p_idx], qdd[b.p_idx]
-        ub, ud, udd = self.y0, 0.0 * self.y0, 0.0 * self.y0
-        if self.L is not None:
-            ei = self.idx[self._sl_e]
-            ub = self.y0 + self.L @ q[ei]
-            ud = self.L @ qd[ei]
-            udd = self.L @ qdd[ei]
-        A = rotation_homogeneous(p)
-        B_pd = np.einsum('ijab,a,b->ij', C_ROT, p, pd)      # C(p, ṗ)
-        B_pdd = np.einsum('ijab,a,b->ij', C_ROT, p, pdd)    # C(p, p̈)
-        A_pd = rotation_homogeneous(pd)                      # C(ṗ, ṗ)
-        y = A @ ub
-        yd = 2.0 * B_pd @ ub + A @ ud
-        ydd = 2.0 * B_pdd @ ub + 2.0 * A_pd @ ub + 4.0 * B_pd @ ud + A @ udd
-        J = np.zeros((3, nl), dtype=np.result_type(q, qd, qdd))
-        yd_q = np.zeros_like(J)
-        ydd_q = np.zeros_like(J)
-        ydd_qd = np.zeros_like(J)
-        if self.delta:
-            rs = self._sl_R
-            y = y + q[self.idx[rs]]
-            yd = yd + qd[self.idx[rs]]
-            ydd = ydd + qdd[self.idx[rs]]
-            J[:, rs] = np.eye(3)
-        ps = self._sl_p
-        J[:, ps] = d_rot_times(p, ub)
-        yd_q[:, ps] = d_rot_times(pd, ub) + d_rot_times(p, ud)
-        ydd_q[:, ps] = d_rot_times(pdd, ub) + 2.0 * d_rot_times(pd, ud) + d_rot_times(p, udd)
-        if self.L is not None:
-            es = self._sl_e
-            J[:, es] = A @ self.L
-            yd_q[:, es] = 2.0 * B_pd @ self.L
-            ydd_q[:, es] = (2.0 * B_pdd + 2.0 * A_pd) @ self.L
-        ydd_qd[:] = 2.0 * yd_q
-        return Jet(y, yd, ydd, J, yd_q, ydd_q, ydd_qd)
 
-    def hessian(self, q, f):
-        """∂²(f · y)/∂q² over the local coordinates (nl × nl), exact."""
-        H = np.zeros((self.nl, self.nl), dtype=np.result_type(q, f))
-        if self.body is None:
-            return H
-        p = q[self.body.p_idx]
-        ub = self.y0 if self.L is None else self.y0 + self.L @ q[self.idx[self._sl_e]]
-        ps = self._sl_p
-        H[ps, ps] = hessian_rot(f, ub)
-        if self.L is not None:
-            es = self._sl_e
-            Hpe = mixed_rot(f, p) @ self.L
-            H[ps, es] = Hpe
-            H[es, ps] = Hpe.T
-        return H
+@dataclass
+class Jets:
+    """Jets of all markers: values (M, 3) and partials (M, 3, 10) over local columns."""
+    y: np.ndarray
+    yd: np.ndarray
+    ydd: np.ndarray
+    J: np.ndarray        # ∂y/∂q = ∂ẏ/∂q̇ = ∂ÿ/∂q̈
+    yd_q: np.ndarray     # ∂ẏ/∂q
+    ydd_q: np.ndarray    # ∂ÿ/∂q   (∂ÿ/∂q̇ = 2 ∂ẏ/∂q)
+    p: np.ndarray        # (M, 4) Euler parameters of the carrying body
+    ub: np.ndarray       # (M, 3) ū = y0 + L e
+
+
+def _outer(a, b):
+    """Row-wise outer products, flattened: (M, len(a[0])·len(b[0]))."""
+    return (a[:, :, None] * b[:, None, :]).reshape(len(a), -1)
+
+
+def _bilinear(p, w):
+    """C(p, w) per marker: (M, 3, 3) with C(p, p) = A(p)."""
+    return (_outer(p, w) @ C_AB_IJ).reshape(-1, 3, 3)
+
+
+def _d_rot(p, v):
+    """∂(A(p) v)/∂p per marker, (M, 3, 4) = 2 Σ_jb C[:, j, :, b] v_j p_b."""
+    return 2.0 * (_outer(v, p) @ C_IA_JB.T).reshape(-1, 3, 4)
+
+
+class MarkerSet:
+    """All markers of a system, evaluated together."""
+
+    def __init__(self, markers, n):
+        self.markers = list(markers)
+        self.index = {id(m): i for i, m in enumerate(self.markers)}
+        M = len(self.markers)
+        self.n = n
+        self.R_idx = np.tile(np.arange(n + 4, n + 7), (M, 1))
+        self.p_idx = np.tile(np.arange(n, n + 4), (M, 1))
+        self.e_idx = np.tile(np.arange(n + 4, n + 7), (M, 1))
+        self.delta = np.zeros(M)
+        self.y0 = np.zeros((M, 3))
+        self.L = np.zeros((M, 3, 3))
+        self.cols = np.zeros((M, N_LOCAL), dtype=int)        # global columns (0 where unused)
+        self.valid = np.zeros((M, N_LOCAL), dtype=bool)
+        for i, m in enumerate(self.markers):
+            self.y0[i], self.L[i] = m.y0, m.L
+            if m.body is None:
+                continue
+            self.p_idx[i] = m.body.p_idx
+            self.cols[i, 3:7], self.valid[i, 3:7] = m.body.p_idx, True
+            if m.kind == 'point':
+                self.delta[i] = 1.0
+                self.R_idx[i] = m.body.R_idx
+                self.cols[i, 0:3], self.valid[i, 0:3] = m.body.R_idx, True
+            if m.elastic_idx is not None:
+                self.e_idx[i] = m.elastic_idx
+                self.cols[i, 7:10], self.valid[i, 7:10] = m.elastic_idx, True
+
+    def _extend(self, q, qd, qdd):
+        pad_q = np.zeros(_EXT, dtype=np.result_type(q))
+        pad_q[0] = 1.0
+        pad = np.zeros(_EXT)
+        return np.concatenate([q, pad_q]), np.concatenate([qd, pad]), np.concatenate([qdd, pad])
+
+    def jets(self, q, qd, qdd):
+        """Jets of all markers at global q, q̇, q̈."""
+        qe, qde, qdde = self._extend(q, qd, qdd)
+        p, pd, pdd = qe[self.p_idx], qde[self.p_idx], qdde[self.p_idx]
+        L = self.L
+        ub = self.y0 + (L @ qe[self.e_idx][:, :, None])[:, :, 0]
+        ud = (L @ qde[self.e_idx][:, :, None])[:, :, 0]
+        udd = (L @ qdde[self.e_idx][:, :, None])[:, :, 0]
+        A = _bilinear(p, p)
+        B_pd, B_pdd, A_pd = _bilinear(p, pd), _bilinear(p, pdd), _bilinear(pd, pd)
+        d = self.delta[:, None]
+        mv = lambda X, v: (X @ v[:, :, None])[:, :, 0]
+        y = d * qe[self.R_idx] + mv(A, ub)
+        yd = d * qde[self.R_idx] + 2.0 * mv(B_pd, ub) + mv(A, ud)
+        ydd = (d * qdde[self.R_idx] + 2.0 * mv(B_pdd, ub) + 2.0 * mv(A_pd, ub)
+               + 4.0 * mv(B_pd, ud) + mv(A, udd))
+        M = len(self.markers)
+        dt = np.result_type(q, qd, qdd)
+        J, yd_q, ydd_q = (np.zeros((M, 3, N_LOCAL), dtype=dt) for _ in range(3))
+        J[:, :, 0:3] = self.delta[:, None, None] * np.eye(3)
+        J[:, :, 3:7] = _d_rot(p, ub)
+        J[:, :, 7:10] = A @ L
+        yd_q[:, :, 3:7] = _d_rot(pd, ub) + _d_rot(p, ud)
+        yd_q[:, :, 7:10] = 2.0 * B_pd @ L
+        ydd_q[:, :, 3:7] = _d_rot(pdd, ub) + 2.0 * _d_rot(pd, ud) + _d_rot(p, udd)
+        ydd_q[:, :, 7:10] = (2.0 * B_pdd + 2.0 * A_pd) @ L
+        mask = self.valid[:, None, :]
+        J, yd_q, ydd_q = J * mask, yd_q * mask, ydd_q * mask
+        return Jets(y, yd, ydd, J, yd_q, ydd_q, p, ub)
+
+    def hessians(self, jets, which, f):
+        """∂²(f_t · y_m)/∂q² for markers `which` (T,) and vectors f (T, 3): (T, 10, 10)."""
+        p, ub = jets.p[which], jets.ub[which]
+        T = len(which)
+        H = np.zeros((T, N_LOCAL, N_LOCAL), dtype=np.result_type(p, f))
+        H[:, 3:7, 3:7] = 2.0 * (_outer(f, ub) @ C_AB_IJ.T).reshape(-1, 4, 4)
+        Hpe = 2.0 * (_outer(f, p) @ C_JA_IB_T).reshape(-1, 4, 3) @ self.L[which]
+        H[:, 3:7, 7:10] = Hpe
+        H[:, 7:10, 3:7] = np.transpose(Hpe, (0, 2, 1))
+        v = self.valid[which]
+        return H * (v[:, :, None] & v[:, None, :])

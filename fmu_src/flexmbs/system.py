@@ -13,6 +13,9 @@ scattered into a precomputed CSC structure (no Python loop over elements).
 import numpy as np
 import scipy.sparse as sp
 
+from .joints import ConstraintSet
+from .markers import MarkerSet
+
 KINDS = ('q', 'qd', 'z')
 
 
@@ -53,33 +56,17 @@ class _Triplets:
         return np.concatenate(d) if d else np.zeros(0)
 
 
-class NormalisationEquation:
-    """Euler-parameter normalisation Φ = p·p − 1 of one body."""
-
-    def __init__(self, body):
-        self.idx = np.asarray(body.p_idx)
-        self.name = f'{body.name}.normalisation'
-
-    def evaluate(self, t, jets, q, qd, qdd, alpha, beta, lam=None):
-        p, pd, pdd = q[self.idx], qd[self.idx], qdd[self.idx]
-        phi = np.array([p @ p - 1.0, 2.0 * p @ pd, 2.0 * (p @ pdd + pd @ pd)])
-        g = phi[2] + 2.0 * alpha * phi[1] + beta * beta * phi[0]
-        phi_q = 2.0 * p
-        g_q = 2.0 * pdd + 2.0 * alpha * 2.0 * pd + beta * beta * 2.0 * p
-        g_qd = 4.0 * pd + 2.0 * alpha * 2.0 * p
-        H = None if lam is None else 2.0 * lam * np.eye(4)
-        return g, phi, phi_q, g_q, g_qd, H
-
-
 class System:
     """Bodies, markers, joints and forces; evaluates F and its Jacobians at (t, q, q̇, z)."""
 
     def __init__(self, bodies, markers, joints, forces, baumgarte=(10.0, 10.0)):
         self.bodies, self.markers, self.joints, self.forces = bodies, markers, joints, forces
         self.n = sum(b.n for b in bodies)
-        self.norm_equations = [NormalisationEquation(b) for b in bodies]
-        self.equations = [e for j in joints for e in j.equations] + self.norm_equations
-        self.m = len(self.equations)
+        self.markerset = MarkerSet(markers, self.n)
+        self.constraints = ConstraintSet([e for j in joints for e in j.equations], self.markerset, self.n, bodies)
+        for f in forces:
+            f.bind(self.markerset)
+        self.m = self.constraints.m
         self.N = self.n + self.m
         self.alpha_B, self.beta_B = (float(c) for c in baumgarte)
         self._trip = _Triplets()
@@ -87,7 +74,7 @@ class System:
 
     # ----------------------------------------------------------------------------- evaluation
     def jets(self, q, qd, qdd):
-        return {id(m): m.jet(q, qd, qdd) for m in self.markers}
+        return self.markerset.jets(q, qd, qdd)
 
     def residual(self, t, q, qd, z):
         """F(z; q, q̇, t) only (used for complex-step and finite-difference checks)."""
@@ -122,25 +109,17 @@ class System:
                 r = b.residual(b.inv, q, qd, qdd)
             F[b.idx] += r
         jets = self.jets(q, qd, qdd)
+        ms = self.markerset
         for f in self.forces:
-            r, Jq, Jqd = f.evaluate(t, jets, q, qd)
-            F[f.idx] += r
+            r, Jq, Jqd = f.evaluate(t, jets, ms, q, qd)
+            np.add.at(F, f.idx, r)
             if jacobian:
                 trip.add('q', f.idx, f.idx, Jq)
                 trip.add('qd', f.idx, f.idx, Jqd)
-        for i, eq in enumerate(self.equations):
-            g, _, phi_q, g_q, g_qd, H = eq.evaluate(t, jets, q, qd, qdd, self.alpha_B, self.beta_B,
-                                                    lam[i] if jacobian else None)
-            row = n + i
-            F[row] = g
-            F[eq.idx] += phi_q * lam[i]
-            if jacobian:
-                one = np.array([row])
-                trip.add('q', one, eq.idx, g_q[None, :])
-                trip.add('qd', one, eq.idx, g_qd[None, :])
-                trip.add('z', one, eq.idx, phi_q[None, :])
-                trip.add('z', eq.idx, one, phi_q[:, None])
-                trip.add('q', eq.idx, eq.idx, H)
+        g, f_rows, f_vals = self.constraints.evaluate(t, jets, ms, q, qd, qdd, lam, self.alpha_B, self.beta_B,
+                                                      trip.add if jacobian else None)
+        F[n:] = g
+        np.add.at(F, f_rows, f_vals)
         if jacobian and not trip.frozen:
             trip.freeze()
             self._build_structure()
