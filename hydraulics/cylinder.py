@@ -72,6 +72,7 @@ class HydraulicCylinder:
         duals = {n: (padded(v, s) if s.any() else v) for (n, v), s in zip(values.items(), seeds)}
         self._c_float = self.circuit.constants(values)
         self._c = self.circuit.constants(duals)
+        self.mixture = self._c_float.mixture  #: fluid-air mixture at the parameter values
         solver = StageSolver(self.circuit, self._c_float, self._c, n_tan,
                              self.params.newton_tolerance, self.params.max_newton_iterations)
         self._integrator = TRBDF2(solver)
@@ -163,3 +164,24 @@ class HydraulicCylinder:
     def set_state(self, state: CylinderState) -> None:
         """Restore a state obtained from get_state()."""
         self.state = copy.deepcopy(state)
+
+
+def simulate(model: HydraulicCylinder, dt: float, stroke, velocity, command,
+             stroke_tangent=None, velocity_tangent=None) -> dict:
+    """Run ``model`` over prescribed inputs sampled at t_k = k dt, k = 0..N (held over step k).
+
+    Returns the outputs at t_0 (after initialize) .. t_N as arrays keyed by
+    CylinderOutputs field name (tangents: shape (N+1, ndir)), plus ``time``.
+    """
+    n = len(stroke)
+    zeros = np.zeros((n, model.ndir))
+    st = zeros if stroke_tangent is None else np.asarray(stroke_tangent, dtype=float)
+    vt = zeros if velocity_tangent is None else np.asarray(velocity_tangent, dtype=float)
+    model.set_inputs(stroke[0], velocity[0], command[0], st[0], vt[0])
+    rows = [model.initialize()]
+    for k in range(n - 1):
+        model.set_inputs(stroke[k], velocity[k], command[k], st[k], vt[k])
+        rows.append(model.do_step(k * dt, dt))
+    out = {f: np.array([getattr(r, f) for r in rows]) for f in CylinderOutputs.__dataclass_fields__}
+    out["time"] = dt * np.arange(n)
+    return out
