@@ -167,6 +167,8 @@ def test_time_function_and_material_errors():
     rejected(lambda d: d['joints'][0].update(angle={'type': 'spin_up', 'omega': 4}), 'joints[0].angle', 'missing')
     rejected(lambda d: d['forces'][1].update(force=[0, 0]), 'forces[1].force', 'list of 3')
     rejected(lambda d: d['materials']['steel'].update(nu=0.3), 'materials.steel', 'exactly one of G')
+    rejected(lambda d: d['forces'].append({'name': 'twist', 'type': 'torque', 'body': 'weight', 'torque': [0, 0, 1],
+                                           'point': [1, 0, 0]}), 'forces[2].point', 'only on a flexible body')
 
 
 def test_design_variable_errors():

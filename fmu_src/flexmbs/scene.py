@@ -539,6 +539,9 @@ class Scene:
         for t, f in zip(forces, self.forces):
             if f.kind == 'actuator':
                 f.is_input = t.get('input', boolean, False)
+            if f.kind == 'torque' and f.kwargs['point'] is not None and not self.bodies[f.kwargs['body']].flexible:
+                _fail(t.at('point'), "a torque acts on a rigid body's frame: give a point only on a flexible body",
+                      f.kwargs['point'].tolist())
         for t in joints + forces:
             t.close()
         actuators = [f.name for f in self.forces if f.kind == 'actuator']
