@@ -227,6 +227,33 @@ class Body:
         return r, (Jq, Jqd, Jqdd), coef
 
     # ----------------------------------------------------------------------------- outputs
+    def _velocity_terms(self, q, qd):
+        """ω, St, Ω_q = ε:Γ + J1 q̇_f (= I_θf q̇_f) and S̄ q̇_f."""
+        t = self._terms(self.inv, q, qd, np.zeros_like(qd))
+        return t, _vec_eps(t['Gam']) + self.inv.J1 @ t['qfd']
+
+    def energy(self, q, qd):
+        """(kinetic, gravitational, elastic) energy [J]:
+        T = ½ m Ṙ² + Ṙ·A(ω×St + S̄q̇_f) + ½ ω·I_θθ ω + ω·I_θf q̇_f + ½ q̇_fᵀ M_ff q̇_f,
+        V_g = −g·(m R + A St), V_e = ½ q_fᵀ K q_f."""
+        inv = self.inv
+        t, Iqf = self._velocity_terms(q, qd)
+        Rd, w = qd[self.R_idx], t['w']
+        kin = (0.5 * inv.m * Rd @ Rd + Rd @ (t['A'] @ (cross(w, t['St']) + t['Std'])) + 0.5 * w @ t['Ith'] @ w
+               + w @ Iqf + 0.5 * t['qfd'] @ (inv.Mff @ t['qfd']))
+        grav = -self.gravity @ (inv.m * q[self.R_idx] + t['A'] @ t['St'])
+        return kin, grav, 0.5 * t['qf'] @ (inv.K @ t['qf'])
+
+    def momentum(self, q, qd):
+        """Linear momentum P = m Ṙ + A(ω×St + S̄q̇_f) and angular momentum about the global
+        origin H = R×P + A[St×AᵀṘ + I_θθ ω + I_θf q̇_f] (global)."""
+        inv = self.inv
+        t, Iqf = self._velocity_terms(q, qd)
+        A, Rd, w, St = t['A'], qd[self.R_idx], t['w'], t['St']
+        P = inv.m * Rd + A @ (cross(w, St) + t['Std'])
+        H = cross(q[self.R_idx], P) + A @ (cross(St, A.T @ Rd) + t['Ith'] @ w + Iqf)
+        return P, H
+
     def stresses(self, inv, q):
         """Normal and torsional shear stress at every recovery point [Pa]."""
         qf = q[self.f_idx]

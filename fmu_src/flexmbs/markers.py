@@ -69,17 +69,17 @@ class Jets:
 
 def _outer(a, b):
     """Row-wise outer products, flattened: (M, len(a[0])·len(b[0]))."""
-    return (a[:, :, None] * b[:, None, :]).reshape(len(a), -1)
+    return (a[:, :, None] * b[:, None, :]).reshape(len(a), a.shape[1] * b.shape[1])
 
 
 def _bilinear(p, w):
     """C(p, w) per marker: (M, 3, 3) with C(p, p) = A(p)."""
-    return (_outer(p, w) @ C_AB_IJ).reshape(-1, 3, 3)
+    return (_outer(p, w) @ C_AB_IJ).reshape(len(p), 3, 3)
 
 
 def _d_rot(p, v):
     """∂(A(p) v)/∂p per marker, (M, 3, 4) = 2 Σ_jb C[:, j, :, b] v_j p_b."""
-    return 2.0 * (_outer(v, p) @ C_IA_JB.T).reshape(-1, 3, 4)
+    return 2.0 * (_outer(v, p) @ C_IA_JB.T).reshape(len(p), 3, 4)
 
 
 class MarkerSet:
