@@ -312,7 +312,8 @@ def _inertia(v, path):
 def _material(name, t):
     E = t.get('E', positive)
     if t.has('G') == t.has('nu'):
-        raise SceneError(f"{t.path}: give exactly one of G [Pa] or nu, got {sorted(k for k in ('G', 'nu') if t.has(k))}")
+        given = [k for k in ('G', 'nu') if t.has(k)]
+        raise SceneError(f"{t.path}: give exactly one of G [Pa] or nu, got {given}")
     G = t.get('G', positive, None)
     nu = t.get('nu', number, None)
     if nu is not None:
@@ -416,7 +417,7 @@ def _body(name, t, sections, materials):
 
 
 # joint and force types: Model method and fields (scene key, Model keyword, check, default)
-def _schemas(bodies, body_names):
+def _schemas(body_names):
     any_body = _reference(body_names, 'body', allow_ground=True)
     real_body = _reference(body_names, 'body')
     pair = [('body1', 'body1', any_body, _REQUIRED), ('body2', 'body2', any_body, _REQUIRED)]
@@ -443,8 +444,8 @@ def _schemas(bodies, body_names):
     return joints, forces
 
 
-def _item(t, name, schemas, kind_key='type'):
-    kind = t.get(kind_key, one_of(*schemas))
+def _item(t, name, schemas):
+    kind = t.get('type', one_of(*schemas))
     method, fields_ = schemas[kind]
     kwargs = {kw: t.get(key, check, default) for key, kw, check, default in fields_}
     if 'body1' in kwargs and kwargs['body1'] == kwargs['body2']:
@@ -532,7 +533,7 @@ class Scene:
         if GROUND in bodies:
             _fail(f'bodies.{GROUND}', "'ground' is reserved for the fixed frame", GROUND)
         self.bodies = {n: _body(n, t, self.section_specs, self.materials) for n, t in bodies.items()}
-        joint_schemas, force_schemas = _schemas(self.bodies, list(self.bodies))
+        joint_schemas, force_schemas = _schemas(list(self.bodies))
         joints, forces = root.tables('joints'), root.tables('forces')
         self.joints = [_item(t, n, joint_schemas) for t, n in zip(joints, _unique_names(joints, 'joint'))]
         self.forces = [_item(t, n, force_schemas) for t, n in zip(forces, _unique_names(forces, 'force'))]
