@@ -97,6 +97,13 @@ class Actuator:
         _, _, e, _, Jd, _ = self.kinematics(jets)
         return e @ Jd
 
+    def length_tangents(self, jets, dq, dqd):
+        """∇ℓ = ℓ_q ∇q and ∇ℓ̇ = ℓ̇_q ∇q + ℓ_q ∇q̇ for tangents dq, dqd (k × n)."""
+        length, _, e, dd, Jd, Jdd_q = self.kinematics(jets)
+        l_q = e @ Jd
+        ld_q = dd @ ((np.eye(3) - np.outer(e, e)) / length) @ Jd + e @ Jdd_q
+        return dq[:, self.idx] @ l_q, dq[:, self.idx] @ ld_q + dqd[:, self.idx] @ l_q
+
     def evaluate(self, t, jets, ms, q, qd):
         length, vel, e, dd, Jd, Jdd_q = self.kinematics(jets)
         F = self.force(t, length, vel)

@@ -3,12 +3,14 @@
 An output is resolved once against the built system (coordinate indices, node
 positions, equation rows) and then evaluated from the stepper state:
 `columns` lists (name, unit) and `values(stepper, built)` returns the matching 1-D
-array.  Design tangents of an output belong next to its `values` in the same class.
+array; `tangents(stepper, built)` returns its design tangents (k × columns) from the
+stepper's direct-differentiation state (`stepper.tangents`: ∇q, ∇q̇, ∇λ).
 """
 import numpy as np
 
 from .fe.beam import equivalent_stress
-from .kinematics import rotation_homogeneous
+from .kinematics import d_rot_times, rotation_homogeneous
+from .responses import equivalent_stress_with_tangents
 
 _XYZ = ('x', 'y', 'z')
 
@@ -21,6 +23,9 @@ class Output:
         self.name, self.columns = name, columns
 
     def values(self, stepper, built):
+        raise NotImplementedError
+
+    def tangents(self, stepper, built):
         raise NotImplementedError
 
 
@@ -36,6 +41,9 @@ class _NodeOutput(Output):
     def displacement(self, q):
         return np.zeros(3) if self.idx is None else q[self.idx]
 
+    def displacement_tangents(self, dq):
+        return np.zeros((len(dq), 3)) if self.idx is None else dq[:, self.idx]
+
 
 class NodePosition(_NodeOutput):
     """Global position R + A(p)(x0 + u) of a beam node's material point [m]."""
@@ -48,6 +56,13 @@ class NodePosition(_NodeOutput):
         q = stepper.q
         return q[self.body.R_idx] + rotation_homogeneous(q[self.body.p_idx]) @ (self.x0 + self.displacement(q))
 
+    def tangents(self, stepper, built):
+        """∇r = ∇R + ∂(A ū)/∂p ∇p + A ∇u."""
+        q, dq, b = stepper.q, stepper.tangents.dq, self.body
+        p = q[b.p_idx]
+        return (dq[:, b.R_idx] + dq[:, b.p_idx] @ d_rot_times(p, self.x0 + self.displacement(q)).T
+                + self.displacement_tangents(dq) @ rotation_homogeneous(p).T)
+
 
 class NodeDisplacement(_NodeOutput):
     """Elastic displacement of a beam node in the body frame [m]."""
@@ -58,6 +73,9 @@ class NodeDisplacement(_NodeOutput):
 
     def values(self, stepper, built):
         return self.displacement(stepper.q)
+
+    def tangents(self, stepper, built):
+        return self.displacement_tangents(stepper.tangents.dq)
 
 
 class BodyPosition(Output):
@@ -70,6 +88,9 @@ class BodyPosition(Output):
 
     def values(self, stepper, built):
         return stepper.q[self.idx]
+
+    def tangents(self, stepper, built):
+        return stepper.tangents.dq[:, self.idx]
 
 
 class JointReaction(Output):
@@ -90,6 +111,9 @@ class JointReaction(Output):
     def values(self, stepper, built):
         return stepper.lam[self.rows]
 
+    def tangents(self, stepper, built):
+        return stepper.tangents.dlam[:, self.rows]
+
 
 class ActuatorState(Output):
     """Length [m], lengthening velocity [m/s] and axial force [N] (positive pushes apart)."""
@@ -102,6 +126,13 @@ class ActuatorState(Output):
     def values(self, stepper, built):
         length, velocity = self.actuator.kinematics(built.system.jets(stepper.q, stepper.qd, stepper.qdd))[:2]
         return np.array([length, velocity, self.actuator.force(stepper.t, length, velocity)])
+
+    def tangents(self, stepper, built):
+        """∇ℓ = ℓ_q ∇q, ∇ℓ̇ = ℓ̇_q ∇q + ℓ_q ∇q̇, ∇F = −k∇ℓ − c∇ℓ̇ + ∇u (input tangent)."""
+        a, tg = self.actuator, stepper.tangents
+        dl, dld = a.length_tangents(built.system.jets(stepper.q, stepper.qd, stepper.qdd), tg.dq, tg.dqd)
+        du = tg.input_tangents.get(a, np.zeros(tg.k))
+        return np.column_stack([dl, dld, -a.k * dl - a.c * dld + du])
 
 
 class ElementStress(Output):
@@ -116,6 +147,15 @@ class ElementStress(Output):
     def values(self, stepper, built):
         sigma, tau = self.body.stresses(self.body.inv, stepper.q)
         return equivalent_stress(sigma, tau).reshape(self.ne, -1).max(axis=1)
+
+    def tangents(self, stepper, built):
+        """Tangent of the stress at each element's most stressed point (the max is piecewise smooth)."""
+        tg = stepper.tangents
+        bi = built.system.bodies.index(self.body)
+        seq, dseq = equivalent_stress_with_tangents(self.body, self.body.inv, [d[bi] for d in tg.dinv],
+                                                    stepper.q, tg.dq)
+        arg = seq.reshape(self.ne, -1).argmax(axis=1) + np.arange(self.ne) * (len(seq) // self.ne)
+        return dseq[:, arg]
 
 
 KINDS = {c.kind: c for c in (NodePosition, NodeDisplacement, BodyPosition, JointReaction, ActuatorState,

@@ -1,0 +1,129 @@
+"""Semi-analytical design sensitivity analysis of a scene (eq. 2–3 of the method).
+
+Before the run, once per design: the partials ∂I/∂d_i of every flexible body's
+invariants (mass field, stiffness, stress-recovery matrices, structural mass) by
+central differences of the pure invariant step (`invariants.design_partials`).
+Directions are a seed matrix (k × n_design, default identity): direction j has the
+invariant tangent Σ_i seed[j, i] ∂I/∂d_i.  During the run the generalized-α stepper
+advances the tangents of q, q̇, q̈, λ by direct differentiation (`integrator.py`);
+responses (outputs, stresses, KS, mass) carry their tangents.  With k = 0 nothing of
+this is done and the cost is that of the plain simulation.
+"""
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .integrator import DesignTangents, GeneralizedAlpha
+from .invariants import design_partials
+from .responses import KSAggregate, equivalent_stress_with_tangents
+
+
+class DesignPartials:
+    """∂I/∂d_i of every flexible body of a scene at one design, and ∂(structural mass)/∂d_i."""
+
+    def __init__(self, scene, design, rel_step=1e-5):
+        self.design = scene.check_design(design)
+        self.n = len(self.design)
+        self.bodies = {}
+        for name, spec in scene.bodies.items():
+            if spec.flexible:
+                parts = design_partials(lambda d, nm=name: scene.body_invariants(nm, d), self.design, rel_step)
+                self.bodies[name] = [p if _nonzero(p) else None for p in parts]
+        self.mass_gradient = np.array([sum(p[i].mass for p in self.bodies.values() if p[i] is not None)
+                                       for i in range(self.n)])
+
+    def seeded(self, built, seeds):
+        """Invariant tangents dinv[j][b] for the bodies of `built` in the order of its system."""
+        seeds = np.atleast_2d(np.asarray(seeds, dtype=float))
+        if seeds.shape[1] != self.n:
+            raise ValueError(f"seed matrix needs {self.n} columns (design variables), got shape {seeds.shape}")
+        dinv = []
+        for row in seeds:
+            per_body = []
+            for b in built.system.bodies:
+                parts = self.bodies.get(b.name)
+                terms = [(c, p) for c, p in zip(row, parts or []) if c != 0.0 and p is not None]
+                if not terms:
+                    per_body.append(None)
+                    continue
+                acc = terms[0][1].combine(terms[0][1], terms[0][0], 0.0)
+                for c, p in terms[1:]:
+                    acc = acc.combine(p, 1.0, c)
+                per_body.append(acc)
+            dinv.append(per_body)
+        return dinv
+
+
+def _nonzero(inv):
+    return inv.mass != 0.0 or abs(inv.m) > 0.0 or inv.K.nnz and abs(inv.K).max() > 0.0
+
+
+@dataclass
+class SensitivityResult:
+    """Values and tangents (k × …) of the responses of one run."""
+    times: np.ndarray
+    columns: list
+    data: np.ndarray            # (n_rec, n_cols)
+    tangents: np.ndarray        # (n_rec, k, n_cols)
+    ks: dict                    # body -> (KS (n_el,), dKS (k, n_el)) of the normalised stress σ_eq/σ_lim
+    mass: float
+    mass_tangent: np.ndarray    # (k,)
+    seeds: np.ndarray
+    stats: dict
+
+
+def simulate_with_sensitivities(scene, design=None, seeds=None, ks_rho=100.0, ks_form='integral',
+                                stress_limit=100e6, end_time=None, step_size=None, rel_step=1e-5,
+                                progress=None):
+    """One run of the scene with the direct-differentiation tangents of all responses."""
+    built = scene.build(design)
+    s = built.solver
+    nd = len(built.design)
+    seeds = np.eye(nd) if seeds is None else np.atleast_2d(np.asarray(seeds, dtype=float)).reshape(-1, nd)
+    k = len(seeds)
+    t0 = time.perf_counter()
+    partials = DesignPartials(scene, built.design_values, rel_step) if k else None
+    t_partials = time.perf_counter() - t0
+    tangents = DesignTangents(partials.seeded(built, seeds), built.inputs) if k else None
+    end_time = s['end_time'] if end_time is None else float(end_time)
+    h = s['step_size'] if step_size is None else float(step_size)
+    n_steps = max(1, math.ceil(end_time / h - 1e-9))
+    st = GeneralizedAlpha(built.system, built.q0, built.qd0, h, rho_inf=s['rho_inf'], tol=s['newton_tol'],
+                          max_iter=s['max_iterations'], tangents=tangents)
+    flex = [b for b in built.system.bodies if b.is_flexible]
+    ks = {b.name: KSAggregate(np.repeat(np.arange(len(b.mesh.elements)), b.inv.S_sigma.shape[0]
+                                        // len(b.mesh.elements)), ks_rho, ks_form, k) for b in flex}
+    b_index = {b.name: i for i, b in enumerate(built.system.bodies)}
+    columns = [c for o in built.outputs for c in o.columns]
+    times, data, tans = [], [], []
+
+    def record():
+        times.append(st.t)
+        data.append(np.concatenate([o.values(st, built) for o in built.outputs]) if built.outputs else np.zeros(0))
+        if k:
+            tans.append(np.concatenate([o.tangents(st, built) for o in built.outputs], axis=1)
+                        if built.outputs else np.zeros((k, 0)))
+
+    st.initialize()
+    record()
+    wall0 = time.perf_counter()
+    for n in range(n_steps):
+        st.step()
+        for b in flex:
+            dinvs = [tangents.dinv[j][b_index[b.name]] for j in range(k)] if k else []
+            seq, dseq = equivalent_stress_with_tangents(b, b.inv, dinvs, st.q, tangents.dq if k else np.zeros((0, 0)))
+            ks[b.name].add(seq / stress_limit, dseq / stress_limit, weight=h / (n_steps * h))
+        record()
+        if progress is not None:
+            progress(n + 1, n_steps, time.perf_counter() - wall0)
+    wall = time.perf_counter() - wall0
+    mass = scene.structural_mass(built.design_values)
+    return SensitivityResult(
+        times=np.array(times), columns=columns, data=np.array(data),
+        tangents=np.array(tans) if k else np.zeros((len(times), 0, len(columns))),
+        ks={name: agg.value() for name, agg in ks.items()}, mass=mass,
+        mass_tangent=seeds @ partials.mass_gradient if k else np.zeros(0), seeds=seeds,
+        stats=dict(wall_time=wall, partials_time=t_partials, steps=n_steps, directions=k,
+                   newton_iterations=st.newton_iterations))
