@@ -20,7 +20,7 @@ class TimeFunction:
         if missing:
             raise ValueError(f"time function '{self.kind}': missing key(s) {missing}")
         for k, v in kw.items():
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"time function '{self.kind}': {k} must be a finite number, got {v!r}")
             setattr(self, k, float(v))
         self.validate()
@@ -126,7 +126,7 @@ KINDS = {c.kind: c for c in (Constant, Polynomial, Sine, SmoothStep, SpinUp, Pie
 
 def make_function(spec, where):
     """Build a time function from a scene table or a bare number; `where` names the key for errors."""
-    if isinstance(spec, (int, float)):
+    if isinstance(spec, (int, float)) and not isinstance(spec, bool):
         return Constant(value=spec)
     if not isinstance(spec, dict) or 'type' not in spec:
         raise ValueError(f"{where}: a time function is a number or a table with 'type' in {sorted(KINDS)}, got {spec!r}")

@@ -190,17 +190,25 @@ class Model:
         return j
 
     # ----------------------------------------------------------------------------- forces
+    def _loaded_body(self, label, body):
+        pl = self.body(body)
+        if pl is None:
+            raise ValueError(f"{label}: a load cannot act on 'ground'")
+        return pl
+
     def add_point_force(self, name, body, point, functions):
-        node = self.node_at(body, point) if self.body(body).body.is_flexible else None
+        node = self.node_at(body, point) if self._loaded_body(name, body).body.is_flexible else None
         m = self._marker('point', body, point, f'{name}.r', node)
         f = PointForce(name, m, functions)
         self.forces.append(f)
         return f
 
     def add_torque(self, name, body, functions, point=None):
-        pl = self.body(body)
+        pl = self._loaded_body(name, body)
         rot = None
-        if pl.body.is_flexible and point is not None:
+        if point is not None and not pl.body.is_flexible:
+            raise ValueError(f"{name}: a torque on rigid body '{body}' acts on its frame; give no point")
+        if point is not None:
             rot = pl.body.node_elastic_idx(self.node_at(body, point), rotations=True)
         f = BodyTorque(name, pl.body, functions, rot)
         self.forces.append(f)
@@ -229,7 +237,7 @@ class Model:
             q0[b.R_idx], q0[b.p_idx] = pl.R0, pl.p0
             A0 = rotation_homogeneous(pl.p0)
             w_body = A0.T @ pl.w0
-            # Ṙ of the frame origin; ṗ = ½ Ḡᵀ ω̄ (|p| = 1)
+            # Ṙ of the frame origin; ṗ = ¼ Ḡᵀ ω̄ = ½ Ēᵀ ω̄ (|p| = 1)
             qd0[b.R_idx] = pl.v0
             qd0[b.p_idx] = 0.25 * gbar(pl.p0).T @ w_body
         return system, q0, qd0

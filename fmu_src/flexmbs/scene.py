@@ -21,7 +21,7 @@ import numpy as np
 
 from . import outputs as out
 from .fe.mesh import BeamMesh, Material
-from .fe.sections import _DIMS as SECTION_DIMS, make_section
+from .fe.sections import SECTION_DIMS, make_section
 from .functions import make_function
 from .invariants import compute_invariants
 from .model import GROUND, Model, euler_parameters

@@ -48,7 +48,7 @@ from scipy.special import zeta
 N_POINTS = 8
 """Number of stress recovery points of every section kind."""
 
-_DIMS = {
+SECTION_DIMS = {
     "rectangle": ("b", "h"),
     "rect_tube": ("b", "h", "t"),
     "circle": ("d",),
@@ -116,9 +116,9 @@ def _circle_points(d: float) -> np.ndarray:
 
 def _check_dims(kind: str, dims: dict) -> None:
     """Raise ValueError for an unknown kind, missing/unknown/non-positive dims or a too thick wall."""
-    if kind not in _DIMS:
-        raise ValueError(f"unknown section kind {kind!r}; expected one of {sorted(_DIMS)}")
-    expected = _DIMS[kind]
+    if kind not in SECTION_DIMS:
+        raise ValueError(f"unknown section kind {kind!r}; expected one of {sorted(SECTION_DIMS)}")
+    expected = SECTION_DIMS[kind]
     missing = [k for k in expected if k not in dims]
     unknown = [k for k in dims if k not in expected]
     if missing or unknown:
