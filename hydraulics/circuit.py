@@ -8,7 +8,7 @@ liquid density rho_l,i, p_i = p_EOS(rho_l,i, T).
 Volumetric flows [m^3/s]:
 
 * pump          Q_p = const (mass flow rho_mix(p_T) Q_p: the pump draws from the tank)
-* relief P->T   Q_r = G_r softplus(p_P - p_T - p_cr, dp_reg),  G_r = Q_p / dp_override
+* relief P->T   Q_r = G_r softplus(p_P - p_T - p_cr, dp_s),  G_r = Q_p / dp_override
 * valve edges   Q_ij = C_v a_ij(u) dp / (dp^2 + dp_reg^2)^(1/4) + G_v dp,  dp = p_i - p_j
   (critically lapped 4/3 spool: u > 0 opens P->A and B->T, u < 0 opens P->B and A->T)
 * piston leak   Q_L = G_L (p_A - p_B)
@@ -70,7 +70,8 @@ class CircuitParameters:
     valve_flow_coefficient: float = _param(3.333e-7, "", "C_v per metering edge at full opening [m^3/(s Pa^0.5)]")
     valve_leakage: float = _param(1.0e-13, "m3/(s.Pa)", "laminar leakage per metering edge [m^3/(s Pa)]")
     piston_leakage: float = _param(1.0e-14, "m3/(s.Pa)", "laminar piston leakage A->B [m^3/(s Pa)]")
-    regularisation_pressure: float = _param(1.0e4, "Pa", "orifice laminar zone and relief smoothing width [Pa]")
+    regularisation_pressure: float = _param(1.0e4, "Pa", "orifice laminar-zone pressure drop [Pa]")
+    relief_smoothing: float = _param(1.0e5, "Pa", "relief valve opening smoothing width [Pa]")
     coulomb_friction: float = _param(400.0, "N", "Coulomb seal friction [N]")
     friction_velocity: float = _param(1.0e-3, "m/s", "tanh velocity scale of the Coulomb friction [m/s]")
     viscous_friction: float = _param(3000.0, "N.s/m", "viscous friction coefficient [N s/m]")
@@ -91,7 +92,7 @@ class CircuitParameters:
             if f.type == "float" and not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise ParameterError(f.name, f"must be a finite number, got {v!r}")
         positive = ("temperature", "tank_pressure", "bore", "stroke_length", "pump_line_volume",
-                    "relief_pressure", "relief_override", "regularisation_pressure",
+                    "relief_pressure", "relief_override", "regularisation_pressure", "relief_smoothing",
                     "friction_velocity", "end_stop_smoothing", "initial_pressure_p",
                     "initial_pressure_a", "initial_pressure_b", "newton_tolerance")
         non_negative = ("rod", "dead_volume_a", "dead_volume_b", "line_volume_a", "line_volume_b",
@@ -195,7 +196,7 @@ class Circuit:
         q_bt = self._edge(max(u, 0.0), p_b - p_t, c)
         q_pb = self._edge(max(-u, 0.0), p_p - p_b, c)
         q_at = self._edge(max(-u, 0.0), p_a - p_t, c)
-        q_r = c.relief_conductance * softplus(p_p - p_t - c.relief_pressure, c.regularisation_pressure)
+        q_r = c.relief_conductance * softplus(p_p - p_t - c.relief_pressure, c.relief_smoothing)
         q_l = c.piston_leakage * (p_a - p_b)
         rho_p, rho_a, rho_b = rho
         rho_t = c.rho_tank

@@ -19,7 +19,7 @@ class Dual:
     __slots__ = ("v", "d")
 
     def __init__(self, v: float, d: np.ndarray):
-        self.v = float(v)
+        self.v = v
         self.d = d
 
     def __repr__(self) -> str:

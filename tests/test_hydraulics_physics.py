@@ -58,7 +58,7 @@ def test_static_equilibrium_relief_pressure_and_force():
     """Valve open to a blocked cylinder: p_A = p_P set by the relief valve, p_B = p_T, F = (p_A - p_T) A_A."""
     par = CircuitParameters(valve_leakage=0.0, piston_leakage=0.0)
     out = simulate(HydraulicCylinder(par), 5e-3, *hold(101, 0.2, 1.0))
-    pt, dp_reg = par.tank_pressure, par.regularisation_pressure
+    pt, dp_reg = par.tank_pressure, par.relief_smoothing
     rho_t = mixture_density(pt, par)
 
     def relief_balance(pp):
