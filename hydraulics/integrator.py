@@ -30,6 +30,9 @@ from .dual import Dual
 GAMMA = 2.0 - math.sqrt(2.0)
 N_UNKNOWNS = 3
 _SEEDS = np.eye(N_UNKNOWNS)
+#: Newton accepts a stagnating update below STAGNATION * tolerance (EOS round-off, e.g. water
+#: pressures from density-temperature inputs are resolved to ~1e-4 Pa only).
+STAGNATION = 1e4
 
 
 class StepError(RuntimeError):
@@ -72,9 +75,15 @@ class StageSolver:
         return b, [mi - mk - beta_h * md for mi, mk, md in zip(b.m, m_known, b.mdot)]
 
     def _newton(self, m_known, beta_h: float, x: float, u: float, rho) -> list:
-        """Converged liquid densities (damped Newton, pressures kept positive)."""
+        """Converged liquid densities (damped Newton, pressures kept positive).
+
+        Stops when the largest relative pressure update e = max |dp_i| / max(p_i, p_T) is below
+        the tolerance, or when it stagnates at the equation of state's round-off level
+        (e < STAGNATION * tolerance and no longer halving).
+        """
         rho = list(rho)
         step = None
+        e_prev = math.inf
         for _ in range(self.max_iterations):
             try:
                 b, r = self._residual(rho, _SEEDS, m_known, beta_h, x, u, self.c_float)
@@ -91,8 +100,10 @@ class StageSolver:
             alpha = min([1.0] + [0.9 * pi / -dpi for pi, dpi in zip(p, dp) if pi + dpi < 0.1 * pi])
             step = alpha * step
             rho = [ri + si for ri, si in zip(rho, step)]
-            if alpha == 1.0 and all(abs(dpi) <= self.tolerance * max(pi, self.p_floor) for pi, dpi in zip(p, dp)):
+            e = max(abs(dpi) / max(pi, self.p_floor) for pi, dpi in zip(p, dp))
+            if alpha == 1.0 and (e <= self.tolerance or (e <= STAGNATION * self.tolerance and e > 0.5 * e_prev)):
                 return rho
+            e_prev = e
         raise StepError(f"Newton did not converge in {self.max_iterations} iterations "
                         f"(pressures {[pi.v for pi in b.p] if step is not None else '?'} Pa)")
 
