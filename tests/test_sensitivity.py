@@ -83,7 +83,8 @@ def test_zero_directions_reproduce_the_plain_values(case):
     name, scene, res = case
     plain = simulate_with_sensitivities(scene, seeds=np.zeros((0, len(scene.start))), end_time=T_END, step_size=H)
     assert plain.tangents.shape[1] == 0
-    np.testing.assert_allclose(plain.data, res.data, rtol=0, atol=1e-12)
+    # equal up to the Newton tolerance (the tangents refresh the Jacobian, which changes the iterates)
+    np.testing.assert_allclose(plain.data, res.data, rtol=1e-9, atol=1e-12)
 
 
 def test_seed_matrix_gives_the_directional_derivative():

@@ -10,7 +10,9 @@ spectral radius ρ∞:  α_m = (2ρ∞ − 1)/(ρ∞ + 1), α_f = ρ∞/(ρ∞ +
 
 so ∂q/∂q̈ = β' = h²β(1 − α_f)/(1 − α_m), ∂q̇/∂q̈ = γ' = hγ(1 − α_f)/(1 − α_m), and the
 Newton iteration matrix is S = J_z + γ' J_q̇ + β' J_q.  Predictor: z⁰ = [q̈_n, λ_n];
-corrector: Newton–Raphson with the exact S.
+corrector: Newton–Raphson; the factorised S is reused across iterations and steps
+(modified Newton) and refreshed when the contraction is slower than 0.2 per iteration
+(`jacobian_reuse=False` gives full Newton).
 
 Design sensitivities (eq. 2–3 of the method, continued through the discrete scheme):
 differentiating F(z_{n+1}(d); q_{n+1}(d), q̇_{n+1}(d), d) = 0 gives, per direction j,
@@ -19,8 +21,9 @@ differentiating F(z_{n+1}(d); q_{n+1}(d), q̇_{n+1}(d), d) = 0 gives, per direct
 
 where ∇q_pred, ∇q̇_pred are the parts of ∇q_{n+1}, ∇q̇_{n+1} that do not depend on
 ∇q̈_{n+1}, and ∇_d F is the pseudo-load (body residuals evaluated with the invariant
-tangents, plus −∇u ∂ℓ/∂q of actuator inputs).  All directions reuse the factorised S
-of the step's last Newton iteration.  The tangents are then advanced by the same
+tangents, plus −∇u ∂ℓ/∂q of actuator inputs).  With tangents, S is evaluated and
+factorised once per step at the converged point and all directions reuse it (the next
+step's Newton starts from this matrix).  The tangents are then advanced by the same
 update formulas as the values.
 """
 import copy
@@ -74,7 +77,7 @@ class GeneralizedAlpha:
     """
 
     def __init__(self, system, q0, qd0, h, t0=0.0, rho_inf=0.8, tol=1e-10, max_iter=25,
-                 dense_limit=250, tangents=None):
+                 dense_limit=250, tangents=None, jacobian_reuse=True):
         if not h > 0.0:
             raise ValueError(f"step size h must be positive, got {h}")
         self.sys = system
@@ -89,7 +92,8 @@ class GeneralizedAlpha:
         self.qdd, self.a, self.lam = np.zeros(n), np.zeros(n), np.zeros(system.m)
         self.tangents = tangents
         self.newton_iterations = 0
-        self._factor = None
+        self.jacobian_reuse = bool(jacobian_reuse)
+        self._factor, self._jacobian_point = None, None
 
     # ----------------------------------------------------------------------------- helpers
     def _factorize(self, S):
@@ -155,25 +159,27 @@ class GeneralizedAlpha:
         q_pred = self.q + h * self.qd + h * h * (0.5 - bet) * self.a + h * h * bet * a_base
         qd_pred = self.qd + h * (1.0 - gam) * self.a + h * gam * a_base
         z = np.concatenate([self.qdd, self.lam])
-        converged, err_hist = False, []
+        converged, err_hist, refresh = False, [], self._factor is None or not self.jacobian_reuse
         for it in range(1, self.max_iter + 1):
             q = q_pred + self.beta_p * z[:n]
             qd = qd_pred + self.gamma_p * z[:n]
-            F = self.sys.evaluate(t1, q, qd, z)
+            fresh = refresh
+            F = self._refresh_jacobian(t1, q, qd, z) if fresh else self.sys.residual(t1, q, qd, z)
             self._check_finite(F, "residual")
-            f = self._factorize(self.sys.iteration_matrix(self.beta_p, self.gamma_p, self.dense))
-            dz = -f.solve(F)
+            dz = -self._factor.solve(F)
             self._check_finite(dz, "Newton correction")
             z += dz
             err = max(np.max(np.abs(dz[:n])) / (1.0 + np.max(np.abs(z[:n]))),
                       np.max(np.abs(dz[n:]), initial=0.0) / (1.0 + np.max(np.abs(z[n:]), initial=0.0)))
             err_hist.append(err)
-            # converged, or stagnating at the round-off floor below the tolerance's square root
-            if err <= self.tol or (it > 1 and err >= 0.5 * err_hist[-2] and err <= np.sqrt(self.tol)):
+            # converged, or (exact Newton) stagnating at the round-off floor below √tol
+            if err <= self.tol or (fresh and it > 1 and err >= 0.5 * err_hist[-2] and err <= np.sqrt(self.tol)):
                 converged = True
                 break
             if it >= 4 and err > 1e3 * err_hist[0]:
                 break
+            # modified Newton: a new Jacobian when the old one contracts too slowly
+            refresh = not self.jacobian_reuse or (it > 1 and err > 0.2 * err_hist[-2]) or it >= 3
         self.newton_iterations += it
         if not converged:
             raise SolverError(t1, self.n_steps + 1,
@@ -182,14 +188,24 @@ class GeneralizedAlpha:
                               f"reduce the step size h = {h:g} s or check the model")
         qdd = z[:n]
         a_new = (1.0 - af) / (1.0 - am) * qdd + a_base
+        q, qd = q_pred + self.beta_p * qdd, qd_pred + self.gamma_p * qdd
         if self.tangents is not None:
-            self._step_tangents(f, q_pred + self.beta_p * qdd, qd_pred + self.gamma_p * qdd, qdd)
-        self.q = q_pred + self.beta_p * qdd
-        self.qd = qd_pred + self.gamma_p * qdd
+            # the tangents need the exact iteration matrix at the converged point
+            self._refresh_jacobian(t1, q, qd, z)
+            self._step_tangents(self._factor, q, qd, qdd)
+        self.q, self.qd = q, qd
         self.qdd, self.a, self.lam = qdd.copy(), a_new, z[n:].copy()
         self.t, self.n_steps = t1, self.n_steps + 1
-        self._factor = f
         return self
+
+    def _refresh_jacobian(self, t, q, qd, z):
+        """Evaluate F and the Jacobian at (t, q, q̇, z), factorise S; the point is kept so that
+        a restored state rebuilds the very same factorisation."""
+        F = self.sys.evaluate(t, q, qd, z)
+        self._check_finite(F, "residual")
+        self._factor = self._factorize(self.sys.iteration_matrix(self.beta_p, self.gamma_p, self.dense))
+        self._jacobian_point = (t, q.copy(), qd.copy(), z.copy())
+        return F
 
     def _step_tangents(self, f, q, qd, qdd):
         tg, h, am, af, gam, bet = self.tangents, self.h, self.am, self.af, self.gamma, self.beta
@@ -211,7 +227,7 @@ class GeneralizedAlpha:
     def get_state(self):
         """A deep copy of everything that determines the continuation of the run."""
         return copy.deepcopy({k: getattr(self, k) for k in ('t', 'n_steps', 'q', 'qd', 'qdd', 'a', 'lam',
-                                                             'newton_iterations')}
+                                                             'newton_iterations', '_jacobian_point')}
                              | {'tangents': None if self.tangents is None else self.tangents.state()})
 
     def set_state(self, state):
@@ -221,6 +237,9 @@ class GeneralizedAlpha:
             setattr(self, k, v)
         if tg is not None:
             self.tangents.set_state(tg)
+        self._factor = None
+        if self._jacobian_point is not None:             # the same matrix the saved run would reuse
+            self._refresh_jacobian(*self._jacobian_point)
 
 
 class DesignTangents:
