@@ -1,0 +1,142 @@
+"""Cost of the direct-differentiation design sensitivities on the 3D slider-crank.
+
+Run time of `simulate_with_sensitivities` for 0, 1, 2, 4 and 8 directions (seed rows:
+random combinations of the 3 design variables, fixed seed), as a ratio to the plain
+simulation (`simulation.simulate` of the same built scene with the same outputs),
+each the median of the repeats, interleaved in the same run so that all see the same
+machine load.  Finite differences cost n+1 (forward) and 2n (central) plain
+simulations for n directions.  Target: 8 directions cost at most 0.5 extra
+simulations (ratio <= 1.5).  If the target is missed, a cProfile of the 0- and the
+8-direction run shows where the extra time goes.
+
+    python benchmarks/sensitivity_cost.py [--quick]
+
+Writes benchmarks/results/sensitivity_cost.{csv,png} and sensitivity_cost_profile.txt.
+"""
+import argparse
+import statistics
+
+import numpy as np
+
+import _common as C
+from flexmbs import outputs
+from flexmbs.integrator import GeneralizedAlpha, _Factor
+from flexmbs.responses import KSAggregate, equivalent_stress_with_tangents
+from flexmbs.sensitivity import DesignPartials, simulate_with_sensitivities
+from flexmbs.simulation import simulate
+from flexmbs.system import System
+
+DIRECTIONS = (0, 1, 2, 4, 8)
+TARGET = 1.5
+FULL = dict(end_time=0.5, step_size=1e-3, repeats=3)
+QUICK = dict(end_time=0.1, step_size=1e-3, repeats=3)
+
+
+def seed_matrix(k, n, rng):
+    return rng.standard_normal((k, n))
+
+
+def measure(scene, cfg):
+    """Median wall times [s] of the plain run and of each number of directions, repeats interleaved."""
+    rng = np.random.default_rng(0)
+    seeds = {k: seed_matrix(k, len(scene.design), rng) for k in DIRECTIONS}
+    run = dict(end_time=cfg['end_time'], step_size=cfg['step_size'])
+    jobs = {'plain': lambda: simulate(scene.build(), **run)}
+    jobs.update({k: (lambda s=seeds[k]: simulate_with_sensitivities(scene, seeds=s, **run)) for k in DIRECTIONS})
+    walls, partials = {key: [] for key in jobs}, {k: [] for k in DIRECTIONS}
+    for r in range(cfg['repeats']):
+        for key, job in jobs.items():
+            wall, res = C.median_time(job, 1)
+            walls[key].append(wall)
+            if key != 'plain':
+                partials[key].append(res.stats['partials_time'])
+        print(f"  repeat {r + 1}: " + ', '.join(f'{key}: {w[-1]:.2f} s' for key, w in walls.items()), flush=True)
+    return ({key: statistics.median(w) for key, w in walls.items()},
+            {k: statistics.median(p) for k, p in partials.items()}, seeds)
+
+
+def plot(ratios, path):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    ks = [k for k in DIRECTIONS if k]
+    x = np.arange(len(ks))
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    w = 0.27
+    ax.bar(x - w, [ratios[k] for k in ks], w, label='direct differentiation (measured)')
+    ax.bar(x, [k + 1 for k in ks], w, label='forward differences (n+1 runs)')
+    ax.bar(x + w, [2 * k for k in ks], w, label='central differences (2n runs)')
+    ax.axhline(TARGET, color='k', ls='--', lw=1, label=f'target {TARGET}')
+    ax.set_xticks(x, [str(k) for k in ks])
+    ax.set(xlabel='directions', ylabel='run time / plain simulation', title='slider-crank sensitivity cost')
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def where_the_time_goes(scene, cfg, k_max):
+    """cProfile of the 0- and the k_max-direction runs: cumulative times of the tangent parts."""
+    run = dict(end_time=cfg['end_time'], step_size=cfg['step_size'])
+    seeds = seed_matrix(k_max, len(scene.design), np.random.default_rng(0))
+    prof = {k: C.profile(lambda s=s: simulate_with_sensitivities(scene, seeds=s, **run))
+            for k, s in ((0, np.zeros((0, len(scene.design)))), (k_max, seeds))}
+    tangent_methods = [c.tangents for c in outputs.KINDS.values()]
+    items = [
+        ('whole run', [simulate_with_sensitivities]),
+        ('design partials (before the run)', [DesignPartials.__init__]),
+        ('GeneralizedAlpha.step', [GeneralizedAlpha.step]),
+        ('  evaluate F + Jacobian (System.evaluate)', [System.evaluate]),
+        ('  residual only (System.residual)', [System.residual]),
+        ('  LU factorisations', [_Factor.__init__]),
+        ('  _step_tangents', [GeneralizedAlpha._step_tangents]),
+        ('    _pseudo_load (integrator.py)', [GeneralizedAlpha._pseudo_load]),
+        ('    J_q, J_qd times tangents (System.jacobian_times)', [System.jacobian_times]),
+        ('    LU solves (all, incl. Newton)', [_Factor.solve]),
+        ('stress tangents (responses.py, KS and outputs)', [equivalent_stress_with_tangents]),
+        ('KS aggregation (KSAggregate.add)', [KSAggregate.add]),
+        ('output tangents (outputs.py, incl. stress outputs)', tangent_methods),
+    ]
+    base = C.cumtime(prof[0], simulate_with_sensitivities)
+    lines = [f"cumulative times [s] under cProfile, 0 vs {k_max} directions (extra in % of the 0-direction run)",
+             f"{'':54s} {'k=0':>8s} {f'k={k_max}':>8s} {'extra':>8s} {'%':>6s}"]
+    for label, fns in items:
+        t0, t1 = (sum(C.cumtime(prof[k], f) for f in fns) for k in (0, k_max))
+        lines.append(f"{label:54s} {t0:8.3f} {t1:8.3f} {t1 - t0:8.3f} {100 * (t1 - t0) / base:6.1f}")
+    return '\n'.join(lines) + f"\n\ntop 15 functions by internal time, {k_max} directions:\n" + \
+        C.top_functions(prof[k_max], 15)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--quick', action='store_true', help='short runs')
+    args = ap.parse_args()
+    cfg = QUICK if args.quick else FULL
+    scene = C.scene('slider_crank', positions_only=False)
+    print(C.engine_state())
+    print(f"slider-crank: {cfg['end_time']} s at h = {cfg['step_size']} s, {len(scene.design)} design variables, "
+          f"median of {cfg['repeats']} interleaved repeats", flush=True)
+    walls, partials, _ = measure(scene, cfg)
+    plain = walls['plain']
+    ratios = {k: walls[k] / plain for k in DIRECTIONS}
+    rows = [['plain simulate', '-', f'{plain:.2f}', '1.00', '-', '-', '-', '-']]
+    for k in DIRECTIONS:
+        fd = ('-', '-', '-', '-') if k == 0 else (k + 1, 2 * k, f'{(k + 1) / ratios[k]:.1f}x',
+                                                   f'{2 * k / ratios[k]:.1f}x')
+        rows.append([f'{k} directions', f'{partials[k]:.2f}', f'{walls[k]:.2f}', f'{ratios[k]:.2f}', *fd])
+    print()
+    C.table(['run', 'partials [s]', 'wall [s]', 'ratio to plain', 'forward FD [runs]', 'central FD [runs]',
+             'speed-up vs forward', 'speed-up vs central'], rows, C.RESULTS / 'sensitivity_cost.csv')
+    print(f"\n0 directions / plain simulate: {ratios[0]:.2f}")
+    print(f"extra cost per direction (8 directions): {(ratios[8] - 1) / 8:.3f} simulations")
+    verdict = 'met' if ratios[8] <= TARGET else 'MISSED'
+    print(f"target ratio(8) <= {TARGET}: {verdict} (ratio {ratios[8]:.2f})")
+    plot(ratios, C.RESULTS / 'sensitivity_cost.png')
+    print(f"plot: {C.RESULTS / 'sensitivity_cost.png'}")
+    if ratios[8] > TARGET:
+        text = where_the_time_goes(scene, cfg, 8)
+        print('\n' + text)
+        (C.RESULTS / 'sensitivity_cost_profile.txt').write_text(text + '\n')
+
+
+if __name__ == '__main__':
+    main()
