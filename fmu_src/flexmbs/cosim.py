@@ -1,0 +1,191 @@
+"""Co-simulation stepper of a scene: the mechanism as a slave, without FMI.
+
+`MechanismStepper(scene, design, seeds)` builds the scene, its design partials and a
+generalized-α stepper with direct-differentiation tangents.  A master calls
+`set_inputs(force, force_tangent, dforce_dstroke, dforce_dvelocity)` and then
+`do_step(t, H)`, which runs n = ⌈H/h⌉ substeps of h' = H/n.  During the step the
+input actuator carries the linear force law (stabilised coupling; K = D = 0 gives
+the plain zero-order hold)
+
+    F(t) = F_in + K (x(t) − x_n) + D (v(t) − v_n),   x = ℓ − ℓ_r,  v = ℓ̇
+
+about the stroke x_n and velocity v_n at the start of the step (ℓ_r = retracted
+length, the actuator's `free_length`).  With the scene's own spring–damper k_s, c_s,
+ℓ0 the actuator gets k = k_s − K, c = c_s − D and the external part
+
+    u = F_in + K (ℓ0 − ℓ_n) − D v_n,        ∇u = ∇F_in − K ∇ℓ_n − D ∇v_n
+
+so that the implicit integrator treats K, D exactly and the tangents follow from
+the engine's pseudo-load −∇u ∂ℓ/∂q (K, D are constants of the coupling algorithm).
+
+Responses accumulated over the substeps, with tangents (k directions):
+KS of every element of every flexible body on g = σ_eq/σ_lim (integral form,
+weights h', see responses.py), current peak equivalent stress per element, the
+structural mass (constant) and the scene's recorded outputs.  `get_state()` /
+`set_state()` copy everything that determines the continuation.
+"""
+import copy
+import math
+
+import numpy as np
+
+from .integrator import DesignTangents, GeneralizedAlpha
+from .responses import KSAggregate, equivalent_stress_with_tangents
+from .sensitivity import DesignPartials
+
+#: solver settings a master may override (keys of Scene.solver)
+SOLVER_KEYS = ('step_size', 'rho_inf', 'baumgarte_alpha', 'baumgarte_beta', 'newton_tol')
+
+
+class MechanismStepper:
+    """One mechanism slave: scene + design + seed directions; state in plain attributes.
+
+    `seeds` is a (k × n_design) matrix (None: identity, k = 0 rows: no tangents at all);
+    `solver` overrides entries of the scene's solver settings (SOLVER_KEYS).
+    """
+
+    def __init__(self, scene, design=None, seeds=None, ks_rho=100.0, stress_limit=100e6, solver=None, t0=0.0):
+        if not stress_limit > 0.0:
+            raise ValueError(f"stress_limit must be > 0, got {stress_limit!r}")
+        unknown = set(solver or {}) - set(SOLVER_KEYS)
+        if unknown:
+            raise ValueError(f"unknown solver setting {sorted(unknown)[0]!r} (allowed: {SOLVER_KEYS})")
+        scene = copy.copy(scene)                  # Scene.build reads the Baumgarte parameters from scene.solver
+        scene.solver = dict(scene.solver, **(solver or {}))
+        self.scene = scene
+        self.built = built = scene.build(design)
+        s = built.solver
+        nd = len(built.design)
+        self.seeds = np.eye(nd) if seeds is None else np.asarray(seeds, dtype=float).reshape(-1, nd)
+        self.k = k = len(self.seeds)
+        if len(built.inputs) > 1:
+            raise ValueError(f"scene {scene.name!r} has {len(built.inputs)} input actuators; the stepper couples one")
+        self.actuator = built.inputs[0] if built.inputs else None
+        partials = DesignPartials(scene, built.design_values) if k else None
+        self.tangents = DesignTangents(partials.seeded(built, self.seeds), built.inputs) if k else None
+        self.mass = scene.structural_mass(built.design_values)
+        self.mass_tangent = self.seeds @ partials.mass_gradient if k else np.zeros(0)
+        self.h, self.ks_rho, self.stress_limit = s['step_size'], float(ks_rho), float(stress_limit)
+        self.stepper = self._new_stepper(self.h, t0)
+        self.flexible = [(i, b) for i, b in enumerate(built.system.bodies) if b.is_flexible]
+        self.ks = {b.name: KSAggregate(self._groups(b), ks_rho, 'integral', k) for _, b in self.flexible}
+        a = self.actuator
+        self._scene_kc = (a.k, a.c) if a is not None else (0.0, 0.0)
+        self.retracted_length = a.l0 if a is not None else 0.0
+        self.set_inputs(0.0)
+        self.stepper.initialize()
+
+    def _new_stepper(self, h, t0):
+        s = self.built.solver
+        return GeneralizedAlpha(self.built.system, self.built.q0, self.built.qd0, h, t0=t0, rho_inf=s['rho_inf'],
+                                tol=s['newton_tol'], max_iter=s['max_iterations'], tangents=self.tangents)
+
+    @staticmethod
+    def _groups(body):
+        ne = len(body.mesh.elements)
+        return np.repeat(np.arange(ne), body.inv.S_sigma.shape[0] // ne)
+
+    # ----------------------------------------------------------------------------- inputs
+    def set_inputs(self, force, force_tangent=None, dforce_dstroke=0.0, dforce_dvelocity=0.0):
+        """Actuator force F_in [N], its tangents (k,), and the interface Jacobian K [N/m], D [N s/m]."""
+        self.force = float(force)
+        self.force_tangent = np.zeros(self.k) if force_tangent is None else np.asarray(force_tangent, float)[:self.k]
+        self.gains = (float(dforce_dstroke), float(dforce_dvelocity))
+
+    def _apply_force_law(self):
+        """Actuator k, c, u and ∇u of the linear force law about the current state (see module doc)."""
+        a = self.actuator
+        if a is None:
+            return
+        K, D = self.gains
+        length, velocity = self.kinematics()
+        a.k, a.c = self._scene_kc[0] - K, self._scene_kc[1] - D
+        a.input_force = self.force + K * (a.l0 - length) - D * velocity
+        if self.k:
+            dl, dv = self.kinematics_tangents()
+            self.tangents.input_tangents[a] = self.force_tangent - K * dl - D * dv
+
+    # ----------------------------------------------------------------------------- stepping
+    def do_step(self, t, dt):
+        """Advance from t to t + dt in ⌈dt/h⌉ equal substeps; KS samples after each substep."""
+        st = self.stepper
+        if not math.isclose(t, st.t, rel_tol=1e-12, abs_tol=1e-12):
+            raise ValueError(f"do_step at t = {t!r} s, but the mechanism is at t = {st.t!r} s")
+        if not dt > 0.0:
+            raise ValueError(f"communication step must be > 0, got {dt!r}")
+        n = max(1, math.ceil(dt / self.h - 1e-9))
+        if not math.isclose(st.h, dt / n, rel_tol=1e-12):
+            state = st.get_state()
+            st = self.stepper = self._new_stepper(dt / n, st.t)
+            st.set_state(state)
+        self._apply_force_law()
+        if st.n_steps == 0:
+            st.initialize()                 # consistent q̈0, λ0 (and tangents) with the inputs of the first step
+        for _ in range(n):
+            st.step()
+            for i, b in self.flexible:
+                g, dg = self._stress(i, b)
+                self.ks[b.name].add(g / self.stress_limit, dg / self.stress_limit, weight=st.h)
+        return self
+
+    # ----------------------------------------------------------------------------- outputs
+    def kinematics(self):
+        """Actuator length ℓ [m] and lengthening velocity ℓ̇ [m/s] (0, 0 without an input actuator)."""
+        if self.actuator is None:
+            return 0.0, 0.0
+        st = self.stepper
+        return self.actuator.kinematics(self.built.system.jets(st.q, st.qd, st.qdd))[:2]
+
+    def kinematics_tangents(self):
+        """∇ℓ, ∇ℓ̇ (k,) each."""
+        if self.actuator is None or not self.k:
+            return np.zeros(self.k), np.zeros(self.k)
+        st, tg = self.stepper, self.tangents
+        return self.actuator.length_tangents(self.built.system.jets(st.q, st.qd, st.qdd), tg.dq, tg.dqd)
+
+    @property
+    def stroke(self):
+        """Stroke x = ℓ − ℓ_r [m] and velocity v = ℓ̇ [m/s]."""
+        length, velocity = self.kinematics()
+        return length - self.retracted_length, velocity
+
+    def _stress(self, i, body):
+        tg = self.tangents
+        dinvs = [tg.dinv[j][i] for j in range(self.k)] if self.k else []
+        return equivalent_stress_with_tangents(body, body.inv, dinvs, self.stepper.q,
+                                               tg.dq if self.k else np.zeros((0, 0)))
+
+    def element_stress(self):
+        """{body: current peak σ_eq of each element [Pa]}."""
+        return {b.name: self._stress(i, b)[0].reshape(len(b.mesh.elements), -1).max(axis=1)
+                for i, b in self.flexible}
+
+    def ks_values(self):
+        """{body: (KS (n_el,), ∇KS (k, n_el))} over the samples so far; before the first step, the
+        current peak normalised stress per element (tangents 0)."""
+        if self.stepper.n_steps:
+            return {name: agg.value() for name, agg in self.ks.items()}
+        return {name: (s / self.stress_limit, np.zeros((self.k, len(s)))) for name, s in self.element_stress().items()}
+
+    def recorded(self):
+        """Values of the scene's recorded outputs, in the order of their columns."""
+        b = self.built
+        return np.concatenate([o.values(self.stepper, b) for o in b.outputs]) if b.outputs else np.zeros(0)
+
+    @property
+    def columns(self):
+        return [c for o in self.built.outputs for c in o.columns]
+
+    # ----------------------------------------------------------------------------- state
+    def get_state(self):
+        """Deep copy of the stepper (incl. tangents), KS sums and inputs."""
+        return copy.deepcopy(dict(stepper=self.stepper.get_state(), h=self.stepper.h, ks=self.ks,
+                                  inputs=(self.force, self.force_tangent, self.gains)))
+
+    def set_state(self, state):
+        s = copy.deepcopy(state)
+        if not math.isclose(self.stepper.h, s['h'], rel_tol=1e-12):
+            self.stepper = self._new_stepper(s['h'], 0.0)
+        self.stepper.set_state(s['stepper'])
+        self.ks = s['ks']
+        self.set_inputs(s['inputs'][0], s['inputs'][1], *s['inputs'][2])

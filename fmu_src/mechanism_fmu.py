@@ -1,0 +1,248 @@
+"""FMI 2.0 co-simulation FMU ``FlexibleMechanism``: a thin pythonfmu adapter over flexmbs.cosim.
+
+The variables are laid out from the scene fixed at build time (``scene`` argument of
+``__init__``, default ``DEFAULT_SCENE``; build.py passes ``ndir``, the number of
+directions).  The FMU carries ``models/`` and ``flexmbs`` in its resources; the string
+parameter ``scene`` may name another shipped scene with the same interface (design
+variables, flexible bodies and elements, recorded columns, input actuator).
+Arrays use the structured names ``name[i]`` / ``name[e,i]`` (i: direction, e: element);
+see docs/fmu_and_master.md for the full list.  Numerics live in MechanismStepper.
+"""
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from xml.etree.ElementTree import SubElement
+
+import numpy as np
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real, String
+from pythonfmu.enums import Fmi2Status
+
+from flexmbs.cosim import MechanismStepper
+from flexmbs.integrator import SolverError
+from flexmbs.scene import SceneError, load_scene
+
+#: scene of the default build; switch to "tyrolean_weir" when models/tyrolean_weir.toml lands
+DEFAULT_SCENE = "slider_crank"
+
+#: SI base-unit exponents (kg, m, s) of the unit names used here
+UNITS = {"m": (0, 1, 0), "m/s": (0, 1, -1), "s": (0, 0, 1), "1/s": (0, 0, -1), "N": (1, 1, -2),
+         "N/m": (1, 0, -2), "N.s/m": (1, 0, -1), "N.m": (1, 2, -2), "Pa": (1, -1, -2), "kg": (1, 0, 0)}
+_SCENE_UNITS = {"N m": "N.m", "-": ""}        # scene output units -> FMI unit names
+
+
+def layout(scene):
+    """What fixes the variable list: design variables, flexible bodies with element counts, columns, inputs."""
+    built = scene.build()
+    return ([(d.name, d.unit) for d in scene.design],
+            [(b.name, len(b.mesh.elements)) for b in built.system.bodies if b.is_flexible],
+            [c for o in built.outputs for c in o.columns], len(built.inputs))
+
+
+class FlexibleMechanism(Fmi2Slave):
+    """Flexible multibody mechanism (FFRF beams, generalized-α) with design-sensitivity outputs."""
+
+    author = "flexdesign"
+    description = ("Flexible multibody mechanism driven through one actuator force; stroke, velocity, "
+                   "structural mass, KS stress aggregates and their directional design derivatives")
+
+    def __init__(self, ndir: int = 8, scene: str = DEFAULT_SCENE, **kwargs):
+        super().__init__(**kwargs)
+        self.modelName = "FlexibleMechanism"
+        self.models = Path(self.resources) / "models"
+        self.ndir = ndir
+        self.scene_name = scene
+        base = load_scene(self.models / f"{scene}.toml")
+        self.layout = layout(base)
+        designs, bodies, columns, _ = self.layout
+        self.p = dict(design={d.name: d.start for d in base.design}, ks_rho=100.0, stress_limit=100e6,
+                      sensitivities=True, **{k: base.solver[k] for k in ("step_size", "rho_inf", "baumgarte_alpha",
+                                                                         "baumgarte_beta", "newton_tol")})
+        self.seed = np.eye(ndir, len(designs))
+        self.inp = dict(force=0.0, tangent=np.zeros(ndir), dstroke=0.0, dvelocity=0.0)
+        self.units = {}
+        self.stepper = None
+        self.out = self._zero_outputs(bodies, columns)
+        self._register_parameters(base)
+        self._register_inputs()
+        self._register_outputs(bodies, columns)
+
+    # ----------------------------------------------------------------------------- registration
+    def _add(self, var, unit=""):
+        self.register_variable(var, nested=False)
+        self.units[var.name] = unit
+
+    def _parameter(self, name, unit, doc, get, set_, kind=Real):
+        self._add(kind(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                       description=doc, getter=get, setter=set_), unit)
+
+    def _register_parameters(self, base):
+        p = self.p
+        for d in base.design:
+            self._parameter(f"design.{d.name}", d.unit,
+                            f"design variable: {d.dimension} of section '{d.section}' [{d.unit}], "
+                            f"bounds [{d.lower:g}, {d.upper:g}]",
+                            lambda n=d.name: p["design"][n], lambda v, n=d.name: p["design"].__setitem__(n, v))
+        for key, unit, doc in (("step_size", "s", "generalized-alpha step size h [s] (substeps of a communication step)"),
+                               ("rho_inf", "", "generalized-alpha spectral radius at infinity, 0..1 [-]"),
+                               ("baumgarte_alpha", "1/s", "Baumgarte stabilisation alpha_B [1/s]"),
+                               ("baumgarte_beta", "1/s", "Baumgarte stabilisation beta_B [1/s]"),
+                               ("newton_tol", "", "Newton-Raphson tolerance, scaled correction [-]"),
+                               ("ks_rho", "", "KS aggregation parameter rho [-]"),
+                               ("stress_limit", "Pa", "stress limit sigma_lim normalising the KS aggregates [Pa]")):
+            name = key if key in ("ks_rho", "stress_limit") else f"solver.{key}"
+            self._parameter(name, unit, doc, lambda k=key: p[k], lambda v, k=key: p.__setitem__(k, v))
+        self._parameter("sensitivities", "", "compute the directional design derivatives (false: all tangents 0)",
+                        lambda: p["sensitivities"], lambda v: p.__setitem__("sensitivities", v), Boolean)
+        self._parameter("scene", "", "shipped scene (models/<scene>.toml in the resources) with this FMU's interface",
+                        lambda: self.scene_name, lambda v: setattr(self, "scene_name", v), String)
+        for i in range(self.ndir):
+            for j, d in enumerate(base.design):
+                self._parameter(f"seed[{i},{j}]", "", f"component {d.name} of design direction {i} "
+                                                      f"[design unit per direction unit]",
+                                lambda i=i, j=j: self.seed[i, j], lambda v, i=i, j=j: self.seed.__setitem__((i, j), v))
+
+    def _register_inputs(self):
+        inp = self.inp
+        for key, name, unit, doc in (
+                ("force", "actuator_force", "N", "input actuator force, positive pushes the ends apart [N]"),
+                ("dstroke", "actuator_force_dstroke", "N/m",
+                 "stabilised coupling: dF/dstroke of the force law over the step (0 = zero-order hold) [N/m]"),
+                ("dvelocity", "actuator_force_dvelocity", "N.s/m",
+                 "stabilised coupling: dF/dvelocity of the force law over the step [N s/m]")):
+            self._add(Real(name, causality=Fmi2Causality.input, description=doc, start=0.0,
+                           getter=lambda k=key: inp[k], setter=lambda v, k=key: inp.__setitem__(k, v)), unit)
+        for i in range(self.ndir):
+            self._add(Real(f"actuator_force_tangent[{i}]", causality=Fmi2Causality.input, start=0.0,
+                           description=f"derivative of the actuator force in direction {i} [N per direction unit]",
+                           getter=lambda i=i: inp["tangent"][i],
+                           setter=lambda v, i=i: inp["tangent"].__setitem__(i, v)), "N")
+
+    def _output(self, name, unit, doc, key, index=None):
+        get = (lambda: float(self.out[key])) if index is None else (lambda: float(self.out[key][index]))
+        self._add(Real(name, causality=Fmi2Causality.output, description=doc, getter=get), unit)
+
+    def _register_outputs(self, bodies, columns):
+        for key, unit, doc in (("stroke", "m", "actuator stroke, length minus retracted length [m]"),
+                               ("velocity", "m/s", "actuator stroke velocity [m/s]"),
+                               ("mass", "kg", "structural mass of the flexible bodies [kg]")):
+            self._output(key, unit, doc, key)
+            for i in range(self.ndir):
+                self._output(f"{key}_tangent[{i}]", unit, f"derivative of the {key} in direction {i} "
+                                                         f"[{unit} per direction unit]", f"{key}_tangent", (i,))
+        for body, ne in bodies:
+            for e in range(ne):
+                self._output(f"ks_{body}[{e}]", "", f"KS aggregate over time of sigma_eq/sigma_lim, element {e} "
+                                                    f"of {body} [-]", f"ks_{body}", (e,))
+                self._output(f"stress_{body}[{e}]", "Pa", f"current peak equivalent stress, element {e} of {body} "
+                                                          f"[Pa]", f"stress_{body}", (e,))
+                for i in range(self.ndir):
+                    self._output(f"ks_{body}_tangent[{e},{i}]", "", f"derivative of ks_{body}[{e}] in direction "
+                                                                   f"{i} [per direction unit]",
+                                 f"ks_{body}_tangent", (e, i))
+        for c, (name, unit) in enumerate(columns):
+            self._output(name, _SCENE_UNITS.get(unit, unit), f"recorded output {name} [{unit}]", "recorded", (c,))
+
+    def _zero_outputs(self, bodies, columns):
+        z = np.zeros(self.ndir)
+        out = dict(stroke=0.0, velocity=0.0, mass=0.0, stroke_tangent=z, velocity_tangent=z, mass_tangent=z,
+                   recorded=np.zeros(len(columns)))
+        for body, ne in bodies:
+            out |= {f"ks_{body}": np.zeros(ne), f"stress_{body}": np.zeros(ne),
+                    f"ks_{body}_tangent": np.zeros((ne, self.ndir))}
+        return out
+
+    def to_xml(self, model_options=None):
+        """pythonfmu's description plus units, UnitDefinitions, InitialUnknowns and get/set FMU state."""
+        root = super().to_xml(model_options or {})
+        root.find("CoSimulation").set("canGetAndSetFMUstate", "true")
+        for sv in root.find("ModelVariables"):
+            unit = self.units[sv.get("name")]
+            if unit:
+                sv.find("Real").set("unit", unit)
+        units = ET.Element("UnitDefinitions")
+        for name in sorted({u for u in self.units.values() if u}):
+            SubElement(SubElement(units, "Unit", name=name), "BaseUnit",
+                       {k: str(e) for k, e in zip(("kg", "m", "s"), UNITS[name]) if e})
+        root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
+        initial = SubElement(root.find("ModelStructure"), "InitialUnknowns")
+        for i, v in enumerate(self.vars.values()):
+            if v.causality == Fmi2Causality.output:
+                SubElement(initial, "Unknown", index=str(i + 1))
+        return root
+
+    # ----------------------------------------------------------------------------- FMI calls
+    def _scene(self):
+        """The scene named by the `scene` parameter, checked against this FMU's interface."""
+        path = self.models / f"{self.scene_name}.toml"
+        if not path.is_file():
+            shipped = sorted(p.stem for p in self.models.glob("*.toml"))
+            raise SceneError(f"scene: {self.scene_name!r} is not a shipped scene (shipped: {', '.join(shipped)})")
+        scene = load_scene(path)
+        if layout(scene) != self.layout:
+            raise SceneError(f"scene: {self.scene_name!r} has another interface than this FMU's build scene; "
+                             f"build the FMU for it (build scene's interface: {self.layout})")
+        return scene
+
+    def _check(self):
+        p = self.p
+        checks = (("solver.step_size", p["step_size"] > 0.0, "must be > 0"),
+                  ("solver.rho_inf", 0.0 <= p["rho_inf"] <= 1.0, "must be in [0, 1]"),
+                  ("solver.baumgarte_alpha", p["baumgarte_alpha"] >= 0.0, "must be >= 0"),
+                  ("solver.baumgarte_beta", p["baumgarte_beta"] >= 0.0, "must be >= 0"),
+                  ("solver.newton_tol", 0.0 < p["newton_tol"] < 1e-3, "must be in (0, 1e-3)"),
+                  ("ks_rho", p["ks_rho"] > 0.0, "must be > 0"),
+                  ("stress_limit", p["stress_limit"] > 0.0, "must be > 0"))
+        for name, ok, what in checks:
+            value = p[name.removeprefix("solver.")]
+            if not (ok and math.isfinite(value)):
+                raise SceneError(f"{name}: {what}, got {value!r}")
+
+    def exit_initialization_mode(self):
+        """Check the parameters, build the scene for the design, compute the initial outputs."""
+        try:
+            self._check()
+            scene = self._scene()
+            design = [self.p["design"][d.name] for d in scene.design]
+            seeds = self.seed if self.p["sensitivities"] else np.zeros((0, len(design)))
+            solver = {k: self.p[k] for k in ("step_size", "rho_inf", "baumgarte_alpha", "baumgarte_beta",
+                                             "newton_tol")}
+            self.stepper = MechanismStepper(scene, design, seeds, self.p["ks_rho"], self.p["stress_limit"], solver)
+        except (SceneError, SolverError, ValueError) as exc:
+            self.log(f"invalid parameter {exc}", Fmi2Status.error)
+            raise
+        self._set_inputs()
+        self._update()
+
+    def _set_inputs(self):
+        inp = self.inp
+        self.stepper.set_inputs(inp["force"], inp["tangent"], inp["dstroke"], inp["dvelocity"])
+
+    def _update(self):
+        """Snapshot of all outputs after initialisation or a step (the getters read it)."""
+        m = self.stepper
+        pad = lambda a: np.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, self.ndir - m.k)])   # tangents off: zeros
+        (x, v), (dx, dv) = m.stroke, m.kinematics_tangents()
+        out = dict(stroke=x, velocity=v, mass=m.mass, stroke_tangent=pad(dx), velocity_tangent=pad(dv),
+                   mass_tangent=pad(m.mass_tangent), recorded=m.recorded())
+        stress = m.element_stress()
+        for body, (ks, dks) in m.ks_values().items():
+            out |= {f"ks_{body}": ks, f"stress_{body}": stress[body], f"ks_{body}_tangent": pad(dks.T)}
+        self.out = out
+
+    def do_step(self, current_time, step_size):
+        """One communication step; on failure log, keep the previous outputs and return Discard."""
+        self._set_inputs()
+        try:
+            self.stepper.do_step(current_time, step_size)
+        except (SolverError, ValueError) as exc:
+            self.log(f"step at t={current_time:g} s, dt={step_size:g} s rejected: {exc}", Fmi2Status.discard)
+            return False
+        self._update()
+        return True
+
+    def _get_fmu_state(self):
+        return dict(stepper=self.stepper.get_state(), out=dict(self.out))
+
+    def _set_fmu_state(self, state):
+        self.stepper.set_state(state["stepper"])
+        self.out = dict(state["out"])
