@@ -1,0 +1,40 @@
+"""The FMU pair of a coupled scene: HydraulicCylinder and FlexibleMechanism built for that scene.
+
+build.py builds the mechanism FMU for its default scene; `build_pair(scene)` builds it
+for any shipped scene into ``<dest>/<scene>/FlexibleMechanism.fmu`` (the file name stays
+the model identifier), passing the scene as pythonfmu's new default of ``__init__``,
+with build.py's digest deciding whether a rebuild is needed.
+"""
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import build  # noqa: E402  (the repository's build.py)
+
+SPECS = {spec.name: spec for spec in build.FMUS}
+
+
+def build_mechanism(scene, dest=ROOT / 'build', ndir=8, force=False):
+    """FlexibleMechanism.fmu wrapping `scene` (a name in models/), rebuilt only when its digest changed."""
+    import pythonfmu
+    from pythonfmu.builder import FmuBuilder
+    spec = SPECS['FlexibleMechanism']
+    folder = Path(dest) / scene
+    folder.mkdir(parents=True, exist_ok=True)
+    fmu, stamp = folder / f'{spec.name}.fmu', folder / f'{spec.name}.fmu.sha256'
+    newargs = {'ndir': ndir, 'scene': scene}
+    key = build.digest(spec, newargs, pythonfmu.__version__)
+    if force or not fmu.exists() or not stamp.exists() or stamp.read_text().strip() != key:
+        FmuBuilder.build_FMU(ROOT / spec.script, dest=fmu, project_files=[ROOT / p for p in spec.project_files],
+                             newargs=newargs)
+        stamp.write_text(key + '\n')
+    return fmu
+
+
+def build_pair(scene, dest=ROOT / 'build', ndir=8, force=False):
+    """(HydraulicCylinder.fmu, FlexibleMechanism.fmu for `scene`)."""
+    hydraulic = build.build([SPECS['HydraulicCylinder']], Path(dest), ndir, force)[0]
+    return hydraulic, build_mechanism(scene, dest, ndir, force)

@@ -1,0 +1,305 @@
+"""Master algorithm coupling the mechanism and the hydraulic cylinder, values and tangents.
+
+Communication points t_n = n H (fixed H).  Exchanged per step, each with its k
+directional derivatives ∇ (the tangents are treated exactly as the values, so the
+master's tangents are the derivatives of the discrete co-simulation):
+
+    mechanism  in: F, ∇F, K, D          out: x (stroke), v, ∇x, ∇v
+    hydraulics in: x, v, u(t), ∇x, ∇v   out: F, ∇F, F_x = ∂F/∂x_in, F_v = ∂F/∂v_in
+
+Gauss–Seidel (default; mechanism first, the hydraulics interpolate it):
+
+    mechanism  [t_n, t_n+1] with F_n (held; see K, D below)   → x_n+1, v_n+1
+    hydraulics [t_n, t_n+1] with x_n and v̄ = (x_n+1 − x_n)/H   → F_n+1
+               (its stroke x_n + v̄ (t − t_n) meets x_n+1 at the step end)
+
+Jacobi: both step from t_n with the values at t_n (hydraulics get x_n, v_n): the
+connections of the SSP file, as any fixed-step host runs them.
+
+Stabilised coupling (`stabilise=True`): the mechanism integrates the force law
+F(t) = F_n + K (x(t) − x_n) + D (v(t) − v_n) implicitly, with the hydraulic interface
+Jacobian of the previous step, K = F_x and D = F_v − H F_x (a perturbation a + bτ of the
+stroke path changes F by F_x a + F_v b; for a spring–damper F_v = K H + D).  K_n, D_n
+are constants of the algorithm: `result.gains` holds them, and `gains=` replays them,
+so that the tangents stay exact (their design derivative would need second derivatives).
+
+The algorithm runs on two slaves with the same vector interface, FMUs (`FmuSlave`,
+fmpy, value references resolved once, ctypes buffers reused) or the libraries in
+process (`LibraryMechanism`, `LibraryHydraulic`); `monolithic()` is the implicit
+in-process reference (trapezoidal force, iterated to convergence every step).
+"""
+import ctypes
+import math
+import shutil
+from dataclasses import dataclass, field
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy import calloc, free
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
+
+STATUS = ('OK', 'Warning', 'Discard', 'Error', 'Fatal', 'Pending')
+
+
+class CoSimulationError(RuntimeError):
+    """An FMU returned Discard, Error or Fatal: names the FMU, the call, the time and its log."""
+
+
+def mechanism_ports(k):
+    """Coupling inputs and outputs of the mechanism FMU for k directions."""
+    return (['actuator_force'] + [f'actuator_force_tangent[{i}]' for i in range(k)]
+            + ['actuator_force_dstroke', 'actuator_force_dvelocity'],
+            ['stroke', 'velocity'] + [f'stroke_tangent[{i}]' for i in range(k)]
+            + [f'velocity_tangent[{i}]' for i in range(k)])
+
+
+def hydraulic_ports(k):
+    """Coupling inputs and outputs of the hydraulic FMU for k directions."""
+    return (['stroke', 'velocity', 'valve_command'] + [f'stroke_tangent[{i}]' for i in range(k)]
+            + [f'velocity_tangent[{i}]' for i in range(k)],
+            ['force'] + [f'force_tangent[{i}]' for i in range(k)] + ['dforce_dstroke', 'dforce_dvelocity'])
+
+
+# ------------------------------------------------------------------------------------ slaves
+class FmuSlave:
+    """An FMI 2.0 CS FMU in fmpy: start values, then `set(inputs)`, `step(t, H)`, `get()` as arrays."""
+
+    def __init__(self, path, name, inputs, outputs, start=None, monitors=()):
+        self.name, self.unzip = name, extract(path)
+        md = read_model_description(self.unzip)
+        self.variables = {v.name: v for v in md.modelVariables}
+        missing = [n for n in [*inputs, *outputs, *monitors, *(start or {})] if n not in self.variables]
+        if missing:
+            raise KeyError(f"{name}: no variable {missing[0]!r} in {path}")
+        self.log = []
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._logger)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzip,
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self._raw = self.fmu._functions                      # unchecked ctypes functions: we check the status
+        self.component = self.fmu.component
+        self.t = 0.0
+        self.n_in, self.n_out = len(inputs), len(outputs) + len(monitors)
+        self._vr_in = self._refs(inputs)
+        self._vr_out = self._refs([*outputs, *monitors])
+        self._buf_in, self._buf_out = (fmi2Real * self.n_in)(), (fmi2Real * self.n_out)()
+        self.n_coupling, self.monitors = len(outputs), list(monitors)
+        self._call('fmi2SetupExperiment', False, 0.0, 0.0, False, 0.0)
+        self._call('fmi2EnterInitializationMode')
+        self.set_start(start or {})
+
+    def _refs(self, names):
+        return (fmi2ValueReference * len(names))(*[self.variables[n].valueReference for n in names])
+
+    def _logger(self, env, instance, status, category, message):
+        self.log.append(f"[{STATUS[status] if status < len(STATUS) else status}] {message.decode(errors='replace')}")
+
+    def _call(self, function, *args):
+        status = self._raw[function](self.component, *args)
+        if status > 1:
+            log = '\n  '.join(self.log[-10:]) or '(empty)'
+            raise CoSimulationError(f"FMU {self.name!r}: {function} returned {STATUS[status]} at t = {self.t:.6g} s; "
+                                    f"FMU log:\n  {log}")
+        return status
+
+    def set_start(self, values):
+        """Start values by variable type (Real, Integer, Boolean, String)."""
+        for name, value in values.items():
+            kind = self.variables[name].type
+            vr = (fmi2ValueReference * 1)(self.variables[name].valueReference)
+            if kind == 'Real':
+                self._call('fmi2SetReal', vr, 1, (fmi2Real * 1)(value))
+            elif kind in ('Integer', 'Boolean'):
+                self._call(f'fmi2Set{kind}', vr, 1, (ctypes.c_int * 1)(int(value)))
+            else:
+                self._call('fmi2SetString', vr, 1, (ctypes.c_char_p * 1)(str(value).encode()))
+
+    def exit_init(self):
+        self._call('fmi2ExitInitializationMode')
+        return self.get()
+
+    def set(self, values):
+        self._buf_in[:] = values
+        self._call('fmi2SetReal', self._vr_in, self.n_in, self._buf_in)
+
+    def step(self, t, h):
+        self.t = t
+        self._call('fmi2DoStep', t, h, True)
+        self.t = t + h
+
+    def get(self):
+        """Coupling outputs followed by the monitored ones."""
+        self._call('fmi2GetReal', self._vr_out, self.n_out, self._buf_out)
+        return np.frombuffer(self._buf_out, dtype=np.float64).copy()
+
+    def read(self, names):
+        """Any real variables by name (after the run: responses)."""
+        vr = self._refs(names)
+        buf = (fmi2Real * len(names))()
+        self._call('fmi2GetReal', vr, len(names), buf)
+        return np.array(buf[:])
+
+    def close(self):
+        self._call('fmi2Terminate')
+        self.fmu.freeInstance()
+        shutil.rmtree(self.unzip, ignore_errors=True)
+
+
+class LibraryMechanism:
+    """MechanismStepper behind the mechanism FMU's vector interface."""
+
+    def __init__(self, stepper):
+        self.m, self.k, self.n_coupling, self.monitors = stepper, stepper.k, 2 + 2 * stepper.k, []
+
+    def exit_init(self):
+        return self.get()
+
+    def set(self, v):
+        k = self.k
+        self.m.set_inputs(v[0], v[1:1 + k], v[1 + k], v[2 + k])
+
+    def step(self, t, h):
+        self.m.do_step(t, h)
+
+    def get(self):
+        (x, v), (dx, dv) = self.m.stroke, self.m.kinematics_tangents()
+        return np.concatenate([[x, v], dx, dv])
+
+
+class LibraryHydraulic:
+    """HydraulicCylinder behind the hydraulic FMU's vector interface."""
+
+    def __init__(self, cylinder):
+        self.c, self.k, self.n_coupling, self.monitors = cylinder, cylinder.ndir, 3 + cylinder.ndir, []
+        self.out = None
+
+    def exit_init(self):
+        self.out = self.c.initialize()
+        return self.get()
+
+    def set(self, v):
+        k = self.k
+        self.c.set_inputs(v[0], v[1], v[2], v[3:3 + k], v[3 + k:3 + 2 * k])
+
+    def step(self, t, h):
+        self.out = self.c.do_step(t, h)
+
+    def get(self):
+        o = self.out
+        return np.concatenate([[o.force], o.force_tangent, [o.dforce_dstroke, o.dforce_dvelocity]])
+
+
+# ------------------------------------------------------------------------------------ algorithm
+@dataclass
+class CoupledResult:
+    """Interface histories at t_n: x [m], v [m/s], F [N] (N+1,), tangents (N+1, k); gains (N, 2)."""
+    times: np.ndarray
+    stroke: np.ndarray
+    velocity: np.ndarray
+    force: np.ndarray
+    stroke_tangent: np.ndarray
+    velocity_tangent: np.ndarray
+    force_tangent: np.ndarray
+    gains: np.ndarray
+    monitors: dict = field(default_factory=dict)
+
+
+def constant_command(u=1.0):
+    """Valve command u(t) = u [-]."""
+    return lambda t: u
+
+
+def cosimulate(mechanism, hydraulic, step, end_time, k, command=constant_command(), scheme='gauss-seidel',
+               stabilise=False, gains=None, progress=None):
+    """Run the coupled system to `end_time` with communication step `step` (see module doc)."""
+    if scheme not in ('gauss-seidel', 'jacobi'):
+        raise ValueError(f"scheme must be 'gauss-seidel' or 'jacobi', got {scheme!r}")
+    n_steps = max(1, math.ceil(end_time / step - 1e-9))
+    if gains is not None and np.shape(gains) != (n_steps, 2):
+        raise ValueError(f"gains must have shape ({n_steps}, 2), got {np.shape(gains)}")
+    X = np.zeros((n_steps + 1, 2 + 2 * k))           # x, v, ∇x, ∇v
+    Fh = np.zeros((n_steps + 1, 3 + k))               # F, ∇F, F_x, F_v
+    used = np.zeros((n_steps, 2))
+    monitors = [f'mechanism.{m}' for m in mechanism.monitors] + [f'hydraulics.{m}' for m in hydraulic.monitors]
+    mon = np.zeros((n_steps + 1, len(monitors)))
+    x0 = mechanism.exit_init()
+    X[0] = x0[:2 + 2 * k]
+    hydraulic.set(_kinematics(X[0], X[0], 0.0, command(0.0), k, interpolate=False))
+    h0 = hydraulic.exit_init()
+    Fh[0] = h0[:3 + k]
+    mon[0] = np.concatenate([x0[mechanism.n_coupling:], h0[hydraulic.n_coupling:]])
+    for n in range(n_steps):
+        t = n * step
+        if gains is not None:
+            used[n] = gains[n]
+        elif stabilise and n > 0:
+            used[n] = Fh[n, 1 + k], Fh[n, 2 + k] - step * Fh[n, 1 + k]
+        mechanism.set(np.concatenate([Fh[n, :1 + k], used[n]]))
+        if scheme == 'jacobi':
+            hydraulic.set(_kinematics(X[n], X[n], step, command(t), k, interpolate=False))
+            hydraulic.step(t, step)
+            mechanism.step(t, step)
+            xo = mechanism.get()
+        else:
+            mechanism.step(t, step)
+            xo = mechanism.get()
+            hydraulic.set(_kinematics(X[n], xo, step, command(t), k, interpolate=True))
+            hydraulic.step(t, step)
+        ho = hydraulic.get()
+        X[n + 1], Fh[n + 1] = xo[:2 + 2 * k], ho[:3 + k]
+        mon[n + 1] = np.concatenate([xo[mechanism.n_coupling:], ho[hydraulic.n_coupling:]])
+        if progress is not None:
+            progress(n + 1, n_steps)
+    return CoupledResult(step * np.arange(n_steps + 1), X[:, 0], X[:, 1], Fh[:, 0], X[:, 2:2 + k],
+                         X[:, 2 + k:], Fh[:, 1:1 + k], used, dict(zip(monitors, mon.T)))
+
+
+def _kinematics(start, end, step, u, k, interpolate):
+    """Hydraulic inputs [x, v, u, ∇x, ∇v]: x_n and v_n, or x_n and the secant (x_n+1 − x_n)/H."""
+    x, dx = start[0], start[2:2 + k]
+    if interpolate:
+        v, dv = (end[0] - x) / step, (end[2:2 + k] - dx) / step
+    else:
+        v, dv = start[1], start[2 + k:2 + 2 * k]
+    return np.concatenate([[x, v, u], dx, dv])
+
+
+def monolithic(stepper, cylinder, step, end_time, command=constant_command(), tol=1e-10, max_iter=30):
+    """Implicit in-process coupling (values): per step the force F̄ = ½(F_n + F_n+1) held over the step
+    solves F̄ = ½(F_n + Φ(F̄)), Φ = hydraulic force after both models stepped with F̄ (secant method)."""
+    mech, hyd = LibraryMechanism(stepper), LibraryHydraulic(cylinder)
+    n_steps = max(1, math.ceil(end_time / step - 1e-9))
+    x = np.zeros((n_steps + 1, 2))
+    F = np.zeros(n_steps + 1)
+    x[0] = mech.exit_init()[:2]
+    hyd.set(_kinematics(x[0], x[0], 0.0, command(0.0), 0, interpolate=False))
+    F[0] = hyd.exit_init()[0]
+    for n in range(n_steps):
+        t = n * step
+        saved = stepper.get_state(), cylinder.get_state()
+
+        def residual(f_bar):
+            stepper.set_state(saved[0])
+            cylinder.set_state(saved[1])
+            mech.set([f_bar, 0.0, 0.0])
+            mech.step(t, step)
+            xo = mech.get()
+            hyd.set(_kinematics(x[n], xo, step, command(t), 0, interpolate=True))
+            hyd.step(t, step)
+            return f_bar - 0.5 * (F[n] + hyd.get()[0]), xo
+
+        a, (ra, _) = F[n], residual(F[n])
+        b = F[n] + 1.0 if ra == 0.0 else F[n] - ra
+        for _ in range(max_iter):
+            rb, xo = residual(b)
+            if abs(rb) <= tol * (1.0 + abs(b)):
+                break
+            a, ra, b = b, rb, b - rb * (b - a) / (rb - ra)
+        else:
+            raise RuntimeError(f"monolithic coupling: no convergence at t = {t:g} s (residual {rb:.3g} N)")
+        x[n + 1], F[n + 1] = xo[:2], hyd.get()[0]
+    return step * np.arange(n_steps + 1), x[:, 0], x[:, 1], F
