@@ -2,10 +2,10 @@
 
 Importing this module puts fmu_src on sys.path, so the scripts run without PYTHONPATH.
 """
+import argparse
 import cProfile
 import csv
 import pstats
-import statistics
 import subprocess
 import sys
 import time
@@ -49,6 +49,15 @@ def engine_state():
         f" + uncommitted changes in {', '.join(line[3:] for line in dirty)}" if dirty else '')
 
 
+def configuration(doc, full, quick, quick_help):
+    """Parse the command line (`--quick`), print the engine version; returns the chosen settings."""
+    ap = argparse.ArgumentParser(description=doc.split('\n')[0])
+    ap.add_argument('--quick', action='store_true', help=quick_help)
+    cfg = quick if ap.parse_args().quick else full
+    print(engine_state())
+    return cfg
+
+
 def position_columns(columns):
     """Indices (P, 3) of the x, y, z columns of every recorded point (node positions, body origins)."""
     names = [c for c, _ in columns]
@@ -70,14 +79,12 @@ def position_error(times, values, ref_times, ref_values):
     return float(np.max(np.linalg.norm(values[i] - ref_values[j], axis=-1)))
 
 
-def median_time(fn, repeats):
-    """Median wall time of `repeats` calls of fn() and the last result."""
-    walls = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        result = fn()
-        walls.append(time.perf_counter() - t0)
-    return statistics.median(walls), result
+def timed(fn):
+    """Wall and CPU (process) time [s] of fn() and its result; on a loaded machine the CPU time
+    is the steadier measure of the work done."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    result = fn()
+    return time.perf_counter() - w0, time.process_time() - c0, result
 
 
 def table(headers, rows, path=None):

@@ -3,7 +3,7 @@
 Run time of `simulate_with_sensitivities` for 0, 1, 2, 4 and 8 directions (seed rows:
 random combinations of the 3 design variables, fixed seed), as a ratio to the plain
 simulation (`simulation.simulate` of the same built scene with the same outputs),
-each the median of the repeats, interleaved in the same run so that all see the same
+each the median of the repeats (wall and CPU time; the plot shows CPU), interleaved in the same run so that all see the same
 machine load.  Finite differences cost n+1 (forward) and 2n (central) plain
 simulations for n directions.  Target: 8 directions cost at most 0.5 extra
 simulations (ratio <= 1.5).  If the target is missed, a cProfile of the 0- and the
@@ -13,7 +13,6 @@ simulations (ratio <= 1.5).  If the target is missed, a cProfile of the 0- and t
 
 Writes benchmarks/results/sensitivity_cost.{csv,png} and sensitivity_cost_profile.txt.
 """
-import argparse
 import statistics
 
 import numpy as np
@@ -37,22 +36,24 @@ def seed_matrix(k, n, rng):
 
 
 def measure(scene, cfg):
-    """Median wall times [s] of the plain run and of each number of directions, repeats interleaved."""
+    """Median wall and CPU times [s] of the plain run and of each number of directions (repeats
+    interleaved) and the median time of the design partials."""
     rng = np.random.default_rng(0)
     seeds = {k: seed_matrix(k, len(scene.design), rng) for k in DIRECTIONS}
     run = dict(end_time=cfg['end_time'], step_size=cfg['step_size'])
     jobs = {'plain': lambda: simulate(scene.build(), **run)}
     jobs.update({k: (lambda s=seeds[k]: simulate_with_sensitivities(scene, seeds=s, **run)) for k in DIRECTIONS})
-    walls, partials = {key: [] for key in jobs}, {k: [] for k in DIRECTIONS}
+    walls, cpus, partials = ({key: [] for key in jobs} for _ in range(3))
     for r in range(cfg['repeats']):
         for key, job in jobs.items():
-            wall, res = C.median_time(job, 1)
+            wall, cpu, res = C.timed(job)
             walls[key].append(wall)
-            if key != 'plain':
-                partials[key].append(res.stats['partials_time'])
-        print(f"  repeat {r + 1}: " + ', '.join(f'{key}: {w[-1]:.2f} s' for key, w in walls.items()), flush=True)
-    return ({key: statistics.median(w) for key, w in walls.items()},
-            {k: statistics.median(p) for k, p in partials.items()}, seeds)
+            cpus[key].append(cpu)
+            partials[key].append(res.stats.get('partials_time', 0.0))
+        print(f"  repeat {r + 1} (wall/CPU): " + ', '.join(f'{key}: {walls[key][-1]:.2f}/{cpus[key][-1]:.2f} s'
+                                                       for key in jobs), flush=True)
+    med = lambda d: {key: statistics.median(v) for key, v in d.items()}
+    return med(walls), med(cpus), med(partials)
 
 
 def plot(ratios, path):
@@ -63,7 +64,7 @@ def plot(ratios, path):
     x = np.arange(len(ks))
     fig, ax = plt.subplots(figsize=(8, 4.5))
     w = 0.27
-    ax.bar(x - w, [ratios[k] for k in ks], w, label='direct differentiation (measured)')
+    ax.bar(x - w, [ratios[k] for k in ks], w, label='direct differentiation (measured, CPU time)')
     ax.bar(x, [k + 1 for k in ks], w, label='forward differences (n+1 runs)')
     ax.bar(x + w, [2 * k for k in ks], w, label='central differences (2n runs)')
     ax.axhline(TARGET, color='k', ls='--', lw=1, label=f'target {TARGET}')
@@ -107,32 +108,30 @@ def where_the_time_goes(scene, cfg, k_max):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--quick', action='store_true', help='short runs')
-    args = ap.parse_args()
-    cfg = QUICK if args.quick else FULL
+    cfg = C.configuration(__doc__, FULL, QUICK, 'short runs')
     scene = C.scene('slider_crank', positions_only=False)
-    print(C.engine_state())
     print(f"slider-crank: {cfg['end_time']} s at h = {cfg['step_size']} s, {len(scene.design)} design variables, "
           f"median of {cfg['repeats']} interleaved repeats", flush=True)
-    walls, partials, _ = measure(scene, cfg)
-    plain = walls['plain']
-    ratios = {k: walls[k] / plain for k in DIRECTIONS}
-    rows = [['plain simulate', '-', f'{plain:.2f}', '1.00', '-', '-', '-', '-']]
+    walls, cpus, partials = measure(scene, cfg)
+    ratios = {k: walls[k] / walls['plain'] for k in DIRECTIONS}
+    cpu_ratios = {k: cpus[k] / cpus['plain'] for k in DIRECTIONS}
+    rows = [['plain simulate', '-', f"{walls['plain']:.2f}", f"{cpus['plain']:.2f}", '1.00', '1.00', '-', '-', '-']]
     for k in DIRECTIONS:
-        fd = ('-', '-', '-', '-') if k == 0 else (k + 1, 2 * k, f'{(k + 1) / ratios[k]:.1f}x',
-                                                   f'{2 * k / ratios[k]:.1f}x')
-        rows.append([f'{k} directions', f'{partials[k]:.2f}', f'{walls[k]:.2f}', f'{ratios[k]:.2f}', *fd])
+        fd = ('-', '-', '-') if k == 0 else (f'{k + 1} / {2 * k}', f'{(k + 1) / cpu_ratios[k]:.1f}x',
+                                             f'{2 * k / cpu_ratios[k]:.1f}x')
+        rows.append([f'{k} directions', f'{partials[k]:.2f}', f'{walls[k]:.2f}', f'{cpus[k]:.2f}',
+                     f'{ratios[k]:.2f}', f'{cpu_ratios[k]:.2f}', *fd])
     print()
-    C.table(['run', 'partials [s]', 'wall [s]', 'ratio to plain', 'forward FD [runs]', 'central FD [runs]',
-             'speed-up vs forward', 'speed-up vs central'], rows, C.RESULTS / 'sensitivity_cost.csv')
-    print(f"\n0 directions / plain simulate: {ratios[0]:.2f}")
-    print(f"extra cost per direction (8 directions): {(ratios[8] - 1) / 8:.3f} simulations")
-    verdict = 'met' if ratios[8] <= TARGET else 'MISSED'
-    print(f"target ratio(8) <= {TARGET}: {verdict} (ratio {ratios[8]:.2f})")
-    plot(ratios, C.RESULTS / 'sensitivity_cost.png')
+    C.table(['run', 'partials [s]', 'wall [s]', 'CPU [s]', 'ratio (wall)', 'ratio (CPU)', 'FD fwd/central [runs]',
+             'speed-up vs fwd', 'speed-up vs central'], rows, C.RESULTS / 'sensitivity_cost.csv')
+    print(f"\n0 directions / plain simulate: {ratios[0]:.2f} (wall), {cpu_ratios[0]:.2f} (CPU)")
+    print(f"extra cost per direction (8 directions): {(ratios[8] - 1) / 8:.3f} simulations (wall), "
+          f"{(cpu_ratios[8] - 1) / 8:.3f} (CPU)")
+    missed = max(ratios[8], cpu_ratios[8]) > TARGET
+    print(f"target ratio(8) <= {TARGET}: {'MISSED' if missed else 'met'} (wall {ratios[8]:.2f}, CPU {cpu_ratios[8]:.2f})")
+    plot(cpu_ratios, C.RESULTS / 'sensitivity_cost.png')
     print(f"plot: {C.RESULTS / 'sensitivity_cost.png'}")
-    if ratios[8] > TARGET:
+    if missed:
         text = where_the_time_goes(scene, cfg, 8)
         print('\n' + text)
         (C.RESULTS / 'sensitivity_cost_profile.txt').write_text(text + '\n')

@@ -16,7 +16,6 @@ of a step's time into body residual/Jacobian, markers, joints, assembly, LU and 
 
 Writes benchmarks/results/work_precision.{csv,png} and work_precision_profile.txt.
 """
-import argparse
 
 import numpy as np
 
@@ -120,11 +119,7 @@ def step_profile(n_steps):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--quick', action='store_true', help='short runs, fewer step sizes')
-    args = ap.parse_args()
-    cfg = QUICK if args.quick else FULL
-    print(C.engine_state())
+    cfg = C.configuration(__doc__, FULL, QUICK, 'short runs, fewer step sizes')
     print(f"work-precision: end time {cfg['end_time']} s, step sizes {cfg['steps']}, ρ∞ {RHOS}", flush=True)
     rows, curves = sweep(cfg)
     print()
