@@ -28,11 +28,8 @@ import math
 from dataclasses import dataclass, fields
 from types import SimpleNamespace
 
-from .dual import logistic, softplus, tanh
+from .dual import logistic, softplus, tanh, value
 from .fluid import AirMixture, Fluid, FluidError
-
-NODES = ("P", "A", "B")
-
 
 def _param(default, unit: str, doc: str):
     """Dataclass field with its FMI unit name ('' if none) and description (with the SI unit)."""
@@ -178,7 +175,7 @@ class Circuit:
 
     def liquid_densities(self, pressures, c):
         """Liquid densities at given node pressures (initial Newton guess, floats)."""
-        return [c.mixture.fluid.liquid_density(p, c.temperature) for p in pressures]
+        return [self.fluid.liquid_density(p, c.temperature) for p in pressures]
 
     def balance(self, rho_l, x, u: float, c) -> SimpleNamespace:
         """Pressures, masses m_i = V_i rho_mix,i, net mass inflows and volumetric flows of the nodes.
@@ -186,7 +183,9 @@ class Circuit:
         rho_l: liquid densities of P, A, B; x: stroke [m]; u: valve command, clipped to [-1, 1].
         """
         mix = c.mixture
-        p = [mix.fluid.pressure(r, c.temperature) for r in rho_l]
+        p = [self.fluid.pressure(r, c.temperature) for r in rho_l]
+        if min(value(pi) for pi in p) <= 0.0:
+            raise ValueError(f"non-positive node pressure {[value(pi) for pi in p]} Pa")
         rho = [mix.density(r, pi) for r, pi in zip(rho_l, p)]
         m = [v * r for v, r in zip(self.volumes(x, c), rho)]
         p_p, p_a, p_b = p

@@ -71,14 +71,6 @@ def value(x) -> float:
     return x.v if isinstance(x, Dual) else float(x)
 
 
-def sqrt(x):
-    """sqrt(x), d sqrt(x) = dx / (2 sqrt(x))."""
-    if isinstance(x, Dual):
-        r = math.sqrt(x.v)
-        return Dual(r, x.d * (0.5 / r))
-    return math.sqrt(x)
-
-
 def tanh(x):
     """tanh(x), d tanh(x) = (1 - tanh(x)^2) dx."""
     if isinstance(x, Dual):

@@ -143,9 +143,11 @@ class HydraulicCylinderSlave(Fmi2Slave):
             self.model = HydraulicCylinder(self.params, self.ndir, seeds)
             self._set_inputs()
             self.out = self.model.initialize()
-        except (ParameterError, StepError) as exc:
-            self.log(f"invalid parameter {exc}" if isinstance(exc, ParameterError) else str(exc),
-                     Fmi2Status.error)
+        except ParameterError as exc:
+            self.log(f"invalid parameter {exc}", Fmi2Status.error)
+            raise
+        except (StepError, ValueError) as exc:
+            self.log(f"initialisation failed: {exc}", Fmi2Status.error)
             raise
 
     def do_step(self, current_time, step_size):
@@ -153,7 +155,7 @@ class HydraulicCylinderSlave(Fmi2Slave):
         self._set_inputs()
         try:
             self.out = self.model.do_step(current_time, step_size)
-        except StepError as exc:
+        except (StepError, ValueError) as exc:
             self.log(f"step at t={current_time:g} s, dt={step_size:g} s rejected: {exc}", Fmi2Status.discard)
             return False
         return True

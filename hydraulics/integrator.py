@@ -93,8 +93,10 @@ class StageSolver:
                 step *= 0.5
                 rho = [ri - si for ri, si in zip(rho, step)]
                 continue
-            jac = np.array([ri.d for ri in r])
-            step = np.linalg.solve(jac, [-ri.v for ri in r])
+            try:
+                step = np.linalg.solve(np.array([ri.d for ri in r]), [-ri.v for ri in r])
+            except np.linalg.LinAlgError:
+                raise StepError("singular Newton matrix") from None
             p = [pi.v for pi in b.p]
             dp = [b.p[i].d[i] * step[i] for i in range(N_UNKNOWNS)]
             alpha = min([1.0] + [0.9 * pi / -dpi for pi, dpi in zip(p, dp) if pi + dpi < 0.1 * pi])

@@ -135,3 +135,20 @@ def test_effective_bulk_modulus_of_the_air_mixture():
         assert mix.bulk_modulus(p) == pytest.approx(bulk_modulus(p, par), rel=1e-6)
     k_liquid = 1 / PropsSI("isothermal_compressibility", "P", 1.5e7, "T", par.temperature, par.fluid)
     assert mix.bulk_modulus(1e5) < 0.05 * k_liquid < mix.bulk_modulus(1.5e7)
+
+
+def test_interface_stiffness_at_rest_is_the_hydraulic_spring():
+    """Instantaneous dF/dx at fixed masses = -(K_A A_A^2 / V_A + K_B A_B^2 / V_B); dF/dv = -(F_c/v_s + b)."""
+    par = CircuitParameters(initial_pressure_a=1e7, initial_pressure_b=5e6)
+    model = HydraulicCylinder(par)
+    x = 0.25
+    model.set_inputs(x, 0.0, 0.0)
+    out = model.initialize()
+    a_a, a_b = areas(par)
+    v_a = par.dead_volume_a + par.line_volume_a + a_a * x
+    v_b = par.dead_volume_b + par.line_volume_b + a_b * (par.stroke_length - x)
+    k_a, k_b = bulk_modulus(1e7, par), bulk_modulus(5e6, par)
+    assert out.dforce_dstroke == pytest.approx(-(k_a * a_a ** 2 / v_a + k_b * a_b ** 2 / v_b), rel=1e-6)
+    assert out.dforce_dvelocity == pytest.approx(-(par.coulomb_friction / par.friction_velocity
+                                                   + par.viscous_friction), rel=1e-12)
+    assert out.force == pytest.approx((1e7 - par.tank_pressure) * a_a - (5e6 - par.tank_pressure) * a_b, rel=1e-9)
