@@ -9,8 +9,9 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+for _path in (ROOT, ROOT / 'fmu_src'):        # build.py, and this tree's flexmbs before any installed copy
+    if str(_path) not in sys.path:
+        sys.path.insert(0, str(_path))
 
 import build  # noqa: E402  (the repository's build.py)
 

@@ -1,0 +1,145 @@
+"""`python -m driver cosim`: the coupled mechanism + hydraulic cylinder through their FMUs.
+
+Builds the FMU pair for the scene (driver/fmus.py), runs the master (driver/master.py)
+with progress output, and writes out/<scene>_cosim.csv (interface histories with
+their tangents, pressures), out/<scene>_cosim.png, build/<scene>.ssp and, with
+--cross-check DIR, the FMI cross-check folders of both FMUs.
+"""
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from driver.cli import print_progress
+from driver.fmus import ROOT, build_pair
+from driver.master import (CoSimulationError, FmuSlave, constant_command, cosimulate, hydraulic_ports,
+                           mechanism_ports)
+from flexmbs.simulation import Progress
+
+#: the coupled scene; switch to 'tyrolean_weir' once models/tyrolean_weir.toml has landed
+DEFAULT_SCENE = 'lever_cylinder'
+HYDRAULIC_MONITORS = ('pressure_a', 'pressure_b', 'flow_relief')
+
+
+def add_arguments(parser):
+    parser.add_argument('--scene', default=DEFAULT_SCENE, help=f'shipped coupled scene (default {DEFAULT_SCENE})')
+    parser.add_argument('--step', type=float, default=4e-3, help='communication step H [s] (default 4e-3)')
+    parser.add_argument('--end-time', type=float, default=1.0, help='end time [s] (default 1.0)')
+    parser.add_argument('--valve', type=float, default=1.0, help='valve command u, -1..1 (default 1)')
+    parser.add_argument('--scheme', choices=('gauss-seidel', 'jacobi'), default='gauss-seidel')
+    parser.add_argument('--plain', action='store_true', help='no Jacobian stabilisation (zero-order hold)')
+    parser.add_argument('--directions', type=int, default=None,
+                        help='directional derivatives to propagate (default: number of design variables)')
+    parser.add_argument('--out', type=Path, default=Path('out'), help='output directory (default out/)')
+    parser.add_argument('--cross-check', type=Path, help='also export the FMI cross-check layout below this folder')
+    parser.add_argument('--no-plot', action='store_true', help='skip the PNG plot')
+
+
+def open_pair(hydraulic_fmu, mechanism_fmu, k, mechanism_start=None, hydraulic_start=None, monitors=()):
+    """Both FMUs as FmuSlaves wired for k directions (the mechanism's sensitivities off if k = 0)."""
+    mi, mo = mechanism_ports(k)
+    hi, ho = hydraulic_ports(k)
+    start = dict({'sensitivities': k > 0}, **(mechanism_start or {}))
+    mechanism = FmuSlave(mechanism_fmu, 'mechanism', mi, mo, start)
+    return mechanism, FmuSlave(hydraulic_fmu, 'hydraulics', hi, ho, hydraulic_start, monitors)
+
+
+def recorded_inputs(result, command):
+    """Inputs each FMU received at the communication points (Gauss–Seidel): for the cross-check."""
+    H = result.times[1] - result.times[0]
+    secant = np.append(np.diff(result.stroke) / H, np.diff(result.stroke)[-1] / H)
+    gains = np.vstack([result.gains, result.gains[-1:]])
+    return {'HydraulicCylinder': (result.times, {'stroke': result.stroke, 'velocity': secant,
+                                                 'valve_command': np.full(len(result.times), command)}),
+            'FlexibleMechanism': (result.times, {'actuator_force': result.force, 'actuator_force_dstroke': gains[:, 0],
+                                                 'actuator_force_dvelocity': gains[:, 1]})}
+
+
+def plot(result, k, path, title):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    rows = [('stroke [m]', result.stroke, result.stroke_tangent), ('velocity [m/s]', result.velocity,
+                                                                    result.velocity_tangent),
+            ('force [N]', result.force, result.force_tangent)]
+    fig, axes = plt.subplots(len(rows), 2, figsize=(11, 7), sharex=True)
+    for (label, values, tangents), (ax, dax) in zip(rows, axes):
+        ax.plot(result.times, values, lw=1.0)
+        ax.set_ylabel(label)
+        for i in range(k):
+            dax.plot(result.times, tangents[:, i], lw=0.8, label=f'direction {i}')
+        dax.set_ylabel(f'd {label.split()[0]} / d design')
+        for a in (ax, dax):
+            a.grid(alpha=0.3)
+    if k:
+        axes[0, 1].legend(fontsize=7)
+    for a in axes[-1]:
+        a.set_xlabel('time [s]')
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run(args):
+    from flexmbs.scene import load_scene
+    from driver.ssp import export_cross_check, write_ssp
+
+    scene = load_scene(ROOT / 'models' / f'{args.scene}.toml')
+    k = len(scene.design) if args.directions is None else args.directions
+    hydraulic_fmu, mechanism_fmu = build_pair(args.scene, ndir=max(k, 8))
+    print(f"{args.scene}: {len(scene.design)} design variables, {k} directions, H = {args.step:g} s, "
+          f"{args.scheme}{'' if args.plain else ' stabilised'}, u = {args.valve:g}")
+    mechanism, hydraulics = open_pair(hydraulic_fmu, mechanism_fmu, k, monitors=HYDRAULIC_MONITORS)
+    t0 = time.perf_counter()
+
+    def progress(n, total, last=[t0]):
+        now = time.perf_counter()
+        if now - last[0] >= 1.0 or n == total:
+            print_progress(Progress(n * args.step, total * args.step, n, total, now - t0))
+            last[0] = now
+
+    try:
+        result = cosimulate(mechanism, hydraulics, args.step, args.end_time, k, constant_command(args.valve),
+                            args.scheme, not args.plain, progress=progress)
+        responses = {n: mechanism.read([n])[0] for n in ('mass',)}
+    except CoSimulationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        for slave in (mechanism, hydraulics):
+            slave.close()
+    wall = time.perf_counter() - t0
+    args.out.mkdir(parents=True, exist_ok=True)
+    stem = args.out / f'{args.scene}_cosim'
+    cols = {'time [s]': result.times, 'stroke [m]': result.stroke, 'velocity [m/s]': result.velocity,
+            'force [N]': result.force}
+    for i in range(k):
+        cols |= {f'stroke_tangent[{i}] [m]': result.stroke_tangent[:, i],
+                 f'velocity_tangent[{i}] [m/s]': result.velocity_tangent[:, i],
+                 f'force_tangent[{i}] [N]': result.force_tangent[:, i]}
+    cols |= {'dforce_dstroke gain [N/m]': np.append(result.gains[:, 0], np.nan),
+             'dforce_dvelocity gain [N s/m]': np.append(result.gains[:, 1], np.nan)}
+    cols |= {f'{name} [{"Pa" if "pressure" in name else "m3/s"}]': v for name, v in result.monitors.items()}
+    np.savetxt(stem.with_suffix('.csv'), np.column_stack(list(cols.values())), delimiter=',',
+               header=','.join(cols), comments='', fmt='%.10g')
+    written = [stem.with_suffix('.csv')]
+    if not args.no_plot:
+        plot(result, k, stem.with_suffix('.png'), f'{args.scene}: co-simulation, H = {args.step:g} s')
+        written.append(stem.with_suffix('.png'))
+    ssp = write_ssp(ROOT / 'build' / f'{args.scene}.ssp', mechanism_fmu, hydraulic_fmu,
+                    {'hydraulics.valve_command': args.valve, 'hydraulics.stroke': result.stroke[0]},
+                    args.step, args.end_time)
+    written.append(ssp)
+    if args.cross_check:
+        written += export_cross_check(args.cross_check, {'HydraulicCylinder': hydraulic_fmu,
+                                                         'FlexibleMechanism': mechanism_fmu},
+                                      recorded_inputs(result, args.valve),
+                                      {'HydraulicCylinder': ['force', 'pressure_a', 'pressure_b'],
+                                       'FlexibleMechanism': ['stroke', 'velocity', 'mass']},
+                                      args.step, args.end_time)
+    print(f"{len(result.times) - 1} communication steps in {wall:.2f} s; final stroke {result.stroke[-1]:.5g} m, "
+          f"force {result.force[-1]:.5g} N, structural mass {responses['mass']:.5g} kg")
+    print('wrote ' + ', '.join(str(p) for p in written))
+    return 0

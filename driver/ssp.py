@@ -1,0 +1,105 @@
+"""Exports of the coupled system: an SSP 1.0 file and the FMI cross-check layout.
+
+`write_ssp(path, ...)` packs both FMUs (resources/*.fmu) and a SystemStructure.ssd
+connecting mechanism.stroke → hydraulics.stroke, mechanism.velocity →
+hydraulics.velocity and hydraulics.force → mechanism.actuator_force (values only;
+a fixed-step host runs them as Jacobi with zero-order hold), with the start values
+as an inline parameter set and the default experiment as an OSP annotation.
+
+`export_cross_check(root, ...)` writes ``fmus/2.0/cs/linux64/<tool>/<version>/<Model>/``
+for both FMUs: the FMU, `<Model>_in.csv` (the inputs each received in a coupled master
+run, at the communication points), `<Model>_ref.csv` (the FMU driven stand-alone by
+those inputs in fmpy), `<Model>_ref.opt` and `ReadMe.txt`.
+"""
+import shutil
+import zipfile
+from pathlib import Path
+from xml.etree.ElementTree import Element, SubElement, indent, tostring
+
+import numpy as np
+from fmpy import read_model_description, simulate_fmu
+from fmpy.util import read_csv, write_csv
+
+SSD = 'http://ssp-standard.org/SSP1/SystemStructureDescription'
+SSC = 'http://ssp-standard.org/SSP1/SystemStructureCommon'
+SSV = 'http://ssp-standard.org/SSP1/SystemStructureParameterValues'
+CONNECTIONS = (('mechanism', 'stroke', 'hydraulics', 'stroke'),
+               ('mechanism', 'velocity', 'hydraulics', 'velocity'),
+               ('hydraulics', 'force', 'mechanism', 'actuator_force'))
+TOOL, VERSION = 'flexdesign', '0.1.0'
+
+
+def _connectors(parent, names, model_description):
+    kinds = {v.name: v.causality for v in model_description.modelVariables}
+    box = SubElement(parent, 'ssd:Connectors')
+    for name in names:
+        c = SubElement(box, 'ssd:Connector', name=name, kind=kinds[name])
+        SubElement(c, 'ssc:Real')
+
+
+def write_ssp(path, mechanism_fmu, hydraulic_fmu, start=None, step=4e-3, end_time=1.0):
+    """SSP archive of the coupled pair; `start` = {'mechanism.x': value, ...} start values."""
+    fmus = {'mechanism': Path(mechanism_fmu), 'hydraulics': Path(hydraulic_fmu)}
+    root = Element('ssd:SystemStructureDescription', {'xmlns:ssd': SSD, 'xmlns:ssc': SSC, 'xmlns:ssv': SSV,
+                                                      'name': 'lever_hydraulics', 'version': '1.0'})
+    system = SubElement(root, 'ssd:System', name='coupled')
+    binding = SubElement(SubElement(system, 'ssd:ParameterBindings'), 'ssd:ParameterBinding')
+    params = SubElement(SubElement(SubElement(binding, 'ssd:ParameterValues'), 'ssv:ParameterSet',
+                                   version='1.0', name='start'), 'ssv:Parameters')
+    for name, value in (start or {}).items():
+        SubElement(SubElement(params, 'ssv:Parameter', name=name), 'ssv:Real', value=repr(float(value)))
+    elements = SubElement(system, 'ssd:Elements')
+    for name, fmu in fmus.items():
+        comp = SubElement(elements, 'ssd:Component', name=name, type='application/x-fmu-sharedlibrary',
+                          source=f'resources/{name}.fmu')
+        ports = [c[1] for c in CONNECTIONS if c[0] == name] + [c[3] for c in CONNECTIONS if c[2] == name]
+        _connectors(comp, ports, read_model_description(fmu))
+    conns = SubElement(system, 'ssd:Connections')
+    for a, ca, b, cb in CONNECTIONS:
+        SubElement(conns, 'ssd:Connection', startElement=a, startConnector=ca, endElement=b, endConnector=cb)
+    experiment = SubElement(root, 'ssd:DefaultExperiment', startTime='0', stopTime=repr(end_time))
+    annotation = SubElement(SubElement(experiment, 'ssd:Annotations'), 'ssc:Annotation',
+                            type='com.opensimulationplatform')
+    SubElement(annotation, 'osp:Algorithm', {'xmlns:osp': 'http://opensimulationplatform.com/SSP/OSPAnnotations'}) \
+        .append(Element('osp:FixedStepAlgorithm', baseStepSize=repr(step)))
+    indent(root)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(path, 'w', zipfile.ZIP_DEFLATED) as z:
+        z.writestr('SystemStructure.ssd', b"<?xml version='1.0' encoding='UTF-8'?>\n" + tostring(root))
+        for name, fmu in fmus.items():
+            z.write(fmu, f'resources/{name}.fmu')
+    return path
+
+
+def export_cross_check(root, fmus, inputs, outputs, step, end_time):
+    """Cross-check folders; `fmus[model]` = FMU path, `inputs[model]` = (times, {name: values}) recorded
+    in the coupled run, `outputs[model]` = output names of the reference.  Returns the model folders."""
+    folders = []
+    for model, fmu in fmus.items():
+        folder = Path(root) / 'fmus' / '2.0' / 'cs' / 'linux64' / TOOL / VERSION / model
+        folder.mkdir(parents=True, exist_ok=True)
+        shutil.copy(fmu, folder / f'{model}.fmu')
+        times, signals = inputs[model]
+        table = np.zeros(len(times), dtype=[('time', float)] + [(n, float) for n in signals])
+        table['time'] = times
+        for name, values in signals.items():
+            table[name] = values
+        write_csv(folder / f'{model}_in.csv', table)
+        ref = run_cross_check(folder, model, step, end_time, outputs[model])
+        write_csv(folder / f'{model}_ref.csv', ref)
+        (folder / f'{model}_ref.opt').write_text(f'StartTime, 0.0\nStopTime, {end_time!r}\n'
+                                                 f'StepSize, {step!r}\nRelTol, 1e-6\n')
+        (folder / 'ReadMe.txt').write_text(
+            f"{model}: FMI 2.0 co-simulation FMU exported by {TOOL} {VERSION} (pythonfmu).\n"
+            f"{model}_in.csv holds the inputs it received in the coupled lever_cylinder run (mechanism + "
+            f"hydraulic cylinder, Gauss-Seidel, communication step {step} s);\n{model}_ref.csv is the FMU driven "
+            f"stand-alone by these inputs in FMPy with the same step.\n")
+        folders.append(folder)
+    return folders
+
+
+def run_cross_check(folder, model, step, end_time, outputs):
+    """The FMU of a cross-check folder driven by its _in.csv (fmpy, fixed step): the result array."""
+    return simulate_fmu(str(Path(folder) / f'{model}.fmu'), stop_time=end_time, step_size=step,
+                        output_interval=step, input=read_csv(Path(folder) / f'{model}_in.csv'), output=outputs)
