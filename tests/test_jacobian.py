@@ -26,7 +26,7 @@ def mixed_model():
     mesh = BeamMesh(nodes, els, [sec] * ne, [mat] * ne, np.tile([0.0, 0.0, 1.0], (ne, 1)))
     m = Model(gravity=(0.3, 0.2, -9.81), baumgarte=(7.0, 9.0))
     m.add_flexible_body('beam', mesh, reference_node=0, orientation=euler_parameters((1, 1, 0), 0.3),
-                        rayleigh=(0.1, 1e-3))
+                        rayleigh=(0.1, 1e-3), geometric_stiffening=True)
     m.add_revolute('pin', 'ground', 'beam', (0, 0, 0), (0, 1, 0), angle=Sine(amplitude=0.2, frequency=1.0))
     A0, R0 = rotation_homogeneous(m.placed['beam'].p0), m.placed['beam'].R0
     tip, mid = R0 + A0 @ nodes[-1], R0 + A0 @ nodes[2]

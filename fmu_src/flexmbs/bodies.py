@@ -13,7 +13,16 @@ the body-frame field ū = ū0 + S q_f and the invariants of `invariants.py`
                               + J1ᵀ ω̇ + K q_f + D q̇_f
 
 with g_b = Aᵀ(R̈ − g), W = ω̇̃ + ω̃ω̃, (ε:T)_i = Σ ε_ijk T_kj and Rayleigh damping
-D = a M_ff + b K.  This is M q̈ − Q_v − Q_e + K q + D q̇ of eq. (1) written out; it is
+D = a M_ff + b K.  With geometric (stress) stiffening on, every element gets the
+geometric stiffness of its current axial force: R_f += Σ_e N_e(q_e) K_G,e q_e with
+N_e = a_e·q_e (a_e = EA/L times the axial strain of element e) and K_G,e the geometric
+stiffness per unit force; the Jacobian gets Σ_e [N_e K_G,e + K_G,e q_e a_eᵀ].  The
+axial force follows the elastic axial coordinates, so the centrifugal tension of a
+spinning beam stiffens its bending (Southwell).  The term ½(q_eᵀK_G,e q_e) a_e that
+would make the force a potential is left out on purpose: with the linear axial
+interpolation it locks (spurious membrane tension under large deflection; the
+spin-up beam then fails to converge at t = 1.45 s), so the option is not exactly
+energy-conserving.  This is M q̈ − Q_v − Q_e + K q + D q̇ of eq. (1) written out; it is
 linear in the invariants, so `residual(dI, ...)` with invariant tangents dI is the
 design pseudo-load of eq. (3).
 """
@@ -21,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .kinematics import d_rot_transpose_times, d_rot_times, gbar, gbar_transpose_jacobian, rotation_homogeneous, skew
+from .numerics import sum_by
 
 EPS = np.zeros((3, 3, 3))
 EPS[0, 1, 2] = EPS[1, 2, 0] = EPS[2, 0, 1] = 1.0
@@ -51,8 +61,8 @@ class Body:
     """A floating-frame body; `inv` are its invariants, `offset` its first global coordinate."""
 
     def __init__(self, name, inv, offset, gravity=(0.0, 0.0, -9.81), rayleigh=(0.0, 0.0),
-                 mesh=None, reference_node=None, elastic_map=None):
-        self.name, self.inv = name, inv
+                 mesh=None, reference_node=None, elastic_map=None, geometric_stiffening=False):
+        self.name = name
         self.nf = inv.nf
         self.n = 7 + self.nf
         self.offset = offset
@@ -64,7 +74,13 @@ class Body:
         self.rayleigh = tuple(float(c) for c in rayleigh)
         self.mesh, self.reference_node = mesh, reference_node
         self.elastic_map = elastic_map          # full FE DOF -> global coordinate index (-1: clamped)
+        self.geometric_stiffening = bool(geometric_stiffening) and self.nf > 0
+        self._edofs = None
+        if self.geometric_stiffening:
+            emap = elastic_map[mesh.element_dofs]
+            self._edofs = np.where(emap >= 0, emap - (offset + 7), self.nf)     # slot nf: clamped DOF
         self._basis = self._sparse_basis(inv) if self.nf else None
+        self.inv = inv.for_compute()
 
     @property
     def is_flexible(self):
@@ -81,18 +97,42 @@ class Body:
 
     # ----------------------------------------------------------------------------- sparse block
     def _sparse_basis(self, inv):
-        """Union pattern of S_kl, K, M_ff and each matrix's data on it (11 × nnz)."""
+        """Union pattern of S_kl, K, M_ff (and full element blocks with geometric stiffening) and
+        each matrix's data on it (11 × nnz)."""
         nf = self.nf
         mats = [inv.S[(3 * k + l) * nf:(3 * k + l + 1) * nf] for k in range(3) for l in range(3)] + [inv.K, inv.Mff]
         pattern = sum(abs(m) for m in mats).tocsr()
+        if self.geometric_stiffening:
+            r, c, ok = self._element_pairs()
+            pattern = (pattern + sp.csr_matrix((np.ones(ok.sum()), (r[ok], c[ok])), shape=(nf, nf))).tocsr()
         pattern.sort_indices()
         rows = np.repeat(np.arange(nf), np.diff(pattern.indptr))
         keys = rows * nf + pattern.indices
         data = np.zeros((len(mats), len(keys)))
         for i, m in enumerate(mats):
-            c = m.tocoo()
+            c = sp.coo_matrix(m)
             data[i, np.searchsorted(keys, c.row * nf + c.col)] += c.data
+        if self.geometric_stiffening:
+            r, c, ok = self._element_pairs()
+            self._geo_pos, self._geo_ok = np.searchsorted(keys, r[ok] * nf + c[ok]), ok
         return rows, pattern.indices.copy(), data
+
+    def _element_pairs(self):
+        """Reduced row/column of every (element, i, j) DOF pair and whether both are elastic."""
+        e = self._edofs
+        r, c = np.repeat(e[:, :, None], 12, axis=2).ravel(), np.repeat(e[:, None, :], 12, axis=1).ravel()
+        return r, c, (r < self.nf) & (c < self.nf)
+
+    def _geometric(self, inv, qf):
+        """Element quantities of the second-order strain: q_e, N_e, g_e = K_G,e q_e, s_e = q_eᵀ g_e."""
+        Q = np.append(qf, 0.0)[self._edofs]
+        g = (self.inv.Kg @ Q[:, :, None])[:, :, 0]        # K_G is section-free: never a design tangent
+        return Q, np.sum(inv.axial * Q, axis=1), g, np.sum(Q * g, axis=1)
+
+    def _geometric_force(self, inv, qf):
+        """Σ_e N_e K_G,e q_e scattered to the elastic coordinates."""
+        _, N, g, _ = self._geometric(inv, qf)
+        return sum_by(self._edofs.ravel(), (N[:, None] * g).ravel(), self.nf + 1)[:self.nf]
 
     # ----------------------------------------------------------------------------- kinematic terms
     def _terms(self, inv, q, qd, qdd):
@@ -148,6 +188,8 @@ class Body:
         r_f = (inv.Sbar.T @ t['gb'] + W.ravel() @ t['G'].reshape(9, -1)
                + 2.0 * skew(w).ravel() @ t['Sqd'].reshape(9, -1) + inv.Mff @ t['qfdd']
                + inv.J1.T @ wd + inv.K @ (t['qf'] + b * t['qfd']) + a * (inv.Mff @ t['qfd']))
+        if self.geometric_stiffening:
+            r_f = r_f + self._geometric_force(inv, t['qf'])
         return np.concatenate([r_R, r_p, r_f])
 
     # ----------------------------------------------------------------------------- Jacobian
@@ -155,8 +197,7 @@ class Body:
         """Residual and its exact partials w.r.t. q, q̇, q̈ of the body's own coordinates.
 
         Returns r, (Jq, Jqd, Jqdd) as dense `n × n` arrays whose elastic–elastic
-        block is zero, and the coefficient rows (3 × 11) of that block on the basis
-        [S_00 … S_22, K, M_ff] (see `_sparse_basis`).
+        block is zero, and that block's data (3 × nnz) on the pattern of `_sparse_basis`.
         """
         inv = self.inv
         t = self._terms(inv, q, qd, qdd)
@@ -222,9 +263,15 @@ class Body:
             coef[1, :9] = 2.0 * skew(w).ravel()
             coef[1, 9], coef[1, 10] = b, a
             coef[2, 10] = 1.0
+            ff = coef @ self._basis[2]
+            if self.geometric_stiffening:
+                _, N, g, _ = self._geometric(inv, t['qf'])
+                ax = inv.axial
+                He = N[:, None, None] * inv.Kg + g[:, :, None] * ax[:, None, :]
+                ff[0] += np.bincount(self._geo_pos, He.ravel()[self._geo_ok], ff.shape[1])
         else:
-            coef = None
-        return r, (Jq, Jqd, Jqdd), coef
+            ff = None
+        return r, (Jq, Jqd, Jqdd), ff
 
     # ----------------------------------------------------------------------------- outputs
     def _velocity_terms(self, q, qd):
@@ -242,7 +289,11 @@ class Body:
         kin = (0.5 * inv.m * Rd @ Rd + Rd @ (t['A'] @ (cross(w, t['St']) + t['Std'])) + 0.5 * w @ t['Ith'] @ w
                + w @ Iqf + 0.5 * t['qfd'] @ (inv.Mff @ t['qfd']))
         grav = -self.gravity @ (inv.m * q[self.R_idx] + t['A'] @ t['St'])
-        return kin, grav, 0.5 * t['qf'] @ (inv.K @ t['qf'])
+        elastic = 0.5 * t['qf'] @ (inv.K @ t['qf'])
+        if self.geometric_stiffening:            # ½ Σ N_e s_e: the work of the axial forces (approximate)
+            _, N, _, s = self._geometric(inv, t['qf'])
+            elastic += 0.5 * N @ s
+        return kin, grav, elastic
 
     def momentum(self, q, qd):
         """Linear momentum P = m Ṙ + A(ω×St + S̄q̇_f) and angular momentum about the global

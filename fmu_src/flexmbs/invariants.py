@@ -42,10 +42,20 @@ class Invariants:
     S_sigma: sp.csr_matrix  # (n_stress, nf) normal stress at recovery points per q_f
     S_tau: sp.csr_matrix    # (n_stress, nf) torsional shear at recovery points per q_f
     mass: float             # structural mass [kg]
+    Kg: np.ndarray          # (n_el, 12, 12) geometric stiffness per unit axial force (body frame)
+    axial: np.ndarray       # (n_el, 12) axial force N_e = axial_e · u_e of element e
 
     @property
     def nf(self):
         return self.Sbar.shape[1]
+
+    def for_compute(self, dense_limit=150):
+        """The same invariants with the matrices dense when nf ≤ `dense_limit`: scipy's sparse
+        products cost tens of µs each, dense ones of that size a few."""
+        if self.nf > dense_limit or not sp.issparse(self.K):
+            return self
+        return Invariants(**{f.name: getattr(self, f.name).toarray() if sp.issparse(getattr(self, f.name))
+                             else getattr(self, f.name) for f in fields(self)})
 
     def combine(self, other, a=1.0, b=1.0):
         """a·self + b·other, field by field (invariants form a vector space)."""
@@ -72,8 +82,9 @@ def compute_invariants(mesh, reference_node):
     P0 = np.array([[x0 @ (field.Mkl[k][l] @ x0) for l in range(3)] for k in range(3)])
     Mff = (blocks[0][0] + blocks[1][1] + blocks[2][2] + Bt @ field.Mrot @ B).tocsr()
     S_sigma, S_tau = mesh.stress_matrices()[:2]
+    Kg, axial = mesh.geometric_stiffness()
     return Invariants(
-        m=float(field.m), I1=field.s @ x0, Sbar=np.asarray(field.s @ B), P0=P0, h=h.reshape(3, 3, nf),
+        Kg=Kg, axial=axial, m=float(field.m), I1=field.s @ x0, Sbar=np.asarray(field.s @ B), P0=P0, h=h.reshape(3, 3, nf),
         S=S, Mff=Mff, K=(Bt @ mesh.stiffness() @ B).tocsr(), J0=np.asarray(field.J0),
         J1=np.asarray(field.J1 @ B), S_sigma=(S_sigma @ B).tocsr(), S_tau=(S_tau @ B).tocsr(),
         mass=float(mesh.structural_mass()))
@@ -91,7 +102,7 @@ def rigid_invariants(mass, com, inertia_com):
     return Invariants(m=float(mass), I1=mass * c, Sbar=np.zeros((3, 0)),
                       P0=0.5 * np.trace(Ic) * np.eye(3) - Ic + mass * np.outer(c, c),
                       h=np.zeros((3, 3, 0)), S=z, Mff=z, K=z, J0=np.zeros((3, 3)), J1=np.zeros((3, 0)),
-                      S_sigma=z, S_tau=z, mass=0.0)
+                      S_sigma=z, S_tau=z, mass=0.0, Kg=np.zeros((0, 12, 12)), axial=np.zeros((0, 12)))
 
 
 def design_partials(build_invariants, design, rel_step=1e-5):

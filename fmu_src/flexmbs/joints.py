@@ -18,6 +18,7 @@ and every partial of g follows exactly from the marker jets.
 import numpy as np
 
 from .functions import Constant
+from .numerics import sum_by
 
 
 class Equation:
@@ -25,13 +26,6 @@ class Equation:
 
     def __init__(self, terms, offset=None, name=''):
         self.terms, self.offset, self.name = terms, offset or Constant(value=0.0), name
-
-
-def _sum_by(index, w, size):
-    """Σ of w over equal `index` (np.bincount, complex-safe)."""
-    if np.iscomplexobj(w):
-        return np.bincount(index, w.real, size) + 1j * np.bincount(index, w.imag, size)
-    return np.bincount(index, w, size)
 
 
 class ConstraintSet:
@@ -85,7 +79,7 @@ class ConstraintSet:
         D = np.sum(jets.y[a] * jets.y[b], axis=1)
         Dd = np.sum(jets.yd[a] * jets.y[b] + jets.y[a] * jets.yd[b], axis=1)
         Ddd = np.sum(jets.ydd[a] * jets.y[b] + 2.0 * jets.yd[a] * jets.yd[b] + jets.y[a] * jets.ydd[b], axis=1)
-        bc = lambda w: _sum_by(self.eq, w, self.mj)
+        bc = lambda w: sum_by(self.eq, w, self.mj)
         return np.array([bc(c * D), bc(cd * D + c * Dd), bc(cdd * D + 2.0 * cd * Dd + c * Ddd)]) + o, (c, cd, cdd)
 
     def evaluate(self, t, jets, markerset, q, qd, qdd, lam, alpha, beta, add=None):

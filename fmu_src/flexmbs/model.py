@@ -76,16 +76,16 @@ class Model:
                            angular_velocity)
 
     def add_flexible_body(self, name, mesh, reference_node=0, position=(0, 0, 0), orientation=(1, 0, 0, 0),
-                          velocity=(0, 0, 0), angular_velocity=(0, 0, 0), rayleigh=(0.0, 0.0), invariants=None):
+                          velocity=(0, 0, 0), angular_velocity=(0, 0, 0), rayleigh=(0.0, 0.0), invariants=None,
+                          geometric_stiffening=False):
         """FFRF beam body clamped to `reference_node` (frame = mesh frame placed at position/orientation)."""
         inv = invariants if invariants is not None else compute_invariants(mesh, reference_node)
-        body = self._place(name, inv, position, orientation, velocity, angular_velocity, rayleigh=rayleigh,
-                           mesh=mesh, reference_node=reference_node)
         _, keep = reduction_matrix(mesh.n_dof, mesh.node_dofs(reference_node))
         emap = -np.ones(mesh.n_dof, dtype=int)
-        emap[keep] = body.f_idx
-        body.elastic_map = emap
-        return body
+        emap[keep] = self._offset + 7 + np.arange(len(keep))
+        return self._place(name, inv, position, orientation, velocity, angular_velocity, rayleigh=rayleigh,
+                           mesh=mesh, reference_node=reference_node, elastic_map=emap,
+                           geometric_stiffening=geometric_stiffening)
 
     def body(self, name):
         if name == GROUND:

@@ -247,6 +247,7 @@ class BodySpec:
     members: list = field(default_factory=list)
     reference_node: int = 0
     rayleigh: tuple = (0.0, 0.0)
+    geometric_stiffening: bool = False
     mass: float = 0.0
     inertia: np.ndarray = None
     com: np.ndarray = None
@@ -410,6 +411,7 @@ def _body(name, t, sections, materials):
         body = BodySpec(name, True, {}, nodes=np.array([vector(x, t.at(f'nodes[{i}]')) for i, x in enumerate(nodes)]))
         body.reference_node = t.get('reference_node', _node(len(nodes)), 0)
         body.rayleigh = t.get('rayleigh', _rayleigh, (0.0, 0.0))
+        body.geometric_stiffening = t.get('geometric_stiffening', boolean, False)
         _members(body, t, sections, materials)
     body.placement = _placement(t)
     t.close()
@@ -634,7 +636,8 @@ class Scene:
         for name, b in self.bodies.items():
             if b.flexible:
                 meshes[name] = self._mesh(b, sections)
-                model.add_flexible_body(name, meshes[name], b.reference_node, rayleigh=b.rayleigh, **b.placement)
+                model.add_flexible_body(name, meshes[name], b.reference_node, rayleigh=b.rayleigh,
+                                        geometric_stiffening=b.geometric_stiffening, **b.placement)
             else:
                 model.add_rigid_body(name, b.mass, b.inertia, b.com, **b.placement)
         inputs = []

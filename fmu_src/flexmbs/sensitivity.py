@@ -51,13 +51,13 @@ class DesignPartials:
                 acc = terms[0][1].combine(terms[0][1], terms[0][0], 0.0)
                 for c, p in terms[1:]:
                     acc = acc.combine(p, 1.0, c)
-                per_body.append(acc)
+                per_body.append(acc.for_compute())
             dinv.append(per_body)
         return dinv
 
 
 def _nonzero(inv):
-    return inv.mass != 0.0 or abs(inv.m) > 0.0 or inv.K.nnz and abs(inv.K).max() > 0.0
+    return inv.mass != 0.0 or abs(inv.m) > 0.0 or abs(inv.K).max() > 0.0
 
 
 @dataclass
@@ -125,5 +125,5 @@ def simulate_with_sensitivities(scene, design=None, seeds=None, ks_rho=100.0, ks
         tangents=np.array(tans) if k else np.zeros((len(times), 0, len(columns))),
         ks={name: agg.value() for name, agg in ks.items()}, mass=mass,
         mass_tangent=seeds @ partials.mass_gradient if k else np.zeros(0), seeds=seeds,
-        stats=dict(wall_time=wall, partials_time=t_partials, steps=n_steps, directions=k,
-                   newton_iterations=st.newton_iterations))
+        stats=dict(wall_time=wall, partials_time=t_partials, tangent_time=st.tangent_time, steps=n_steps,
+                   directions=k, newton_iterations=st.newton_iterations))

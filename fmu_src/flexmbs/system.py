@@ -94,17 +94,16 @@ class System:
             trip.start()
         for b in self.bodies:
             if jacobian:
-                r, (Jq, Jqd, Jqdd), coef = b.residual_and_jacobian(q, qd, qdd)
+                r, (Jq, Jqd, Jqdd), ff = b.residual_and_jacobian(q, qd, qdd)
                 ref, fl = b.idx[:7], b.idx[7:]
                 for kind, J in zip(KINDS, (Jq, Jqd, Jqdd)):
                     trip.add(kind, ref, b.idx, J[:7])
                     if b.nf:
                         trip.add(kind, fl, ref, J[7:, :7])
                 if b.nf:
-                    rows, cols, basis = b._basis
-                    data = coef @ basis
+                    rows, cols, _ = b._basis
                     for i, kind in enumerate(KINDS):
-                        trip.add(kind, fl[rows], fl[cols], data[i])
+                        trip.add(kind, fl[rows], fl[cols], ff[i])
             else:
                 r = b.residual(b.inv, q, qd, qdd)
             F[b.idx] += r

@@ -79,6 +79,20 @@ def local_stiffness(E: float, G: float, sec: Section, L: float) -> np.ndarray:
     return k
 
 
+def local_geometric_stiffness(L: float) -> np.ndarray:
+    """12x12 geometric stiffness per unit axial force, ``integral (v'^T v' + w'^T w') dx`` with the
+    Hermite interpolation of :func:`centreline_shape` (independent of the section)."""
+    g = np.array([[36.0, 3 * L, -36.0, 3 * L],
+                  [3 * L, 4 * L**2, -3 * L, -L**2],
+                  [-36.0, -3 * L, 36.0, -3 * L],
+                  [3 * L, -L**2, -3 * L, 4 * L**2]]) / (30.0 * L)
+    k = np.zeros((12, 12))
+    k[np.ix_(_BEND_XY, _BEND_XY)] = g
+    s = _BEND_XZ_SIGN
+    k[np.ix_(_BEND_XZ, _BEND_XZ)] = s[:, None] * g * s[None, :]
+    return k
+
+
 def centreline_shape(xi, L: float) -> np.ndarray:
     """Local displacement (u, v, w) of the centreline point at ``xi = x/L`` from local DOFs.
 

@@ -220,6 +220,19 @@ class BeamMesh:
         S_sigma, S_tau = (sp.coo_matrix((S.ravel(), (rows, cols)), shape=shape).tocsr() for S in (Ss, St))
         return S_sigma, S_tau, stress_rows
 
+    def geometric_stiffness(self):
+        """Second-order axial strain of every element: ``(Kg (Ne, 12, 12), axial (Ne, 12))``.
+
+        ``Kg`` is the body-frame geometric stiffness per unit axial force (section-free),
+        ``axial`` gives the element's axial force ``N = axial . u_e = EA/L (u_x2 - u_x1)``
+        from its body-frame DOF vector.
+        """
+        kg = np.array([beam.local_geometric_stiffness(L) for L in self.lengths])
+        T = beam.transformation(self.frames)
+        ea_l = np.array([mat.E * sec.A / L for mat, sec, L in zip(self.materials, self.sections, self.lengths)])
+        axial = ea_l[:, None] * (T[:, 6, :] - T[:, 0, :])
+        return self._body_blocks(kg), axial
+
     def structural_mass(self) -> float:
         """``sum_e rho_e A_e L_e``."""
         return float(sum(mat.rho * sec.A * L for mat, sec, L in zip(self.materials, self.sections, self.lengths)))
