@@ -27,6 +27,7 @@ step's Newton starts from this matrix).  The tangents are then advanced by the s
 update formulas as the values.
 """
 import copy
+import time
 
 import numpy as np
 import scipy.linalg as sla
@@ -92,6 +93,7 @@ class GeneralizedAlpha:
         self.qdd, self.a, self.lam = np.zeros(n), np.zeros(n), np.zeros(system.m)
         self.tangents = tangents
         self.newton_iterations = 0
+        self.tangent_time = 0.0           # wall time [s] of the sensitivity part of the steps
         self.jacobian_reuse = bool(jacobian_reuse)
         self._factor, self._jacobian_point = None, None
 
@@ -191,8 +193,10 @@ class GeneralizedAlpha:
         q, qd = q_pred + self.beta_p * qdd, qd_pred + self.gamma_p * qdd
         if self.tangents is not None:
             # the tangents need the exact iteration matrix at the converged point
+            t_tan = time.perf_counter()
             self._refresh_jacobian(t1, q, qd, z)
             self._step_tangents(self._factor, q, qd, qdd)
+            self.tangent_time += time.perf_counter() - t_tan
         self.q, self.qd = q, qd
         self.qdd, self.a, self.lam = qdd.copy(), a_new, z[n:].copy()
         self.t, self.n_steps = t1, self.n_steps + 1
