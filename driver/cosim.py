@@ -129,7 +129,7 @@ def run(args):
         plot(result, k, stem.with_suffix('.png'), f'{args.scene}: co-simulation, H = {args.step:g} s')
         written.append(stem.with_suffix('.png'))
     ssp = write_ssp(ROOT / 'build' / f'{args.scene}.ssp', mechanism_fmu, hydraulic_fmu,
-                    {'hydraulics.valve_command': args.valve, 'hydraulics.stroke': result.stroke[0]},
+                    {'hydraulics.valve_command': args.valve},
                     args.step, args.end_time)
     written.append(ssp)
     if args.cross_check:

@@ -16,12 +16,12 @@ Gauss–Seidel (default; mechanism first, the hydraulics interpolate it):
 Jacobi: both step from t_n with the values at t_n (hydraulics get x_n, v_n): the
 connections of the SSP file, as any fixed-step host runs them.
 
-Stabilised coupling (`stabilise=True`): the mechanism integrates the force law
-F(t) = F_n + K (x(t) − x_n) + D (v(t) − v_n) implicitly, with the hydraulic interface
-Jacobian of the previous step, K = F_x and D = F_v − H F_x (a perturbation a + bτ of the
-stroke path changes F by F_x a + F_v b; for a spring–damper F_v = K H + D).  K_n, D_n
-are constants of the algorithm: `result.gains` holds them, and `gains=` replays them,
-so that the tangents stay exact (their design derivative would need second derivatives).
+Stabilised coupling (`stabilise=True`): the mechanism gets the hydraulic interface
+Jacobian of the previous step (F_x, F_v) and integrates the force law
+F(t) = F_n + K (x(t) − x_n) + D (v(t) − v_n), K = F_x, D = F_v − H F_x, implicitly
+(flexmbs/cosim.py).  The Jacobians are constants of the algorithm: `result.gains`
+holds them and `gains=` replays them, so that the tangents stay exact (their design
+derivative would need second derivatives).
 
 The algorithm runs on two slaves with the same vector interface, FMUs (`FmuSlave`,
 fmpy, value references resolved once, ctypes buffers reused) or the libraries in
@@ -237,7 +237,7 @@ def cosimulate(mechanism, hydraulic, step, end_time, k, command=constant_command
         if gains is not None:
             used[n] = gains[n]
         elif stabilise and n > 0:
-            used[n] = Fh[n, 1 + k], Fh[n, 2 + k] - step * Fh[n, 1 + k]
+            used[n] = Fh[n, 1 + k:3 + k]
         mechanism.set(np.concatenate([Fh[n, :1 + k], used[n]]))
         if scheme == 'jacobi':
             hydraulic.set(_kinematics(X[n], X[n], step, command(t), k, interpolate=False))

@@ -2,9 +2,10 @@
 
 `write_ssp(path, ...)` packs both FMUs (resources/*.fmu) and a SystemStructure.ssd
 connecting mechanism.stroke → hydraulics.stroke, mechanism.velocity →
-hydraulics.velocity and hydraulics.force → mechanism.actuator_force (values only;
-a fixed-step host runs them as Jacobi with zero-order hold), with the start values
-as an inline parameter set and the default experiment as an OSP annotation.
+hydraulics.velocity, hydraulics.force → mechanism.actuator_force and the interface
+Jacobian dforce_dstroke, dforce_dvelocity → actuator_force_dstroke, _dvelocity
+(values only; a fixed-step host runs them as Jacobi, stabilised), with the start values
+as inline parameter sets of the components and the default experiment as an OSP annotation.
 
 `export_cross_check(root, ...)` writes ``fmus/2.0/cs/linux64/<tool>/<version>/<Model>/``
 for both FMUs: the FMU, `<Model>_in.csv` (the inputs each received in a coupled master
@@ -23,9 +24,12 @@ from fmpy.util import read_csv, write_csv
 SSD = 'http://ssp-standard.org/SSP1/SystemStructureDescription'
 SSC = 'http://ssp-standard.org/SSP1/SystemStructureCommon'
 SSV = 'http://ssp-standard.org/SSP1/SystemStructureParameterValues'
+OSP = 'http://opensimulationplatform.com/SSP/OSPAnnotations'
 CONNECTIONS = (('mechanism', 'stroke', 'hydraulics', 'stroke'),
                ('mechanism', 'velocity', 'hydraulics', 'velocity'),
-               ('hydraulics', 'force', 'mechanism', 'actuator_force'))
+               ('hydraulics', 'force', 'mechanism', 'actuator_force'),
+               ('hydraulics', 'dforce_dstroke', 'mechanism', 'actuator_force_dstroke'),
+               ('hydraulics', 'dforce_dvelocity', 'mechanism', 'actuator_force_dvelocity'))
 TOOL, VERSION = 'flexdesign', '0.1.0'
 
 
@@ -41,27 +45,28 @@ def write_ssp(path, mechanism_fmu, hydraulic_fmu, start=None, step=4e-3, end_tim
     """SSP archive of the coupled pair; `start` = {'mechanism.x': value, ...} start values."""
     fmus = {'mechanism': Path(mechanism_fmu), 'hydraulics': Path(hydraulic_fmu)}
     root = Element('ssd:SystemStructureDescription', {'xmlns:ssd': SSD, 'xmlns:ssc': SSC, 'xmlns:ssv': SSV,
-                                                      'name': 'lever_hydraulics', 'version': '1.0'})
+                                                      'xmlns:osp': OSP, 'name': 'lever_hydraulics', 'version': '1.0'})
     system = SubElement(root, 'ssd:System', name='coupled')
-    binding = SubElement(SubElement(system, 'ssd:ParameterBindings'), 'ssd:ParameterBinding')
-    params = SubElement(SubElement(SubElement(binding, 'ssd:ParameterValues'), 'ssv:ParameterSet',
-                                   version='1.0', name='start'), 'ssv:Parameters')
-    for name, value in (start or {}).items():
-        SubElement(SubElement(params, 'ssv:Parameter', name=name), 'ssv:Real', value=repr(float(value)))
     elements = SubElement(system, 'ssd:Elements')
     for name, fmu in fmus.items():
         comp = SubElement(elements, 'ssd:Component', name=name, type='application/x-fmu-sharedlibrary',
                           source=f'resources/{name}.fmu')
         ports = [c[1] for c in CONNECTIONS if c[0] == name] + [c[3] for c in CONNECTIONS if c[2] == name]
         _connectors(comp, ports, read_model_description(fmu))
+        binding = SubElement(SubElement(comp, 'ssd:ParameterBindings'), 'ssd:ParameterBinding')
+        params = SubElement(SubElement(SubElement(binding, 'ssd:ParameterValues'), 'ssv:ParameterSet',
+                                       version='1.0', name=f'{name}_start'), 'ssv:Parameters')
+        for key, value in (start or {}).items():
+            if key.startswith(f'{name}.'):
+                SubElement(SubElement(params, 'ssv:Parameter', name=key.removeprefix(f'{name}.')), 'ssv:Real',
+                           value=repr(float(value)))
     conns = SubElement(system, 'ssd:Connections')
     for a, ca, b, cb in CONNECTIONS:
         SubElement(conns, 'ssd:Connection', startElement=a, startConnector=ca, endElement=b, endConnector=cb)
     experiment = SubElement(root, 'ssd:DefaultExperiment', startTime='0', stopTime=repr(end_time))
     annotation = SubElement(SubElement(experiment, 'ssd:Annotations'), 'ssc:Annotation',
                             type='com.opensimulationplatform')
-    SubElement(annotation, 'osp:Algorithm', {'xmlns:osp': 'http://opensimulationplatform.com/SSP/OSPAnnotations'}) \
-        .append(Element('osp:FixedStepAlgorithm', baseStepSize=repr(step)))
+    SubElement(SubElement(annotation, 'osp:Algorithm'), 'osp:FixedStepAlgorithm', baseStepSize=repr(step))
     indent(root)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

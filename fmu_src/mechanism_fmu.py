@@ -30,9 +30,9 @@ UNITS = {"m": (0, 1, 0), "m/s": (0, 1, -1), "s": (0, 0, 1), "1/s": (0, 0, -1), "
 _SCENE_UNITS = {"N m": "N.m", "-": ""}        # scene output units -> FMI unit names
 
 
-def layout(scene):
+def layout(scene, built=None):
     """What fixes the variable list: design variables, flexible bodies with element counts, columns, inputs."""
-    built = scene.build()
+    built = built or scene.build()
     return ([(d.name, d.unit) for d in scene.design],
             [(b.name, len(b.mesh.elements)) for b in built.system.bodies if b.is_flexible],
             [c for o in built.outputs for c in o.columns], len(built.inputs))
@@ -52,7 +52,8 @@ class FlexibleMechanism(Fmi2Slave):
         self.ndir = ndir
         self.scene_name = scene
         base = load_scene(self.models / f"{scene}.toml")
-        self.layout = layout(base)
+        built = base.build()
+        self.layout = layout(base, built)
         designs, bodies, columns, _ = self.layout
         self.p = dict(design={d.name: d.start for d in base.design}, ks_rho=100.0, stress_limit=100e6,
                       sensitivities=True, **{k: base.solver[k] for k in ("step_size", "rho_inf", "baumgarte_alpha",
@@ -61,7 +62,7 @@ class FlexibleMechanism(Fmi2Slave):
         self.inp = dict(force=0.0, tangent=np.zeros(ndir), dstroke=0.0, dvelocity=0.0)
         self.units = {}
         self.stepper = None
-        self.out = self._zero_outputs(bodies, columns)
+        self.out = self._initial_outputs(built, bodies, columns)
         self._register_parameters(base)
         self._register_inputs()
         self._register_outputs(bodies, columns)
@@ -106,9 +107,9 @@ class FlexibleMechanism(Fmi2Slave):
         for key, name, unit, doc in (
                 ("force", "actuator_force", "N", "input actuator force, positive pushes the ends apart [N]"),
                 ("dstroke", "actuator_force_dstroke", "N/m",
-                 "stabilised coupling: dF/dstroke of the force law over the step (0 = zero-order hold) [N/m]"),
+                 "stabilised coupling: interface Jacobian dF/dstroke of the force source's last step (0 = hold) [N/m]"),
                 ("dvelocity", "actuator_force_dvelocity", "N.s/m",
-                 "stabilised coupling: dF/dvelocity of the force law over the step [N s/m]")):
+                 "stabilised coupling: interface Jacobian dF/dvelocity of the force source's last step [N s/m]")):
             self._add(Real(name, causality=Fmi2Causality.input, description=doc, start=0.0,
                            getter=lambda k=key: inp[k], setter=lambda v, k=key: inp.__setitem__(k, v)), unit)
         for i in range(self.ndir):
@@ -142,9 +143,16 @@ class FlexibleMechanism(Fmi2Slave):
         for c, (name, unit) in enumerate(columns):
             self._output(name, _SCENE_UNITS.get(unit, unit), f"recorded output {name} [{unit}]", "recorded", (c,))
 
-    def _zero_outputs(self, bodies, columns):
+    def _initial_outputs(self, built, bodies, columns):
+        """Outputs before initialisation: stroke and velocity of the initial state (a host may propagate
+        them in initialisation mode), zeros otherwise."""
         z = np.zeros(self.ndir)
-        out = dict(stroke=0.0, velocity=0.0, mass=0.0, stroke_tangent=z, velocity_tangent=z, mass_tangent=z,
+        x = v = 0.0
+        if built.inputs:
+            a = built.inputs[0]
+            length, v = a.kinematics(built.system.jets(built.q0, built.qd0, np.zeros_like(built.q0)))[:2]
+            x = length - a.l0
+        out = dict(stroke=x, velocity=v, mass=0.0, stroke_tangent=z, velocity_tangent=z, mass_tangent=z,
                    recorded=np.zeros(len(columns)))
         for body, ne in bodies:
             out |= {f"ks_{body}": np.zeros(ne), f"stress_{body}": np.zeros(ne),

@@ -2,10 +2,13 @@
 
 `MechanismStepper(scene, design, seeds)` builds the scene, its design partials and a
 generalized-α stepper with direct-differentiation tangents.  A master calls
-`set_inputs(force, force_tangent, dforce_dstroke, dforce_dvelocity)` and then
-`do_step(t, H)`, which runs n = ⌈H/h⌉ substeps of h' = H/n.  During the step the
-input actuator carries the linear force law (stabilised coupling; K = D = 0 gives
-the plain zero-order hold)
+`set_inputs(force, force_tangent, F_x, F_v)` and then `do_step(t, H)`, which runs
+n = ⌈H/h⌉ substeps of h' = H/n.  F_x = ∂F/∂x_in, F_v = ∂F/∂v_in are the interface
+Jacobian of the force source's last step of length H (the hydraulic cylinder's
+dforce_dstroke, dforce_dvelocity): a perturbation a + bτ of its stroke path changes
+F by F_x a + F_v b, so a spring–damper has K = F_x, D = F_v − H F_x.  During the
+step the input actuator carries the linear force law (stabilised coupling; F_x =
+F_v = 0 gives the plain zero-order hold)
 
     F(t) = F_in + K (x(t) − x_n) + D (v(t) − v_n),   x = ℓ − ℓ_r,  v = ℓ̇
 
@@ -87,17 +90,18 @@ class MechanismStepper:
 
     # ----------------------------------------------------------------------------- inputs
     def set_inputs(self, force, force_tangent=None, dforce_dstroke=0.0, dforce_dvelocity=0.0):
-        """Actuator force F_in [N], its tangents (k,), and the interface Jacobian K [N/m], D [N s/m]."""
+        """Actuator force F_in [N], its tangents (k,), and the interface Jacobian F_x [N/m], F_v [N s/m]."""
         self.force = float(force)
         self.force_tangent = np.zeros(self.k) if force_tangent is None else np.asarray(force_tangent, float)[:self.k]
         self.gains = (float(dforce_dstroke), float(dforce_dvelocity))
 
-    def _apply_force_law(self):
+    def _apply_force_law(self, dt):
         """Actuator k, c, u and ∇u of the linear force law about the current state (see module doc)."""
         a = self.actuator
         if a is None:
             return
-        K, D = self.gains
+        K = self.gains[0]
+        D = self.gains[1] - dt * K
         length, velocity = self.kinematics()
         a.k, a.c = self._scene_kc[0] - K, self._scene_kc[1] - D
         a.input_force = self.force + K * (a.l0 - length) - D * velocity
@@ -118,7 +122,7 @@ class MechanismStepper:
             state = st.get_state()
             st = self.stepper = self._new_stepper(dt / n, st.t)
             st.set_state(state)
-        self._apply_force_law()
+        self._apply_force_law(dt)
         if st.n_steps == 0:
             st.initialize()                 # consistent q̈0, λ0 (and tangents) with the inputs of the first step
         for _ in range(n):
