@@ -24,9 +24,14 @@ T_END, H = 0.1, 1e-3
 
 
 def scene_data(name):
+    stiffened = name.endswith('+stiffening')
+    name = name.removesuffix('+stiffening')
     with open(MODELS / f'{name}.toml', 'rb') as fh:
         d = tomllib.load(fh)
     d['solver']['newton_tol'] = 1e-14
+    for b in d['bodies'].values():
+        if stiffened and b['type'] == 'flexible':
+            b['geometric_stiffening'] = True
     if name == 'flexible_pendulum':
         d['bodies']['tipmass'] = dict(type='rigid', mass=0.3, inertia=[1e-4, 1e-4, 1e-4], position=[1.0, 0.0, 0.0])
         d['joints'].append(dict(name='tipfix', type='fixed', body1='beam', body2='tipmass', point=[1.0, 0.0, 0.0]))
@@ -51,7 +56,7 @@ def tangent_groups(res, node_cols, j):
     return g
 
 
-@pytest.fixture(scope='module', params=['flexible_pendulum', 'slider_crank'])
+@pytest.fixture(scope='module', params=['flexible_pendulum', 'slider_crank', 'slider_crank+stiffening'])
 def case(request):
     scene = load_scene(scene_data(request.param))
     res = simulate_with_sensitivities(scene, end_time=T_END, step_size=H)
