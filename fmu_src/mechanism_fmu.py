@@ -38,6 +38,16 @@ def layout(scene, built=None):
             [c for o in built.outputs for c in o.columns], len(built.inputs))
 
 
+def _build_scene(resources, default):
+    """The scene this FMU was built for: the start of `scene` in its modelDescription.xml.  pythonfmu
+    imports the slave module once per process, so FMUs built for other scenes share its defaults."""
+    md = resources.parent / "modelDescription.xml"
+    if not md.is_file():                                  # at build time
+        return default
+    sv = ET.parse(md).getroot().find("ModelVariables/ScalarVariable[@name='scene']/String")
+    return sv.get("start")
+
+
 class FlexibleMechanism(Fmi2Slave):
     """Flexible multibody mechanism (FFRF beams, generalized-α) with design-sensitivity outputs."""
 
@@ -50,7 +60,7 @@ class FlexibleMechanism(Fmi2Slave):
         self.modelName = "FlexibleMechanism"
         self.models = Path(self.resources) / "models"
         self.ndir = ndir
-        self.scene_name = scene
+        self.scene_name = scene = _build_scene(Path(self.resources), scene)
         base = load_scene(self.models / f"{scene}.toml")
         built = base.build()
         self.layout = layout(base, built)

@@ -1,0 +1,127 @@
+"""FlexibleMechanism FMU: compliance (fmpy validate, units and descriptions), stand-alone run in fmpy
+against the in-process reference loop (simulate_with_sensitivities), the SSP pair in a second host
+(libcosimpy, OSP's C++ engine), independent instances, reset and re-instantiation, get/set FMU state,
+and bad parameters set through FMI (error naming the parameter; the process survives)."""
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+from fmpy.validation import validate_fmu
+
+from driver.fmus import ROOT, build_mechanism, build_pair
+from driver.master import CoSimulationError, FmuSlave, cosimulate
+from driver.cosim import open_pair
+from driver.ssp import write_ssp
+from flexmbs.scene import load_scene
+from flexmbs.sensitivity import simulate_with_sensitivities
+
+H, T = 4e-3, 0.02
+
+
+@pytest.fixture(scope='module')
+def pair():
+    return build_pair('lever_cylinder')
+
+
+@pytest.fixture(scope='module')
+def slider_crank_fmu():
+    return build_mechanism('slider_crank')
+
+
+def test_fmus_validate_with_units_and_descriptions(pair, slider_crank_fmu):
+    for fmu in (*pair, slider_crank_fmu):
+        assert validate_fmu(str(fmu)) == [], fmu
+        md = read_model_description(fmu)
+        assert md.coSimulation.canGetAndSetFMUstate or 'Hydraulic' in str(fmu)
+        for v in md.modelVariables:
+            assert v.description, v.name
+            if 'Mechanism' in str(fmu) and v.type == 'Real' and v.name.startswith(
+                    ('stroke', 'velocity', 'mass', 'stress_', 'actuator_force')):
+                assert v.unit, v.name
+
+
+def test_stand_alone_fmpy_run_matches_the_reference_loop(slider_crank_fmu):
+    md = read_model_description(slider_crank_fmu)
+    names = [v.name for v in md.modelVariables if v.causality == 'output' and
+             v.name.startswith(('mass', 'ks_rod', 'slider.'))]
+    res = simulate_fmu(str(slider_crank_fmu), stop_time=T, step_size=H, output_interval=H, output=names)
+    ref = simulate_with_sensitivities(load_scene(ROOT / 'models' / 'slider_crank.toml'), end_time=T)
+    final = res[-1]
+    assert final['mass'] == pytest.approx(ref.mass, rel=1e-14)
+    np.testing.assert_allclose([final[f'mass_tangent[{i}]'] for i in range(3)], ref.mass_tangent, rtol=1e-12)
+    ks, dks = ref.ks['rod']
+    np.testing.assert_allclose([final[f'ks_rod[{e}]'] for e in range(len(ks))], ks, rtol=1e-12)
+    np.testing.assert_allclose([[final[f'ks_rod_tangent[{e},{i}]'] for e in range(len(ks))] for i in range(3)],
+                               dks, rtol=1e-10, atol=1e-14)
+    cols = [c for c, _ in ref.columns]
+    assert final['slider.Rx'] == pytest.approx(ref.data[-1, cols.index('slider.Rx')], rel=1e-12)
+
+
+def test_ssp_runs_in_libcosimpy(pair):
+    lc = pytest.importorskip('libcosimpy.CosimExecution')
+    from libcosimpy.CosimObserver import CosimObserver
+    ssp = write_ssp(ROOT / 'build' / 'test_lever_cylinder.ssp', pair[1], pair[0], {'hydraulics.valve_command': 1.0},
+                    H, T)
+    ex = lc.CosimExecution.from_ssp_file(ssp_path=str(ssp), step_size=int(H * 1e9))
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(observer=obs)
+    index = {s.name.decode(): s.index for s in ex.slave_infos()}
+    refs = {v.name.decode(): v.reference for v in ex.slave_variables(index['mechanism'])}
+    assert ex.simulate_until(target_time=int(T * 1e9))
+    stroke = obs.last_real_values(index['mechanism'], [refs['stroke']])[0]
+    mechanism, hydraulics = open_pair(*pair, 0)
+    mine = cosimulate(mechanism, hydraulics, H, T, 0, scheme='jacobi', stabilise=True)
+    # same Jacobi coupling in the host's own loop; its initial values differ (outputs before initialisation)
+    assert stroke == pytest.approx(mine.stroke[-1], rel=1e-2)
+
+
+def _run(slave, steps, t0=0.0, force=2500.0):
+    out = []
+    for n in range(steps):
+        slave.set([force] + [0.0] * 8 + [0.0, 0.0])
+        slave.step(t0 + n * H, H)
+        out.append(slave.get())
+    return np.array(out)
+
+
+def _mechanism(pair, name, start=None):
+    from driver.master import mechanism_ports
+    slave = FmuSlave(pair[1], name, *mechanism_ports(8), start)
+    slave.exit_init()
+    return slave
+
+
+def test_instances_independent_reset_reinstantiate_and_state(pair):
+    a = _mechanism(pair, 'a')
+    b = _mechanism(pair, 'b', {'design.inner_h': 0.06})
+    alone = _run(a, 4)
+    a.close()
+    a = _mechanism(pair, 'a2')                                         # re-instantiated
+    both = np.array([np.concatenate([_run(a, 1, n * H), _run(b, 1, n * H)], axis=1)[0] for n in range(4)])
+    np.testing.assert_array_equal(both[:, :alone.shape[1]], alone)
+    assert np.abs(both[:, alone.shape[1]:] - alone).max() > 0.0        # b has its own design
+    a._call('fmi2Reset')
+    a._call('fmi2SetupExperiment', False, 0.0, 0.0, False, 0.0)
+    a._call('fmi2EnterInitializationMode')
+    a.exit_init()
+    np.testing.assert_array_equal(_run(a, 4), alone)
+    state = a.fmu.getFMUState()
+    first = _run(a, 3, 4 * H)
+    a.fmu.setFMUState(state)
+    np.testing.assert_array_equal(_run(a, 3, 4 * H), first)
+    for s in (a, b):
+        s.close()
+
+
+@pytest.mark.parametrize('name, value', [('design.inner_h', 0.5), ('solver.rho_inf', 2.0), ('scene', 'nope'),
+                                         ('stress_limit', -1.0)])
+def test_bad_parameter_gives_an_error_naming_it(pair, name, value):
+    from driver.master import mechanism_ports
+    slave = FmuSlave(pair[1], 'bad', *mechanism_ports(8), {name: value})
+    with pytest.raises(CoSimulationError) as err:
+        slave.exit_init()
+    message = str(err.value)          # pythonfmu turns the raised exception into Fatal after our Error log
+    assert 'fmi2ExitInitializationMode returned' in message and f'[Error] invalid parameter {name}' in message
+    slave.fmu.freeInstance()
+    good = _mechanism(pair, 'after')                                   # the host process survives
+    assert np.isfinite(_run(good, 1)).all()
+    good.close()
