@@ -268,9 +268,10 @@ def _kinematics(start, end, step, u, k, interpolate):
     return np.concatenate([[x, v, u], dx, dv])
 
 
-def monolithic(stepper, cylinder, step, end_time, command=constant_command(), tol=1e-10, max_iter=30):
+def monolithic(stepper, cylinder, step, end_time, command=constant_command(), tol=1e-6, max_iter=30):
     """Implicit in-process coupling (values): per step the force F̄ = ½(F_n + F_n+1) held over the step
-    solves F̄ = ½(F_n + Φ(F̄)), Φ = hydraulic force after both models stepped with F̄ (secant method)."""
+    solves F̄ = ½(F_n + Φ(F̄)), Φ = hydraulic force after both models stepped with F̄ (secant method,
+    to |residual| ≤ tol [N] + 1e-10 |F̄|)."""
     mech, hyd = LibraryMechanism(stepper), LibraryHydraulic(cylinder)
     n_steps = max(1, math.ceil(end_time / step - 1e-9))
     x = np.zeros((n_steps + 1, 2))
@@ -296,7 +297,7 @@ def monolithic(stepper, cylinder, step, end_time, command=constant_command(), to
         b = F[n] + 1.0 if ra == 0.0 else F[n] - ra
         for _ in range(max_iter):
             rb, xo = residual(b)
-            if abs(rb) <= tol * (1.0 + abs(b)):
+            if abs(rb) <= tol + 1e-10 * abs(b):
                 break
             a, ra, b = b, rb, b - rb * (b - a) / (rb - ra)
         else:

@@ -1,0 +1,104 @@
+"""Master algorithm: FMU run = in-process run; coupled sensitivities against central finite differences
+of the whole co-simulation through the FMUs (every design variable of lever_cylinder); convergence to
+the implicit monolithic in-process coupling as H shrinks (order); an FMU's Discard stops the master."""
+import numpy as np
+import pytest
+
+from driver.cosim import open_pair
+from driver.fmus import ROOT, build_pair
+from driver.master import CoSimulationError, LibraryHydraulic, LibraryMechanism, cosimulate, monolithic
+from flexmbs.cosim import MechanismStepper
+from flexmbs.scene import load_scene
+from hydraulics.circuit import CircuitParameters
+from hydraulics.cylinder import HydraulicCylinder
+
+H, T, K = 4e-3, 0.04, 3
+TIGHT = dict(mechanism={'solver.newton_tol': 1e-14}, hydraulics={'newton_tolerance': 1e-13})
+
+
+@pytest.fixture(scope='module')
+def pair():
+    return build_pair('lever_cylinder')
+
+
+@pytest.fixture(scope='module')
+def scene():
+    return load_scene(ROOT / 'models' / 'lever_cylinder.toml')
+
+
+def fmu_run(pair, k, design=None, gains=None):
+    start = dict(TIGHT['mechanism'], **{f'design.{n}': v for n, v in (design or {}).items()})
+    mechanism, hydraulics = open_pair(*pair, k, start, TIGHT['hydraulics'])
+    try:
+        res = cosimulate(mechanism, hydraulics, H, T, k, stabilise=True, gains=gains)
+        names = [f'ks_lever[{e}]' for e in range(6)]
+        tangents = [[f'ks_lever_tangent[{e},{i}]' for e in range(6)] for i in range(k)]
+        res.ks = mechanism.read(names)
+        res.ks_tangent = np.array([mechanism.read(t) for t in tangents]).reshape(k, 6)
+    finally:
+        mechanism.close()
+        hydraulics.close()
+    return res
+
+
+@pytest.fixture(scope='module')
+def nominal(pair):
+    return fmu_run(pair, K)
+
+
+def responses(r):
+    return {'stroke': r.stroke, 'velocity': r.velocity, 'force': r.force, 'ks': r.ks}
+
+
+def test_fmu_master_equals_in_process_coupling(nominal, scene):
+    m = MechanismStepper(scene, solver={'newton_tol': 1e-14})
+    c = HydraulicCylinder(CircuitParameters(newton_tolerance=1e-13), K)
+    lib = cosimulate(LibraryMechanism(m), LibraryHydraulic(c), H, T, K, stabilise=True)
+    for a, b in ((nominal.stroke, lib.stroke), (nominal.force, lib.force),
+                 (nominal.stroke_tangent, lib.stroke_tangent), (nominal.force_tangent, lib.force_tangent)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-10 * np.abs(b).max())
+
+
+def test_coupled_sensitivities_match_central_differences(pair, nominal, scene):
+    """Each response history against (r(d + δ e_j) − r(d − δ e_j)) / 2δ, δ = 1e-4 d_j, runs with the
+    nominal run's interface-Jacobian gains (constants of the algorithm); error relative to max |FD|."""
+    worst = {}
+    tangents = {'stroke': nominal.stroke_tangent, 'velocity': nominal.velocity_tangent,
+                'force': nominal.force_tangent, 'ks': nominal.ks_tangent.T}
+    for j, var in enumerate(scene.design):
+        delta = 1e-4 * var.start
+        plus = responses(fmu_run(pair, 0, {var.name: var.start + delta}, nominal.gains))
+        minus = responses(fmu_run(pair, 0, {var.name: var.start - delta}, nominal.gains))
+        for key in plus:
+            fd = (plus[key] - minus[key]) / (2 * delta)
+            assert np.abs(fd).max() > 0.0, (var.name, key)
+            worst[(var.name, key)] = np.abs(tangents[key][..., j] - fd).max() / np.abs(fd).max()
+    print('worst relative sensitivity error', max(worst.values()), max(worst, key=worst.get))
+    assert max(worst.values()) <= 1e-6, worst
+
+
+def test_cosimulation_converges_to_the_monolithic_coupling(scene):
+    """Stabilised Gauss–Seidel at H = 2..16 ms against the implicit coupling at 1 ms: stroke at the
+    common points t = 16 ms k; the error falls monotonically, at first order (observed ≈ 0.8)."""
+    T_end = 0.096
+    new = lambda: (MechanismStepper(scene, seeds=np.zeros((0, 3))), HydraulicCylinder(CircuitParameters(), 0))
+    t_ref, x_ref, _, _ = monolithic(*new(), 1e-3, T_end)
+    steps, errors = [16e-3, 8e-3, 4e-3, 2e-3], []
+    for step in steps:
+        m, c = new()
+        r = cosimulate(LibraryMechanism(m), LibraryHydraulic(c), step, T_end, 0, stabilise=True)
+        every = round(16e-3 / step)
+        errors.append(np.abs(r.stroke[::every] - x_ref[::16]).max())
+    order = np.polyfit(np.log(steps), np.log(errors), 1)[0]
+    print('errors', errors, 'observed order', order)
+    assert all(a > b for a, b in zip(errors, errors[1:])) and order > 0.7     # first order (≈ 0.8)
+
+
+def test_discard_stops_the_master_naming_the_fmu_time_and_log(pair):
+    mechanism, hydraulics = open_pair(*pair, 0, None, {'max_newton_iterations': 1})
+    with pytest.raises(CoSimulationError) as err:
+        cosimulate(mechanism, hydraulics, H, T, 0, stabilise=True)
+    message = str(err.value)
+    assert "FMU 'hydraulics': fmi2DoStep returned Discard at t = " in message and 'rejected' in message
+    mechanism.close()
+    hydraulics.close()
