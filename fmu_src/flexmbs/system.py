@@ -20,40 +20,45 @@ KINDS = ('q', 'qd', 'z')
 
 
 class _Triplets:
-    """COO data for the three Jacobians, with the index arrays frozen after the first pass."""
+    """COO data for the three Jacobians.  The first pass records the index arrays; later
+    passes write each block into its fixed slice of a preallocated data array."""
 
     def __init__(self):
         self.frozen = False
         self.rows = {k: [] for k in KINDS}
         self.cols = {k: [] for k in KINDS}
         self.data = {k: [] for k in KINDS}
+        self._cursor = dict.fromkeys(KINDS, 0)
 
     def start(self):
-        for k in KINDS:
-            self.data[k] = []
+        self._cursor = dict.fromkeys(KINDS, 0)
 
     def add(self, kind, rows, cols, block):
         """Dense block on rows × cols, or (1-D block) entries at (rows[i], cols[i])."""
         block = np.asarray(block)
-        if not self.frozen:
-            if block.ndim == 2:
-                r, c = np.meshgrid(rows, cols, indexing='ij')
-                self.rows[kind].append(r.ravel())
-                self.cols[kind].append(c.ravel())
-            else:
-                self.rows[kind].append(np.asarray(rows))
-                self.cols[kind].append(np.asarray(cols))
+        if self.frozen:
+            c = self._cursor[kind]
+            self._cursor[kind] = c + block.size
+            self.data[kind][c:c + block.size] = block.ravel()
+            return
+        if block.ndim == 2:
+            r, c = np.meshgrid(rows, cols, indexing='ij')
+            self.rows[kind].append(r.ravel())
+            self.cols[kind].append(c.ravel())
+        else:
+            self.rows[kind].append(np.asarray(rows))
+            self.cols[kind].append(np.asarray(cols))
         self.data[kind].append(block.ravel())
 
     def freeze(self):
         for k in KINDS:
-            self.rows[k] = np.concatenate(self.rows[k]).astype(np.int64) if self.rows[k] else np.zeros(0, np.int64)
-            self.cols[k] = np.concatenate(self.cols[k]).astype(np.int64) if self.cols[k] else np.zeros(0, np.int64)
+            cat = lambda x, dt: np.concatenate(x).astype(dt) if x else np.zeros(0, dt)
+            self.rows[k], self.cols[k] = cat(self.rows[k], np.int64), cat(self.cols[k], np.int64)
+            self.data[k] = cat(self.data[k], float)
         self.frozen = True
 
     def values(self, kind):
-        d = self.data[kind]
-        return np.concatenate(d) if d else np.zeros(0)
+        return self.data[kind]
 
 
 class System:
