@@ -15,6 +15,7 @@ from scipy.special import ellipk
 from flexmbs.fe.mesh import BeamMesh, Material
 from flexmbs.fe.sections import make_section
 from flexmbs.integrator import GeneralizedAlpha
+from flexmbs.functions import SpinUp
 from flexmbs.model import Model, euler_parameters
 
 L, B, H, RHO = 1.0, 0.02, 0.01, 7850.0
@@ -121,3 +122,42 @@ def test_free_floating_flexible_body_conserves_momentum():
     assert np.max(np.abs(hist[:, :3] - P0)) / np.linalg.norm(P0) < 1e-5
     assert np.max(np.abs(hist[:, 3:] - H0)) / np.linalg.norm(H0) < 1e-5
     assert np.max(np.abs(st.q[body.f_idx])) > 1e-7     # the beam deformed: not a rigid-body test
+
+
+def test_restored_state_reproduces_the_run_exactly():
+    system, body, q0, qd0 = pendulum(0.0, E=2.1e10)
+    st = GeneralizedAlpha(system, q0, qd0, h=1e-3).initialize()
+    for _ in range(20):
+        st.step()
+    saved = st.get_state()
+    for _ in range(30):
+        st.step()
+    first = st.q.copy()
+    st.set_state(saved)
+    for _ in range(30):
+        st.step()
+    np.testing.assert_array_equal(st.q, first)
+
+
+def test_solver_failures_name_time_step_and_cause():
+    from flexmbs.integrator import SolverError
+    # two coincident revolutes: redundant constraints make the iteration matrix singular
+    m = Model()
+    m.add_rigid_body('rod', 1.0, np.diag([1e-3, 1e-2, 1e-2]), com=(0.5, 0, 0))
+    m.add_revolute('pin', 'ground', 'rod', (0, 0, 0), (0, 1, 0))
+    m.add_revolute('pin2', 'ground', 'rod', (0, 0, 0), (0, 1, 0))
+    system, q0, qd0 = m.build()
+    with pytest.raises(SolverError, match=r"t = 0 s \(step 0\): singular iteration matrix"):
+        GeneralizedAlpha(system, q0, qd0, h=1e-3).initialize()
+    # a spinning beam without geometric stiffening grows without bound: stopped, not returned
+    m = Model(gravity=(0.0, 0.0, 0.0))
+    m.add_rigid_body('hub', 1.0, np.eye(3) * 0.1)
+    m.add_revolute('drive', 'ground', 'hub', (0, 0, 0), (0, 0, 1), angle=SpinUp(omega=60.0, T=0.5))
+    m.add_flexible_body('beam', beam_mesh(4, E=2.1e9))
+    m.add_fixed('clamp', 'hub', 'beam', (0, 0, 0))
+    system, q0, qd0 = m.build()
+    st = GeneralizedAlpha(system, q0, qd0, h=2e-3).initialize()
+    with pytest.raises(SolverError, match=r"elastic deformation of body 'beam'.*geometric_stiffening"):
+        with pytest.warns(RuntimeWarning, match="linear FFRF assumes small deformation"):
+            for _ in range(2000):
+                st.step()

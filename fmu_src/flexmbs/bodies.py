@@ -81,6 +81,11 @@ class Body:
             self._edofs = np.where(emap >= 0, emap - (offset + 7), self.nf)     # slot nf: clamped DOF
         self._basis = self._sparse_basis(inv) if self.nf else None
         self.inv = inv.for_compute()
+        if self.nf:
+            full = np.arange(mesh.n_dof)
+            emap = elastic_map[full[full % 6 < 3]]
+            self.translation_idx = emap[emap >= 0]            # global indices of nodal translations
+            self.extent = float(np.max(np.ptp(mesh.nodes, axis=0)))
 
     @property
     def is_flexible(self):

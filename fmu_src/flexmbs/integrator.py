@@ -28,6 +28,7 @@ update formulas as the values.
 """
 import copy
 import time
+import warnings
 
 import numpy as np
 import scipy.linalg as sla
@@ -96,6 +97,7 @@ class GeneralizedAlpha:
         self.tangent_time = 0.0           # wall time [s] of the sensitivity part of the steps
         self.jacobian_reuse = bool(jacobian_reuse)
         self._factor, self._jacobian_point = None, None
+        self._warned = set()
 
     # ----------------------------------------------------------------------------- helpers
     def _factorize(self, S):
@@ -103,8 +105,12 @@ class GeneralizedAlpha:
             f = _Factor(S)
         except (RuntimeError, ValueError, sla.LinAlgError) as exc:
             raise SolverError(self.t, self.n_steps, f"singular iteration matrix ({exc})") from None
-        if f.dense and not np.all(np.isfinite(f.lu[0])):
-            raise SolverError(self.t, self.n_steps, "singular iteration matrix (non-finite LU factors)")
+        piv = np.abs(np.diag(f.lu[0]) if f.dense else f.lu.U.diagonal())
+        if not np.all(np.isfinite(piv)) or piv.min() <= 1e-13 * piv.max():
+            k = int(np.argmin(piv))
+            raise SolverError(self.t, self.n_steps,
+                              f"singular iteration matrix (pivot {piv[k]:.2e} of max {piv.max():.2e}): redundant or "
+                              f"conflicting constraints, or a body without mass")
         return f
 
     def _check_finite(self, F, what):
@@ -200,7 +206,27 @@ class GeneralizedAlpha:
         self.q, self.qd = q, qd
         self.qdd, self.a, self.lam = qdd.copy(), a_new, z[n:].copy()
         self.t, self.n_steps = t1, self.n_steps + 1
+        self._check_deformation()
         return self
+
+    def _check_deformation(self):
+        """Linear FFRF holds for small elastic deformation: warn once beyond 20 % of a body's
+        extent and stop beyond 100 % (an unstable model, e.g. a spinning beam without
+        geometric stiffening, would otherwise return meaningless growth)."""
+        for b in self.sys.bodies:
+            if not b.nf:
+                continue
+            u = np.max(np.abs(self.q[b.translation_idx]))
+            if u > b.extent:
+                raise SolverError(self.t, self.n_steps,
+                                  f"elastic deformation of body '{b.name}' reached {u:.3g} m, more than its size "
+                                  f"{b.extent:.3g} m: the linear FFRF model is unstable here (enable "
+                                  f"geometric_stiffening for spinning or axially loaded beams, or check the loads)")
+            if u > 0.2 * b.extent and b.name not in self._warned:
+                self._warned.add(b.name)
+                warnings.warn(f"t = {self.t:.4g} s: elastic deformation of body '{b.name}' is {u:.3g} m, "
+                              f"{100 * u / b.extent:.0f} % of its size; linear FFRF assumes small deformation",
+                              RuntimeWarning, stacklevel=3)
 
     def _refresh_jacobian(self, t, q, qd, z):
         """Evaluate F and the Jacobian at (t, q, q̇, z), factorise S; the point is kept so that
