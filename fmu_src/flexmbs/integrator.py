@@ -34,6 +34,8 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
+from .numerics import limit_blas_threads
+
 
 class SolverError(RuntimeError):
     """A failed step: names the time, the step number and the cause."""
@@ -82,6 +84,7 @@ class GeneralizedAlpha:
                  dense_limit=250, tangents=None, jacobian_reuse=True):
         if not h > 0.0:
             raise ValueError(f"step size h must be positive, got {h}")
+        limit_blas_threads()
         self.sys = system
         self.h, self.rho_inf, self.tol, self.max_iter = float(h), float(rho_inf), float(tol), int(max_iter)
         self.am, self.af, self.gamma, self.beta = alpha_parameters(rho_inf)
