@@ -103,8 +103,9 @@ def table(headers, rows, path=None):
 
 
 def profile(fn):
-    """Run fn() under cProfile; returns the pstats.Stats."""
-    prof = cProfile.Profile()
+    """Run fn() under cProfile, timed in CPU (process) time so that other processes on the
+    machine do not distort the split; returns the pstats.Stats."""
+    prof = cProfile.Profile(time.process_time)
     prof.runcall(fn)
     return pstats.Stats(prof)
 

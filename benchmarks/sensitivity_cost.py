@@ -98,7 +98,7 @@ def where_the_time_goes(scene, cfg, k_max):
         ('output tangents (outputs.py, incl. stress outputs)', tangent_methods),
     ]
     base = C.cumtime(prof[0], simulate_with_sensitivities)
-    lines = [f"cumulative times [s] under cProfile, 0 vs {k_max} directions (extra in % of the 0-direction run)",
+    lines = [f"cumulative CPU times [s] under cProfile, 0 vs {k_max} directions (extra in % of the 0-direction run)",
              f"{'':54s} {'k=0':>8s} {f'k={k_max}':>8s} {'extra':>8s} {'%':>6s}"]
     for label, fns in items:
         t0, t1 = (sum(C.cumtime(prof[k], f) for f in fns) for k in (0, k_max))

@@ -113,7 +113,7 @@ def step_profile(n_steps):
     per_step = C.cumtime(stats, GeneralizedAlpha.step) / n_steps
     text = (f"slider-crank, h = 1e-3 s, {n_steps} steps under cProfile ({1e3 * per_step:.2f} ms/step with the "
             f"profiler's overhead)\n\ntop 15 functions by internal time:\n{C.top_functions(stats, 15)}\n\n"
-            f"split of GeneralizedAlpha.step (cumulative times):\n"
+            f"split of GeneralizedAlpha.step (cumulative CPU times):\n"
             f"{C.breakdown_text(C.breakdown(stats, GeneralizedAlpha.step, parts))}")
     return text
 
