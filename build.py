@@ -39,7 +39,7 @@ class FmuSpec:
 
 FMUS = [
     FmuSpec("HydraulicCylinder", "hydraulics/hydraulic_cylinder_fmu.py", ("hydraulics",)),
-    FmuSpec("FlexibleMechanism", "fmu_src/mechanism_fmu.py", ("fmu_src/flexmbs", "models")),
+    FmuSpec("FlexibleMechanism", "fmu_src/mechanism_fmu.py", ("fmu_src/flexmbs", "fmu_src/fmi_xml.py", "models")),
 ]
 
 

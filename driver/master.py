@@ -143,9 +143,12 @@ class FmuSlave:
         self._call('fmi2GetReal', vr, len(names), buf)
         return np.array(buf[:])
 
-    def close(self):
-        self._call('fmi2Terminate')
-        self.fmu.freeInstance()
+    def close(self, terminate=True):
+        """Terminate (unless it failed) and free the instance.  The shared library stays loaded: pythonfmu's
+        objects may outlive the instance in this interpreter, and unloading it under them crashes."""
+        if terminate:
+            self._call('fmi2Terminate')
+        self._raw['fmi2FreeInstance'](self.component)
         shutil.rmtree(self.unzip, ignore_errors=True)
 
 

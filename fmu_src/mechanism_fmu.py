@@ -11,12 +11,12 @@ see docs/fmu_and_master.md for the full list.  Numerics live in MechanismStepper
 import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
-from xml.etree.ElementTree import SubElement
 
 import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real, String
 from pythonfmu.enums import Fmi2Status
 
+from fmi_xml import add_initial_unknowns, add_units
 from flexmbs.cosim import MechanismStepper
 from flexmbs.integrator import SolverError
 from flexmbs.scene import SceneError, load_scene
@@ -177,15 +177,8 @@ class FlexibleMechanism(Fmi2Slave):
             unit = self.units[sv.get("name")]
             if unit:
                 sv.find("Real").set("unit", unit)
-        units = ET.Element("UnitDefinitions")
-        for name in sorted({u for u in self.units.values() if u}):
-            SubElement(SubElement(units, "Unit", name=name), "BaseUnit",
-                       {k: str(e) for k, e in zip(("kg", "m", "s"), UNITS[name]) if e})
-        root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
-        initial = SubElement(root.find("ModelStructure"), "InitialUnknowns")
-        for i, v in enumerate(self.vars.values()):
-            if v.causality == Fmi2Causality.output:
-                SubElement(initial, "Unknown", index=str(i + 1))
+        add_units(root, {u for u in self.units.values() if u}, UNITS)
+        add_initial_unknowns(root, self.vars.values())
         return root
 
     # ----------------------------------------------------------------------------- FMI calls

@@ -2,9 +2,15 @@
 against the in-process reference loop (simulate_with_sensitivities), the SSP pair in a second host
 (libcosimpy, OSP's C++ engine), independent instances, reset and re-instantiation, get/set FMU state,
 and bad parameters set through FMI (error naming the parameter; the process survives)."""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
 import numpy as np
 import pytest
-from fmpy import read_model_description, simulate_fmu
+from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from driver.fmus import ROOT, build_mechanism, build_pair
@@ -39,13 +45,26 @@ def test_fmus_validate_with_units_and_descriptions(pair, slider_crank_fmu):
                 assert v.unit, v.name
 
 
+def in_fresh_process(code):
+    """Run `code` in a new interpreter (pythonfmu keeps per-process state between FMUs; a host is one
+    process); its last stdout line is JSON."""
+    out = subprocess.run([sys.executable, '-c', textwrap.dedent(code)], capture_output=True, text=True, timeout=300,
+                         cwd=ROOT, env=dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{ROOT / 'fmu_src'}"))
+    assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def test_stand_alone_fmpy_run_matches_the_reference_loop(slider_crank_fmu):
     md = read_model_description(slider_crank_fmu)
     names = [v.name for v in md.modelVariables if v.causality == 'output' and
              v.name.startswith(('mass', 'ks_rod', 'slider.'))]
-    res = simulate_fmu(str(slider_crank_fmu), stop_time=T, step_size=H, output_interval=H, output=names)
+    final = in_fresh_process(f"""
+        import json
+        from fmpy import simulate_fmu
+        r = simulate_fmu({str(slider_crank_fmu)!r}, stop_time={T}, step_size={H}, output_interval={H},
+                         output={names!r})
+        print(json.dumps({{n: float(r[-1][n]) for n in {names!r}}}))""")
     ref = simulate_with_sensitivities(load_scene(ROOT / 'models' / 'slider_crank.toml'), end_time=T)
-    final = res[-1]
     assert final['mass'] == pytest.approx(ref.mass, rel=1e-14)
     np.testing.assert_allclose([final[f'mass_tangent[{i}]'] for i in range(3)], ref.mass_tangent, rtol=1e-12)
     ks, dks = ref.ks['rod']
@@ -115,13 +134,24 @@ def test_instances_independent_reset_reinstantiate_and_state(pair):
 @pytest.mark.parametrize('name, value', [('design.inner_h', 0.5), ('solver.rho_inf', 2.0), ('scene', 'nope'),
                                          ('stress_limit', -1.0)])
 def test_bad_parameter_gives_an_error_naming_it(pair, name, value):
-    from driver.master import mechanism_ports
-    slave = FmuSlave(pair[1], 'bad', *mechanism_ports(8), {name: value})
-    with pytest.raises(CoSimulationError) as err:
-        slave.exit_init()
-    message = str(err.value)          # pythonfmu turns the raised exception into Fatal after our Error log
-    assert 'fmi2ExitInitializationMode returned' in message and f'[Error] invalid parameter {name}' in message
-    slave.fmu.freeInstance()
-    good = _mechanism(pair, 'after')                                   # the host process survives
-    assert np.isfinite(_run(good, 1)).all()
-    good.close()
+    """Set through FMI in a host process, which then runs a good instance and exits normally."""
+    result = in_fresh_process(f"""
+        import json
+        import numpy as np
+        from driver.master import CoSimulationError, FmuSlave, mechanism_ports
+        bad = FmuSlave({str(pair[1])!r}, 'bad', *mechanism_ports(8), {{{name!r}: {value!r}}})
+        try:
+            bad.exit_init()
+            message = ''
+        except CoSimulationError as exc:
+            message = str(exc)
+        # not freed: fmi2FreeInstance of a mechanism instance whose initialisation raised crashes the
+        # interpreter's garbage collector later (pythonfmu 0.7.0; see docs/fmu_and_master.md)
+        good = FmuSlave({str(pair[1])!r}, 'good', *mechanism_ports(8))
+        good.exit_init()
+        good.set([2500.0] + [0.0] * 10)
+        good.step(0.0, {H})
+        print(json.dumps(dict(message=message, finite=bool(np.isfinite(good.get()).all()))))""")
+    # pythonfmu turns the raised exception into Fatal after our Error log line
+    assert 'fmi2ExitInitializationMode returned' in result['message']
+    assert f'[Error] invalid parameter {name}' in result['message'] and result['finite']
