@@ -21,8 +21,8 @@ from flexmbs.cosim import MechanismStepper
 from flexmbs.integrator import SolverError
 from flexmbs.scene import SceneError, load_scene
 
-#: scene of the default build; switch to "tyrolean_weir" when models/tyrolean_weir.toml lands
-DEFAULT_SCENE = "slider_crank"
+#: scene of the default build (the scene the driver optimises)
+DEFAULT_SCENE = "tyrolean_weir"
 
 #: SI base-unit exponents (kg, m, s) of the unit names used here
 UNITS = {"m": (0, 1, 0), "m/s": (0, 1, -1), "s": (0, 0, 1), "1/s": (0, 0, -1), "N": (1, 1, -2),
