@@ -190,7 +190,7 @@ class GeneralizedAlpha:
             if it >= 4 and err > 1e3 * err_hist[0]:
                 break
             # modified Newton: a new Jacobian when the old one contracts too slowly
-            refresh = not self.jacobian_reuse or (it > 1 and err > 0.2 * err_hist[-2]) or it >= 3
+            refresh = not self.jacobian_reuse or (it > 1 and err > 0.2 * err_hist[-2])
         self.newton_iterations += it
         if not converged:
             raise SolverError(t1, self.n_steps + 1,
