@@ -16,6 +16,7 @@ MODELS = Path(__file__).resolve().parent.parent / 'models'
 COMMANDS = {
     'simulate': ('driver.cli', 'run a scene and write its outputs (CSV, NPZ) and a plot'),
     'cosim': ('driver.cosim', 'co-simulate the mechanism and hydraulic FMUs with sensitivities; CSV, plot, SSP'),
+    'optimize': ('driver.optimize', 'minimise the structural mass under KS stress constraints with MMA'),
 }
 
 

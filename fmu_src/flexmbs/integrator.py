@@ -169,8 +169,10 @@ class GeneralizedAlpha:
         a_base = (af * self.qdd - am * self.a) / (1.0 - am)           # a_{n+1} = c q̈ + a_base
         q_pred = self.q + h * self.qd + h * h * (0.5 - bet) * self.a + h * h * bet * a_base
         qd_pred = self.qd + h * (1.0 - gam) * self.a + h * gam * a_base
-        z = np.concatenate([self.qdd, self.lam])
+        z0 = np.concatenate([self.qdd, self.lam])
+        z = z0.copy()
         converged, err_hist, refresh = False, [], self._factor is None or not self.jacobian_reuse
+        restarted = False
         for it in range(1, self.max_iter + 1):
             q = q_pred + self.beta_p * z[:n]
             qd = qd_pred + self.gamma_p * z[:n]
@@ -187,6 +189,11 @@ class GeneralizedAlpha:
             if err <= self.tol or (fresh and it > 1 and err >= 0.5 * err_hist[-2] and err <= np.sqrt(self.tol)):
                 converged = True
                 break
+            if not fresh and it > 1 and err > err_hist[-2] and not restarted:
+                # the reused matrix diverges (the model changed, e.g. new coupling gains):
+                # start again from the predictor with a fresh Jacobian
+                z, refresh, restarted = z0.copy(), True, True
+                continue
             if it >= 4 and err > 1e3 * err_hist[0]:
                 break
             # modified Newton: a new Jacobian when the old one contracts too slowly
@@ -230,6 +237,11 @@ class GeneralizedAlpha:
                 warnings.warn(f"t = {self.t:.4g} s: elastic deformation of body '{b.name}' is {u:.3g} m, "
                               f"{100 * u / b.extent:.0f} % of its size; linear FFRF assumes small deformation",
                               RuntimeWarning, stacklevel=3)
+
+    def invalidate_jacobian(self):
+        """Force a fresh iteration matrix at the next step (call after changing the model,
+        e.g. the stiffness of an actuator's force law)."""
+        self._factor, self._jacobian_point = None, None
 
     def _refresh_jacobian(self, t, q, qd, z):
         """Evaluate F and the Jacobian at (t, q, q̇, z), factorise S; the point is kept so that

@@ -491,6 +491,21 @@ def _solver(t):
     return s
 
 
+def _cosimulation(t):
+    """Coupling with the hydraulic cylinder FMU: communication step [s] (default: the solver step),
+    valve command u(t) [-1..1], start values of hydraulic FMU parameters (names as in that FMU)."""
+    hyd = t.get('hydraulics', Table, Table({}, t.at('hydraulics')))
+    params = {}
+    for k, v in hyd.d.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float, str)):
+            _fail(hyd.at(k), "must be a number or a string (a hydraulic FMU parameter)", v)
+        params[k] = v
+    c = dict(step=t.get('step', positive, None), valve_command=t.get('valve_command', time_function, None),
+             stabilise=t.get('stabilise', boolean, True), hydraulics=params)
+    t.close()
+    return c
+
+
 # --------------------------------------------------------------------------------- the scene
 @dataclass
 class BuiltScene:
@@ -519,6 +534,7 @@ class Scene:
         self.gravity = head.get('gravity', vector, np.array([0.0, 0.0, -9.81]))
         head.close()
         self.solver = _solver(root.table('solver'))
+        self.cosimulation = _cosimulation(root.table('cosimulation', None))
         self.materials = {n: _material(n, t) for n, t in root.named('materials').items()}
         self.section_specs = {n: _section(t) for n, t in root.named('sections').items()}
         taken, tables = {}, root.tables('design')
