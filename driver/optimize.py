@@ -279,7 +279,6 @@ def make_evaluator(kind, scene, args):
     if kind == 'auto':
         kind = 'coupled' if has_input else 'inprocess'
     if kind == 'coupled':
-        from driver.master import CoupledEvaluator
         return CoupledEvaluator(scene, args.stress_limit, args.ks_rho)
     return InProcessEvaluator(scene, args.stress_limit, args.ks_rho)
 

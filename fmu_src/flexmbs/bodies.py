@@ -140,17 +140,22 @@ class Body:
         return sum_by(self._edofs.ravel(), (N[:, None] * g).ravel(), self.nf + 1)[:self.nf]
 
     # ----------------------------------------------------------------------------- kinematic terms
-    def _terms(self, inv, q, qd, qdd):
-        nf = self.nf
-        t = {}
-        t['Rdd'] = qdd[self.R_idx]
+    def motion(self, q, qd, qdd):
+        """The invariant-free kinematic terms of the body at (q, q̇, q̈)."""
+        t = {'Rdd': qdd[self.R_idx]}
         p, pd, pdd = q[self.p_idx], qd[self.p_idx], qdd[self.p_idx]
-        qf, qfd, qfdd = q[self.f_idx], qd[self.f_idx], qdd[self.f_idx]
-        t.update(p=p, pd=pd, pdd=pdd, qf=qf, qfd=qfd, qfdd=qfdd)
+        t.update(p=p, pd=pd, pdd=pdd, qf=q[self.f_idx], qfd=qd[self.f_idx], qfdd=qdd[self.f_idx])
         t['A'] = rotation_homogeneous(p)
         t['Gp'] = gbar(p)
         t['w'] = t['Gp'] @ pd
         t['wd'] = t['Gp'] @ pdd
+        t['gb'] = t['A'].T @ (t['Rdd'] - self.gravity)
+        return t
+
+    def _terms(self, inv, q, qd, qdd, motion=None):
+        nf = self.nf
+        t = dict(self.motion(q, qd, qdd) if motion is None else motion)
+        qf, qfd, qfdd = t['qf'], t['qfd'], t['qfdd']
         if nf:
             Sq = (inv.S @ qf).reshape(3, 3, nf)
             t['Sqd'] = (inv.S @ qfd).reshape(3, 3, nf)
@@ -167,15 +172,13 @@ class Body:
         t['Gam'] = G @ qfd
         t['Tdd'] = G @ qfdd
         t['Ith'] = np.trace(Pi) * I3 - Pi + inv.J0
-        t['gb'] = t['A'].T @ (t['Rdd'] - self.gravity)
         t['J1qd'] = inv.J1 @ qfd
         return t
 
     # ----------------------------------------------------------------------------- residual
-    def residual(self, inv, q, qd, qdd):
-        """Body residual [R_R, R_p, R_f] (linear in `inv`)."""
-        t = self._terms(inv, q, qd, qdd)
-        return self._residual_from_terms(inv, t)
+    def residual(self, inv, q, qd, qdd, motion=None):
+        """Body residual [R_R, R_p, R_f] (linear in `inv`); `motion` reuses `motion(q, q̇, q̈)`."""
+        return self._residual_from_terms(inv, self._terms(inv, q, qd, qdd, motion))
 
     def _residual_from_terms(self, inv, t):
         w, wd, St, A = t['w'], t['wd'], t['St'], t['A']

@@ -126,10 +126,13 @@ class GeneralizedAlpha:
         tg = self.tangents
         P = np.zeros((tg.k, self.sys.N))
         jets = None
-        for j in range(tg.k):
-            for b, dinv in zip(self.sys.bodies, tg.dinv[j]):
+        for bi, b in enumerate(self.sys.bodies):
+            motion = None
+            for j in range(tg.k):
+                dinv = tg.dinv[j][bi]
                 if dinv is not None:
-                    P[j, b.idx] += b.residual(dinv, q, qd, qdd)
+                    motion = motion or b.motion(q, qd, qdd)
+                    P[j, b.idx] += b.residual(dinv, q, qd, qdd, motion)
             for act, du in tg.input_tangents.items():
                 if du[j] != 0.0:
                     jets = jets or self.sys.jets(q, qd, qdd)
@@ -258,9 +261,7 @@ class GeneralizedAlpha:
         da_base = (af * tg.dqdd - am * tg.da) / (1.0 - am)
         dq_pred = tg.dq + h * tg.dqd + h * h * (0.5 - bet) * tg.da + h * h * bet * da_base
         dqd_pred = tg.dqd + h * (1.0 - gam) * tg.da + h * gam * da_base
-        rhs = -self._pseudo_load(q, qd, qdd)
-        for j in range(tg.k):
-            rhs[j] -= self.sys.jacobian_times('q', dq_pred[j]) + self.sys.jacobian_times('qd', dqd_pred[j])
+        rhs = -self._pseudo_load(q, qd, qdd) - self.sys.state_jacobian_times(dq_pred, dqd_pred)
         dz = f.solve(rhs.T).T
         dqdd = dz[:, :n]
         tg.da = (1.0 - af) / (1.0 - am) * dqdd + da_base

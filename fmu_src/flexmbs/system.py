@@ -151,10 +151,20 @@ class System:
         data = np.bincount(st['pos'], weights=w, minlength=st['nnz'])
         return sp.csc_matrix((data, st['indices'], st['indptr']), shape=(self.N, self.N))
 
-    def jacobian_times(self, kind, v):
-        """J_kind · v for the last `evaluate` (v over q-coordinates for 'q', 'qd'; over z for 'z')."""
-        trip = self._trip
-        return np.bincount(trip.rows[kind], weights=trip.values(kind) * v[trip.cols[kind]], minlength=self.N)
+    def state_jacobian_times(self, dq, dqd):
+        """J_q ∇q + J_q̇ ∇q̇ for k tangent rows (k × n each) at once, one sparse product -> (k × N)."""
+        trip, st = self._trip, self._structure
+        if 'state' not in st:
+            keys = np.concatenate([trip.rows['q'] * (2 * self.n) + trip.cols['q'],
+                                   trip.rows['qd'] * (2 * self.n) + self.n + trip.cols['qd']])
+            uniq, pos = np.unique(keys, return_inverse=True)
+            rows = uniq // (2 * self.n)
+            st['state'] = dict(pos=pos, indices=uniq % (2 * self.n), nnz=len(uniq),
+                               indptr=np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.N))]))
+        s = st['state']
+        data = np.bincount(s['pos'], np.concatenate([trip.values('q'), trip.values('qd')]), s['nnz'])
+        J = sp.csr_matrix((data, s['indices'], s['indptr']), shape=(self.N, 2 * self.n))
+        return (J @ np.hstack([dq, dqd]).T).T
 
     def jacobian_dense(self, kind):
         """Dense J_kind from the last `evaluate` (tests and diagnostics)."""
