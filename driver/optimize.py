@@ -214,36 +214,67 @@ def plot_results(out, scene, result, stress_limit):
     plt.close(fig)
 
 
+def most_loaded_state(scene, design):
+    """Re-run the design (values only) and return (t, q, built system) at the peak stress.
+
+    Scenes with a hydraulic input run the same coupling in process (the mechanism and
+    cylinder libraries behind the master's algorithm); others run stand-alone.
+    """
+    from flexmbs.cosim import MechanismStepper
+    from flexmbs.fe.beam import equivalent_stress
+    from driver.master import LibraryHydraulic, LibraryMechanism, cosimulate
+    from hydraulics.circuit import CircuitParameters
+    from hydraulics.cylinder import HydraulicCylinder
+
+    mech = MechanismStepper(scene, design, seeds=np.zeros((0, len(scene.design))))
+    system = mech.stepper.sys
+    flex = [b for b in system.bodies if b.is_flexible]
+    peak = [-1.0, None]
+
+    class Watched(LibraryMechanism):
+        def step(self, t, h):
+            super().step(t, h)
+            q = self.m.stepper.q
+            s = max(equivalent_stress(*b.stresses(b.inv, q)).max() for b in flex)
+            if s > peak[0]:
+                peak[:] = [s, (self.m.stepper.t, q.copy())]
+
+    if mech.actuator is None:                                # no hydraulic input: stand-alone
+        watched = Watched(mech)
+        while mech.stepper.t < scene.solver['end_time'] - 1e-12:
+            watched.step(mech.stepper.t, mech.h)
+        t, q = peak[1]
+        return t, q, system
+    c = scene.cosimulation
+    numeric = {k: v for k, v in c['hydraulics'].items() if not isinstance(v, str)}
+    cylinder = HydraulicCylinder(CircuitParameters(**numeric), 0)
+    command = (lambda t: 0.0) if c['valve_command'] is None else (lambda t: c['valve_command'](t)[0])
+    cosimulate(Watched(mech), LibraryHydraulic(cylinder), c['step'] or scene.solver['step_size'],
+               scene.solver['end_time'], 0, command, stabilise=c['stabilise'])
+    t, q = peak[1]
+    return t, q, system
+
+
 def plot_mechanism(out, scene, design, stress_limit):
     """The mechanism at its most loaded instant, beams coloured by their equivalent stress."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     from flexmbs.fe.beam import equivalent_stress
-    from flexmbs.integrator import GeneralizedAlpha
     from flexmbs.kinematics import rotation_homogeneous
 
-    built = scene.build(design)
-    s = built.solver
-    st = GeneralizedAlpha(built.system, built.q0, built.qd0, s['step_size'], rho_inf=s['rho_inf'],
-                          tol=s['newton_tol']).initialize()
-    flex = [b for b in built.system.bodies if b.is_flexible]
-    worst, snap = -1.0, None
-    while st.t < s['end_time'] - 1e-12:
-        st.step()
-        peak = max(equivalent_stress(*b.stresses(b.inv, st.q)).max() for b in flex)
-        if peak > worst:
-            worst, snap = peak, (st.t, st.q.copy())
-    t, q = snap
-    fig = plt.figure(figsize=(7, 5))
+    t, q, system = most_loaded_state(scene, design)
+    fig = plt.figure(figsize=(7.5, 5.5))
     ax = fig.add_subplot(projection='3d')
     cmap = plt.get_cmap('viridis')
-    for b in flex:
+    worst = 0.0
+    for b in (b for b in system.bodies if b.is_flexible):
         A = rotation_homogeneous(q[b.p_idx])
         u = np.zeros(b.mesh.n_dof)
         u[b.elastic_map >= 0] = q[b.elastic_map[b.elastic_map >= 0]]
         xyz = q[b.R_idx] + (b.mesh.nodes + u.reshape(-1, 6)[:, :3]) @ A.T
         seq = equivalent_stress(*b.stresses(b.inv, q)).reshape(len(b.mesh.elements), -1).max(axis=1)
+        worst = max(worst, seq.max())
         for (i, j), sv in zip(b.mesh.elements, seq):
             ax.plot(*xyz[[i, j]].T, color=cmap(min(sv / stress_limit, 1.0)), lw=3)
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, stress_limit / 1e6))
