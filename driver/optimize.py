@@ -11,9 +11,9 @@ fmpy master (the default when the scene has a hydraulic input), `inprocess` runs
 library directly.  MMA (Svanberg 1987) from `mmapy.mmasub` (GPL-3.0) works on the
 design scaled to [0, 1]; a0 = 1, a_i = 0, c_i = 1000, d_i = 1 (standard settings).
 
-Stopping: (1) max |Δx| (scaled) < `--xtol` and the relative change of the objective
-< `--ftol` while every constraint is satisfied within `--ctol` (0.5 % of the
-limit), or (2) the iteration limit.  The history is written after every iteration,
+Stopping: (1) max |Δx| (scaled) < `--xtol` (0.02) and the relative change of the
+mass < `--ftol` (1e-3) while every constraint is satisfied within `--ctol` (0.5 % of
+the limit), or (2) the iteration limit (30).  The history is written after every iteration,
 so an interrupted run keeps what it has done.
 """
 import json
@@ -115,7 +115,7 @@ class OptimisationResult:
     evaluation: Evaluation
 
 
-def optimise(scene, evaluator, max_iter=30, xtol=1e-3, ftol=1e-4, ctol=5e-3, move=0.2, out=None, report=print):
+def optimise(scene, evaluator, max_iter=30, xtol=2e-2, ftol=1e-3, ctol=5e-3, move=0.2, out=None, report=print):
     """MMA loop; returns the last design (feasible within `ctol` when converged)."""
     from mmapy import mmasub
 
@@ -301,6 +301,12 @@ def add_arguments(parser):
     parser.add_argument('--ks-rho', type=float, default=100.0, help='KS aggregation parameter (default 100)')
     parser.add_argument('--max-iter', type=int, default=30, help='iteration limit (default 30)')
     parser.add_argument('--move', type=float, default=0.2, help='MMA move limit on the scaled design (default 0.2)')
+    parser.add_argument('--xtol', type=float, default=2e-2, help='stop when max |Δx| (design scaled to [0, 1]) is below '
+                                                                 'this (default 0.02) ...')
+    parser.add_argument('--ftol', type=float, default=1e-3, help='... and the relative mass change below this '
+                                                                 '(default 1e-3) ...')
+    parser.add_argument('--ctol', type=float, default=5e-3, help='... with every KS within this of the limit '
+                                                                 '(default 0.005)')
     parser.add_argument('--out', type=Path, default=Path('out/optimize'), help='output folder (default out/optimize)')
     parser.add_argument('--no-plot', action='store_true', help='skip the plots')
 
@@ -328,7 +334,8 @@ def run(args):
           f"({', '.join(v.name for v in scene.design)}), stress limit {args.stress_limit / 1e6:g} MPa, "
           f"evaluator {type(evaluator).__name__}")
     try:
-        result = optimise(scene, evaluator, max_iter=args.max_iter, move=args.move, out=args.out)
+        result = optimise(scene, evaluator, max_iter=args.max_iter, xtol=args.xtol, ftol=args.ftol, ctol=args.ctol,
+                          move=args.move, out=args.out)
     except SolverError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 1
