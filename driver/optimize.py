@@ -68,39 +68,45 @@ class CoupledEvaluator:
     `[cosimulation]` table (valve command, hydraulic parameters, communication step).
     """
 
-    def __init__(self, scene, stress_limit, ks_rho):
+    def __init__(self, scene, stress_limit, ks_rho, mechanism_start=None, hydraulic_start=None):
         from driver.fmus import build_pair
         self.scene, self.stress_limit, self.ks_rho = scene, stress_limit, ks_rho
+        self.mechanism_start = dict(mechanism_start or {})
         self.k = len(scene.design)
         self.hydraulic_fmu, self.mechanism_fmu = build_pair(scene.name, ndir=max(self.k, 1))
         c = scene.cosimulation
         self.step = c['step'] or scene.solver['step_size']
         self.end_time = scene.solver['end_time']
         self.command = (lambda t: 0.0) if c['valve_command'] is None else (lambda t: c['valve_command'](t)[0])
-        self.stabilise, self.hydraulic_start = c['stabilise'], dict(c['hydraulics'])
+        self.stabilise = c['stabilise']
+        self.hydraulic_start = dict(c['hydraulics'], **(hydraulic_start or {}))
+        self.gains = None                 # interface-Jacobian gains of the last run (constants of the master)
         self.bodies = {n: len(scene.mesh(n).elements) for n, b in scene.bodies.items() if b.flexible}
 
-    def __call__(self, design):
+    def __call__(self, design, directions=True, gains=None):
+        """Mass, KS and (with `directions`) their gradients at `design`; `gains` replays the
+        stabilisation gains of an earlier run (finite-difference checks)."""
         from driver.cosim import open_pair
         from driver.master import cosimulate
         t0 = time.perf_counter()
         start = {f'design.{v.name}': float(x) for v, x in zip(self.scene.design, design)}
-        start |= {'ks_rho': self.ks_rho, 'stress_limit': self.stress_limit}
-        mechanism, hydraulics = open_pair(self.hydraulic_fmu, self.mechanism_fmu, self.k, start, self.hydraulic_start)
-        try:
-            cosimulate(mechanism, hydraulics, self.step, self.end_time, self.k, self.command,
-                       stabilise=self.stabilise)
-            k = self.k
-            mass = mechanism.read(['mass'] + [f'mass_tangent[{i}]' for i in range(k)])
-            labels, ks, ks_grad = [], [], []
-            for body, ne in self.bodies.items():
-                ks.append(mechanism.read([f'ks_{body}[{e}]' for e in range(ne)]))
-                ks_grad.append(mechanism.read([f'ks_{body}_tangent[{e},{i}]' for e in range(ne)
-                                               for i in range(k)]).reshape(ne, k))
-                labels += [(body, e) for e in range(ne)]
-        finally:
-            for slave in (mechanism, hydraulics):
-                slave.close()
+        start |= {'ks_rho': self.ks_rho, 'stress_limit': self.stress_limit, **self.mechanism_start}
+        k = self.k if directions else 0
+        mechanism, hydraulics = open_pair(self.hydraulic_fmu, self.mechanism_fmu, k, start, self.hydraulic_start)
+        # on a CoSimulationError the instances are left alone: freeing a failed pythonfmu instance
+        # crashes the process
+        res = cosimulate(mechanism, hydraulics, self.step, self.end_time, k, self.command,
+                         stabilise=self.stabilise, gains=gains)
+        self.gains = res.gains
+        mass = mechanism.read(['mass'] + [f'mass_tangent[{i}]' for i in range(k)])
+        labels, ks, ks_grad = [], [], []
+        for body, ne in self.bodies.items():
+            ks.append(mechanism.read([f'ks_{body}[{e}]' for e in range(ne)]))
+            ks_grad.append(mechanism.read([f'ks_{body}_tangent[{e},{i}]' for e in range(ne)
+                                           for i in range(k)]).reshape(ne, k))
+            labels += [(body, e) for e in range(ne)]
+        for slave in (mechanism, hydraulics):
+            slave.close()
         wall = time.perf_counter() - t0
         return Evaluation(mass[0], mass[1:], np.concatenate(ks), np.concatenate(ks_grad), labels,
                           dict(total=wall))

@@ -133,10 +133,10 @@ class GeneralizedAlpha:
                 if dinv is not None:
                     motion = motion or b.motion(q, qd, qdd)
                     P[j, b.idx] += b.residual(dinv, q, qd, qdd, motion)
-            for act, du in tg.input_tangents.items():
-                if du[j] != 0.0:
-                    jets = jets or self.sys.jets(q, qd, qdd)
-                    np.add.at(P[j], act.idx, -du[j] * act.length_gradient(jets))
+        for act, du in tg.input_tangents.items():
+            if np.any(du != 0.0):
+                jets = jets or self.sys.jets(q, qd, qdd)
+                np.add.at(P, (slice(None), act.idx), -np.outer(du, act.length_gradient(jets)))
         return P
 
     # ----------------------------------------------------------------------------- initial values

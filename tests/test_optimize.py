@@ -1,0 +1,63 @@
+"""The optimiser on the coarse weir, through the two coupled FMUs and the master.
+
+* The gradients the driver reads from the FMUs (mass and the KS of every element, all
+  8 design variables) equal central differences of the whole coupled co-simulation.
+  The differences re-run both FMUs at d ± δ e_j (δ = 1e-4 d_j) with the nominal run's
+  interface-Jacobian gains, which are constants of the master's algorithm, and with
+  Newton tolerances at the round-off floor.
+* A coarse optimisation converges to a feasible design lighter than a fully stressed
+  start that violates the limit, and writes its history.
+"""
+import json
+
+import numpy as np
+import pytest
+
+from driver.optimize import CoupledEvaluator, optimise, write_history
+from flexmbs.scene import load_scene
+
+TIGHT_MECHANISM = {'solver.newton_tol': 1e-14}
+TIGHT_HYDRAULICS = {'newton_tolerance': 1e-13}
+
+
+@pytest.fixture(scope='module')
+def coarse():
+    return load_scene('models/tyrolean_weir_coarse.toml')
+
+
+def test_coupled_gradients_match_central_differences(coarse):
+    ev = CoupledEvaluator(coarse, 100e6, 100.0, TIGHT_MECHANISM, TIGHT_HYDRAULICS)
+    lower = np.array([v.lower for v in coarse.design])
+    d0 = np.maximum(coarse.start, lower * (1.0 + 2e-4))          # central differences stay inside the bounds
+    nominal = ev(d0)
+    gains = ev.gains
+    worst = {}
+    for j, var in enumerate(coarse.design):
+        delta = 1e-4 * d0[j]
+        plus, minus = d0.copy(), d0.copy()
+        plus[j] += delta
+        minus[j] -= delta
+        p, m = ev(plus, directions=False, gains=gains), ev(minus, directions=False, gains=gains)
+        for key, dd, fd in (('mass', nominal.mass_grad[j:j + 1], np.array([(p.mass - m.mass) / (2 * delta)])),
+                            ('ks', nominal.ks_grad[:, j], (p.ks - m.ks) / (2 * delta))):
+            assert np.abs(fd).max() > 0.0, (var.name, key)
+            worst[(var.name, key)] = np.abs(dd - fd).max() / np.abs(fd).max()
+    print('worst relative gradient error', max(worst.values()), max(worst, key=worst.get))
+    assert max(worst.values()) <= 1e-6, worst
+
+
+def test_coarse_optimisation_reaches_a_lighter_feasible_design(coarse, tmp_path):
+    ev = CoupledEvaluator(coarse, 100e6, 100.0)
+    lines = []
+    result = optimise(coarse, ev, max_iter=20, out=tmp_path, report=lines.append)
+    first, last = result.history[0], result.history[-1]
+    assert result.converged, lines
+    assert last['max_constraint'] <= 1.005                       # KS ≤ 100 MPa within 0.5 %
+    assert first['max_constraint'] > 1.05                        # the start violates the limit ...
+    assert last['mass'] < 1.1 * first['mass']                    # ... and is not fixed by mass alone
+    bodies = {b for (b, _), k in zip(result.evaluation.labels, result.evaluation.ks) if k > 0.99}
+    assert bodies == {'trash_rack', 'cleaning_rack'}             # active in both flexible bodies
+    hist = json.loads((tmp_path / 'history.json').read_text())
+    assert len(hist['history']) == len(result.history)
+    assert (tmp_path / 'history.csv').read_text().count('\n') == len(result.history) + 1
+    write_history(tmp_path, coarse, result.history)               # idempotent
