@@ -2,7 +2,8 @@
 
 * The gradients the driver reads from the FMUs (mass and the KS of every element, all
   8 design variables) equal central differences of the whole coupled co-simulation.
-  The differences re-run both FMUs at d ± δ e_j (δ = 1e-4 d_j) with the nominal run's
+  The differences re-run both FMUs at d ± δ e_j (δ = 2e-6 d_j: the KS with ρ = 100 is strongly
+  curved, a larger step shows its truncation error) with the nominal run's
   interface-Jacobian gains, which are constants of the master's algorithm, and with
   Newton tolerances at the round-off floor.
 * A coarse optimisation converges to a feasible design lighter than a fully stressed
@@ -28,12 +29,12 @@ def coarse():
 def test_coupled_gradients_match_central_differences(coarse):
     ev = CoupledEvaluator(coarse, 100e6, 100.0, TIGHT_MECHANISM, TIGHT_HYDRAULICS)
     lower = np.array([v.lower for v in coarse.design])
-    d0 = np.maximum(coarse.start, lower * (1.0 + 2e-4))          # central differences stay inside the bounds
+    d0 = np.maximum(coarse.start, lower * (1.0 + 1e-5))          # central differences stay inside the bounds
     nominal = ev(d0)
     gains = ev.gains
     worst = {}
     for j, var in enumerate(coarse.design):
-        delta = 1e-4 * d0[j]
+        delta = 2e-6 * d0[j]
         plus, minus = d0.copy(), d0.copy()
         plus[j] += delta
         minus[j] -= delta
