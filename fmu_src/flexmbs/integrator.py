@@ -175,11 +175,12 @@ class GeneralizedAlpha:
         z0 = np.concatenate([self.qdd, self.lam])
         z = z0.copy()
         converged, err_hist, refresh = False, [], self._factor is None or not self.jacobian_reuse
-        restarted = False
+        restarted = fresh_this_step = False
         for it in range(1, self.max_iter + 1):
             q = q_pred + self.beta_p * z[:n]
             qd = qd_pred + self.gamma_p * z[:n]
             fresh = refresh
+            fresh_this_step = fresh_this_step or fresh
             F = self._refresh_jacobian(t1, q, qd, z) if fresh else self.sys.residual(t1, q, qd, z)
             self._check_finite(F, "residual")
             dz = -self._factor.solve(F)
@@ -192,10 +193,13 @@ class GeneralizedAlpha:
             if err <= self.tol or (fresh and it > 1 and err >= 0.5 * err_hist[-2] and err <= np.sqrt(self.tol)):
                 converged = True
                 break
-            if not fresh and it > 1 and err > err_hist[-2] and not restarted:
-                # the reused matrix diverges (the model changed, e.g. new coupling gains):
-                # start again from the predictor with a fresh Jacobian
-                z, refresh, restarted = z0.copy(), True, True
+            if not fresh and it > 1 and err > err_hist[-2]:
+                if not (restarted or fresh_this_step):
+                    # a matrix of an earlier step diverges (the model changed, e.g. new coupling
+                    # gains): start again from the predictor with a fresh Jacobian
+                    z, refresh, restarted = z0.copy(), True, True
+                    continue
+                refresh = True                     # strongly nonlinear: full Newton from here
                 continue
             if it >= 4 and err > 1e3 * err_hist[0]:
                 break
