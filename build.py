@@ -62,6 +62,15 @@ def digest(spec: FmuSpec, newargs: dict, pythonfmu_version: str) -> str:
     return h.hexdigest()
 
 
+def up_to_date(fmu: Path, stamp: Path, key: str) -> bool:
+    """The FMU exists, its stamp matches the digest, and it carries its linux64 binary."""
+    import zipfile
+    if not (fmu.exists() and stamp.exists() and stamp.read_text().strip() == key):
+        return False
+    with zipfile.ZipFile(fmu) as z:
+        return any(n.startswith("binaries/linux64/") for n in z.namelist())
+
+
 def build(specs=FMUS, dest: Path = ROOT / "build", ndir: int = 8, force: bool = False) -> list[Path]:
     """Build the FMUs of ``specs`` into ``dest``; skip those whose digest is unchanged."""
     try:
@@ -80,7 +89,7 @@ def build(specs=FMUS, dest: Path = ROOT / "build", ndir: int = 8, force: bool = 
         stamp = dest / f"{spec.name}.fmu.sha256"
         newargs = {"ndir": ndir} if spec.takes_ndir else {}
         key = digest(spec, newargs, pythonfmu.__version__)
-        if not force and fmu.exists() and stamp.exists() and stamp.read_text().strip() == key:
+        if not force and up_to_date(fmu, stamp, key):
             print(f"{fmu.relative_to(dest.parent)}: up to date")
         else:
             with tempfile.TemporaryDirectory(dir=dest) as tmp:
