@@ -15,13 +15,16 @@ from hydraulics.circuit import CircuitParameters
 from hydraulics.cylinder import HydraulicCylinder, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
-NDIR = 2
+NDIR = 8       # directions of the build (build.py's default)
+ACTIVE = 2     # directions the tests drive (the others get zero tangents)
 DT, N = 5e-3, 41
 
 
 @pytest.fixture(scope="module")
-def fmu(tmp_path_factory):
-    dest = tmp_path_factory.mktemp("fmus")
+def fmu():
+    """The project's build (build/, default directions): pythonfmu imports an FMU's slave module once
+    per process, so every test of a session must load the same build of a model."""
+    dest = ROOT / "build"
     subprocess.run([sys.executable, str(ROOT / "build.py"), "--dest", str(dest), "--ndir", str(NDIR)],
                    check=True, cwd=ROOT, capture_output=True)
     return str(dest / "HydraulicCylinder.fmu")
@@ -80,14 +83,14 @@ def test_fmu_simulation_equals_library_model(fmu):
     sig = np.zeros(N, dtype=[("time", float), ("stroke", float), ("velocity", float), ("valve_command", float)]
                    + [(f"{n}[{i}]", float) for n in ("stroke_tangent", "velocity_tangent") for i in range(NDIR)])
     sig["time"], sig["stroke"], sig["velocity"], sig["valve_command"] = t, x, v, u
-    for i in range(NDIR):
+    for i in range(ACTIVE):
         sig[f"stroke_tangent[{i}]"], sig[f"velocity_tangent[{i}]"] = dx[:, i], dv[:, i]
     names = ["force", "pressure_a", "pressure_b", "dforce_dstroke", "dforce_dvelocity"] + [
-        f"{n}[{i}]" for n in ("force_tangent", "pressure_a_tangent") for i in range(NDIR)]
+        f"{n}[{i}]" for n in ("force_tangent", "pressure_a_tangent") for i in range(ACTIVE)]
     res = fmpy.simulate_fmu(fmu, stop_time=t[-1], output_interval=DT, input=sig, output=names,
                             start_values={"parameter_seed[1]": "pump_flow", "substeps": 2, "bore": 0.063})
     par = CircuitParameters(substeps=2, bore=0.063)
-    ref = simulate(HydraulicCylinder(par, NDIR, [{}, {"pump_flow": 1.0}]), DT, x, v, u, dx, dv)
+    ref = simulate(HydraulicCylinder(par, ACTIVE, [{}, {"pump_flow": 1.0}]), DT, x, v, u, dx, dv)
     assert np.allclose(res["time"], t)
     for name in names:
         key, _, index = name.partition("[")
