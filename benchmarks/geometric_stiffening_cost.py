@@ -4,9 +4,10 @@
 
 For the flexible pendulum and the 3D slider-crank: wall time of a 1 s run with the option
 off and on (median of the repeats, interleaved, ratio in the same run) and the largest
-change of the recorded outputs.  For the Tyrolean weir (coupled in process with the
-hydraulic cylinder, the same models as the FMUs): the change of every element's KS
-value, i.e. whether the optimisation may keep the option off.
+change of the recorded outputs.  For the Tyrolean weir, driven stand-alone by the
+position servo of benchmarks/weir_mesh_convergence.py (the coupled run with the option
+on fails at t = 0.02 s, see the closing note of issue 5): the change of every element's
+KS value, i.e. whether the optimisation may keep the option off.
 """
 import argparse
 import sys
@@ -17,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT), str(ROOT / 'fmu_src')]
+sys.path[:0] = [str(ROOT), str(ROOT / 'fmu_src'), str(ROOT / 'benchmarks')]
 
 from flexmbs.scene import load_scene  # noqa: E402
 from flexmbs.simulation import simulate  # noqa: E402
@@ -33,19 +34,17 @@ def scene(name, stiffening):
 
 
 def weir_ks(stiffening):
-    """KS per element of the coupled weir cycle (in-process libraries, values only)."""
-    from driver.master import LibraryHydraulic, LibraryMechanism, cosimulate
-    from flexmbs.cosim import MechanismStepper
-    from hydraulics.circuit import CircuitParameters
-    from hydraulics.cylinder import HydraulicCylinder
-    sc = scene('tyrolean_weir', stiffening)
-    c = sc.cosimulation
-    m = MechanismStepper(sc, seeds=np.zeros((0, len(sc.design))))
+    """KS per element of the weir cycle under the stand-alone servo drive, and the wall time."""
+    from flexmbs.sensitivity import simulate_with_sensitivities
+    from weir_mesh_convergence import standalone
+    with open(ROOT / 'models' / 'tyrolean_weir.toml', 'rb') as fh:
+        d = standalone(tomllib.load(fh))
+    for b in d['bodies'].values():
+        if b['type'] == 'flexible':
+            b['geometric_stiffening'] = stiffening
     t0 = time.perf_counter()
-    cosimulate(LibraryMechanism(m), LibraryHydraulic(HydraulicCylinder(CircuitParameters(**c['hydraulics']), 0)),
-               c['step'] or sc.solver['step_size'], sc.solver['end_time'], 0, lambda t: c['valve_command'](t)[0],
-               stabilise=c['stabilise'])
-    return np.concatenate([v[0] for v in m.ks_values().values()]), time.perf_counter() - t0
+    r = simulate_with_sensitivities(load_scene(d), seeds=np.zeros((0, len(d['design']))))
+    return np.concatenate([v[0] for v in r.ks.values()]), time.perf_counter() - t0
 
 
 def main():

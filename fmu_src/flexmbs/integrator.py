@@ -109,7 +109,7 @@ class GeneralizedAlpha:
         except (RuntimeError, ValueError, sla.LinAlgError) as exc:
             raise SolverError(self.t, self.n_steps, f"singular iteration matrix ({exc})") from None
         piv = np.abs(np.diag(f.lu[0]) if f.dense else f.lu.U.diagonal())
-        if not np.all(np.isfinite(piv)) or piv.min() <= 1e-13 * piv.max():
+        if not np.all(np.isfinite(piv)) or piv.min() <= 1e-15 * piv.max():
             k = int(np.argmin(piv))
             raise SolverError(self.t, self.n_steps,
                               f"singular iteration matrix (pivot {piv[k]:.2e} of max {piv.max():.2e}): redundant or "
