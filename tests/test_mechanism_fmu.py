@@ -14,7 +14,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from driver.fmus import ROOT, build_mechanism, build_pair
-from driver.master import CoSimulationError, FmuSlave, cosimulate
+from driver.master import FmuSlave, cosimulate
 from driver.cosim import open_pair
 from driver.ssp import write_ssp
 from flexmbs.scene import load_scene
