@@ -91,7 +91,7 @@ def where_the_time_goes(scene, cfg, k_max):
         ('  LU factorisations', [_Factor.__init__]),
         ('  _step_tangents', [GeneralizedAlpha._step_tangents]),
         ('    _pseudo_load (integrator.py)', [GeneralizedAlpha._pseudo_load]),
-        ('    J_q, J_qd times tangents (System.jacobian_times)', [System.jacobian_times]),
+        ('    J_q, J_qd times tangents (System.state_jacobian_times)', [System.state_jacobian_times]),
         ('    LU solves (all, incl. Newton)', [_Factor.solve]),
         ('stress tangents (responses.py, KS and outputs)', [equivalent_stress_with_tangents]),
         ('KS aggregation (KSAggregate.add)', [KSAggregate.add]),
