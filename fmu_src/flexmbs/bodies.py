@@ -181,6 +181,7 @@ class Body:
         return self._residual_from_terms(inv, self._terms(inv, q, qd, qdd, motion))
 
     def _residual_from_terms(self, inv, t):
+        """The residual; leaves a_c, Rot and W in `t` for the Jacobian."""
         w, wd, St, A = t['w'], t['wd'], t['St'], t['A']
         a_c = cross(wd, St) + cross(w, cross(w, St)) + 2.0 * cross(w, t['Std']) + t['Stdd']
         r_R = inv.m * (t['Rdd'] - self.gravity) + A @ a_c
@@ -189,9 +190,10 @@ class Body:
                + 2.0 * (np.trace(Gam) * w - Gam @ w) + cross(w, t['J1qd'])
                + _vec_eps(t['Tdd']) + inv.J1 @ t['qfdd'])
         r_p = t['Gp'].T @ rot
+        W = skew(wd) + np.outer(w, w) - (w @ w) * I3
+        t.update(a_c=a_c, rot=rot, W=W)
         if not self.nf:
             return np.concatenate([r_R, r_p])
-        W = skew(wd) + np.outer(w, w) - (w @ w) * I3
         a, b = self.rayleigh
         r_f = (inv.Sbar.T @ t['gb'] + W.ravel() @ t['G'].reshape(9, -1)
                + 2.0 * skew(w).ravel() @ t['Sqd'].reshape(9, -1) + inv.Mff @ t['qfdd']
@@ -218,14 +220,13 @@ class Body:
         R, P, F = slice(0, 3), slice(3, 7), slice(7, n)
 
         # translation
-        a_c = cross(wd, St) + cross(w, cross(w, St)) + 2.0 * cross(w, t['Std']) + t['Stdd']
+        a_c, rot, W = t['a_c'], t['rot'], t['W']
         da_dw = (w @ St) * I3 + np.outer(w, St) - 2.0 * np.outer(St, w) - 2.0 * skew(t['Std'])
         da_dwd = -skew(St)
         Jqdd[R, R] = inv.m * I3
         Jq[R, P] = d_rot_times(t['p'], a_c) + A @ (da_dw @ Wp + da_dwd @ Wdp)
         Jqd[R, P] = A @ da_dw @ Gp
         Jqdd[R, P] = A @ da_dwd @ Gp
-        W = skew(wd) + np.outer(w, w) - (w @ w) * I3
         if nf:
             Jq[R, F] = A @ W @ inv.Sbar
             Jqd[R, F] = 2.0 * A @ skew(w) @ inv.Sbar
@@ -233,9 +234,6 @@ class Body:
 
         # rotation, projected by Ḡᵀ
         Ith, Gam, G = t['Ith'], t['Gam'], t['G']
-        rot = (cross(St, t['gb']) + Ith @ wd + cross(w, Ith @ w)
-               + 2.0 * (np.trace(Gam) * w - Gam @ w) + cross(w, t['J1qd'])
-               + _vec_eps(t['Tdd']) + inv.J1 @ t['qfdd'])
         drot_dw = skew(w) @ Ith - skew(Ith @ w) + 2.0 * (np.trace(Gam) * I3 - Gam) - skew(t['J1qd'])
         StT = skew(St)
         Jqdd[P, R] = Gp.T @ StT @ A.T
