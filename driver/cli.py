@@ -46,6 +46,17 @@ def add_arguments(parser):
     parser.add_argument('--every', type=int, help='record every k-th step (default: solver.output_every)')
     parser.add_argument('--out', type=Path, default=Path('out'), help='output directory (default: out/)')
     parser.add_argument('--no-plot', action='store_true', help='skip the PNG plot')
+    parser.add_argument('--open-inputs', action='store_true',
+                        help='run actuators marked `input = true` with zero input force (by default such a scene '
+                             'is refused: its force comes from a co-simulation master)')
+
+
+def open_inputs_message(built):
+    """Why a scene with co-simulation input actuators is not simulated stand-alone."""
+    names = ', '.join(repr(a.name) for a in built.inputs)
+    return (f"{built.scene.name}: actuator {names} is a co-simulation input (`input = true`); stand-alone it "
+            f"carries no force and the mechanism falls under its own weight. Run it coupled "
+            f"(python -m driver cosim / optimize), or pass --open-inputs to simulate it with zero input force.")
 
 
 def plot(result, path):
@@ -81,6 +92,9 @@ def run(args):
         built = load_scene(path).build()
     except SceneError as exc:
         print(f"error in {path}: {exc}", file=sys.stderr)
+        return 2
+    if built.inputs and not args.open_inputs:
+        print(f"error: {open_inputs_message(built)}", file=sys.stderr)
         return 2
     name = built.scene.name
     print(f"{name}: {built.system.n} coordinates, {built.system.m} constraints, "

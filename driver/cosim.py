@@ -5,6 +5,7 @@ with progress output, and writes out/<scene>_cosim.csv (interface histories with
 their tangents, pressures), out/<scene>_cosim.png, build/<scene>.ssp and, with
 --cross-check DIR, the FMI cross-check folders of both FMUs.
 """
+import argparse
 import sys
 import time
 from pathlib import Path
@@ -26,7 +27,7 @@ def add_arguments(parser):
     parser.add_argument('--scene', default=DEFAULT_SCENE, help=f'shipped coupled scene (default {DEFAULT_SCENE})')
     parser.add_argument('--step', type=float, default=4e-3, help='communication step H [s] (default 4e-3)')
     parser.add_argument('--end-time', type=float, default=1.0, help='end time [s] (default 1.0)')
-    parser.add_argument('--valve', type=float, default=1.0, help='valve command u, -1..1 (default 1)')
+    parser.add_argument('--valve', type=valve_command, default=1.0, help='valve command u, -1..1 (default 1)')
     parser.add_argument('--scheme', choices=('gauss-seidel', 'jacobi'), default='gauss-seidel')
     parser.add_argument('--plain', action='store_true', help='no Jacobian stabilisation (zero-order hold)')
     parser.add_argument('--directions', type=int, default=None,
@@ -36,6 +37,14 @@ def add_arguments(parser):
     parser.add_argument('--no-plot', action='store_true', help='skip the PNG plot')
 
 
+def valve_command(text):
+    """The --valve argument: a number in [-1, 1]."""
+    u = float(text)
+    if not -1.0 <= u <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [-1, 1], got {u:g}")
+    return u
+
+
 def open_pair(hydraulic_fmu, mechanism_fmu, k, mechanism_start=None, hydraulic_start=None, monitors=()):
     """Both FMUs as FmuSlaves wired for k directions (the mechanism's sensitivities off if k = 0)."""
     mi, mo = mechanism_ports(k)
@@ -43,6 +52,15 @@ def open_pair(hydraulic_fmu, mechanism_fmu, k, mechanism_start=None, hydraulic_s
     start = dict({'sensitivities': k > 0}, **(mechanism_start or {}))
     mechanism = FmuSlave(mechanism_fmu, 'mechanism', mi, mo, start)
     return mechanism, FmuSlave(hydraulic_fmu, 'hydraulics', hi, ho, hydraulic_start, monitors)
+
+
+def close_all(slaves):
+    """Terminate and free every slave; one that cannot terminate (it failed) is freed all the same."""
+    for slave in slaves:
+        try:
+            slave.close()
+        except CoSimulationError:
+            slave.close(terminate=False)
 
 
 def recorded_inputs(result, command):
@@ -91,7 +109,6 @@ def run(args):
     hydraulic_fmu, mechanism_fmu = build_pair(args.scene, ndir=max(k, 8))
     print(f"{args.scene}: {len(scene.design)} design variables, {k} directions, H = {args.step:g} s, "
           f"{args.scheme}{'' if args.plain else ' stabilised'}, u = {args.valve:g}")
-    mechanism, hydraulics = open_pair(hydraulic_fmu, mechanism_fmu, k, monitors=HYDRAULIC_MONITORS)
     t0 = time.perf_counter()
 
     def progress(n, total, last=[t0]):
@@ -100,16 +117,18 @@ def run(args):
             print_progress(Progress(n * args.step, total * args.step, n, total, now - t0))
             last[0] = now
 
+    slaves = []
     try:
+        slaves += open_pair(hydraulic_fmu, mechanism_fmu, k, monitors=HYDRAULIC_MONITORS)
+        mechanism, hydraulics = slaves
         result = cosimulate(mechanism, hydraulics, args.step, args.end_time, k, constant_command(args.valve),
                             args.scheme, not args.plain, progress=progress)
         responses = {n: mechanism.read([n])[0] for n in ('mass',)}
     except CoSimulationError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: the co-simulation failed: {exc}", file=sys.stderr)
         return 1
     finally:
-        for slave in (mechanism, hydraulics):
-            slave.close()
+        close_all(slaves)
     wall = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
     stem = args.out / f'{args.scene}_cosim'

@@ -252,8 +252,7 @@ def most_loaded_state(scene, design):
         t, q = peak[1]
         return t, q, system
     c = scene.cosimulation
-    numeric = {k: v for k, v in c['hydraulics'].items() if not isinstance(v, str)}
-    cylinder = HydraulicCylinder(CircuitParameters(**numeric), 0)
+    cylinder = HydraulicCylinder(CircuitParameters(**c['hydraulics']), 0)
     command = (lambda t: 0.0) if c['valve_command'] is None else (lambda t: c['valve_command'](t)[0])
     cosimulate(Watched(mech), LibraryHydraulic(cylinder), c['step'] or scene.solver['step_size'],
                scene.solver['end_time'], 0, command, stabilise=c['stabilise'])
@@ -327,6 +326,7 @@ def make_evaluator(kind, scene, args):
 
 
 def run(args):
+    from driver.master import CoSimulationError
     from flexmbs.integrator import SolverError
     from flexmbs.scene import SceneError, load_scene
 
@@ -342,8 +342,9 @@ def run(args):
     try:
         result = optimise(scene, evaluator, max_iter=args.max_iter, xtol=args.xtol, ftol=args.ftol, ctol=args.ctol,
                           move=args.move, out=args.out)
-    except SolverError as exc:
-        print(f'error: {exc}', file=sys.stderr)
+    except (SolverError, CoSimulationError) as exc:
+        print(f'error: the evaluation of a design failed: {exc}\nthe history so far is in {args.out}',
+              file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print(f'interrupted; the history so far is in {args.out}', file=sys.stderr)

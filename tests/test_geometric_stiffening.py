@@ -8,8 +8,9 @@
   hub (Wright, Smith, Thresher & Wang 1982); α2 ≈ 6.48, and α drifts slightly with Ω.
 * Tensioned cantilever: the frequencies under an axial tip tension P solve the
   closed-form characteristic equation of EI w'''' − P w'' + ρA ẅ = 0, clamped–free.
-* The spin-up beam (Ω = 4 and 6 rad/s) stays bounded and settles to a small
-  oscillation; without the option it diverges (linear FFRF).
+* The shipped spin-up beam scenes (Ω = 4 and 6 rad/s, stiffening on) follow the
+  quasi-static deflection under the spin-up acceleration (cantilever under a linear
+  inertial load, in-plane Southwell softening) over the whole run.
 
 Frequencies come from the engine's own exact Jacobian: the elastic block of the body
 residual linearised about the steady state (rotating or tensioned) that the same
@@ -156,12 +157,28 @@ def test_tensioned_cantilever_matches_closed_form():
         assert w[mode] == pytest.approx(tensioned_cantilever_frequency(P, EI, rhoA, mode), rel=2e-3)
 
 
-@pytest.mark.parametrize('scene, limits', [('spin_up_beam', (0.45, 0.02)), ('spin_up_beam_omega6', (0.65, 0.03))])
-def test_spin_up_beam_stays_bounded(scene, limits):
-    with open(MODELS / f'{scene}.toml', 'rb') as fh:
-        d = tomllib.load(fh)
-    d['bodies']['beam']['geometric_stiffening'] = True
-    res = simulate(load_scene(d).build())
+def quasi_static_tip_deflection(t, omega, T=15.0, L=10.0, EI=1.4e4, rhoA=1.2):
+    """In-plane tip deflection of the spin-up beam if it followed its load quasi-statically: the
+    inertial load ρA θ̈ x of the angular acceleration on a cantilever, w = −11 ρA θ̈ L⁵ / (120 EI),
+    softened to first order in the rotating frame by the in-plane Southwell factor
+    1 + (α1 − 1) θ̇² / ω1² (α1 = 1.1933, ω1² = 1.8751⁴ EI / (ρA L⁴)).  The load varies on 2π/T =
+    0.42 rad/s, far below ω1 = 3.8 rad/s, so the dynamic response stays within a few per cent of it."""
+    k = 2.0 * np.pi / T
+    accel = np.where(t < T, omega / T * (1.0 - np.cos(k * t)), 0.0)
+    rate = np.where(t < T, omega / T * (t - np.sin(k * t) / k), omega)
+    w1_sq = 1.8751 ** 4 * EI / (rhoA * L ** 4)
+    return -11.0 * rhoA * accel * L ** 5 / (120.0 * EI) / (1.0 + (1.1933 - 1.0) * rate ** 2 / w1_sq)
+
+
+@pytest.mark.parametrize('scene, omega', [('spin_up_beam', 4.0), ('spin_up_beam_omega6', 6.0)])
+def test_spin_up_beam_as_shipped_follows_the_quasi_static_deflection(scene, omega):
+    """The shipped scene (geometric stiffening on) against the quasi-static reference over the whole
+    run: within 3 % of its peak (0.40 m at Ω = 4, 0.57 m at Ω = 6), also after the spin-up where
+    the reference is 0 and only the small free oscillation remains."""
+    res = simulate(load_scene(MODELS / f'{scene}.toml').build())
     uy = res.column('tip_deflection.uy')
-    assert np.max(np.abs(uy)) < limits[0]                       # metres, during the spin-up
-    assert np.max(np.abs(uy[res.times > 16.0])) < limits[1]     # small steady oscillation afterwards
+    reference = quasi_static_tip_deflection(res.times, omega)
+    deviation = np.abs(uy - reference).max()
+    print(scene, 'peak', np.abs(uy).max(), 'reference peak', np.abs(reference).max(), 'max deviation', deviation)
+    assert deviation <= 0.03 * np.abs(reference).max()
+

@@ -14,7 +14,7 @@ so the invariants (`Scene.body_invariants`) can be finite-differenced in the des
 import math
 import tomllib
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -491,19 +491,51 @@ def _solver(t):
     return s
 
 
-def _cosimulation(t):
+def _cosimulation(t, solver):
     """Coupling with the hydraulic cylinder FMU: communication step [s] (default: the solver step),
-    valve command u(t) [-1..1], start values of hydraulic FMU parameters (names as in that FMU)."""
-    hyd = t.get('hydraulics', Table, Table({}, t.at('hydraulics')))
-    params = {}
-    for k, v in hyd.d.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float, str)):
-            _fail(hyd.at(k), "must be a number or a string (a hydraulic FMU parameter)", v)
-        params[k] = v
+    valve command u(t) ∈ [-1, 1], start values of hydraulic FMU parameters (names, SI units and
+    ranges of the cylinder's CircuitParameters)."""
     c = dict(step=t.get('step', positive, None), valve_command=t.get('valve_command', time_function, None),
-             stabilise=t.get('stabilise', boolean, True), hydraulics=params)
+             stabilise=t.get('stabilise', boolean, True),
+             hydraulics=_hydraulic_parameters(t.get('hydraulics', Table, Table({}, t.at('hydraulics')))))
     t.close()
+    if c['step'] is not None and c['step'] > solver['end_time']:
+        _fail(t.at('step'), f"must not exceed solver.end_time = {solver['end_time']:g} s", c['step'])
+    if c['valve_command'] is not None:
+        _check_valve_command(c['valve_command'], solver['end_time'], t.at('valve_command'))
     return c
+
+
+def _check_valve_command(u, end_time, path, samples=4001):
+    """|u(t)| ≤ 1 on [0, end_time], sampled at `samples` equidistant times."""
+    for t in np.linspace(0.0, end_time, samples):
+        value = u(float(t))[0]
+        if abs(value) > 1.0:
+            raise SceneError(f"{path}: the valve command must stay in [-1, 1], got {value:g} at t = {t:g} s")
+
+
+def _hydraulic_parameters(t):
+    """Start values of the hydraulic cylinder FMU's parameters, checked as that FMU checks them
+    (hydraulics.circuit: known names, types, SI ranges, a liquid fluid state).  The mechanism
+    FMU does not carry the hydraulics package and never uses this table: there the names and
+    types are kept unchecked."""
+    for key, v in t.d.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float, str)):
+            _fail(t.at(key), "must be a number or a string (a hydraulic FMU parameter)", v)
+    params = dict(t.d)
+    try:
+        from hydraulics.circuit import Circuit, CircuitParameters, ParameterError
+    except ImportError:
+        return params
+    known = [f.name for f in fields(CircuitParameters)]
+    for key in params:
+        if key not in known:
+            raise SceneError(f"{t.at(key)}: unknown hydraulic parameter (known: {', '.join(known)})")
+    try:
+        Circuit(CircuitParameters(**params))
+    except ParameterError as exc:
+        raise SceneError(f"{t.at(exc.parameter)}: {str(exc).removeprefix(exc.parameter + ': ')}") from None
+    return params
 
 
 # --------------------------------------------------------------------------------- the scene
@@ -534,7 +566,7 @@ class Scene:
         self.gravity = head.get('gravity', vector, np.array([0.0, 0.0, -9.81]))
         head.close()
         self.solver = _solver(root.table('solver'))
-        self.cosimulation = _cosimulation(root.table('cosimulation', None))
+        self.cosimulation = _cosimulation(root.table('cosimulation', None), self.solver)
         self.materials = {n: _material(n, t) for n, t in root.named('materials').items()}
         self.section_specs = {n: _section(t) for n, t in root.named('sections').items()}
         taken, tables = {}, root.tables('design')

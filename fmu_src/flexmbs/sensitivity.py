@@ -76,8 +76,10 @@ class SensitivityResult:
 
 def simulate_with_sensitivities(scene, design=None, seeds=None, ks_rho=100.0, ks_form='integral',
                                 stress_limit=100e6, end_time=None, step_size=None, rel_step=1e-5,
-                                progress=None):
-    """One run of the scene with the direct-differentiation tangents of all responses."""
+                                progress=None, every=None):
+    """One run of the scene with the direct-differentiation tangents of all responses, recorded at t0,
+    every `every`-th step (default: the scene's solver.output_every) and at the end; the KS samples
+    every step."""
     built = scene.build(design)
     s = built.solver
     nd = len(built.design)
@@ -89,6 +91,7 @@ def simulate_with_sensitivities(scene, design=None, seeds=None, ks_rho=100.0, ks
     tangents = DesignTangents(partials.seeded(built, seeds), built.inputs) if k else None
     end_time = s['end_time'] if end_time is None else float(end_time)
     h = s['step_size'] if step_size is None else float(step_size)
+    every = s['output_every'] if every is None else int(every)
     n_steps = max(1, math.ceil(end_time / h - 1e-9))
     st = GeneralizedAlpha(built.system, built.q0, built.qd0, h, rho_inf=s['rho_inf'], tol=s['newton_tol'],
                           max_iter=s['max_iterations'], tangents=tangents)
@@ -115,7 +118,8 @@ def simulate_with_sensitivities(scene, design=None, seeds=None, ks_rho=100.0, ks
             dinvs = [tangents.dinv[j][b_index[b.name]] for j in range(k)] if k else []
             seq, dseq = equivalent_stress_with_tangents(b, b.inv, dinvs, st.q, tangents.dq if k else np.zeros((0, 0)))
             ks[b.name].add(seq / stress_limit, dseq / stress_limit, weight=h / (n_steps * h))
-        record()
+        if (n + 1) % every == 0 or n + 1 == n_steps:
+            record()
         if progress is not None:
             progress(n + 1, n_steps, time.perf_counter() - wall0)
     wall = time.perf_counter() - wall0
