@@ -147,12 +147,12 @@ def run(args):
     if not args.no_plot:
         plot(result, k, stem.with_suffix('.png'), f'{args.scene}: co-simulation, H = {args.step:g} s')
         written.append(stem.with_suffix('.png'))
-    ssp = write_ssp(ROOT / 'build' / f'{args.scene}.ssp', mechanism_fmu, hydraulic_fmu,
+    ssp = write_ssp(ROOT / 'build' / f'{args.scene}.ssp', args.scene, mechanism_fmu, hydraulic_fmu,
                     {'hydraulics.valve_command': args.valve},
                     args.step, args.end_time)
     written.append(ssp)
     if args.cross_check:
-        written += export_cross_check(args.cross_check, {'HydraulicCylinder': hydraulic_fmu,
+        written += export_cross_check(args.cross_check, args.scene, {'HydraulicCylinder': hydraulic_fmu,
                                                          'FlexibleMechanism': mechanism_fmu},
                                       recorded_inputs(result, args.valve),
                                       {'HydraulicCylinder': ['force', 'pressure_a', 'pressure_b'],

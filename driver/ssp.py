@@ -4,8 +4,15 @@
 connecting mechanism.stroke → hydraulics.stroke, mechanism.velocity →
 hydraulics.velocity, hydraulics.force → mechanism.actuator_force and the interface
 Jacobian dforce_dstroke, dforce_dvelocity → actuator_force_dstroke, _dvelocity
-(values only; a fixed-step host runs them as Jacobi, stabilised), with the start values
-as inline parameter sets of the components and the default experiment as an OSP annotation.
+(values only; a fixed-step host runs them as Jacobi, stabilised), the system named after
+the scene, the start values as inline parameter sets of the components, all named
+`PARAMETER_SET`, and the default experiment (stop time, and the step as an OSP annotation).
+
+Hosts: libcosimpy (OSP) applies the components' parameter sets and the step; ecospy applies
+the set it is told at `init(parameter_set='start')` (without a name it applies none); FMPy's
+`fmpy.ssp` (0.3) ignores parameter bindings and the default experiment and starts every
+connector at 0 instead of the FMUs' initial outputs, so the cylinder sees stroke 0 (its end
+stop) in the first step: it is not a host for this system.
 
 `export_cross_check(root, ...)` writes ``fmus/2.0/cs/linux64/<tool>/<version>/<Model>/``
 for both FMUs: the FMU, `<Model>_in.csv` (the inputs each received in a coupled master
@@ -31,6 +38,7 @@ CONNECTIONS = (('mechanism', 'stroke', 'hydraulics', 'stroke'),
                ('hydraulics', 'dforce_dstroke', 'mechanism', 'actuator_force_dstroke'),
                ('hydraulics', 'dforce_dvelocity', 'mechanism', 'actuator_force_dvelocity'))
 TOOL, VERSION = 'flexdesign', '0.1.0'
+PARAMETER_SET = 'start'
 
 
 def _connectors(parent, names, model_description):
@@ -41,12 +49,13 @@ def _connectors(parent, names, model_description):
         SubElement(c, 'ssc:Real')
 
 
-def write_ssp(path, mechanism_fmu, hydraulic_fmu, start=None, step=4e-3, end_time=1.0):
-    """SSP archive of the coupled pair; `start` = {'mechanism.x': value, ...} start values."""
+def write_ssp(path, scene, mechanism_fmu, hydraulic_fmu, start=None, step=4e-3, end_time=1.0):
+    """SSP archive of the pair coupled for `scene` (its name names the system); `start` =
+    {'mechanism.x': value, ...} start values."""
     fmus = {'mechanism': Path(mechanism_fmu), 'hydraulics': Path(hydraulic_fmu)}
     root = Element('ssd:SystemStructureDescription', {'xmlns:ssd': SSD, 'xmlns:ssc': SSC, 'xmlns:ssv': SSV,
-                                                      'xmlns:osp': OSP, 'name': 'lever_hydraulics', 'version': '1.0'})
-    system = SubElement(root, 'ssd:System', name='coupled')
+                                                      'xmlns:osp': OSP, 'name': scene, 'version': '1.0'})
+    system = SubElement(root, 'ssd:System', name=scene)
     elements = SubElement(system, 'ssd:Elements')
     for name, fmu in fmus.items():
         comp = SubElement(elements, 'ssd:Component', name=name, type='application/x-fmu-sharedlibrary',
@@ -55,7 +64,7 @@ def write_ssp(path, mechanism_fmu, hydraulic_fmu, start=None, step=4e-3, end_tim
         _connectors(comp, ports, read_model_description(fmu))
         binding = SubElement(SubElement(comp, 'ssd:ParameterBindings'), 'ssd:ParameterBinding')
         params = SubElement(SubElement(SubElement(binding, 'ssd:ParameterValues'), 'ssv:ParameterSet',
-                                       version='1.0', name=f'{name}_start'), 'ssv:Parameters')
+                                       version='1.0', name=PARAMETER_SET), 'ssv:Parameters')
         for key, value in (start or {}).items():
             if key.startswith(f'{name}.'):
                 SubElement(SubElement(params, 'ssv:Parameter', name=key.removeprefix(f'{name}.')), 'ssv:Real',
@@ -77,9 +86,10 @@ def write_ssp(path, mechanism_fmu, hydraulic_fmu, start=None, step=4e-3, end_tim
     return path
 
 
-def export_cross_check(root, fmus, inputs, outputs, step, end_time):
+def export_cross_check(root, scene, fmus, inputs, outputs, step, end_time):
     """Cross-check folders; `fmus[model]` = FMU path, `inputs[model]` = (times, {name: values}) recorded
-    in the coupled run, `outputs[model]` = output names of the reference.  Returns the model folders."""
+    in the coupled run of `scene`, `outputs[model]` = output names of the reference.  Returns the model
+    folders."""
     folders = []
     for model, fmu in fmus.items():
         folder = Path(root) / 'fmus' / '2.0' / 'cs' / 'linux64' / TOOL / VERSION / model
@@ -97,7 +107,7 @@ def export_cross_check(root, fmus, inputs, outputs, step, end_time):
                                                  f'StepSize, {step!r}\nRelTol, 1e-6\n')
         (folder / 'ReadMe.txt').write_text(
             f"{model}: FMI 2.0 co-simulation FMU exported by {TOOL} {VERSION} (pythonfmu).\n"
-            f"{model}_in.csv holds the inputs it received in the coupled lever_cylinder run (mechanism + "
+            f"{model}_in.csv holds the inputs it received in the coupled {scene} run (mechanism + "
             f"hydraulic cylinder, Gauss-Seidel, communication step {step} s);\n{model}_ref.csv is the FMU driven "
             f"stand-alone by these inputs in FMPy with the same step.\n")
         folders.append(folder)

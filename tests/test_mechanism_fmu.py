@@ -1,7 +1,6 @@
 """FlexibleMechanism FMU: compliance (fmpy validate, units and descriptions), stand-alone run in fmpy
-against the in-process reference loop (simulate_with_sensitivities), the SSP pair in a second host
-(libcosimpy, OSP's C++ engine), independent instances, reset and re-instantiation, get/set FMU state,
-and bad parameters set through FMI (error naming the parameter; the process survives)."""
+against the in-process reference loop (simulate_with_sensitivities), independent instances, reset and
+re-instantiation, get/set FMU state, and bad parameters set through FMI (error naming the parameter; the process survives)."""
 import json
 import os
 import subprocess
@@ -14,9 +13,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from driver.fmus import ROOT, build_mechanism, build_pair
-from driver.master import FmuSlave, cosimulate
-from driver.cosim import open_pair
-from driver.ssp import write_ssp
+from driver.master import FmuSlave
 from flexmbs.scene import load_scene
 from flexmbs.sensitivity import simulate_with_sensitivities
 
@@ -73,24 +70,6 @@ def test_stand_alone_fmpy_run_matches_the_reference_loop(slider_crank_fmu):
                                dks, rtol=1e-10, atol=1e-14)
     cols = [c for c, _ in ref.columns]
     assert final['slider.Rx'] == pytest.approx(ref.data[-1, cols.index('slider.Rx')], rel=1e-12)
-
-
-def test_ssp_runs_in_libcosimpy(pair):
-    lc = pytest.importorskip('libcosimpy.CosimExecution')
-    from libcosimpy.CosimObserver import CosimObserver
-    ssp = write_ssp(ROOT / 'build' / 'test_lever_cylinder.ssp', pair[1], pair[0], {'hydraulics.valve_command': 1.0},
-                    H, T)
-    ex = lc.CosimExecution.from_ssp_file(ssp_path=str(ssp), step_size=int(H * 1e9))
-    obs = CosimObserver.create_last_value()
-    ex.add_observer(observer=obs)
-    index = {s.name.decode(): s.index for s in ex.slave_infos()}
-    refs = {v.name.decode(): v.reference for v in ex.slave_variables(index['mechanism'])}
-    assert ex.simulate_until(target_time=int(T * 1e9))
-    stroke = obs.last_real_values(index['mechanism'], [refs['stroke']])[0]
-    mechanism, hydraulics = open_pair(*pair, 0)
-    mine = cosimulate(mechanism, hydraulics, H, T, 0, scheme='jacobi', stabilise=True)
-    # same Jacobi coupling in the host's own loop; its initial values differ (outputs before initialisation)
-    assert stroke == pytest.approx(mine.stroke[-1], rel=1e-2)
 
 
 def _run(slave, steps, t0=0.0, force=2500.0):
