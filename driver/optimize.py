@@ -363,7 +363,8 @@ def run(args):
     if not args.no_plot:
         plot_results(args.out, scene, result, args.stress_limit)
         plot_mechanism(args.out, scene, result.design, args.stress_limit)
+    lighter = summary['mass_reduction']
     print(f"mass {summary['initial_mass']:.3f} kg -> {summary['optimal_mass']:.3f} kg "
-          f"({100 * summary['mass_reduction']:.1f} % lighter), max KS {summary['max_ks_over_limit']:.4f} of the limit, "
+          f"({100 * abs(lighter):.1f} % {'lighter' if lighter >= 0 else 'heavier'}), max KS {summary['max_ks_over_limit']:.4f} of the limit, "
           f"{len(summary['active_elements'])} active elements; results in {args.out}")
     return 0

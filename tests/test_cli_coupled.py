@@ -1,0 +1,112 @@
+"""`python -m driver cosim` and `optimize` as a user runs them (a subprocess each): the files they
+write, checked against independent computations, and the errors a user meets (one line, exit
+status, no traceback)."""
+import csv
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
+from fmpy.util import read_csv
+
+from flexmbs.scene import load_scene
+from test_simulate_cli import run_driver
+
+ROOT = Path(__file__).resolve().parent.parent
+LEVER = (ROOT / 'models' / 'lever_cylinder.toml').read_text()
+
+
+def read_table(path):
+    rows = list(csv.reader(open(path)))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+def short_lever(tmp_path, cosimulation):
+    """lever_cylinder (same mechanism, so the same FMU) run for 40 ms with a [cosimulation] table."""
+    text = LEVER.replace('end_time = 1.0 ', 'end_time = 0.04').replace('[materials.steel]',
+                                                                       f'[cosimulation]\n{cosimulation}\n\n[materials.steel]')
+    assert 'end_time = 0.04' in text
+    path = tmp_path / 'short_lever.toml'
+    path.write_text(text)
+    return path
+
+
+def test_cosim_writes_histories_and_a_cross_check_that_reproduces_them(tmp_path):
+    proc = run_driver('cosim', '--end-time', '0.04', '--out', str(tmp_path), '--cross-check', str(tmp_path / 'xc'),
+                      '--no-plot')
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    head, table = read_table(tmp_path / 'lever_cylinder_cosim.csv')
+    assert len(table) == 11 and table[-1, 0] == 0.04                      # t = 0, 4 ms, ..., 40 ms
+    assert {f'stroke_tangent[{i}] [m]' for i in range(3)} <= set(head)    # all 3 design directions
+    printed = float(re.search(r'structural mass ([\d.]+) kg', proc.stdout).group(1))
+    mass = load_scene(ROOT / 'models' / 'lever_cylinder.toml').structural_mass()
+    assert printed == float(f'{mass:.5g}')
+    assert (ROOT / 'build' / 'lever_cylinder.ssp').is_file()
+    folders = {p.name: p for p in (tmp_path / 'xc').glob('fmus/2.0/cs/linux64/*/*/*')}
+    assert set(folders) == {'FlexibleMechanism', 'HydraulicCylinder'}
+    for model, folder in folders.items():
+        assert validate_test_fmu(str(folder)) == [], model
+        assert 'lever_cylinder run' in (folder / 'ReadMe.txt').read_text()
+    # each FMU driven stand-alone by the inputs it received reproduces the coupled histories
+    # (written with 10 significant digits); the cylinder's initial force differs: the master
+    # initialises it with the mechanism's initial velocity, _in.csv carries the first step's secant
+    mechanism = read_csv(folders['FlexibleMechanism'] / 'FlexibleMechanism_ref.csv')
+    hydraulics = read_csv(folders['HydraulicCylinder'] / 'HydraulicCylinder_ref.csv')
+    stroke, force = table[:, head.index('stroke [m]')], table[:, head.index('force [N]')]
+    np.testing.assert_allclose(mechanism['stroke'], stroke, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(hydraulics['force'][1:], force[1:], rtol=1e-9, atol=1e-9 * np.abs(force).max())
+    np.testing.assert_allclose(mechanism['mass'], mass, rtol=1e-12)
+
+
+def test_cosim_refuses_a_valve_command_out_of_range():
+    proc = run_driver('cosim', '--valve', '5')
+    assert proc.returncode == 2 and 'argument --valve: must be in [-1, 1], got 5' in proc.stderr
+
+
+def test_optimize_two_iterations_write_a_consistent_result(tmp_path):
+    scene = short_lever(tmp_path, 'step = 4e-3\nvalve_command = 1.0')
+    out = tmp_path / 'out'
+    proc = run_driver('optimize', str(scene), '--max-iter', '2', '--out', str(out))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert 'evaluator CoupledEvaluator' in proc.stdout
+    lever = load_scene(scene)
+    history = json.loads((out / 'history.json').read_text())['history']
+    optimum = json.loads((out / 'optimum.json').read_text())
+    assert len(history) == 2 and (out / 'history.csv').read_text().count('\n') == 3
+    # masses the FMU reported against the scene's own beam masses at the same designs
+    for entry in history:
+        assert entry['mass'] == pytest.approx(lever.structural_mass(entry['design']), rel=1e-12)
+    assert history[0]['design'] == lever.start.tolist()
+    design = [optimum['design'][v.name]['optimal'] for v in lever.design]
+    lever.check_design(design)                                               # within the bounds
+    assert history[1]['design'] != history[0]['design']                     # MMA moved the design
+    assert optimum['optimal_mass'] == history[-1]['mass'] and optimum['iterations'] == 2
+    for png in ('ks_per_element.png', 'convergence.png', 'mechanism_stress.png'):
+        assert (out / png).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_optimize_reports_a_failing_co_simulation_in_one_message(tmp_path):
+    scene = short_lever(tmp_path, 'valve_command = 1.0\nhydraulics = { max_newton_iterations = 1 }')
+    proc = run_driver('optimize', str(scene), '--max-iter', '2', '--out', str(tmp_path / 'out'), '--no-plot')
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert "error: the evaluation of a design failed: FMU 'hydraulics': fmi2DoStep returned Discard" in proc.stderr
+    assert 'Traceback' not in proc.stderr
+
+
+def test_optimize_rejects_a_misspelt_hydraulic_parameter_before_building(tmp_path):
+    scene = short_lever(tmp_path, 'hydraulics = { initial_presure_a = 7e5 }')
+    proc = run_driver('optimize', str(scene), '--out', str(tmp_path / 'out'))
+    assert proc.returncode == 2
+    assert 'cosimulation.hydraulics.initial_presure_a: unknown hydraulic parameter' in proc.stderr
+
+
+def test_simulate_refuses_a_scene_with_open_co_simulation_inputs(tmp_path):
+    proc = run_driver('simulate', 'tyrolean_weir_coarse', '--out', str(tmp_path))
+    assert proc.returncode == 2 and "actuator 'cylinder' is a co-simulation input" in proc.stderr
+    assert not list(tmp_path.glob('*.csv'))
+    proc = run_driver('simulate', 'lever_cylinder', '--open-inputs', '--end-time', '0.01', '--no-plot',
+                      '--out', str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / 'lever_cylinder.csv').is_file()
