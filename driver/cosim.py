@@ -18,7 +18,8 @@ from driver.master import (CoSimulationError, FmuSlave, constant_command, cosimu
                            mechanism_ports)
 from flexmbs.simulation import Progress
 
-#: the coupled scene; switch to 'tyrolean_weir' once models/tyrolean_weir.toml has landed
+#: the small coupled scene (1000 mechanism steps per second of motion); the weir's coupled cycle is
+#: what `python -m driver optimize` runs
 DEFAULT_SCENE = 'lever_cylinder'
 HYDRAULIC_MONITORS = ('pressure_a', 'pressure_b', 'flow_relief')
 

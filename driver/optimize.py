@@ -1,4 +1,4 @@
-"""`python -m driver optimize`: lightweight design by MMA on the exact design gradients.
+"""`python -m driver optimize`: lightweight design by MMA on the semi-analytical design gradients.
 
 Problem (design d, bounds d_min ≤ d ≤ d_max):
 
