@@ -245,3 +245,33 @@ def test_shipped_scenes_run(path):
     assert result.data.shape == (6, sum(len(o.columns) for o in built.outputs))
     assert np.all(np.isfinite(result.data))
 
+
+
+def test_messages_show_plain_numbers_not_numpy_reprs():
+    scene = load_scene(MODELS / 'lever_cylinder.toml')
+    with pytest.raises(SceneError) as err:
+        scene.check_design(np.array([0.05, np.nan, 0.04]))
+    assert str(err.value).endswith('got [0.05, nan, 0.04]')
+
+
+@pytest.mark.parametrize('change, message', [
+    ({'hydraulics': {'initial_presure_a': 7e5}}, 'cosimulation.hydraulics.initial_presure_a: unknown hydraulic parameter'),
+    ({'hydraulics': {'initial_pressure_a': -7e5}}, 'cosimulation.hydraulics.initial_pressure_a: must be > 0, got -700000.0'),
+    ({'hydraulics': {'initial_pressure_a': '7 bar'}}, "cosimulation.hydraulics.initial_pressure_a: must be a finite number, got '7 bar'"),
+    ({'hydraulics': {'fluid': 'Wasser'}}, "cosimulation.hydraulics.fluid: unknown CoolProp fluid 'Wasser'"),
+    ({'hydraulics': {'substeps': 0}}, 'cosimulation.hydraulics.substeps: must be an integer >= 1, got 0'),
+    ({'valve_command': {'type': 'sine', 'amplitude': 1.2, 'frequency': 1.0}},
+     'cosimulation.valve_command: the valve command must stay in [-1, 1], got 1.0'),
+    ({'step': 10.0}, 'cosimulation.step: must not exceed solver.end_time = 2.4 s, got 10.0'),
+    ({'step': -1e-3}, 'cosimulation.step: must be positive, got -0.001'),
+    ({'stabilize': True}, 'cosimulation.stabilize: unknown key'),
+])
+def test_cosimulation_table_is_checked_at_load(change, message):
+    import tomllib
+    with open(MODELS / 'tyrolean_weir_coarse.toml', 'rb') as fh:
+        d = tomllib.load(fh)
+    assert load_scene(d).cosimulation['hydraulics'] == {'initial_pressure_a': 7.1e5}
+    d['cosimulation'].update(change)
+    with pytest.raises(SceneError) as err:
+        load_scene(d)
+    assert str(err.value).startswith(message), str(err.value)

@@ -49,7 +49,7 @@ class MechanismStepper:
 
     def __init__(self, scene, design=None, seeds=None, ks_rho=100.0, stress_limit=100e6, solver=None, t0=0.0):
         if not stress_limit > 0.0:
-            raise ValueError(f"stress_limit must be > 0, got {stress_limit!r}")
+            raise ValueError(f"stress_limit must be > 0, got {float(stress_limit)!r}")
         unknown = set(solver or {}) - set(SOLVER_KEYS)
         if unknown:
             raise ValueError(f"unknown solver setting {sorted(unknown)[0]!r} (allowed: {SOLVER_KEYS})")
@@ -116,9 +116,9 @@ class MechanismStepper:
         """Advance from t to t + dt in ⌈dt/h⌉ equal substeps; KS samples after each substep."""
         st = self.stepper
         if not math.isclose(t, st.t, rel_tol=1e-12, abs_tol=1e-12):
-            raise ValueError(f"do_step at t = {t!r} s, but the mechanism is at t = {st.t!r} s")
+            raise ValueError(f"do_step at t = {float(t)!r} s, but the mechanism is at t = {st.t!r} s")
         if not dt > 0.0:
-            raise ValueError(f"communication step must be > 0, got {dt!r}")
+            raise ValueError(f"communication step must be > 0, got {float(dt)!r}")
         n = max(1, math.ceil(dt / self.h - 1e-9))
         if not math.isclose(st.h, dt / n, rel_tol=1e-12):
             state = st.get_state()

@@ -36,7 +36,12 @@ _REQUIRED = object()
 
 # --------------------------------------------------------------------------------- value checks
 def _fail(path, problem, value):
-    raise SceneError(f"{path}: {problem}, got {value!r}")
+    raise SceneError(f"{path}: {problem}, got {_plain(value)!r}")
+
+
+def _plain(v):
+    """A value as the user wrote it (numpy arrays and scalars as lists and floats) for messages."""
+    return v.tolist() if isinstance(v, (np.ndarray, np.generic)) else v
 
 
 def number(v, path):
@@ -613,7 +618,7 @@ class Scene:
         d = self.start if design is None else np.asarray(design, dtype=float)
         if d.shape != (len(self.design),) or not np.all(np.isfinite(d)):
             raise SceneError(f"design: expected {len(self.design)} finite values "
-                             f"{[v.name for v in self.design]}, got {design!r}")
+                             f"{[v.name for v in self.design]}, got {_plain(design)!r}")
         return d
 
     def check_design(self, design=None):
