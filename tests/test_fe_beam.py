@@ -4,7 +4,6 @@ Every check is made for a beam along the body x axis and for a beam inclined in
 space (not parallel to any axis, not starting at the origin), on several meshes.
 """
 
-import time
 
 import numpy as np
 import pytest
@@ -465,8 +464,17 @@ def test_refined_and_dofs():
     assert np.allclose(mesh.x0.reshape(5, 6)[:, 3:], 0) and np.allclose(mesh.x0.reshape(5, 6)[:, :3], mesh.nodes)
 
 
-def test_assembly_of_500_elements_is_fast():
-    mesh, _ = straight_beam("inclined", 500)
-    t0 = time.perf_counter()
-    mesh.stiffness(), mesh.mass(), mesh.mass_field(), mesh.stress_matrices()
-    assert time.perf_counter() - t0 < 1.0
+def test_assembly_of_500_elements():
+    """A fine mesh assembles to the same beam: tip deflection P L³ / (3 E I) and the rigid
+    translational mass ρ A L of the consistent mass matrix (its timing: benchmarks, not here)."""
+    mesh, (ex, ey, ez) = straight_beam("inclined", 500)
+    P, E, L = 150.0, STEEL.E, LENGTH
+    u, _ = tip_response(mesh, nodal_load(mesh, TIP, force=P * ey))
+    assert_vector(u, P * L**3 / (3 * E * RECT.Iz) * ey, rtol=1e-5)   # round-off: cond(K) grows like n⁴
+    M = mesh.mass()
+    for axis in range(3):
+        rigid = np.zeros(mesh.n_dof)
+        rigid[axis::6] = 1.0
+        assert rigid @ (M @ rigid) == pytest.approx(STEEL.rho * RECT.A * L, rel=1e-10)
+    S_sigma, S_tau, rows = mesh.stress_matrices()
+    assert S_sigma.shape == S_tau.shape == (rows.size, mesh.n_dof) and rows.shape[0] == 500

@@ -32,9 +32,10 @@ import math
 
 import numpy as np
 
-from .integrator import DesignTangents, GeneralizedAlpha
-from .responses import KSAggregate, equivalent_stress_with_tangents
+from .integrator import DesignTangents
+from .responses import KSAggregate, element_groups, equivalent_stress_with_tangents
 from .sensitivity import DesignPartials
+from .simulation import new_stepper, run_steps, step_count
 
 #: solver settings a master may override (keys of Scene.solver)
 SOLVER_KEYS = ('step_size', 'rho_inf', 'baumgarte_alpha', 'baumgarte_beta', 'newton_tol')
@@ -71,7 +72,7 @@ class MechanismStepper:
         self.h, self.ks_rho, self.stress_limit = s['step_size'], float(ks_rho), float(stress_limit)
         self.stepper = self._new_stepper(self.h, t0)
         self.flexible = [(i, b) for i, b in enumerate(built.system.bodies) if b.is_flexible]
-        self.ks = {b.name: KSAggregate(self._groups(b), ks_rho, 'integral', k) for _, b in self.flexible}
+        self.ks = {b.name: KSAggregate(element_groups(b), ks_rho, 'integral', k) for _, b in self.flexible}
         a = self.actuator
         self._scene_kc = (a.k, a.c) if a is not None else (0.0, 0.0)
         self.retracted_length = a.l0 if a is not None else 0.0
@@ -79,14 +80,7 @@ class MechanismStepper:
         self.stepper.initialize()
 
     def _new_stepper(self, h, t0):
-        s = self.built.solver
-        return GeneralizedAlpha(self.built.system, self.built.q0, self.built.qd0, h, t0=t0, rho_inf=s['rho_inf'],
-                                tol=s['newton_tol'], max_iter=s['max_iterations'], tangents=self.tangents)
-
-    @staticmethod
-    def _groups(body):
-        ne = len(body.mesh.elements)
-        return np.repeat(np.arange(ne), body.inv.S_sigma.shape[0] // ne)
+        return new_stepper(self.built, h, self.tangents, t0)
 
     # ----------------------------------------------------------------------------- inputs
     def set_inputs(self, force, force_tangent=None, dforce_dstroke=0.0, dforce_dvelocity=0.0):
@@ -119,7 +113,7 @@ class MechanismStepper:
             raise ValueError(f"do_step at t = {float(t)!r} s, but the mechanism is at t = {st.t!r} s")
         if not dt > 0.0:
             raise ValueError(f"communication step must be > 0, got {float(dt)!r}")
-        n = max(1, math.ceil(dt / self.h - 1e-9))
+        n = step_count(dt, self.h)
         if not math.isclose(st.h, dt / n, rel_tol=1e-12):
             state = st.get_state()
             st = self.stepper = self._new_stepper(dt / n, st.t)
@@ -127,12 +121,14 @@ class MechanismStepper:
         self._apply_force_law(dt)
         if st.n_steps == 0:
             st.initialize()                 # consistent q̈0, λ0 (and tangents) with the inputs of the first step
-        for _ in range(n):
-            st.step()
-            for i, b in self.flexible:
-                g, dg = self._stress(i, b)
-                self.ks[b.name].add(g / self.stress_limit, dg / self.stress_limit, weight=st.h)
+        run_steps(st, n, self._sample_ks)
         return self
+
+    def _sample_ks(self, stepper, step):
+        """KS sample of every flexible body after a substep (weight h')."""
+        for i, b in self.flexible:
+            g, dg = self._stress(i, b)
+            self.ks[b.name].add(g / self.stress_limit, dg / self.stress_limit, weight=stepper.h)
 
     # ----------------------------------------------------------------------------- outputs
     def kinematics(self):

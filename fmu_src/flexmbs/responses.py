@@ -40,6 +40,12 @@ def equivalent_stress_with_tangents(body, inv, dinvs, q, dq):
     return seq, dseq
 
 
+def element_groups(body):
+    """Element index of every stress recovery point of a flexible body (the KS groups)."""
+    ne = len(body.mesh.elements)
+    return np.repeat(np.arange(ne), body.inv.S_sigma.shape[0] // ne)
+
+
 class KSAggregate:
     """Streaming, overflow-free KS per group of points (e.g. per element) over time."""
 

@@ -9,15 +9,15 @@ advances the tangents of q, q̇, q̈, λ by direct differentiation (`integrator.
 responses (outputs, stresses, KS, mass) carry their tangents.  With k = 0 nothing of
 this is done and the cost is that of the plain simulation.
 """
-import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from .integrator import DesignTangents, GeneralizedAlpha
+from .integrator import DesignTangents
 from .invariants import design_partials
-from .responses import KSAggregate, equivalent_stress_with_tangents
+from .responses import KSAggregate, element_groups, equivalent_stress_with_tangents
+from .simulation import Recorder, new_stepper, run_steps, step_count
 
 
 class DesignPartials:
@@ -79,7 +79,7 @@ def simulate_with_sensitivities(scene, design=None, seeds=None, ks_rho=100.0, ks
                                 progress=None, every=None):
     """One run of the scene with the direct-differentiation tangents of all responses, recorded at t0,
     every `every`-th step (default: the scene's solver.output_every) and at the end; the KS samples
-    every step."""
+    every step; `progress(Progress)` as in `simulate`."""
     built = scene.build(design)
     s = built.solver
     nd = len(built.design)
@@ -92,41 +92,27 @@ def simulate_with_sensitivities(scene, design=None, seeds=None, ks_rho=100.0, ks
     end_time = s['end_time'] if end_time is None else float(end_time)
     h = s['step_size'] if step_size is None else float(step_size)
     every = s['output_every'] if every is None else int(every)
-    n_steps = max(1, math.ceil(end_time / h - 1e-9))
-    st = GeneralizedAlpha(built.system, built.q0, built.qd0, h, rho_inf=s['rho_inf'], tol=s['newton_tol'],
-                          max_iter=s['max_iterations'], tangents=tangents)
-    flex = [b for b in built.system.bodies if b.is_flexible]
-    ks = {b.name: KSAggregate(np.repeat(np.arange(len(b.mesh.elements)), b.inv.S_sigma.shape[0]
-                                        // len(b.mesh.elements)), ks_rho, ks_form, k) for b in flex}
-    b_index = {b.name: i for i, b in enumerate(built.system.bodies)}
-    columns = [c for o in built.outputs for c in o.columns]
-    times, data, tans = [], [], []
+    n_steps = step_count(end_time, h)
+    st = new_stepper(built, h, tangents)
+    flex = [(i, b) for i, b in enumerate(built.system.bodies) if b.is_flexible]
+    ks = {b.name: KSAggregate(element_groups(b), ks_rho, ks_form, k) for _, b in flex}
+    recorder = Recorder(built, n_steps, every, k)
 
-    def record():
-        times.append(st.t)
-        data.append(np.concatenate([o.values(st, built) for o in built.outputs]) if built.outputs else np.zeros(0))
-        if k:
-            tans.append(np.concatenate([o.tangents(st, built) for o in built.outputs], axis=1)
-                        if built.outputs else np.zeros((k, 0)))
+    def after_step(stepper, step):
+        """KS sample of every flexible body (weights h/T), then the outputs."""
+        for i, b in flex:
+            dinvs = [tangents.dinv[j][i] for j in range(k)] if k else []
+            seq, dseq = equivalent_stress_with_tangents(b, b.inv, dinvs, stepper.q,
+                                                        tangents.dq if k else np.zeros((0, 0)))
+            ks[b.name].add(seq / stress_limit, dseq / stress_limit, weight=h / (n_steps * h))
+        recorder.after_step(stepper, step)
 
     st.initialize()
-    record()
-    wall0 = time.perf_counter()
-    for n in range(n_steps):
-        st.step()
-        for b in flex:
-            dinvs = [tangents.dinv[j][b_index[b.name]] for j in range(k)] if k else []
-            seq, dseq = equivalent_stress_with_tangents(b, b.inv, dinvs, st.q, tangents.dq if k else np.zeros((0, 0)))
-            ks[b.name].add(seq / stress_limit, dseq / stress_limit, weight=h / (n_steps * h))
-        if (n + 1) % every == 0 or n + 1 == n_steps:
-            record()
-        if progress is not None:
-            progress(n + 1, n_steps, time.perf_counter() - wall0)
-    wall = time.perf_counter() - wall0
+    recorder.record(st)
+    wall = run_steps(st, n_steps, after_step, progress)
     mass = scene.structural_mass(built.design_values)
     return SensitivityResult(
-        times=np.array(times), columns=columns, data=np.array(data),
-        tangents=np.array(tans) if k else np.zeros((len(times), 0, len(columns))),
+        times=recorder.times, columns=recorder.columns, data=recorder.data, tangents=recorder.tangents,
         ks={name: agg.value() for name, agg in ks.items()}, mass=mass,
         mass_tangent=seeds @ partials.mass_gradient if k else np.zeros(0), seeds=seeds,
         stats=dict(wall_time=wall, partials_time=t_partials, tangent_time=st.tangent_time, steps=n_steps,

@@ -3,6 +3,10 @@
 `simulate(built)` integrates to the end time, recording every output at t0 and every
 `every`-th step (and at the end); `progress(Progress)` is called about once per
 `progress_interval` seconds of wall time.  A `SolverError` propagates unchanged.
+
+The pieces of every run of a scene, shared with the sensitivity run (sensitivity.py):
+`step_count`, `new_stepper`, the `Recorder` of the outputs and `run_steps`, the one
+stepping loop.
 """
 import math
 import time
@@ -11,6 +15,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from .integrator import GeneralizedAlpha
+
+
+def step_count(end_time, h):
+    """Steps of size h that cover [0, end_time]: ⌈end_time / h⌉ (1e-9 of slack for round-off), at least 1."""
+    return max(1, math.ceil(end_time / h - 1e-9))
+
+
+def new_stepper(built, h, tangents=None, t0=0.0):
+    """The generalized-α stepper of a built scene with its solver settings (and design tangents)."""
+    s = built.solver
+    return GeneralizedAlpha(built.system, built.q0, built.qd0, h, t0=t0, rho_inf=s['rho_inf'], tol=s['newton_tol'],
+                            max_iter=s['max_iterations'], tangents=tangents)
 
 
 @dataclass
@@ -63,6 +79,57 @@ class Result:
                  units=np.array([u for _, u in self.columns]))
 
 
+class Recorder:
+    """The scene's outputs at t0, after every `every`-th of `n_steps` steps and after the last:
+    `times` (n_rec,), `data` (n_rec, columns) and, with k directions, `tangents` (n_rec, k, columns)."""
+
+    def __init__(self, built, n_steps, every, k=0):
+        self.built, self.n_steps, self.every, self.k = built, n_steps, every, k
+        self.columns = [c for o in built.outputs for c in o.columns]
+        n_rec = n_steps // every + 1 + (n_steps % every != 0)
+        self.times, self.data = np.zeros(n_rec), np.zeros((n_rec, len(self.columns)))
+        self.tangents = np.zeros((n_rec, k, len(self.columns)))
+        self.n = 0
+
+    @property
+    def groups(self):
+        """Output name -> slice of its columns."""
+        groups, start = {}, 0
+        for o in self.built.outputs:
+            groups[o.name] = slice(start, start + len(o.columns))
+            start += len(o.columns)
+        return groups
+
+    def record(self, stepper):
+        b, i = self.built, self.n
+        self.times[i] = stepper.t
+        if b.outputs:
+            self.data[i] = np.concatenate([o.values(stepper, b) for o in b.outputs])
+            if self.k:
+                self.tangents[i] = np.concatenate([o.tangents(stepper, b) for o in b.outputs], axis=1)
+        self.n += 1
+
+    def after_step(self, stepper, step):
+        if step % self.every == 0 or step == self.n_steps:
+            self.record(stepper)
+
+
+def run_steps(stepper, n_steps, after_step, progress=None, progress_interval=1.0):
+    """The stepping loop of a run: `stepper.step()` n_steps times, `after_step(stepper, k)` after step k
+    (1-based), `progress(Progress)` about once per `progress_interval` s of wall time and after the last
+    step.  Returns the wall time [s]."""
+    wall0 = last_report = time.perf_counter()
+    for k in range(1, n_steps + 1):
+        stepper.step()
+        after_step(stepper, k)
+        if progress is not None:
+            now = time.perf_counter()
+            if now - last_report >= progress_interval or k == n_steps:
+                progress(Progress(stepper.t, n_steps * stepper.h, k, n_steps, now - wall0))
+                last_report = now
+    return time.perf_counter() - wall0
+
+
 def simulate(built, end_time=None, step_size=None, progress=None, every=None, progress_interval=1.0):
     """Integrate `built` (a BuiltScene) from t = 0 to `end_time` (default: the scene's solver settings)."""
     s = built.solver
@@ -71,37 +138,15 @@ def simulate(built, end_time=None, step_size=None, progress=None, every=None, pr
     every = s['output_every'] if every is None else int(every)
     if not (end_time > 0 and h > 0 and every >= 1):
         raise ValueError(f"need end_time > 0, step_size > 0, every >= 1; got {end_time}, {h}, {every}")
-    n_steps = max(1, math.ceil(end_time / h - 1e-9))
-    stepper = GeneralizedAlpha(built.system, built.q0, built.qd0, h, rho_inf=s['rho_inf'], tol=s['newton_tol'],
-                               max_iter=s['max_iterations'])
-    columns = [c for o in built.outputs for c in o.columns]
-    groups, start = {}, 0
-    for o in built.outputs:
-        groups[o.name] = slice(start, start + len(o.columns))
-        start += len(o.columns)
-    n_rec = n_steps // every + 1 + (n_steps % every != 0)
-    times, data = np.zeros(n_rec), np.zeros((n_rec, len(columns)))
-
-    def record(i):
-        times[i] = stepper.t
-        if built.outputs:
-            data[i] = np.concatenate([o.values(stepper, built) for o in built.outputs])
-
+    n_steps = step_count(end_time, h)
+    stepper = new_stepper(built, h)
+    recorder = Recorder(built, n_steps, every)
     wall0 = time.perf_counter()
     stepper.initialize()
-    record(0)
-    rec, last_report = 1, wall0
-    for k in range(1, n_steps + 1):
-        stepper.step()
-        if k % every == 0 or k == n_steps:
-            record(rec)
-            rec += 1
-        now = time.perf_counter()
-        if progress is not None and (now - last_report >= progress_interval or k == n_steps):
-            progress(Progress(stepper.t, n_steps * h, k, n_steps, now - wall0))
-            last_report = now
+    recorder.record(stepper)
+    run_steps(stepper, n_steps, recorder.after_step, progress, progress_interval)
     wall = time.perf_counter() - wall0
     stats = dict(steps=n_steps, newton_iterations=stepper.newton_iterations, wall_time=wall,
                  steps_per_second=n_steps / wall if wall > 0 else math.inf, step_size=h,
                  coordinates=built.system.n, constraints=built.system.m)
-    return Result(built.scene.name, times, columns, data, groups, stats)
+    return Result(built.scene.name, recorder.times, recorder.columns, recorder.data, recorder.groups, stats)
