@@ -5,20 +5,24 @@
     python build.py --force         # rebuild all
     python build.py --ndir 4        # number of design directions (default $FMU_NDIR or 8)
     python build.py --dest DIR      # another output folder
+    python build.py --scene FILE    # the mechanism FMU for another scene file
 
 Each FMU is a :class:`FmuSpec` in ``FMUS``: the pythonfmu script, the project files
 and packages bundled next to it in the FMU's ``resources/`` folder (which pythonfmu
-puts on ``sys.path``, so a bundled package imports as in the repository), and whether
+puts on ``sys.path``, so a bundled package imports as in the repository), whether
 its ``__init__`` takes the build-wide number of design directions ``ndir`` (passed
-to pythonfmu as the new default of that argument).  An FMU is rebuilt only when a
-digest of its sources, the build arguments and the pythonfmu version has changed
-(stored in ``<dest>/<name>.fmu.sha256``).
+to pythonfmu as the new default of that argument), and whether it bundles a scene
+file: the mechanism FMU carries the scene it is built for as ``resources/scene.toml``
+(default ``models/tyrolean_weir.toml``), so its contents, not its name, decide the
+build.  An FMU is rebuilt only when a digest of its sources, its scene file, the build
+arguments and the pythonfmu version has changed (stored in ``<dest>/<name>.fmu.sha256``).
 """
 from __future__ import annotations
 
 import argparse
 import hashlib
 import os
+import shutil
 import sys
 import tempfile
 from dataclasses import dataclass
@@ -29,18 +33,25 @@ ROOT = Path(__file__).resolve().parent
 
 @dataclass(frozen=True)
 class FmuSpec:
-    """One FMU: name (model identifier, file <name>.fmu), script, bundled files, ndir argument."""
+    """One FMU: name (model identifier, file <name>.fmu), script, bundled files, ndir argument, and
+    whether it bundles the scene file it is built for as resources/scene.toml."""
 
     name: str
     script: str
     project_files: tuple[str, ...] = ()
     takes_ndir: bool = True
+    bundles_scene: bool = False
 
 
 FMUS = [
     FmuSpec("HydraulicCylinder", "hydraulics/hydraulic_cylinder_fmu.py", ("hydraulics",)),
-    FmuSpec("FlexibleMechanism", "fmu_src/mechanism_fmu.py", ("fmu_src/flexmbs", "fmu_src/fmi_xml.py", "models")),
+    FmuSpec("FlexibleMechanism", "fmu_src/mechanism_fmu.py", ("fmu_src/flexmbs", "fmu_src/fmi_xml.py", "models"),
+            bundles_scene=True),
 ]
+#: the scene of the default mechanism build (the scene the driver optimises)
+DEFAULT_SCENE = ROOT / "models" / "tyrolean_weir.toml"
+#: name of the bundled scene file in the FMU's resources
+BUNDLED_SCENE = "scene.toml"
 
 
 def _sources(spec: FmuSpec) -> list[Path]:
@@ -53,12 +64,15 @@ def _sources(spec: FmuSpec) -> list[Path]:
     return files
 
 
-def digest(spec: FmuSpec, newargs: dict, pythonfmu_version: str) -> str:
-    """SHA-256 over source paths and contents, build arguments and pythonfmu version."""
+def digest(spec: FmuSpec, newargs: dict, pythonfmu_version: str, scene: Path | None = None) -> str:
+    """SHA-256 over source paths and contents, the bundled scene's contents, build arguments and
+    pythonfmu version."""
     h = hashlib.sha256(f"{spec}|{sorted(newargs.items())}|{pythonfmu_version}".encode())
     for f in _sources(spec):
         h.update(str(f.relative_to(ROOT)).encode())
         h.update(f.read_bytes())
+    if scene is not None:
+        h.update(b"scene:" + Path(scene).read_bytes())
     return h.hexdigest()
 
 
@@ -71,8 +85,10 @@ def up_to_date(fmu: Path, stamp: Path, key: str) -> bool:
         return any(n.startswith("binaries/linux64/") for n in z.namelist())
 
 
-def build(specs=FMUS, dest: Path = ROOT / "build", ndir: int = 8, force: bool = False) -> list[Path]:
-    """Build the FMUs of ``specs`` into ``dest``; skip those whose digest is unchanged."""
+def build(specs=FMUS, dest: Path = ROOT / "build", ndir: int = 8, force: bool = False,
+          scene: Path = DEFAULT_SCENE) -> list[Path]:
+    """Build the FMUs of ``specs`` into ``dest`` (the mechanism for the scene file ``scene``);
+    skip those whose digest is unchanged."""
     try:
         import pythonfmu
         from pythonfmu.builder import FmuBuilder
@@ -83,22 +99,29 @@ def build(specs=FMUS, dest: Path = ROOT / "build", ndir: int = 8, force: bool = 
         sys.path.insert(0, str(ROOT))
     dest = Path(dest).resolve()
     dest.mkdir(parents=True, exist_ok=True)
+    scene = Path(scene).resolve()
+    if any(spec.bundles_scene for spec in specs) and not scene.is_file():
+        sys.exit(f"build.py: scene file {scene} does not exist")
     built = []
     for spec in specs:
         fmu = dest / f"{spec.name}.fmu"
         stamp = dest / f"{spec.name}.fmu.sha256"
         newargs = {"ndir": ndir} if spec.takes_ndir else {}
-        key = digest(spec, newargs, pythonfmu.__version__)
+        key = digest(spec, newargs, pythonfmu.__version__, scene if spec.bundles_scene else None)
         if not force and up_to_date(fmu, stamp, key):
-            print(f"{fmu.relative_to(dest.parent)}: up to date")
+            print(f"{fmu}: up to date")
         else:
             with tempfile.TemporaryDirectory(dir=dest) as tmp:
-                out = FmuBuilder.build_FMU(ROOT / spec.script, dest=Path(tmp) / fmu.name,
-                                           project_files=[ROOT / p for p in spec.project_files],
+                files = [ROOT / p for p in spec.project_files]
+                if spec.bundles_scene:
+                    files.append(Path(tmp) / BUNDLED_SCENE)
+                    shutil.copyfile(scene, files[-1])
+                out = FmuBuilder.build_FMU(ROOT / spec.script, dest=Path(tmp) / fmu.name, project_files=files,
                                            newargs=newargs or None)
                 os.replace(out, fmu)
             stamp.write_text(key + "\n")
-            print(f"{fmu.relative_to(dest.parent)}: built ({', '.join(f'{k}={v}' for k, v in newargs.items()) or 'no build arguments'})")
+            what = [f"{k}={v}" for k, v in newargs.items()] + ([f"scene {scene}"] if spec.bundles_scene else [])
+            print(f"{fmu}: built ({', '.join(what) or 'no build arguments'})")
         built.append(fmu)
     return built
 
@@ -109,10 +132,12 @@ def main(argv=None) -> int:
     parser.add_argument("--ndir", type=int, default=int(os.environ.get("FMU_NDIR", "8")),
                         help="number of design directions (default $FMU_NDIR or 8)")
     parser.add_argument("--force", action="store_true", help="rebuild even if the sources are unchanged")
+    parser.add_argument("--scene", type=Path, default=DEFAULT_SCENE,
+                        help="scene file the mechanism FMU is built for (default models/tyrolean_weir.toml)")
     args = parser.parse_args(argv)
     if args.ndir < 1:
         parser.error("--ndir must be >= 1")
-    build(FMUS, args.dest, args.ndir, args.force)
+    build(FMUS, args.dest, args.ndir, args.force, args.scene)
     return 0
 
 

@@ -1,7 +1,15 @@
 #!/usr/bin/env python3
-"""Co-simulation work-precision on lever_cylinder: plain vs Jacobian-stabilised Gauss–Seidel.
+"""Co-simulation work-precision: plain vs Jacobian-stabilised Gauss–Seidel (lever_cylinder, weir).
 
     python benchmarks/cosim_work_precision.py [--end-time 0.2]
+    python benchmarks/cosim_work_precision.py --weir tyrolean_weir [--steps 20e-3 10e-3 5e-3]
+
+--weir SCENE: the whole cleaning cycle of a weir scene, values only, in process, with the
+scene's valve command and hydraulic start values: per-element KS (σ_eq/σ_lim, ρ = 100) and
+the stroke history (at the common points of the coarsest H) of plain and stabilised
+Gauss–Seidel at each H against the implicit monolithic coupling at --reference-step
+(whose own error is estimated from the monolithic run at twice that step), and wall time.
+Writes benchmarks/results/cosim_work_precision_<scene>.{json,txt}.
 
 For communication steps H = 0.5 .. 32 ms: error of the stroke at the common points
 (every 32 ms) against the implicit monolithic coupling at 0.5 ms (driver.master.monolithic),
@@ -26,7 +34,8 @@ sys.path[:0] = [str(ROOT), str(ROOT / 'fmu_src')]
 
 from driver.cosim import open_pair  # noqa: E402
 from driver.fmus import build_pair  # noqa: E402
-from driver.master import LibraryHydraulic, LibraryMechanism, cosimulate, monolithic  # noqa: E402
+from driver.master import (LibraryHydraulic, LibraryMechanism, cosimulate, library_pair, monolithic,  # noqa: E402
+                           valve_command)
 from flexmbs.cosim import MechanismStepper  # noqa: E402
 from flexmbs.scene import load_scene  # noqa: E402
 from flexmbs.simulation import simulate  # noqa: E402
@@ -52,10 +61,79 @@ def in_process(scene, step, end_time, stabilise, k=0):
     return r, time.perf_counter() - t0, ''
 
 
+def weir(args):
+    """KS and stroke errors of the coupled weir against the monolithic coupling (see module doc)."""
+    scene = load_scene(ROOT / 'models' / f'{args.weir}.toml')
+    T, command = scene.solver['end_time'], valve_command(scene)
+
+    def run(step, scheme):
+        mech, hyd = library_pair(scene)
+        t0 = time.perf_counter()
+        try:
+            if scheme == 'monolithic':
+                t, x, _, _ = monolithic(mech.m, hyd.c, step, T, command)
+            else:
+                r = cosimulate(mech, hyd, step, T, 0, command, stabilise=scheme == 'stabilised')
+                t, x = r.times, r.stroke
+        except Exception as exc:                   # a diverging coupling ends in a solver or step failure
+            return dict(step=step, scheme=scheme, wall=time.perf_counter() - t0, failure=str(exc).splitlines()[0])
+        ks = np.concatenate([v for v, _ in mech.m.ks_values().values()])
+        return dict(step=step, scheme=scheme, wall=time.perf_counter() - t0, ks=ks, times=t, stroke=x)
+
+    common = max(args.steps)
+    ref = run(args.reference_step, 'monolithic')
+    ref2 = run(2 * args.reference_step, 'monolithic')
+
+    def errors(r):
+        if 'failure' in r:
+            return dict(step=r['step'], scheme=r['scheme'], wall=r['wall'], failure=r['failure'])
+        every, every_ref = round(common / r['step']), round(common / args.reference_step)
+        return dict(step=r['step'], scheme=r['scheme'], wall=r['wall'],
+                    ks_error=float(np.max(np.abs(r['ks'] / ref['ks'] - 1.0))),
+                    ks_error_loaded=float(np.max(np.abs(r['ks'] - ref['ks'])[ref['ks'] > 0.2] /
+                                                 ref['ks'][ref['ks'] > 0.2])),
+                    stroke_error=float(np.abs(r['stroke'][::every] - ref['stroke'][::every_ref]).max()),
+                    max_ks=float(r['ks'].max()))
+    rows = [errors(ref2)]
+    print(f"reference: monolithic at {args.reference_step * 1e3:g} ms ({ref['wall']:.1f} s); its own error "
+          f"(monolithic at {2 * args.reference_step * 1e3:g} ms): KS {rows[0]['ks_error']:.2e}, "
+          f"stroke {rows[0]['stroke_error']:.2e} m", flush=True)
+    for step in args.steps:
+        for scheme in ('plain', 'stabilised', 'monolithic'):
+            rows.append(errors(run(step, scheme)))
+            e = rows[-1]
+            print(f"H = {step * 1e3:5.2f} ms {scheme:>10}: " + (
+                f"FAILED ({e['failure'][:90]})" if 'failure' in e else
+                f"KS error {e['ks_error']:.2e} (elements above 20 % of the limit {e['ks_error_loaded']:.2e}), "
+                f"stroke error {e['stroke_error']:.2e} m, max KS {e['max_ks']:.4f}") + f", {e['wall']:.1f} s",
+                flush=True)
+    res = ROOT / 'benchmarks' / 'results'
+    res.mkdir(parents=True, exist_ok=True)
+    out = dict(scene=args.weir, end_time=T, reference=dict(step=args.reference_step, wall=ref['wall'],
+                                                           max_ks=float(ref['ks'].max())), rows=rows)
+    (res / f'cosim_work_precision_{args.weir}.json').write_text(json.dumps(out, indent=1))
+    lines = [f"{args.weir}: coupled errors against the monolithic coupling at {args.reference_step:g} s "
+             f"(max KS {ref['ks'].max():.4f})",
+             f"{'H [ms]':>7} {'scheme':>10} {'KS err (all)':>12} {'KS err (>20%)':>13} {'stroke err [m]':>14} "
+             f"{'wall [s]':>8}"]
+    for e in rows:
+        lines.append(f"{e['step'] * 1e3:7.2f} {e['scheme']:>10} " + (
+            f"{'failed':>12}" if 'failure' in e else
+            f"{e['ks_error']:12.2e} {e['ks_error_loaded']:13.2e} {e['stroke_error']:14.2e}") + f" {e['wall']:8.1f}")
+    (res / f'cosim_work_precision_{args.weir}.txt').write_text('\n'.join(lines) + '\n')
+    print('\n'.join(lines))
+    return 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--end-time', type=float, default=0.192)
+    ap.add_argument('--weir', help='a weir scene name: its whole cycle (see module doc)')
+    ap.add_argument('--steps', type=float, nargs='+', default=[20e-3, 10e-3, 5e-3, 2.5e-3])
+    ap.add_argument('--reference-step', type=float, default=1.25e-3)
     args = ap.parse_args(argv)
+    if args.weir:
+        return weir(args)
     T = args.end_time
     scene = load_scene(ROOT / 'models' / 'lever_cylinder.toml')
     t0 = time.perf_counter()
@@ -83,7 +161,7 @@ def main(argv=None):
     threshold = {k: min([r['step'] for r in rows if not r[k]['stable']], default=None) for k in ('plain', 'stabilised')}
 
     # FMU-boundary overhead and the cost of sensitivities, same run, same machine
-    hyd_fmu, mech_fmu = build_pair('lever_cylinder')
+    hyd_fmu, mech_fmu = build_pair(ROOT / 'models' / 'lever_cylinder.toml')
     H, T_o = 4e-3, 0.1
     overhead = {}
     for k in (0, 3):

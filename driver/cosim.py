@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from driver.cli import print_progress
+from driver.cli import print_progress, resolve_scene
 from driver.fmus import ROOT, build_pair
 from driver.master import (CoSimulationError, FmuSlave, constant_command, cosimulate, hydraulic_ports,
                            mechanism_ports)
@@ -23,7 +23,7 @@ HYDRAULIC_MONITORS = ('pressure_a', 'pressure_b', 'flow_relief')
 
 
 def add_arguments(parser):
-    parser.add_argument('--scene', default=DEFAULT_SCENE, help=f'shipped coupled scene (default {DEFAULT_SCENE})')
+    parser.add_argument('--scene', default=DEFAULT_SCENE, help=f'coupled scene: a shipped name or a scene file (default {DEFAULT_SCENE})')
     parser.add_argument('--step', type=float, default=4e-3, help='communication step H [s] (default 4e-3)')
     parser.add_argument('--end-time', type=float, default=1.0, help='end time [s] (default 1.0)')
     parser.add_argument('--valve', type=float, default=1.0, help='valve command u, -1..1 (default 1)')
@@ -83,13 +83,17 @@ def plot(result, k, path, title):
 
 
 def run(args):
-    from flexmbs.scene import load_scene
+    from flexmbs.scene import SceneError, load_scene
     from driver.ssp import export_cross_check, write_ssp
 
-    scene = load_scene(ROOT / 'models' / f'{args.scene}.toml')
+    try:
+        scene = load_scene(resolve_scene(args.scene))
+    except SceneError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
     k = len(scene.design) if args.directions is None else args.directions
-    hydraulic_fmu, mechanism_fmu = build_pair(args.scene, ndir=max(k, 8))
-    print(f"{args.scene}: {len(scene.design)} design variables, {k} directions, H = {args.step:g} s, "
+    hydraulic_fmu, mechanism_fmu = build_pair(scene.source, ndir=max(k, 8))
+    print(f"{scene.name}: {len(scene.design)} design variables, {k} directions, H = {args.step:g} s, "
           f"{args.scheme}{'' if args.plain else ' stabilised'}, u = {args.valve:g}")
     mechanism, hydraulics = open_pair(hydraulic_fmu, mechanism_fmu, k, monitors=HYDRAULIC_MONITORS)
     t0 = time.perf_counter()
@@ -112,7 +116,7 @@ def run(args):
             slave.close()
     wall = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
-    stem = args.out / f'{args.scene}_cosim'
+    stem = args.out / f'{scene.name}_cosim'
     cols = {'time [s]': result.times, 'stroke [m]': result.stroke, 'velocity [m/s]': result.velocity,
             'force [N]': result.force}
     for i in range(k):
@@ -126,9 +130,9 @@ def run(args):
                header=','.join(cols), comments='', fmt='%.10g')
     written = [stem.with_suffix('.csv')]
     if not args.no_plot:
-        plot(result, k, stem.with_suffix('.png'), f'{args.scene}: co-simulation, H = {args.step:g} s')
+        plot(result, k, stem.with_suffix('.png'), f'{scene.name}: co-simulation, H = {args.step:g} s')
         written.append(stem.with_suffix('.png'))
-    ssp = write_ssp(ROOT / 'build' / f'{args.scene}.ssp', mechanism_fmu, hydraulic_fmu,
+    ssp = write_ssp(ROOT / 'build' / f'{scene.name}.ssp', mechanism_fmu, hydraulic_fmu,
                     {'hydraulics.valve_command': args.valve},
                     args.step, args.end_time)
     written.append(ssp)

@@ -1,10 +1,12 @@
-"""The FMU pair of a coupled scene: HydraulicCylinder and FlexibleMechanism built for that scene.
+"""The FMU pair of a coupled scene: HydraulicCylinder and FlexibleMechanism built for a scene file.
 
-build.py builds the mechanism FMU for its default scene; `build_pair(scene)` builds it
-for any shipped scene into ``<dest>/<scene>/FlexibleMechanism.fmu`` (the file name stays
-the model identifier), passing the scene as pythonfmu's new default of ``__init__``,
-with build.py's digest deciding whether a rebuild is needed.
+`build_pair(scene_file)` builds the mechanism FMU for the *contents* of that file (bundled
+as its resources/scene.toml, see build.py) into
+``<dest>/scenes/<file stem>-<first 12 hex digits of its SHA-256>/FlexibleMechanism.fmu``
+(the file name stays the model identifier): an edited copy of a shipped scene, even
+with the same ``[scene] name``, gets its own build, and an unchanged file reuses its build.
 """
+import hashlib
 import sys
 from pathlib import Path
 
@@ -18,31 +20,29 @@ import build  # noqa: E402  (the repository's build.py)
 SPECS = {spec.name: spec for spec in build.FMUS}
 
 
-def build_mechanism(scene, dest=ROOT / 'build', ndir=8, force=False):
-    """FlexibleMechanism.fmu wrapping `scene` (a name in models/), rebuilt only when its digest changed."""
-    if not _pythonfmu_usable():
-        return _in_subprocess('build_mechanism', scene, dest, ndir, force)
-    import pythonfmu
-    from pythonfmu.builder import FmuBuilder
-    spec = SPECS['FlexibleMechanism']
-    folder = Path(dest) / scene
-    folder.mkdir(parents=True, exist_ok=True)
-    fmu, stamp = folder / f'{spec.name}.fmu', folder / f'{spec.name}.fmu.sha256'
-    newargs = {'ndir': ndir, 'scene': scene}
-    key = build.digest(spec, newargs, pythonfmu.__version__)
-    if force or not build.up_to_date(fmu, stamp, key):
-        FmuBuilder.build_FMU(ROOT / spec.script, dest=fmu, project_files=[ROOT / p for p in spec.project_files],
-                             newargs=newargs)
-        stamp.write_text(key + '\n')
-    return fmu
+def scene_build_folder(scene_file, dest=ROOT / 'build'):
+    """Where the mechanism FMU for this scene file's contents goes."""
+    scene_file = Path(scene_file)
+    if not scene_file.is_file():
+        raise FileNotFoundError(f"scene file {scene_file} does not exist")
+    sha = hashlib.sha256(scene_file.read_bytes()).hexdigest()[:12]
+    return Path(dest) / 'scenes' / f'{scene_file.stem}-{sha}'
 
 
-def build_pair(scene, dest=ROOT / 'build', ndir=8, force=False):
-    """(HydraulicCylinder.fmu, FlexibleMechanism.fmu for `scene`)."""
+def build_mechanism(scene_file, dest=ROOT / 'build', ndir=8, force=False):
+    """FlexibleMechanism.fmu for the scene file `scene_file`, rebuilt only when its digest changed."""
     if not _pythonfmu_usable():
-        return _in_subprocess('build_pair', scene, dest, ndir, force)
+        return _in_subprocess('build_mechanism', scene_file, dest, ndir, force)
+    folder = scene_build_folder(scene_file, dest)
+    return build.build([SPECS['FlexibleMechanism']], folder, ndir, force, Path(scene_file))[0]
+
+
+def build_pair(scene_file, dest=ROOT / 'build', ndir=8, force=False):
+    """(HydraulicCylinder.fmu, FlexibleMechanism.fmu for the scene file `scene_file`)."""
+    if not _pythonfmu_usable():
+        return _in_subprocess('build_pair', scene_file, dest, ndir, force)
     hydraulic = build.build([SPECS['HydraulicCylinder']], Path(dest), ndir, force)[0]
-    return hydraulic, build_mechanism(scene, dest, ndir, force)
+    return hydraulic, build_mechanism(scene_file, dest, ndir, force)
 
 
 def _pythonfmu_usable():
@@ -53,14 +53,14 @@ def _pythonfmu_usable():
     return (Path(pythonfmu.builder.__file__).parent / 'resources' / 'binaries').is_dir()
 
 
-def _in_subprocess(function, scene, dest, ndir, force):
+def _in_subprocess(function, scene_file, dest, ndir, force):
     """Run `function` of this module in a fresh interpreter; returns its FMU paths."""
     import json
     import os
     import subprocess
     code = (f"import json, sys; sys.path[:0] = [{str(ROOT)!r}, {str(ROOT / 'fmu_src')!r}]; "
             f"from driver.fmus import {function}; "
-            f"r = {function}({scene!r}, {str(dest)!r}, {ndir}, {force}); "
+            f"r = {function}({str(scene_file)!r}, {str(dest)!r}, {ndir}, {force}); "
             f"print(json.dumps([str(x) for x in (r if isinstance(r, tuple) else (r,))]))")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True, cwd=ROOT,
                          env=dict(os.environ))

@@ -4,8 +4,8 @@ Communication points t_n = n H (fixed H).  Exchanged per step, each with its k
 directional derivatives ∇ (the tangents are treated exactly as the values, so the
 master's tangents are the derivatives of the discrete co-simulation):
 
-    mechanism  in: F, ∇F, K, D          out: x (stroke), v, ∇x, ∇v
-    hydraulics in: x, v, u(t), ∇x, ∇v   out: F, ∇F, F_x = ∂F/∂x_in, F_v = ∂F/∂v_in
+    mechanism  in: F, ∇F, K, D, ∇K, ∇D      out: x (stroke), v, ∇x, ∇v
+    hydraulics in: x, v, u(t), ∇x, ∇v       out: F, ∇F, F_x = ∂F/∂x_in, F_v = ∂F/∂v_in, ∇F_x, ∇F_v
 
 Gauss–Seidel (default; mechanism first, the hydraulics interpolate it):
 
@@ -19,9 +19,10 @@ connections of the SSP file, as any fixed-step host runs them.
 Stabilised coupling (`stabilise=True`): the mechanism gets the hydraulic interface
 Jacobian of the previous step (F_x, F_v) and integrates the force law
 F(t) = F_n + K (x(t) − x_n) + D (v(t) − v_n), K = F_x, D = F_v − H F_x, implicitly
-(flexmbs/cosim.py).  The Jacobians are constants of the algorithm: `result.gains`
-holds them and `gains=` replays them, so that the tangents stay exact (their design
-derivative would need second derivatives).
+(flexmbs/cosim.py).  The gains depend on the design through the hydraulic state, so
+they travel with their tangents ∇F_x, ∇F_v (mixed second derivatives of the hydraulic
+step, hydraulics/dual.py): the master's tangents are the derivatives of the very
+scheme it runs, gains included.  `result.gains` records the gains used.
 
 The algorithm runs on two slaves with the same vector interface, FMUs (`FmuSlave`,
 fmpy, value references resolved once, ctypes buffers reused) or the libraries in
@@ -49,7 +50,9 @@ class CoSimulationError(RuntimeError):
 def mechanism_ports(k):
     """Coupling inputs and outputs of the mechanism FMU for k directions."""
     return (['actuator_force'] + [f'actuator_force_tangent[{i}]' for i in range(k)]
-            + ['actuator_force_dstroke', 'actuator_force_dvelocity'],
+            + ['actuator_force_dstroke', 'actuator_force_dvelocity']
+            + [f'actuator_force_dstroke_tangent[{i}]' for i in range(k)]
+            + [f'actuator_force_dvelocity_tangent[{i}]' for i in range(k)],
             ['stroke', 'velocity'] + [f'stroke_tangent[{i}]' for i in range(k)]
             + [f'velocity_tangent[{i}]' for i in range(k)])
 
@@ -58,7 +61,8 @@ def hydraulic_ports(k):
     """Coupling inputs and outputs of the hydraulic FMU for k directions."""
     return (['stroke', 'velocity', 'valve_command'] + [f'stroke_tangent[{i}]' for i in range(k)]
             + [f'velocity_tangent[{i}]' for i in range(k)],
-            ['force'] + [f'force_tangent[{i}]' for i in range(k)] + ['dforce_dstroke', 'dforce_dvelocity'])
+            ['force'] + [f'force_tangent[{i}]' for i in range(k)] + ['dforce_dstroke', 'dforce_dvelocity']
+            + [f'dforce_dstroke_tangent[{i}]' for i in range(k)] + [f'dforce_dvelocity_tangent[{i}]' for i in range(k)])
 
 
 # ------------------------------------------------------------------------------------ slaves
@@ -163,7 +167,7 @@ class LibraryMechanism:
 
     def set(self, v):
         k = self.k
-        self.m.set_inputs(v[0], v[1:1 + k], v[1 + k], v[2 + k])
+        self.m.set_inputs(v[0], v[1:1 + k], v[1 + k], v[2 + k], v[3 + k:3 + 2 * k], v[3 + 2 * k:3 + 3 * k])
 
     def step(self, t, h):
         self.m.do_step(t, h)
@@ -177,7 +181,7 @@ class LibraryHydraulic:
     """HydraulicCylinder behind the hydraulic FMU's vector interface."""
 
     def __init__(self, cylinder):
-        self.c, self.k, self.n_coupling, self.monitors = cylinder, cylinder.ndir, 3 + cylinder.ndir, []
+        self.c, self.k, self.n_coupling, self.monitors = cylinder, cylinder.ndir, 3 + 3 * cylinder.ndir, []
         self.out = None
 
     def exit_init(self):
@@ -193,13 +197,32 @@ class LibraryHydraulic:
 
     def get(self):
         o = self.out
-        return np.concatenate([[o.force], o.force_tangent, [o.dforce_dstroke, o.dforce_dvelocity]])
+        return np.concatenate([[o.force], o.force_tangent, [o.dforce_dstroke, o.dforce_dvelocity],
+                               o.dforce_dstroke_tangent, o.dforce_dvelocity_tangent])
+
+
+def valve_command(scene):
+    """The scene's `[cosimulation] valve_command` u(t) [-] (0 without one)."""
+    u = scene.cosimulation['valve_command']
+    return (lambda t: 0.0) if u is None else (lambda t: u(t)[0])
+
+
+def library_pair(scene, design=None, k=0, mechanism_solver=None, hydraulic_parameters=None):
+    """The scene's mechanism and its `[cosimulation]` hydraulic cylinder as in-process slaves with
+    k design directions (the cylinder's start values from the scene, then `hydraulic_parameters`)."""
+    from flexmbs.cosim import MechanismStepper
+    from hydraulics.circuit import CircuitParameters
+    from hydraulics.cylinder import HydraulicCylinder
+    seeds = np.eye(k, len(scene.design))
+    mechanism = MechanismStepper(scene, design, seeds, solver=mechanism_solver)
+    params = CircuitParameters(**dict(scene.cosimulation['hydraulics'], **(hydraulic_parameters or {})))
+    return LibraryMechanism(mechanism), LibraryHydraulic(HydraulicCylinder(params, k))
 
 
 # ------------------------------------------------------------------------------------ algorithm
 @dataclass
 class CoupledResult:
-    """Interface histories at t_n: x [m], v [m/s], F [N] (N+1,), tangents (N+1, k); gains (N, 2)."""
+    """Interface histories at t_n: x [m], v [m/s], F [N] (N+1,), tangents (N+1, k); gains used (N, 2)."""
     times: np.ndarray
     stroke: np.ndarray
     velocity: np.ndarray
@@ -217,31 +240,27 @@ def constant_command(u=1.0):
 
 
 def cosimulate(mechanism, hydraulic, step, end_time, k, command=constant_command(), scheme='gauss-seidel',
-               stabilise=False, gains=None, progress=None):
+               stabilise=False, progress=None):
     """Run the coupled system to `end_time` with communication step `step` (see module doc)."""
     if scheme not in ('gauss-seidel', 'jacobi'):
         raise ValueError(f"scheme must be 'gauss-seidel' or 'jacobi', got {scheme!r}")
     n_steps = max(1, math.ceil(end_time / step - 1e-9))
-    if gains is not None and np.shape(gains) != (n_steps, 2):
-        raise ValueError(f"gains must have shape ({n_steps}, 2), got {np.shape(gains)}")
     X = np.zeros((n_steps + 1, 2 + 2 * k))           # x, v, ∇x, ∇v
-    Fh = np.zeros((n_steps + 1, 3 + k))               # F, ∇F, F_x, F_v
-    used = np.zeros((n_steps, 2))
+    Fh = np.zeros((n_steps + 1, 3 + 3 * k))           # F, ∇F, F_x, F_v, ∇F_x, ∇F_v
+    gains = np.zeros((n_steps, 2 + 2 * k))            # K, D inputs of the mechanism with tangents
     monitors = [f'mechanism.{m}' for m in mechanism.monitors] + [f'hydraulics.{m}' for m in hydraulic.monitors]
     mon = np.zeros((n_steps + 1, len(monitors)))
     x0 = mechanism.exit_init()
     X[0] = x0[:2 + 2 * k]
     hydraulic.set(_kinematics(X[0], X[0], 0.0, command(0.0), k, interpolate=False))
     h0 = hydraulic.exit_init()
-    Fh[0] = h0[:3 + k]
+    Fh[0] = h0[:3 + 3 * k]
     mon[0] = np.concatenate([x0[mechanism.n_coupling:], h0[hydraulic.n_coupling:]])
     for n in range(n_steps):
         t = n * step
-        if gains is not None:
-            used[n] = gains[n]
-        elif stabilise and n > 0:
-            used[n] = Fh[n, 1 + k:3 + k]
-        mechanism.set(np.concatenate([Fh[n, :1 + k], used[n]]))
+        if stabilise and n > 0:
+            gains[n] = Fh[n, 1 + k:]
+        mechanism.set(np.concatenate([Fh[n, :1 + k], gains[n]]))
         if scheme == 'jacobi':
             hydraulic.set(_kinematics(X[n], X[n], step, command(t), k, interpolate=False))
             hydraulic.step(t, step)
@@ -253,12 +272,12 @@ def cosimulate(mechanism, hydraulic, step, end_time, k, command=constant_command
             hydraulic.set(_kinematics(X[n], xo, step, command(t), k, interpolate=True))
             hydraulic.step(t, step)
         ho = hydraulic.get()
-        X[n + 1], Fh[n + 1] = xo[:2 + 2 * k], ho[:3 + k]
+        X[n + 1], Fh[n + 1] = xo[:2 + 2 * k], ho[:3 + 3 * k]
         mon[n + 1] = np.concatenate([xo[mechanism.n_coupling:], ho[hydraulic.n_coupling:]])
         if progress is not None:
             progress(n + 1, n_steps)
     return CoupledResult(step * np.arange(n_steps + 1), X[:, 0], X[:, 1], Fh[:, 0], X[:, 2:2 + k],
-                         X[:, 2 + k:], Fh[:, 1:1 + k], used, dict(zip(monitors, mon.T)))
+                         X[:, 2 + k:], Fh[:, 1:1 + k], gains[:, :2], dict(zip(monitors, mon.T)))
 
 
 def _kinematics(start, end, step, u, k, interpolate):

@@ -70,22 +70,26 @@ class CoupledEvaluator:
 
     def __init__(self, scene, stress_limit, ks_rho, mechanism_start=None, hydraulic_start=None):
         from driver.fmus import build_pair
+        from driver.master import valve_command
+        from flexmbs.scene import SceneError
         self.scene, self.stress_limit, self.ks_rho = scene, stress_limit, ks_rho
         self.mechanism_start = dict(mechanism_start or {})
         self.k = len(scene.design)
-        self.hydraulic_fmu, self.mechanism_fmu = build_pair(scene.name, ndir=max(self.k, 1))
+        if scene.source is None:
+            raise SceneError(f"scene {scene.name!r}: the coupled evaluator builds the mechanism FMU for a scene "
+                             f"file; load the scene from its file")
+        self.hydraulic_fmu, self.mechanism_fmu = build_pair(scene.source, ndir=max(self.k, 1))
         c = scene.cosimulation
         self.step = c['step'] or scene.solver['step_size']
         self.end_time = scene.solver['end_time']
-        self.command = (lambda t: 0.0) if c['valve_command'] is None else (lambda t: c['valve_command'](t)[0])
+        self.command = valve_command(scene)
         self.stabilise = c['stabilise']
         self.hydraulic_start = dict(c['hydraulics'], **(hydraulic_start or {}))
-        self.gains = None                 # interface-Jacobian gains of the last run (constants of the master)
         self.bodies = {n: len(scene.mesh(n).elements) for n, b in scene.bodies.items() if b.flexible}
 
-    def __call__(self, design, directions=True, gains=None):
-        """Mass, KS and (with `directions`) their gradients at `design`; `gains` replays the
-        stabilisation gains of an earlier run (finite-difference checks)."""
+    def __call__(self, design, directions=True):
+        """Mass, KS and (with `directions`) their gradients at `design`: the derivatives of exactly
+        this evaluation (the stabilisation gains carry their tangents through the master)."""
         from driver.cosim import open_pair
         from driver.master import cosimulate
         t0 = time.perf_counter()
@@ -95,9 +99,7 @@ class CoupledEvaluator:
         mechanism, hydraulics = open_pair(self.hydraulic_fmu, self.mechanism_fmu, k, start, self.hydraulic_start)
         # on a CoSimulationError the instances are left alone: freeing a failed pythonfmu instance
         # crashes the process
-        res = cosimulate(mechanism, hydraulics, self.step, self.end_time, k, self.command,
-                         stabilise=self.stabilise, gains=gains)
-        self.gains = res.gains
+        cosimulate(mechanism, hydraulics, self.step, self.end_time, k, self.command, stabilise=self.stabilise)
         mass = mechanism.read(['mass'] + [f'mass_tangent[{i}]' for i in range(k)])
         labels, ks, ks_grad = [], [], []
         for body, ne in self.bodies.items():

@@ -1,10 +1,11 @@
 """FMI 2.0 co-simulation FMU ``FlexibleMechanism``: a thin pythonfmu adapter over flexmbs.cosim.
 
-The variables are laid out from the scene fixed at build time (``scene`` argument of
-``__init__``, default ``DEFAULT_SCENE``; build.py passes ``ndir``, the number of
-directions).  The FMU carries ``models/`` and ``flexmbs`` in its resources; the string
-parameter ``scene`` may name another shipped scene with the same interface (design
-variables, flexible bodies and elements, recorded columns, input actuator).
+The variables are laid out from the scene file the FMU is built for, bundled as
+``resources/scene.toml`` (build.py; it also passes ``ndir``, the number of directions).
+The FMU carries ``models/`` and ``flexmbs`` in its resources; the string parameter
+``scene`` ('' = the bundled scene) may name another shipped scene or a scene file with
+the same interface (design variables, flexible bodies and elements, recorded columns,
+input actuator); anything else is refused with an Error naming it.
 Arrays use the structured names ``name[i]`` / ``name[e,i]`` (i: direction, e: element);
 see docs/fmu_and_master.md for the full list.  Numerics live in MechanismStepper.
 """
@@ -21,8 +22,8 @@ from flexmbs.cosim import MechanismStepper
 from flexmbs.integrator import SolverError
 from flexmbs.scene import SceneError, load_scene
 
-#: scene of the default build (the scene the driver optimises)
-DEFAULT_SCENE = "tyrolean_weir"
+#: the scene file this FMU is built for, in its resources (build.py)
+BUNDLED_SCENE = "scene.toml"
 
 #: SI base-unit exponents (kg, m, s) of the unit names used here
 UNITS = {"m": (0, 1, 0), "m/s": (0, 1, -1), "s": (0, 0, 1), "1/s": (0, 0, -1), "N": (1, 1, -2),
@@ -38,16 +39,6 @@ def layout(scene, built=None):
             [c for o in built.outputs for c in o.columns], len(built.inputs))
 
 
-def _build_scene(resources, default):
-    """The scene this FMU was built for: the start of `scene` in its modelDescription.xml.  pythonfmu
-    imports the slave module once per process, so FMUs built for other scenes share its defaults."""
-    md = resources.parent / "modelDescription.xml"
-    if not md.is_file():                                  # at build time
-        return default
-    sv = ET.parse(md).getroot().find("ModelVariables/ScalarVariable[@name='scene']/String")
-    return sv.get("start")
-
-
 class FlexibleMechanism(Fmi2Slave):
     """Flexible multibody mechanism (FFRF beams, generalized-α) with design-sensitivity outputs."""
 
@@ -55,13 +46,13 @@ class FlexibleMechanism(Fmi2Slave):
     description = ("Flexible multibody mechanism driven through one actuator force; stroke, velocity, "
                    "structural mass, KS stress aggregates and their directional design derivatives")
 
-    def __init__(self, ndir: int = 8, scene: str = DEFAULT_SCENE, **kwargs):
+    def __init__(self, ndir: int = 8, **kwargs):
         super().__init__(**kwargs)
         self.modelName = "FlexibleMechanism"
         self.models = Path(self.resources) / "models"
         self.ndir = ndir
-        self.scene_name = scene = _build_scene(Path(self.resources), scene)
-        base = load_scene(self.models / f"{scene}.toml")
+        self.scene_name = ""
+        base = load_scene(Path(self.resources) / BUNDLED_SCENE)
         built = base.build()
         self.layout = layout(base, built)
         designs, bodies, columns, _ = self.layout
@@ -69,7 +60,8 @@ class FlexibleMechanism(Fmi2Slave):
                       sensitivities=True, **{k: base.solver[k] for k in ("step_size", "rho_inf", "baumgarte_alpha",
                                                                          "baumgarte_beta", "newton_tol")})
         self.seed = np.eye(ndir, len(designs))
-        self.inp = dict(force=0.0, tangent=np.zeros(ndir), dstroke=0.0, dvelocity=0.0)
+        self.inp = dict(force=0.0, tangent=np.zeros(ndir), dstroke=0.0, dvelocity=0.0,
+                        dstroke_tangent=np.zeros(ndir), dvelocity_tangent=np.zeros(ndir))
         self.units = {}
         self.stepper = None
         self.out = self._initial_outputs(built, bodies, columns)
@@ -104,7 +96,9 @@ class FlexibleMechanism(Fmi2Slave):
             self._parameter(name, unit, doc, lambda k=key: p[k], lambda v, k=key: p.__setitem__(k, v))
         self._parameter("sensitivities", "", "compute the directional design derivatives (false: all tangents 0)",
                         lambda: p["sensitivities"], lambda v: p.__setitem__("sensitivities", v), Boolean)
-        self._parameter("scene", "", "shipped scene (models/<scene>.toml in the resources) with this FMU's interface",
+        self._parameter("scene", "", f"scene to run: '' = the bundled build scene '{base.name}', or a shipped scene "
+                                     f"name (models/<name>.toml in the resources) or a scene file path with this "
+                                     f"FMU's interface",
                         lambda: self.scene_name, lambda v: setattr(self, "scene_name", v), String)
         for i in range(self.ndir):
             for j, d in enumerate(base.design):
@@ -122,11 +116,16 @@ class FlexibleMechanism(Fmi2Slave):
                  "stabilised coupling: interface Jacobian dF/dvelocity of the force source's last step [N s/m]")):
             self._add(Real(name, causality=Fmi2Causality.input, description=doc, start=0.0,
                            getter=lambda k=key: inp[k], setter=lambda v, k=key: inp.__setitem__(k, v)), unit)
-        for i in range(self.ndir):
-            self._add(Real(f"actuator_force_tangent[{i}]", causality=Fmi2Causality.input, start=0.0,
-                           description=f"derivative of the actuator force in direction {i} [N per direction unit]",
-                           getter=lambda i=i: inp["tangent"][i],
-                           setter=lambda v, i=i: inp["tangent"].__setitem__(i, v)), "N")
+        for key, name, unit, what in (("tangent", "actuator_force_tangent", "N", "the actuator force"),
+                                      ("dstroke_tangent", "actuator_force_dstroke_tangent", "N/m",
+                                       "actuator_force_dstroke (the design-dependent coupling gain)"),
+                                      ("dvelocity_tangent", "actuator_force_dvelocity_tangent", "N.s/m",
+                                       "actuator_force_dvelocity (the design-dependent coupling gain)")):
+            for i in range(self.ndir):
+                self._add(Real(f"{name}[{i}]", causality=Fmi2Causality.input, start=0.0,
+                               description=f"derivative of {what} in direction {i} [{unit} per direction unit]",
+                               getter=lambda k=key, i=i: inp[k][i],
+                               setter=lambda v, k=key, i=i: inp[k].__setitem__(i, v)), unit)
 
     def _output(self, name, unit, doc, key, index=None):
         get = (lambda: float(self.out[key])) if index is None else (lambda: float(self.out[key][index]))
@@ -184,10 +183,14 @@ class FlexibleMechanism(Fmi2Slave):
     # ----------------------------------------------------------------------------- FMI calls
     def _scene(self):
         """The scene named by the `scene` parameter, checked against this FMU's interface."""
-        path = self.models / f"{self.scene_name}.toml"
+        name = self.scene_name
+        path = Path(self.resources) / BUNDLED_SCENE if not name else self.models / f"{name}.toml"
+        if name and not path.is_file():
+            path = Path(name)
         if not path.is_file():
             shipped = sorted(p.stem for p in self.models.glob("*.toml"))
-            raise SceneError(f"scene: {self.scene_name!r} is not a shipped scene (shipped: {', '.join(shipped)})")
+            raise SceneError(f"scene: {name!r} is neither a shipped scene (shipped: {', '.join(shipped)}) "
+                             f"nor a scene file")
         scene = load_scene(path)
         if layout(scene) != self.layout:
             raise SceneError(f"scene: {self.scene_name!r} has another interface than this FMU's build scene; "
@@ -226,7 +229,8 @@ class FlexibleMechanism(Fmi2Slave):
 
     def _set_inputs(self):
         inp = self.inp
-        self.stepper.set_inputs(inp["force"], inp["tangent"], inp["dstroke"], inp["dvelocity"])
+        self.stepper.set_inputs(inp["force"], inp["tangent"], inp["dstroke"], inp["dvelocity"],
+                                inp["dstroke_tangent"], inp["dvelocity_tangent"])
 
     def _update(self):
         """Snapshot of all outputs after initialisation or a step (the getters read it)."""

@@ -7,7 +7,10 @@ and the velocity v_k, so volume changes and velocity stay consistent.
 Directions: ``ndir`` design directions i, each with stroke/velocity input tangents
 per step and an optional constant parameter seed (``parameter_seeds[i]``: mapping
 parameter name -> d parameter / d design).  Two further step-local directions give
-the interface Jacobian dF(t_k+1)/dx_k and dF(t_k+1)/dv_k.
+the interface Jacobian dF(t_k+1)/dx_k and dF(t_k+1)/dv_k; with design directions, the
+mixed second derivatives between the two groups (dual.py) give its design tangents
+∇(dF/dx_k), ∇(dF/dv_k), so that a master whose coupling gains are this Jacobian can
+differentiate exactly what it runs.
 """
 from __future__ import annotations
 
@@ -18,7 +21,7 @@ from typing import Mapping, Optional, Sequence
 import numpy as np
 
 from .circuit import DIFFERENTIABLE, Circuit, CircuitParameters, ParameterError
-from .dual import Dual, value
+from .dual import Dual, MixedPairs, value
 from .integrator import N_UNKNOWNS, StageSolver, StepError, TRBDF2, padded
 
 
@@ -40,6 +43,8 @@ class CylinderOutputs:
     flow_leakage: float              #: piston leakage A -> B [m^3/s]
     dforce_dstroke: float            #: dF(t_k+1)/dx_k [N/m]
     dforce_dvelocity: float          #: dF(t_k+1)/dv_k [N s/m]
+    dforce_dstroke_tangent: np.ndarray    #: ∇(dF/dx_k) [N/m/design unit]
+    dforce_dvelocity_tangent: np.ndarray  #: ∇(dF/dv_k) [N s/m/design unit]
 
 
 @dataclass
@@ -62,6 +67,8 @@ class HydraulicCylinder:
         self.ndir = ndir
         n_tan = ndir + 2
         self._ix, self._iv = N_UNKNOWNS + ndir, N_UNKNOWNS + ndir + 1
+        #: mixed second derivatives: interface slots (x_k, v_k) against the design directions
+        self._pairs = MixedPairs(slice(self._ix, self._iv + 1), slice(N_UNKNOWNS, N_UNKNOWNS + ndir)) if ndir else None
         seeds = np.zeros((len(DIFFERENTIABLE), n_tan))
         for i, seed in enumerate(parameter_seeds or ()):
             for name, value in seed.items():
@@ -92,7 +99,9 @@ class HydraulicCylinder:
         if tangent is not None:
             d[N_UNKNOWNS:N_UNKNOWNS + self.ndir] = tangent
         d[interface_slot] = 1.0
-        return Dual(float(value), d)
+        if self._pairs is None:
+            return Dual(float(value), d)
+        return Dual(float(value), d, self._pairs.zeros(len(d)), self._pairs)
 
     def initialize(self, time: float = 0.0) -> CylinderOutputs:
         """Fill the chambers at the initial pressures for the current stroke input; outputs now."""
@@ -141,13 +150,13 @@ class HydraulicCylinder:
         return out
 
     def _outputs(self, stage, x: Dual) -> CylinderOutputs:
-        b = stage.balance
-        p = [stage.total(pi) for pi in b.p]
+        b, p = stage.balance, stage.p
         f = self.circuit.force(p[1], p[2], x, self._v, self._c)
         nd = slice(N_UNKNOWNS, N_UNKNOWNS + self.ndir)
         values = [f.v, p[0].v, p[1].v, p[2].v, b.flow_a.v, b.flow_b.v, b.flow_relief.v,
                   b.flow_leakage.v, f.d[self._ix], f.d[self._iv]]
-        if not (np.isfinite(values).all() and np.isfinite(f.d).all() and all(np.isfinite(pi.d).all() for pi in p)):
+        if not (np.isfinite(values).all() and np.isfinite(f.d).all() and all(np.isfinite(pi.d).all() for pi in p)
+                and (f.e is None or np.isfinite(f.e).all())):
             raise StepError(f"non-finite outputs at t={self.state.time:g} s")
         return CylinderOutputs(
             force=f.v, force_tangent=f.d[nd].copy(),
@@ -155,7 +164,9 @@ class HydraulicCylinder:
             pressure_p_tangent=p[0].d[nd].copy(), pressure_a_tangent=p[1].d[nd].copy(),
             pressure_b_tangent=p[2].d[nd].copy(),
             flow_a=b.flow_a.v, flow_b=b.flow_b.v, flow_relief=b.flow_relief.v, flow_leakage=b.flow_leakage.v,
-            dforce_dstroke=f.d[self._ix], dforce_dvelocity=f.d[self._iv])
+            dforce_dstroke=f.d[self._ix], dforce_dvelocity=f.d[self._iv],
+            dforce_dstroke_tangent=f.e[0].copy() if f.e is not None else np.zeros(self.ndir),
+            dforce_dvelocity_tangent=f.e[1].copy() if f.e is not None else np.zeros(self.ndir))
 
     def get_state(self) -> CylinderState:
         """Deep copy of the state (for rollback or iteration by a master)."""

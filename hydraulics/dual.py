@@ -1,69 +1,134 @@
-"""Forward-mode dual numbers: a value with a vector of directional derivatives.
+"""Forward-mode dual numbers: a value with directional derivatives, optionally mixed second ones.
 
-A :class:`Dual` ``a = a.v + a.d·ε`` carries the value ``a.v`` (float) and the
-derivatives ``a.d`` (1-D numpy array, one entry per seed direction).  Every
-operation applies the chain rule exactly, so the circuit equations, written
-once, give their values, their Newton Jacobian and their tangents.  Plain
-floats mix freely with duals (they are constants, derivative zero).
+A :class:`Dual` ``a`` carries the value ``a.v`` (float), the derivatives ``a.d``
+(1-D numpy array, one entry per seed direction) and, optionally, a block of mixed
+second derivatives ``a.e[r, c] = ∂²a/∂s_r∂s_c`` between two groups of directions,
+the rows ``R`` and the columns ``C`` of a :class:`MixedPairs` layout (for the
+cylinder: the interface directions x_n, v_n against the design directions, so that
+the interface Jacobian carries its design tangent).  Every operation applies the
+chain rule exactly, so the circuit equations, written once, give their values, their
+Newton Jacobian, their tangents and (with ``e``) the tangents of that Jacobian:
+
+    (a b).e  = a e_b + b e_a + a_R ⊗ b_C + b_R ⊗ a_C
+    f(a).e   = f'(a) e_a + f''(a) a_R ⊗ a_C
+
+Plain floats mix freely with duals (constants), and first-order duals with
+second-order ones (their ``e`` is zero).
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 
+@dataclass(frozen=True)
+class MixedPairs:
+    """Which derivative slots form the rows R and the columns C of the mixed block ``e``."""
+
+    rows: slice
+    cols: slice
+
+    def zeros(self, n: int) -> np.ndarray:
+        """An empty block for derivative vectors of length n."""
+        return np.zeros((len(range(*self.rows.indices(n))), len(range(*self.cols.indices(n)))))
+
+    def outer(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """a_R ⊗ b_C + b_R ⊗ a_C (symmetrised product term)."""
+        r, c = self.rows, self.cols
+        return np.outer(a[r], b[c]) + np.outer(b[r], a[c])
+
+    def square(self, a: np.ndarray) -> np.ndarray:
+        """a_R ⊗ a_C."""
+        return np.outer(a[self.rows], a[self.cols])
+
+
 class Dual:
-    """Value ``v`` with directional derivatives ``d`` (chain rule on every operation)."""
+    """Value ``v`` with directional derivatives ``d`` (and mixed second derivatives ``e`` on ``pairs``)."""
 
-    __slots__ = ("v", "d")
+    __slots__ = ("v", "d", "e", "pairs")
 
-    def __init__(self, v: float, d: np.ndarray):
+    def __init__(self, v: float, d: np.ndarray, e: np.ndarray | None = None, pairs: MixedPairs | None = None):
         self.v = v
         self.d = d
+        self.e = e
+        self.pairs = pairs
 
     def __repr__(self) -> str:
-        return f"Dual({self.v!r}, {self.d!r})"
+        return f"Dual({self.v!r}, {self.d!r}{'' if self.e is None else f', e={self.e!r}'})"
+
+    def _unary(self, f: float, df: float, d2f: float) -> "Dual":
+        """f(self) from f, f' and f'' at self.v."""
+        if self.e is None:
+            return Dual(f, self.d * df)
+        return Dual(f, self.d * df, self.e * df + d2f * self.pairs.square(self.d), self.pairs)
 
     def __add__(self, o):
         if isinstance(o, Dual):
-            return Dual(self.v + o.v, self.d + o.d)
-        return Dual(self.v + o, self.d)
+            return Dual(self.v + o.v, self.d + o.d, *_sum_e(self, o, 1.0))
+        return Dual(self.v + o, self.d, self.e, self.pairs)
 
     __radd__ = __add__
 
     def __sub__(self, o):
         if isinstance(o, Dual):
-            return Dual(self.v - o.v, self.d - o.d)
-        return Dual(self.v - o, self.d)
+            return Dual(self.v - o.v, self.d - o.d, *_sum_e(self, o, -1.0))
+        return Dual(self.v - o, self.d, self.e, self.pairs)
 
     def __rsub__(self, o):
-        return Dual(o - self.v, -self.d)
+        return Dual(o - self.v, -self.d, None if self.e is None else -self.e, self.pairs)
 
     def __neg__(self):
-        return Dual(-self.v, -self.d)
+        return Dual(-self.v, -self.d, None if self.e is None else -self.e, self.pairs)
 
     def __mul__(self, o):
         if isinstance(o, Dual):
-            return Dual(self.v * o.v, self.d * o.v + o.d * self.v)
-        return Dual(self.v * o, self.d * o)
+            pairs = self.pairs or o.pairs
+            if pairs is None:
+                return Dual(self.v * o.v, self.d * o.v + o.d * self.v)
+            e = pairs.outer(self.d, o.d)
+            if self.e is not None:
+                e += o.v * self.e
+            if o.e is not None:
+                e += self.v * o.e
+            return Dual(self.v * o.v, self.d * o.v + o.d * self.v, e, pairs)
+        return Dual(self.v * o, self.d * o, None if self.e is None else self.e * o, self.pairs)
 
     __rmul__ = __mul__
 
+    def reciprocal(self) -> "Dual":
+        """1/a: f' = -1/a², f'' = 2/a³."""
+        r = 1.0 / self.v
+        return self._unary(r, -r * r, 2.0 * r * r * r)
+
     def __truediv__(self, o):
         if isinstance(o, Dual):
-            q = self.v / o.v
-            return Dual(q, (self.d - o.d * q) / o.v)
-        return Dual(self.v / o, self.d / o)
+            if self.pairs is None and o.pairs is None:
+                q = self.v / o.v
+                return Dual(q, (self.d - o.d * q) / o.v)
+            return self * o.reciprocal()
+        return self * (1.0 / o)
 
     def __rtruediv__(self, o):
-        q = o / self.v
-        return Dual(q, self.d * (-q / self.v))
+        return self.reciprocal() * o
 
     def __pow__(self, a: float):
-        """x**a for a constant exponent a: d(x**a) = a x**(a-1) dx."""
+        """x**a for a constant exponent a: f' = a x**(a-1), f'' = a (a-1) x**(a-2)."""
         r = self.v ** a
-        return Dual(r, self.d * (a * r / self.v))
+        df = a * r / self.v
+        return self._unary(r, df, (a - 1.0) * df / self.v)
+
+
+def _sum_e(a: Dual, b: Dual, sign: float):
+    """(e, pairs) of a + sign b."""
+    if a.e is None and b.e is None:
+        return None, None
+    if b.e is None:
+        return a.e, a.pairs
+    if a.e is None:
+        return sign * b.e, b.pairs
+    return a.e + sign * b.e, a.pairs
 
 
 def value(x) -> float:
@@ -71,29 +136,39 @@ def value(x) -> float:
     return x.v if isinstance(x, Dual) else float(x)
 
 
+def first_order(x):
+    """The dual without its mixed second derivatives (floats unchanged)."""
+    return Dual(x.v, x.d) if isinstance(x, Dual) and x.e is not None else x
+
+
 def tanh(x):
-    """tanh(x), d tanh(x) = (1 - tanh(x)^2) dx."""
+    """tanh(x): f' = 1 - tanh², f'' = -2 tanh (1 - tanh²)."""
     if isinstance(x, Dual):
         r = math.tanh(x.v)
-        return Dual(r, x.d * (1.0 - r * r))
+        return x._unary(r, 1.0 - r * r, -2.0 * r * (1.0 - r * r))
     return math.tanh(x)
 
 
+def _sigma(w: float) -> float:
+    return 1.0 / (1.0 + math.exp(-w)) if w > -700.0 else 0.0
+
+
 def _logistic(w):
-    """sigma(w) = 1 / (1 + exp(-w)), d sigma = sigma (1 - sigma) dw."""
-    wv = value(w)
-    s = 1.0 / (1.0 + math.exp(-wv)) if wv > -700.0 else 0.0
+    """sigma(w) = 1 / (1 + exp(-w)): f' = sigma (1 - sigma), f'' = f' (1 - 2 sigma)."""
+    s = _sigma(value(w))
     if isinstance(w, Dual):
-        return Dual(s, w.d * (s * (1.0 - s)))
+        ds = s * (1.0 - s)
+        return w._unary(s, ds, ds * (1.0 - 2.0 * s))
     return s
 
 
 def _softplus(w):
-    """ln(1 + exp(w)) without overflow, d = sigma(w) dw."""
+    """ln(1 + exp(w)) without overflow: f' = sigma(w), f'' = sigma (1 - sigma)."""
     wv = value(w)
     r = max(wv, 0.0) + math.log1p(math.exp(-abs(wv)))
     if isinstance(w, Dual):
-        return Dual(r, w.d * _logistic(wv))
+        s = _sigma(wv)
+        return w._unary(r, s, s * (1.0 - s))
     return r
 
 

@@ -60,19 +60,35 @@ class Fluid:
             raise FluidError(f"fluid: '{self.name}' is not a liquid at p={p:g} Pa, T={temperature:g} K")
 
     def _property(self, inputs: int, x, y, out: int, ix: int, iy: int):
-        """out(x, y) for the input pair (x, y), d out = (d out/dx)_y dx + (d out/dy)_x dy."""
+        """out(x, y) for the input pair (x, y): d out = out_x dx + out_y dy and, for duals with
+        mixed second derivatives, e out = out_x e_x + out_y e_y + out_xx x_R⊗x_C
+        + out_xy (x_R⊗y_C + y_R⊗x_C) + out_yy y_R⊗y_C (the equation of state's analytic partials)."""
         s = self._state
         s.update(inputs, value(x), value(y))
         self.property_calls += 1
         r = s.keyed_output(out)
-        if not isinstance(x, Dual) and not isinstance(y, Dual):
+        xd, yd = isinstance(x, Dual), isinstance(y, Dual)
+        if not xd and not yd:
             return r
         d = 0.0
-        if isinstance(x, Dual):
-            d = x.d * s.first_partial_deriv(out, ix, iy)
-        if isinstance(y, Dual):
-            d = d + y.d * s.first_partial_deriv(out, iy, ix)
-        return Dual(r, d)
+        if xd:
+            fx = s.first_partial_deriv(out, ix, iy)
+            d = x.d * fx
+        if yd:
+            fy = s.first_partial_deriv(out, iy, ix)
+            d = d + y.d * fy
+        pairs = (x.pairs if xd else None) or (y.pairs if yd else None)
+        if pairs is None:
+            return Dual(r, d)
+        second = s.second_partial_deriv
+        e = 0.0
+        if xd:
+            e = pairs.square(x.d) * second(out, ix, iy, ix, iy) + (0.0 if x.e is None else fx * x.e)
+        if yd:
+            e = e + pairs.square(y.d) * second(out, iy, ix, iy, ix) + (0.0 if y.e is None else fy * y.e)
+        if xd and yd:
+            e = e + pairs.outer(x.d, y.d) * second(out, ix, iy, iy, ix)
+        return Dual(r, d, e, pairs)
 
     def pressure(self, rho, temperature):
         """Liquid pressure p(rho, T) from the EOS (density-temperature inputs, no flash)."""

@@ -106,6 +106,8 @@ class HydraulicCylinderSlave(Fmi2Slave):
             self.register_variable(UnitReal(name, unit, causality=Fmi2Causality.output, description=doc,
                                             getter=lambda n=name: getattr(self.out, n) if self.out else 0.0))
         for name, unit, what in (("force_tangent", "N", "rod force"),
+                                 ("dforce_dstroke_tangent", "N/m", "interface Jacobian dforce_dstroke"),
+                                 ("dforce_dvelocity_tangent", "N.s/m", "interface Jacobian dforce_dvelocity"),
                                  ("pressure_a_tangent", "Pa", "chamber A pressure"),
                                  ("pressure_b_tangent", "Pa", "chamber B pressure")):
             for i in range(self.ndir):

@@ -18,6 +18,10 @@ three extra leading slots for the unknowns), one evaluation at the converged poi
 gives J = dR/drho_l and B = dR/d(inputs) . tangents; drho_l = -J^-1 B, and the total
 tangent of any stage output Y is dY = Y_inputs + Y_rho drho_l.  This is the exact
 derivative of the discrete scheme (implicit function theorem on each stage).
+
+Mixed second derivatives (inputs carrying ``e``, see dual.py): a second evaluation
+with rho_l carrying its total tangent drho_l gives every stage quantity's ``e``
+except the term Y_rho e_rho; R = 0 along the solution gives e_rho = -J^-1 e_R.
 """
 from __future__ import annotations
 
@@ -25,7 +29,7 @@ import math
 
 import numpy as np
 
-from .dual import Dual
+from .dual import Dual, first_order
 
 GAMMA = 2.0 - math.sqrt(2.0)
 N_UNKNOWNS = 3
@@ -45,17 +49,15 @@ def padded(v: float, tangent: np.ndarray) -> Dual:
 
 
 class Stage:
-    """Converged stage: liquid densities, the circuit balance as duals, and drho_l."""
+    """Converged stage: liquid densities, the circuit balance (values), the node pressures and
+    net mass inflows with their total tangents (padded duals), and the new masses."""
 
-    def __init__(self, rho, balance, drho: np.ndarray, m_new):
+    def __init__(self, rho, balance, pressures, mdot, m_new):
         self.rho = rho
         self.balance = balance
-        self.drho = drho
+        self.p = pressures
+        self.mdot = mdot
         self.m_new = m_new
-
-    def total(self, y: Dual) -> Dual:
-        """Y with its total tangent dY = dY/dinputs + dY/drho_l drho_l (padded)."""
-        return padded(y.v, y.d[N_UNKNOWNS:] + y.d[:N_UNKNOWNS] @ self.drho)
 
 
 class StageSolver:
@@ -70,8 +72,9 @@ class StageSolver:
         self.max_iterations = max_iterations
         self.p_floor = c_float.tank_pressure
 
-    def _residual(self, rho, seeds, m_known, beta_h, x, u, c):
-        b = self.circuit.balance([Dual(r, s) for r, s in zip(rho, seeds)], x, u, c)
+    def _residual(self, rho, m_known, beta_h, x, u, c):
+        """Balance and R = m - m_known - beta h mdot at liquid densities rho (duals)."""
+        b = self.circuit.balance(rho, x, u, c)
         return b, [mi - mk - beta_h * md for mi, mk, md in zip(b.m, m_known, b.mdot)]
 
     def _newton(self, m_known, beta_h: float, x: float, u: float, rho) -> list:
@@ -86,7 +89,8 @@ class StageSolver:
         e_prev = math.inf
         for _ in range(self.max_iterations):
             try:
-                b, r = self._residual(rho, _SEEDS, m_known, beta_h, x, u, self.c_float)
+                b, r = self._residual([Dual(ri, si) for ri, si in zip(rho, _SEEDS)], m_known, beta_h, x, u,
+                                      self.c_float)
             except ValueError:
                 if step is None:
                     raise StepError("circuit equations not defined at the initial guess") from None
@@ -110,14 +114,37 @@ class StageSolver:
                         f"(pressures {[pi.v for pi in b.p] if step is not None else '?'} Pa)")
 
     def solve(self, m_known, beta_h: float, x: Dual, u: float, rho_guess) -> Stage:
-        """Solve one stage; m_known and x are padded duals (value + tangents)."""
+        """Solve one stage; m_known and x are padded duals (value + tangents, optionally ``e``)."""
         rho = self._newton([mk.v for mk in m_known], beta_h, x.v, u, rho_guess)
-        b, r = self._residual(rho, self.tangent_seeds, m_known, beta_h, x, u, self.c_dual)
+        b, r = self._residual([Dual(ri, si) for ri, si in zip(rho, self.tangent_seeds)],
+                              [first_order(mk) for mk in m_known], beta_h, first_order(x), u, self.c_dual)
         d = np.array([ri.d for ri in r])
-        drho = -np.linalg.solve(d[:, :N_UNKNOWNS], d[:, N_UNKNOWNS:])
-        stage = Stage(rho, b, drho, None)
-        stage.m_new = [stage.total(mk + beta_h * md) for mk, md in zip(m_known, b.mdot)]
-        return stage
+        jac = d[:, :N_UNKNOWNS]
+        drho = -np.linalg.solve(jac, d[:, N_UNKNOWNS:])
+        p, mdot = (self._total(y, drho) for y in (b.p, b.mdot))
+        if x.e is not None:
+            p, mdot = self._second_order(rho, drho, jac, b, m_known, beta_h, x, u)
+        return Stage(rho, b, p, mdot, [mk + beta_h * md for mk, md in zip(m_known, mdot)])
+
+    @staticmethod
+    def _total(ys, drho):
+        """Y with its total tangent dY = dY/dinputs + dY/drho_l drho_l (padded), for each Y of ys."""
+        return [padded(y.v, y.d[N_UNKNOWNS:] + y.d[:N_UNKNOWNS] @ drho) for y in ys]
+
+    def _second_order(self, rho, drho, jac, b, m_known, beta_h, x, u):
+        """Pressures and mass inflows with total tangents and mixed second derivatives (see module doc)."""
+        pairs = x.pairs
+        seeds = [padded(0.0, row).d for row in drho]
+        zero = pairs.zeros(len(seeds[0]))
+        b2, r2 = self._residual([Dual(ri, si, zero, pairs) for ri, si in zip(rho, seeds)], m_known, beta_h, x, u,
+                                self.c_dual)
+        e_rho = -np.linalg.solve(jac, np.array([ri.e for ri in r2]).reshape(N_UNKNOWNS, -1)).reshape(
+            (N_UNKNOWNS,) + zero.shape)
+
+        def total(y2, y1):
+            return Dual(y2.v, y2.d, y2.e + np.tensordot(y1.d[:N_UNKNOWNS], e_rho, axes=1), pairs)
+        return ([total(y2, y1) for y2, y1 in zip(b2.p, b.p)],
+                [total(y2, y1) for y2, y1 in zip(b2.mdot, b.mdot)])
 
 
 class TRBDF2:
@@ -139,8 +166,7 @@ class TRBDF2:
         beta2 = (1.0 - GAMMA) / (2.0 - GAMMA)
         stage = start
         for j in range(substeps):
-            m_n = stage.m_new
-            mdot_n = [stage.total(md) for md in stage.balance.mdot]
+            m_n, mdot_n = stage.m_new, stage.mdot
             m_tr = [mi + (0.5 * GAMMA * h) * md for mi, md in zip(m_n, mdot_n)]
             tr = solve(m_tr, 0.5 * GAMMA * h, x0 + v * ((j + GAMMA) * h), u, stage.rho)
             m_bdf = [a * mg - b * mi for mg, mi in zip(tr.m_new, m_n)]

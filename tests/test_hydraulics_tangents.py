@@ -18,7 +18,11 @@ STROKE = 0.05 + np.concatenate(([0.0], np.cumsum(VELOCITY[:-1]) * DT))
 #: cylinder's edge P->A works (strong curvature).  The step of each output comes from a rough
 #: central difference (rounded down to a power of ten, so outputs share runs), then the central
 #: differences are Richardson-extrapolated.
-TARGET = {"force": 0.1, "pressure_a": 30.0, "pressure_b": 30.0}
+#: The interface Jacobian (the coupling gains, ~1e9 N/m) is checked the same way: its tangents are
+#: mixed second derivatives.  Its differences resolve ~1e-10 relative while it is strongly curved in
+#: the stroke (d F_x / d temperature: 1.8e-6 with a 1e-3 K step, 2e-7 with 1e-2 K; along a stroke
+#: tangent: 6.6e-6 with a 1e-5 step, 1e-7 with 1e-6, 7.5e-7 with 1e-7).
+TARGET = {"force": 0.1, "pressure_a": 30.0, "pressure_b": 30.0, "dforce_dstroke": 1e4, "dforce_dvelocity": 1.0}
 PARAMS = ("bore", "rod", "pump_flow", "relief_pressure", "valve_flow_coefficient", "temperature",
           "air_fraction", "dead_volume_a", "coulomb_friction", "piston_leakage", "initial_pressure_b")
 BASE = CircuitParameters(initial_pressure_b=3e5, line_volume_a=1e-4, line_volume_b=1e-4, substeps=2)

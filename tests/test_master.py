@@ -1,6 +1,8 @@
 """Master algorithm: FMU run = in-process run; coupled sensitivities against central finite differences
-of the whole co-simulation through the FMUs (every design variable of lever_cylinder); convergence to
-the implicit monolithic in-process coupling as H shrinks (order); an FMU's Discard stops the master."""
+of the whole co-simulation through the FMUs (every design variable of lever_cylinder, Gauss–Seidel
+and Jacobi, plain and stabilised: every run computes its own interface-Jacobian gains, as a user's
+run does, and the gains' tangents travel with them); convergence to the implicit monolithic
+in-process coupling as H shrinks (order); an FMU's Discard stops the master."""
 import numpy as np
 import pytest
 
@@ -18,7 +20,7 @@ TIGHT = dict(mechanism={'solver.newton_tol': 1e-14}, hydraulics={'newton_toleran
 
 @pytest.fixture(scope='module')
 def pair():
-    return build_pair('lever_cylinder')
+    return build_pair(ROOT / 'models' / 'lever_cylinder.toml')
 
 
 @pytest.fixture(scope='module')
@@ -26,11 +28,11 @@ def scene():
     return load_scene(ROOT / 'models' / 'lever_cylinder.toml')
 
 
-def fmu_run(pair, k, design=None, gains=None):
+def fmu_run(pair, k, design=None, scheme='gauss-seidel', stabilise=True):
     start = dict(TIGHT['mechanism'], **{f'design.{n}': v for n, v in (design or {}).items()})
     mechanism, hydraulics = open_pair(*pair, k, start, TIGHT['hydraulics'])
     try:
-        res = cosimulate(mechanism, hydraulics, H, T, k, stabilise=True, gains=gains)
+        res = cosimulate(mechanism, hydraulics, H, T, k, scheme=scheme, stabilise=stabilise)
         names = [f'ks_lever[{e}]' for e in range(6)]
         tangents = [[f'ks_lever_tangent[{e},{i}]' for e in range(6)] for i in range(k)]
         res.ks = mechanism.read(names)
@@ -59,21 +61,30 @@ def test_fmu_master_equals_in_process_coupling(nominal, scene):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-10 * np.abs(b).max())
 
 
-def test_coupled_sensitivities_match_central_differences(pair, nominal, scene):
-    """Each response history against (r(d + δ e_j) − r(d − δ e_j)) / 2δ, δ = 1e-4 d_j, runs with the
-    nominal run's interface-Jacobian gains (constants of the algorithm); error relative to max |FD|."""
+@pytest.mark.parametrize('scheme, stabilise', [('gauss-seidel', True), ('gauss-seidel', False),
+                                               ('jacobi', True), ('jacobi', False)])
+def test_coupled_sensitivities_match_central_differences(pair, scene, scheme, stabilise):
+    """Each response history against Richardson-extrapolated central differences
+    (4 D(δ/2) − D(δ))/3, D(δ) = (r(d + δ e_j) − r(d − δ e_j)) / 2δ, δ = 2e-5 d_j, of runs that
+    compute their own gains; error relative to max |FD|.  Noise floor: plain central differences
+    at δ = 1e-5 d_j agree to 2e-8 … 1e-6, at 1e-4 d_j truncation shows (up to 1e-4)."""
+    nominal = fmu_run(pair, K, scheme=scheme, stabilise=stabilise)
     worst = {}
     tangents = {'stroke': nominal.stroke_tangent, 'velocity': nominal.velocity_tangent,
                 'force': nominal.force_tangent, 'ks': nominal.ks_tangent.T}
     for j, var in enumerate(scene.design):
-        delta = 1e-4 * var.start
-        plus = responses(fmu_run(pair, 0, {var.name: var.start + delta}, nominal.gains))
-        minus = responses(fmu_run(pair, 0, {var.name: var.start - delta}, nominal.gains))
-        for key in plus:
-            fd = (plus[key] - minus[key]) / (2 * delta)
+        def central(delta):
+            plus = responses(fmu_run(pair, 0, {var.name: var.start + delta}, scheme, stabilise))
+            minus = responses(fmu_run(pair, 0, {var.name: var.start - delta}, scheme, stabilise))
+            return {key: (plus[key] - minus[key]) / (2 * delta) for key in plus}
+        delta = 2e-5 * var.start
+        coarse, fine = central(delta), central(delta / 2)
+        for key in coarse:
+            fd = (4 * fine[key] - coarse[key]) / 3
             assert np.abs(fd).max() > 0.0, (var.name, key)
             worst[(var.name, key)] = np.abs(tangents[key][..., j] - fd).max() / np.abs(fd).max()
-    print('worst relative sensitivity error', max(worst.values()), max(worst, key=worst.get))
+    print(scheme, 'stabilised' if stabilise else 'plain', 'worst relative sensitivity error',
+          max(worst.values()), max(worst, key=worst.get))
     assert max(worst.values()) <= 1e-6, worst
 
 

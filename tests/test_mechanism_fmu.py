@@ -25,12 +25,12 @@ H, T = 4e-3, 0.02
 
 @pytest.fixture(scope='module')
 def pair():
-    return build_pair('lever_cylinder')
+    return build_pair(ROOT / 'models' / 'lever_cylinder.toml')
 
 
 @pytest.fixture(scope='module')
 def slider_crank_fmu():
-    return build_mechanism('slider_crank')
+    return build_mechanism(ROOT / 'models' / 'slider_crank.toml')
 
 
 def test_fmus_validate_with_units_and_descriptions(pair, slider_crank_fmu):
@@ -96,7 +96,7 @@ def test_ssp_runs_in_libcosimpy(pair):
 def _run(slave, steps, t0=0.0, force=2500.0):
     out = []
     for n in range(steps):
-        slave.set([force] + [0.0] * 8 + [0.0, 0.0])
+        slave.set([force] + [0.0] * (slave.n_in - 1))
         slave.step(t0 + n * H, H)
         out.append(slave.get())
     return np.array(out)
@@ -149,7 +149,7 @@ def test_bad_parameter_gives_an_error_naming_it(pair, name, value):
         # interpreter's garbage collector later (pythonfmu 0.7.0; see docs/fmu_and_master.md)
         good = FmuSlave({str(pair[1])!r}, 'good', *mechanism_ports(8))
         good.exit_init()
-        good.set([2500.0] + [0.0] * 10)
+        good.set([2500.0] + [0.0] * 26)
         good.step(0.0, {H})
         print(json.dumps(dict(message=message, finite=bool(np.isfinite(good.get()).all()))))""")
     # pythonfmu turns the raised exception into Fatal after our Error log line

@@ -1,11 +1,12 @@
 """The optimiser on the coarse weir, through the two coupled FMUs and the master.
 
 * The gradients the driver reads from the FMUs (mass and the KS of every element, all
-  8 design variables) equal central differences of the whole coupled co-simulation.
-  The differences re-run both FMUs at d ± δ e_j (δ = 2e-6 d_j: the KS with ρ = 100 is strongly
-  curved, a larger step shows its truncation error) with the nominal run's
-  interface-Jacobian gains, which are constants of the master's algorithm, and with
-  Newton tolerances at the round-off floor.
+  8 design variables) equal central differences of exactly what the optimiser evaluates:
+  `CoupledEvaluator` re-run at d ± δ e_j, every run computing its own stabilisation gains
+  from the hydraulic FMU's interface Jacobian (δ = 2e-6 d_j: the KS with ρ = 100 is strongly
+  curved, a larger step shows its truncation error), with Newton tolerances at the
+  round-off floor; at the default design and at a design with every variable moved by
+  20-25 % and another fluid at another temperature.
 * A coarse optimisation converges to a feasible design lighter than a fully stressed
   start that violates the limit, and writes its history.
 """
@@ -19,6 +20,8 @@ from flexmbs.scene import load_scene
 
 TIGHT_MECHANISM = {'solver.newton_tol': 1e-14}
 TIGHT_HYDRAULICS = {'newton_tolerance': 1e-13}
+#: another oil: n-decane at 10 °C instead of n-dodecane at 40 °C
+OTHER_FLUID = {'fluid': 'n-Decane', 'temperature': 283.15}
 
 
 @pytest.fixture(scope='module')
@@ -26,24 +29,38 @@ def coarse():
     return load_scene('models/tyrolean_weir_coarse.toml')
 
 
-def test_coupled_gradients_match_central_differences(coarse):
-    ev = CoupledEvaluator(coarse, 100e6, 100.0, TIGHT_MECHANISM, TIGHT_HYDRAULICS)
+def moved_design(scene):
+    """Every variable moved by 20 … 25 % of its start, alternately up and down, inside its bounds."""
+    d = []
+    for j, v in enumerate(scene.design):
+        step = (0.20 + 0.05 * j / max(len(scene.design) - 1, 1)) * v.start
+        up, down = v.start + step, v.start - step
+        d.append((up if up < v.upper else down) if j % 2 == 0 else (down if down > v.lower else up))
+    return np.array(d)
+
+
+@pytest.mark.parametrize('case', ['default', 'moved'])
+def test_coupled_gradients_match_central_differences(coarse, case):
     lower = np.array([v.lower for v in coarse.design])
-    d0 = np.maximum(coarse.start, lower * (1.0 + 1e-5))          # central differences stay inside the bounds
+    if case == 'default':
+        d0, hydraulics = np.maximum(coarse.start, lower * (1.0 + 1e-5)), {}   # inside the bounds for FD
+    else:
+        d0, hydraulics = moved_design(coarse), OTHER_FLUID
+        assert np.all(np.abs(d0 / coarse.start - 1.0) >= 0.199)
+    ev = CoupledEvaluator(coarse, 100e6, 100.0, TIGHT_MECHANISM, dict(TIGHT_HYDRAULICS, **hydraulics))
     nominal = ev(d0)
-    gains = ev.gains
     worst = {}
     for j, var in enumerate(coarse.design):
         delta = 2e-6 * d0[j]
         plus, minus = d0.copy(), d0.copy()
         plus[j] += delta
         minus[j] -= delta
-        p, m = ev(plus, directions=False, gains=gains), ev(minus, directions=False, gains=gains)
+        p, m = ev(plus), ev(minus)
         for key, dd, fd in (('mass', nominal.mass_grad[j:j + 1], np.array([(p.mass - m.mass) / (2 * delta)])),
                             ('ks', nominal.ks_grad[:, j], (p.ks - m.ks) / (2 * delta))):
             assert np.abs(fd).max() > 0.0, (var.name, key)
             worst[(var.name, key)] = np.abs(dd - fd).max() / np.abs(fd).max()
-    print('worst relative gradient error', max(worst.values()), max(worst, key=worst.get))
+    print(case, 'worst relative gradient error', max(worst.values()), max(worst, key=worst.get))
     assert max(worst.values()) <= 1e-6, worst
 
 

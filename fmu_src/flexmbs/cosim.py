@@ -2,13 +2,13 @@
 
 `MechanismStepper(scene, design, seeds)` builds the scene, its design partials and a
 generalized-α stepper with direct-differentiation tangents.  A master calls
-`set_inputs(force, force_tangent, F_x, F_v)` and then `do_step(t, H)`, which runs
-n = ⌈H/h⌉ substeps of h' = H/n.  F_x = ∂F/∂x_in, F_v = ∂F/∂v_in are the interface
-Jacobian of the force source's last step of length H (the hydraulic cylinder's
-dforce_dstroke, dforce_dvelocity): a perturbation a + bτ of its stroke path changes
-F by F_x a + F_v b, so a spring–damper has K = F_x, D = F_v − H F_x.  During the
-step the input actuator carries the linear force law (stabilised coupling; F_x =
-F_v = 0 gives the plain zero-order hold)
+`set_inputs(force, force_tangent, F_x, F_v, F_x_tangent, F_v_tangent)` and then
+`do_step(t, H)`, which runs n = ⌈H/h⌉ substeps of h' = H/n.  F_x = ∂F/∂x_in,
+F_v = ∂F/∂v_in are the interface Jacobian of the force source's last step of length H
+(the hydraulic cylinder's dforce_dstroke, dforce_dvelocity): a perturbation a + bτ of
+its stroke path changes F by F_x a + F_v b, so a spring–damper has K = F_x,
+D = F_v − H F_x.  During the step the input actuator carries the linear force law
+(stabilised coupling; F_x = F_v = 0 gives the plain zero-order hold)
 
     F(t) = F_in + K (x(t) − x_n) + D (v(t) − v_n),   x = ℓ − ℓ_r,  v = ℓ̇
 
@@ -16,10 +16,15 @@ about the stroke x_n and velocity v_n at the start of the step (ℓ_r = retracte
 length, the actuator's `free_length`).  With the scene's own spring–damper k_s, c_s,
 ℓ0 the actuator gets k = k_s − K, c = c_s − D and the external part
 
-    u = F_in + K (ℓ0 − ℓ_n) − D v_n,        ∇u = ∇F_in − K ∇ℓ_n − D ∇v_n
+    u = F_in + K (ℓ0 − ℓ_n) − D v_n
 
-so that the implicit integrator treats K, D exactly and the tangents follow from
-the engine's pseudo-load −∇u ∂ℓ/∂q (K, D are constants of the coupling algorithm).
+so that the implicit integrator treats K, D exactly.  K and D depend on the design
+(the force source's state does), so their tangents ∇K = ∇F_x, ∇D = ∇F_v − H ∇F_x
+are inputs too, and the engine's pseudo-load −∇F ∂ℓ/∂q takes
+
+    ∇u = ∇F_in + ∇K (ℓ0 − ℓ_n) − K ∇ℓ_n − ∇D v_n − D ∇v_n,   ∇k = −∇K,   ∇c = −∇D:
+
+the tangents are the derivatives of the coupled scheme as it runs, gains included.
 
 Responses accumulated over the substeps, with tangents (k directions):
 KS of every element of every flexible body on g = σ_eq/σ_lim (integral form,
@@ -32,6 +37,7 @@ import math
 
 import numpy as np
 
+from .forces import ActuatorTangents
 from .integrator import DesignTangents, GeneralizedAlpha
 from .responses import KSAggregate, equivalent_stress_with_tangents
 from .sensitivity import DesignPartials
@@ -89,14 +95,17 @@ class MechanismStepper:
         return np.repeat(np.arange(ne), body.inv.S_sigma.shape[0] // ne)
 
     # ----------------------------------------------------------------------------- inputs
-    def set_inputs(self, force, force_tangent=None, dforce_dstroke=0.0, dforce_dvelocity=0.0):
-        """Actuator force F_in [N], its tangents (k,), and the interface Jacobian F_x [N/m], F_v [N s/m]."""
+    def set_inputs(self, force, force_tangent=None, dforce_dstroke=0.0, dforce_dvelocity=0.0,
+                   dforce_dstroke_tangent=None, dforce_dvelocity_tangent=None):
+        """Actuator force F_in [N], the interface Jacobian F_x [N/m], F_v [N s/m], and their tangents (k,)."""
         self.force = float(force)
-        self.force_tangent = np.zeros(self.k) if force_tangent is None else np.asarray(force_tangent, float)[:self.k]
         self.gains = (float(dforce_dstroke), float(dforce_dvelocity))
+        self.input_tangents = tuple(np.zeros(self.k) if t is None else np.asarray(t, float)[:self.k]
+                                    for t in (force_tangent, dforce_dstroke_tangent, dforce_dvelocity_tangent))
 
     def _apply_force_law(self, dt):
-        """Actuator k, c, u and ∇u of the linear force law about the current state (see module doc)."""
+        """Actuator k, c, u and the tangents of u, k, c for the linear force law about the current
+        state (see module doc)."""
         a = self.actuator
         if a is None:
             return
@@ -109,7 +118,10 @@ class MechanismStepper:
         a.input_force = self.force + K * (a.l0 - length) - D * velocity
         if self.k:
             dl, dv = self.kinematics_tangents()
-            self.tangents.input_tangents[a] = self.force_tangent - K * dl - D * dv
+            dF, dK, dFv = self.input_tangents
+            dD = dFv - dt * dK
+            self.tangents.actuator_tangents[a] = ActuatorTangents(
+                du=dF + dK * (a.l0 - length) - K * dl - dD * velocity - D * dv, dk=-dK, dc=-dD)
 
     # ----------------------------------------------------------------------------- stepping
     def do_step(self, t, dt):
@@ -186,7 +198,7 @@ class MechanismStepper:
     def get_state(self):
         """Deep copy of the stepper (incl. tangents), KS sums and inputs."""
         return copy.deepcopy(dict(stepper=self.stepper.get_state(), h=self.stepper.h, ks=self.ks,
-                                  inputs=(self.force, self.force_tangent, self.gains)))
+                                  inputs=(self.force, self.gains, self.input_tangents)))
 
     def set_state(self, state):
         s = copy.deepcopy(state)
@@ -194,4 +206,5 @@ class MechanismStepper:
             self.stepper = self._new_stepper(s['h'], 0.0)
         self.stepper.set_state(s['stepper'])
         self.ks = s['ks']
-        self.set_inputs(s['inputs'][0], s['inputs'][1], *s['inputs'][2])
+        force, gains, (dF, dK, dFv) = s['inputs']
+        self.set_inputs(force, dF, *gains, dK, dFv)

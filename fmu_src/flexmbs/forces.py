@@ -7,9 +7,12 @@
   axial force F = −k(ℓ − ℓ0) − c ℓ̇ + u(t) (positive pushes the points apart),
   Q = F ∂ℓ/∂q with ∂ℓ/∂q = eᵀ J_d, ∂²ℓ/∂q² = J_dᵀ (I − e eᵀ)/ℓ J_d + H_d(e).
   The external part u is `force_function(t)` plus `input_force` (set by a co-simulation
-  master, e.g. the hydraulic FMU's cylinder force), whose design tangent enters the
-  pseudo-load as −du ∂ℓ/∂q.
+  master, e.g. the hydraulic FMU's cylinder force).  Design tangents of u, k and c
+  (`ActuatorTangents`, e.g. a co-simulation force law whose gains depend on the design)
+  enter the pseudo-load as −∇F ∂ℓ/∂q, ∇F = ∇u − ∇k (ℓ − ℓ0) − ∇c ℓ̇.
 """
+from dataclasses import dataclass
+
 import numpy as np
 
 from .kinematics import d_rot_transpose_times, gbar, gbar_transpose_jacobian, rotation_homogeneous
@@ -92,10 +95,10 @@ class Actuator:
     def force(self, t, length, velocity):
         return -self.k * (length - self.l0) - self.c * velocity + self.external_force(t)
 
-    def length_gradient(self, jets):
-        """∂ℓ/∂q over `idx` (the generalized direction of the actuator force)."""
-        _, _, e, _, Jd, _ = self.kinematics(jets)
-        return e @ Jd
+    def parameter_pseudo_load(self, jets, tangents):
+        """−∇F ∂ℓ/∂q over `idx` (k × len(idx)) for the tangents of u, k, c at fixed motion."""
+        length, velocity, e, _, Jd, _ = self.kinematics(jets)
+        return -np.outer(tangents.force(self, length, velocity), e @ Jd)
 
     def length_tangents(self, jets, dq, dqd):
         """∇ℓ = ℓ_q ∇q and ∇ℓ̇ = ℓ̇_q ∇q + ℓ_q ∇q̇ for tangents dq, dqd (k × n)."""
@@ -117,3 +120,22 @@ class Actuator:
         F_q = -self.k * l_q - self.c * ld_q
         F_qd = -self.c * l_q
         return -F * l_q, -(np.outer(l_q, F_q) + F * l_qq), -np.outer(l_q, F_qd)
+
+
+@dataclass
+class ActuatorTangents:
+    """Design tangents (k directions each) of an actuator's external force u, stiffness k, damping c."""
+    du: np.ndarray
+    dk: np.ndarray
+    dc: np.ndarray
+
+    @classmethod
+    def zeros(cls, k):
+        return cls(np.zeros(k), np.zeros(k), np.zeros(k))
+
+    def nonzero(self):
+        return bool(self.du.any() or self.dk.any() or self.dc.any())
+
+    def force(self, actuator, length, velocity):
+        """∇F at fixed motion: ∇u − ∇k (ℓ − ℓ0) − ∇c ℓ̇ (k,)."""
+        return self.du - self.dk * (length - actuator.l0) - self.dc * velocity

@@ -21,7 +21,7 @@ differentiating F(z_{n+1}(d); q_{n+1}(d), q̇_{n+1}(d), d) = 0 gives, per direct
 
 where ∇q_pred, ∇q̇_pred are the parts of ∇q_{n+1}, ∇q̇_{n+1} that do not depend on
 ∇q̈_{n+1}, and ∇_d F is the pseudo-load (body residuals evaluated with the invariant
-tangents, plus −∇u ∂ℓ/∂q of actuator inputs).  With tangents, S is evaluated and
+tangents, plus −∇F ∂ℓ/∂q of actuators whose u, k, c carry tangents).  With tangents, S is evaluated and
 factorised once per step at the converged point and all directions reuse it (the next
 step's Newton starts from this matrix).  The tangents are then advanced by the same
 update formulas as the values.
@@ -34,6 +34,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
+from .forces import ActuatorTangents
 from .numerics import limit_blas_threads
 
 
@@ -133,10 +134,10 @@ class GeneralizedAlpha:
                 if dinv is not None:
                     motion = motion or b.motion(q, qd, qdd)
                     P[j, b.idx] += b.residual(dinv, q, qd, qdd, motion)
-        for act, du in tg.input_tangents.items():
-            if np.any(du != 0.0):
+        for act, at in tg.actuator_tangents.items():
+            if at.nonzero():
                 jets = jets or self.sys.jets(q, qd, qdd)
-                np.add.at(P, (slice(None), act.idx), -np.outer(du, act.length_gradient(jets)))
+                np.add.at(P, (slice(None), act.idx), act.parameter_pseudo_load(jets, at))
         return P
 
     # ----------------------------------------------------------------------------- initial values
@@ -296,14 +297,14 @@ class DesignTangents:
     """Seeds and tangent state of the direct differentiation.
 
     `dinv[j][b]`: tangent of body b's invariants in direction j (None if b is not
-    affected); `input_tangents[actuator]`: per-direction tangent of its input force,
-    set by the co-simulation master every step.
+    affected); `actuator_tangents[actuator]`: per-direction tangents of its input force,
+    stiffness and damping (`forces.ActuatorTangents`), set by the co-simulation slave every step.
     """
 
     def __init__(self, dinv, actuators=()):
         self.dinv = dinv
         self.k = len(dinv)
-        self.input_tangents = {a: np.zeros(self.k) for a in actuators}
+        self.actuator_tangents = {a: ActuatorTangents.zeros(self.k) for a in actuators}
 
     def reset(self, n, m):
         z = np.zeros((self.k, n))

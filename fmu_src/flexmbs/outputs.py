@@ -128,11 +128,15 @@ class ActuatorState(Output):
         return np.array([length, velocity, self.actuator.force(stepper.t, length, velocity)])
 
     def tangents(self, stepper, built):
-        """∇ℓ = ℓ_q ∇q, ∇ℓ̇ = ℓ̇_q ∇q + ℓ_q ∇q̇, ∇F = −k∇ℓ − c∇ℓ̇ + ∇u (input tangent)."""
+        """∇ℓ = ℓ_q ∇q, ∇ℓ̇ = ℓ̇_q ∇q + ℓ_q ∇q̇, ∇F = −k∇ℓ − c∇ℓ̇ + ∇u − ∇k (ℓ − ℓ0) − ∇c ℓ̇."""
         a, tg = self.actuator, stepper.tangents
-        dl, dld = a.length_tangents(built.system.jets(stepper.q, stepper.qd, stepper.qdd), tg.dq, tg.dqd)
-        du = tg.input_tangents.get(a, np.zeros(tg.k))
-        return np.column_stack([dl, dld, -a.k * dl - a.c * dld + du])
+        jets = built.system.jets(stepper.q, stepper.qd, stepper.qdd)
+        length, velocity = a.kinematics(jets)[:2]
+        dl, dld = a.length_tangents(jets, tg.dq, tg.dqd)
+        dF = -a.k * dl - a.c * dld
+        if a in tg.actuator_tangents:
+            dF = dF + tg.actuator_tangents[a].force(a, length, velocity)
+        return np.column_stack([dl, dld, dF])
 
 
 class ElementStress(Output):

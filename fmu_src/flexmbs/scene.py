@@ -527,6 +527,7 @@ class Scene:
     """A validated scene; `build(design)` assembles it for a design vector."""
 
     def __init__(self, data, default_name='scene'):
+        self.source = None                   # the file it was read from (load_scene)
         root = Table(data, '')
         head = root.table('scene', None)
         self.name = head.get('name', string, default_name)
@@ -679,4 +680,6 @@ def load_scene(source):
         raise SceneError(f"{path}: cannot read the scene file ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{path}: invalid TOML: {exc}") from None
-    return Scene(data, default_name=path.stem)
+    scene = Scene(data, default_name=path.stem)
+    scene.source = path.resolve()
+    return scene
