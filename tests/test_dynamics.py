@@ -161,3 +161,21 @@ def test_solver_failures_name_time_step_and_cause():
         with pytest.warns(RuntimeWarning, match="linear FFRF assumes small deformation"):
             for _ in range(2000):
                 st.step()
+
+
+@pytest.mark.filterwarnings('ignore::scipy.linalg.LinAlgWarning')
+def test_a_failing_step_is_labelled_with_its_own_time_and_number():
+    """S = M + β'K of a slider on a spring of stiffness −m/β' is singular in the first step only
+    (the initial-value matrix M is not): the error names t = h and step 1, not the start."""
+    from flexmbs.integrator import SolverError, alpha_parameters
+    h, rho_inf, mass = 1e-2, 0.8, 2.0
+    am, af, _, beta = alpha_parameters(rho_inf)
+    beta_p = h * h * beta * (1.0 - af) / (1.0 - am)
+    m = Model(gravity=(0.0, 0.0, 0.0))
+    m.add_rigid_body('slider', mass, np.eye(3) * 1e-2, position=(1, 0, 0))
+    m.add_prismatic('guide', 'ground', (1, 0, 0), 'slider', (1, 0, 0), (1, 0, 0))
+    m.add_actuator('spring', 'ground', (0, 0, 0), 'slider', (1, 0, 0), stiffness=-mass / beta_p, free_length=1.0)
+    system, q0, qd0 = m.build()
+    st = GeneralizedAlpha(system, q0, qd0, h=h, rho_inf=rho_inf).initialize()
+    with pytest.raises(SolverError, match=r"t = 0.01 s \(step 1\): singular iteration matrix.*negative stiffness"):
+        st.step()

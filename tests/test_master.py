@@ -28,11 +28,11 @@ def scene():
     return load_scene(ROOT / 'models' / 'lever_cylinder.toml')
 
 
-def fmu_run(pair, k, design=None, scheme='gauss-seidel', stabilise=True):
+def fmu_run(pair, k, design=None, scheme='gauss-seidel', stabilise=True, step=H):
     start = dict(TIGHT['mechanism'], **{f'design.{n}': v for n, v in (design or {}).items()})
     mechanism, hydraulics = open_pair(*pair, k, start, TIGHT['hydraulics'])
     try:
-        res = cosimulate(mechanism, hydraulics, H, T, k, scheme=scheme, stabilise=stabilise)
+        res = cosimulate(mechanism, hydraulics, step, T, k, scheme=scheme, stabilise=stabilise)
         names = [f'ks_lever[{e}]' for e in range(6)]
         tangents = [[f'ks_lever_tangent[{e},{i}]' for e in range(6)] for i in range(k)]
         res.ks = mechanism.read(names)
@@ -61,26 +61,24 @@ def test_fmu_master_equals_in_process_coupling(nominal, scene):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-10 * np.abs(b).max())
 
 
-@pytest.mark.parametrize('scheme, stabilise', [('gauss-seidel', True), ('gauss-seidel', False),
-                                               ('jacobi', True), ('jacobi', False)])
-def test_coupled_sensitivities_match_central_differences(pair, scene, scheme, stabilise):
-    """Each response history against Richardson-extrapolated central differences
-    (4 D(δ/2) − D(δ))/3, D(δ) = (r(d + δ e_j) − r(d − δ e_j)) / 2δ, δ = 2e-5 d_j, of runs that
-    compute their own gains; error relative to max |FD|.  Noise floor: plain central differences
-    at δ = 1e-5 d_j agree to 2e-8 … 1e-6, at 1e-4 d_j truncation shows (up to 1e-4)."""
-    nominal = fmu_run(pair, K, scheme=scheme, stabilise=stabilise)
+@pytest.mark.parametrize('scheme, stabilise, step', [('gauss-seidel', True, H), ('gauss-seidel', False, H),
+                                                     ('jacobi', True, H), ('jacobi', False, H / 2)])
+def test_coupled_sensitivities_match_central_differences(pair, scene, scheme, stabilise, step):
+    """Each response history against (r(d + δ e_j) − r(d − δ e_j)) / 2δ, δ = 1e-5 d_j, of runs that
+    compute their own gains; error relative to max |FD|.  FD noise floor measured in process: the
+    differences at δ = 1e-5, 3e-6, 1e-6 d_j agree with the tangents to 2e-9 … 2.5e-7, except plain
+    Jacobi at H = 4 ms, the edge of its stability (force jumps of 50 kN per step), where the
+    round-off of the runs is amplified to 1e-5 at δ = 3e-6 d_j: plain Jacobi is checked at 2 ms."""
+    nominal = fmu_run(pair, K, scheme=scheme, stabilise=stabilise, step=step)
     worst = {}
     tangents = {'stroke': nominal.stroke_tangent, 'velocity': nominal.velocity_tangent,
                 'force': nominal.force_tangent, 'ks': nominal.ks_tangent.T}
     for j, var in enumerate(scene.design):
-        def central(delta):
-            plus = responses(fmu_run(pair, 0, {var.name: var.start + delta}, scheme, stabilise))
-            minus = responses(fmu_run(pair, 0, {var.name: var.start - delta}, scheme, stabilise))
-            return {key: (plus[key] - minus[key]) / (2 * delta) for key in plus}
-        delta = 2e-5 * var.start
-        coarse, fine = central(delta), central(delta / 2)
-        for key in coarse:
-            fd = (4 * fine[key] - coarse[key]) / 3
+        delta = 1e-5 * var.start
+        plus = responses(fmu_run(pair, 0, {var.name: var.start + delta}, scheme, stabilise, step))
+        minus = responses(fmu_run(pair, 0, {var.name: var.start - delta}, scheme, stabilise, step))
+        for key in plus:
+            fd = (plus[key] - minus[key]) / (2 * delta)
             assert np.abs(fd).max() > 0.0, (var.name, key)
             worst[(var.name, key)] = np.abs(tangents[key][..., j] - fd).max() / np.abs(fd).max()
     print(scheme, 'stabilised' if stabilise else 'plain', 'worst relative sensitivity error',

@@ -104,23 +104,28 @@ class GeneralizedAlpha:
         self._warned = set()
 
     # ----------------------------------------------------------------------------- helpers
-    def _factorize(self, S):
+    def _factorize(self, S, t):
+        """LU of S; a singular S is a SolverError labelled with the time t of the step being solved."""
         try:
             f = _Factor(S)
         except (RuntimeError, ValueError, sla.LinAlgError) as exc:
-            raise SolverError(self.t, self.n_steps, f"singular iteration matrix ({exc})") from None
+            raise self._failure(t, f"singular iteration matrix ({exc})") from None
         piv = np.abs(np.diag(f.lu[0]) if f.dense else f.lu.U.diagonal())
         if not np.all(np.isfinite(piv)) or piv.min() <= 1e-15 * piv.max():
             k = int(np.argmin(piv))
-            raise SolverError(self.t, self.n_steps,
-                              f"singular iteration matrix (pivot {piv[k]:.2e} of max {piv.max():.2e}): redundant or "
-                              f"conflicting constraints, or a body without mass")
+            raise self._failure(t, f"singular iteration matrix (pivot {piv[k]:.2e} of max {piv.max():.2e}): "
+                                   f"redundant or conflicting constraints, a body without mass, or a negative "
+                                   f"stiffness cancelling the mass (S = J_z + γ' J_q̇ + β' J_q)")
         return f
 
-    def _check_finite(self, F, what):
+    def _failure(self, t, cause):
+        """SolverError labelled with the time t and the number of the step being solved at t."""
+        return SolverError(t, self.n_steps + (t > self.t), cause)
+
+    def _check_finite(self, F, what, t):
         if not np.all(np.isfinite(F)):
             bad = int(np.flatnonzero(~np.isfinite(F))[0])
-            raise SolverError(self.t, self.n_steps, f"NaN/Inf in the {what} (equation {bad})")
+            raise self._failure(t, f"NaN/Inf in the {what} (equation {bad})")
 
     def _pseudo_load(self, q, qd, qdd):
         """∇_d F for every direction (k × N)."""
@@ -147,8 +152,8 @@ class GeneralizedAlpha:
         z = np.zeros(self.sys.N)
         for _ in range(3):
             F = self.sys.evaluate(self.t, self.q, self.qd, z)
-            self._check_finite(F, "initial residual")
-            f = self._factorize(self.sys.iteration_matrix(0.0, 0.0, self.dense))
+            self._check_finite(F, "initial residual", self.t)
+            f = self._factorize(self.sys.iteration_matrix(0.0, 0.0, self.dense), self.t)
             dz = -f.solve(F)
             z += dz
             if np.max(np.abs(dz)) <= self.tol * (1.0 + np.max(np.abs(z))):
@@ -166,7 +171,8 @@ class GeneralizedAlpha:
 
     # ----------------------------------------------------------------------------- one step
     def step(self):
-        """Advance by h: predictor, Newton corrector, then the tangents (if any)."""
+        """Advance by h: predictor, Newton corrector (modified, then full Newton from the predictor
+        if that fails), then the tangents (if any)."""
         h, am, af, gam, bet = self.h, self.am, self.af, self.gamma, self.beta
         n = self.sys.n
         t1 = self.t + h
@@ -174,44 +180,17 @@ class GeneralizedAlpha:
         q_pred = self.q + h * self.qd + h * h * (0.5 - bet) * self.a + h * h * bet * a_base
         qd_pred = self.qd + h * (1.0 - gam) * self.a + h * gam * a_base
         z0 = np.concatenate([self.qdd, self.lam])
-        z = z0.copy()
-        converged, err_hist, refresh = False, [], self._factor is None or not self.jacobian_reuse
-        restarted = fresh_this_step = False
-        for it in range(1, self.max_iter + 1):
-            q = q_pred + self.beta_p * z[:n]
-            qd = qd_pred + self.gamma_p * z[:n]
-            fresh = refresh
-            fresh_this_step = fresh_this_step or fresh
-            F = self._refresh_jacobian(t1, q, qd, z) if fresh else self.sys.residual(t1, q, qd, z)
-            self._check_finite(F, "residual")
-            dz = -self._factor.solve(F)
-            self._check_finite(dz, "Newton correction")
-            z += dz
-            err = max(np.max(np.abs(dz[:n])) / (1.0 + np.max(np.abs(z[:n]))),
-                      np.max(np.abs(dz[n:]), initial=0.0) / (1.0 + np.max(np.abs(z[n:]), initial=0.0)))
-            err_hist.append(err)
-            # converged, or (exact Newton) stagnating at the round-off floor below √tol
-            if err <= self.tol or (fresh and it > 1 and err >= 0.5 * err_hist[-2] and err <= np.sqrt(self.tol)):
-                converged = True
-                break
-            if not fresh and it > 1 and err > err_hist[-2]:
-                if not (restarted or fresh_this_step):
-                    # a matrix of an earlier step diverges (the model changed, e.g. new coupling
-                    # gains): start again from the predictor with a fresh Jacobian
-                    z, refresh, restarted = z0.copy(), True, True
-                    continue
-                refresh = True                     # strongly nonlinear: full Newton from here
-                continue
-            if it >= 4 and err > 1e3 * err_hist[0]:
-                break
-            # modified Newton: a new Jacobian when the old one contracts too slowly
-            refresh = not self.jacobian_reuse or (it > 1 and err > 0.2 * err_hist[-2])
-        self.newton_iterations += it
-        if not converged:
-            raise SolverError(t1, self.n_steps + 1,
-                              f"Newton–Raphson diverged or stalled after {it} iterations "
-                              f"(scaled corrections {', '.join(f'{e:.1e}' for e in err_hist[-4:])}); "
-                              f"reduce the step size h = {h:g} s or check the model")
+        if self.jacobian_reuse:
+            try:
+                z, err_hist = self._newton(t1, q_pred, qd_pred, z0, reuse=True)
+            except SolverError:                   # e.g. a singular matrix at a diverged iterate
+                z = None
+        if not self.jacobian_reuse or z is None:
+            z, err_hist = self._newton(t1, q_pred, qd_pred, z0, reuse=False)
+        if z is None:
+            raise self._failure(t1, f"Newton–Raphson diverged or stalled, with modified and with full Newton "
+                                    f"(scaled corrections {', '.join(f'{e:.1e}' for e in err_hist[-4:])}); "
+                                    f"reduce the step size h = {h:g} s or check the model")
         qdd = z[:n]
         a_new = (1.0 - af) / (1.0 - am) * qdd + a_base
         q, qd = q_pred + self.beta_p * qdd, qd_pred + self.gamma_p * qdd
@@ -226,6 +205,47 @@ class GeneralizedAlpha:
         self.t, self.n_steps = t1, self.n_steps + 1
         self._check_deformation()
         return self
+
+    def _newton(self, t1, q_pred, qd_pred, z0, reuse):
+        """Newton–Raphson for z_{n+1} from the predictor z0; (z, corrections), z None if it failed.
+
+        reuse: modified Newton — start from the factorised matrix of an earlier step, refresh it
+        when it contracts slower than 0.2 per iteration, restart once from the predictor with a
+        fresh matrix when an old one diverges.  Otherwise full Newton."""
+        n = self.sys.n
+        z = z0.copy()
+        err_hist, refresh = [], self._factor is None or not reuse
+        restarted = fresh_this_step = False
+        for it in range(1, self.max_iter + 1):
+            q = q_pred + self.beta_p * z[:n]
+            qd = qd_pred + self.gamma_p * z[:n]
+            fresh = refresh
+            fresh_this_step = fresh_this_step or fresh
+            F = self._refresh_jacobian(t1, q, qd, z) if fresh else self.sys.residual(t1, q, qd, z)
+            self._check_finite(F, "residual", t1)
+            dz = -self._factor.solve(F)
+            self._check_finite(dz, "Newton correction", t1)
+            z += dz
+            self.newton_iterations += 1
+            err = max(np.max(np.abs(dz[:n])) / (1.0 + np.max(np.abs(z[:n]))),
+                      np.max(np.abs(dz[n:]), initial=0.0) / (1.0 + np.max(np.abs(z[n:]), initial=0.0)))
+            err_hist.append(err)
+            # converged, or (exact Newton) stagnating at the round-off floor below √tol
+            if err <= self.tol or (fresh and it > 1 and err >= 0.5 * err_hist[-2] and err <= np.sqrt(self.tol)):
+                return z, err_hist
+            if not fresh and it > 1 and err > err_hist[-2]:
+                if not (restarted or fresh_this_step):
+                    # a matrix of an earlier step diverges (the model changed, e.g. new coupling
+                    # gains): start again from the predictor with a fresh Jacobian
+                    z, refresh, restarted = z0.copy(), True, True
+                    continue
+                refresh = True                     # strongly nonlinear: full Newton from here
+                continue
+            if it >= 4 and err > 1e3 * err_hist[0]:
+                break
+            # modified Newton: a new Jacobian when the old one contracts too slowly
+            refresh = not reuse or (it > 1 and err > 0.2 * err_hist[-2])
+        return None, err_hist
 
     def _check_deformation(self):
         """Linear FFRF holds for small elastic deformation: warn once beyond 20 % of a body's
@@ -255,8 +275,8 @@ class GeneralizedAlpha:
         """Evaluate F and the Jacobian at (t, q, q̇, z), factorise S; the point is kept so that
         a restored state rebuilds the very same factorisation."""
         F = self.sys.evaluate(t, q, qd, z)
-        self._check_finite(F, "residual")
-        self._factor = self._factorize(self.sys.iteration_matrix(self.beta_p, self.gamma_p, self.dense))
+        self._check_finite(F, "residual", t)
+        self._factor = self._factorize(self.sys.iteration_matrix(self.beta_p, self.gamma_p, self.dense), t)
         self._jacobian_point = (t, q.copy(), qd.copy(), z.copy())
         return F
 
