@@ -1,8 +1,10 @@
 """The exported SSP file of the coupled pair (driver/ssp.py) in two independent SSP hosts,
 libcosimpy (OSP's libcosim) and ecospy (Ecos): the file alone sets the valve command, the step
-and the connections.  Both hosts run the master's Jacobi scheme, stabilised: replaying the
-interface-Jacobian gains a host used (its hydraulic outputs at t_n, the initial ones included)
-through driver.master.cosimulate gives the host's stroke and force histories to round-off."""
+and the connections.  Both hosts run the master's stabilised Jacobi scheme with one
+difference: they stabilise the first step too, with the cylinder's initial interface Jacobian,
+where driver.master.cosimulate holds the force.  With that first step (`FirstStepStabilised`)
+the master gives the hosts' stroke and force histories to round-off, and the two hosts agree
+to round-off."""
 import json
 import os
 import subprocess
@@ -62,6 +64,30 @@ def ssp():
                            {'hydraulics.valve_command': VALVE}, H, T)
 
 
+class FirstStepStabilised:
+    """The mechanism slave, given in its first step the gains an SSP host connects from the start: the
+    cylinder's initial dforce_dstroke, dforce_dvelocity (cosimulate holds them at 0 there)."""
+
+    def __init__(self, mechanism, hydraulics):
+        self.slave, self.hydraulics, self.first = mechanism, hydraulics, True
+        self.monitors, self.n_coupling = mechanism.monitors, mechanism.n_coupling
+
+    def exit_init(self):
+        return self.slave.exit_init()
+
+    def set(self, values):
+        if self.first:
+            values = np.concatenate([values[:1], self.hydraulics.get()[1:3]])       # k = 0: [F, K, D]
+            self.first = False
+        self.slave.set(values)
+
+    def step(self, t, h):
+        self.slave.step(t, h)
+
+    def get(self):
+        return self.slave.get()
+
+
 def run_host(host, path):
     """The SSP in `host`, in a fresh interpreter (a host is one process): per step the gains it used,
     then stroke [m], force [N] and valve command after the step."""
@@ -98,12 +124,13 @@ def test_ssp_in_ecospy_is_the_masters_jacobi_coupling(ssp, runs):
     assert np.all(rows[:, 4] == VALVE)                      # the valve command of the file, not the FMU default
     mechanism, hydraulics = open_pair(*pair, 0)
     try:
-        mine = cosimulate(mechanism, hydraulics, H, T, 0, lambda t: VALVE, scheme='jacobi', stabilise=True,
-                          gains=rows[:, :2])
+        mine = cosimulate(FirstStepStabilised(mechanism, hydraulics), hydraulics, H, T, 0, lambda t: VALVE,
+                          scheme='jacobi', stabilise=True)
     finally:
         mechanism.close()
         hydraulics.close()
     assert np.ptp(mine.stroke) > 1e-3                         # the lever moves
+    np.testing.assert_allclose(rows[1:, :2], mine.gains[1:], rtol=1e-9)    # the gains the host used
     np.testing.assert_allclose(rows[:, 2], mine.stroke[1:], rtol=0, atol=1e-12)
     np.testing.assert_allclose(rows[:, 3], mine.force[1:], rtol=0, atol=1e-9 * np.abs(mine.force).max())
 
