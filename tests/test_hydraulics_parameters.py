@@ -56,10 +56,21 @@ def test_unknown_seed_parameter_is_rejected():
 
 @pytest.mark.parametrize("fluid", ["n-Dodecane", "HEOS::Water", "n-Decane"])
 def test_equation_of_state_fluids_by_name(fluid):
-    model = HydraulicCylinder(CircuitParameters(fluid=fluid))
+    """Valve open, cylinder held at x = 0.2 m: in 10 ms the pump delivers Q_p Δt = 2e-6 m³ into the
+    pump line P and chamber A.  Nearly all of it compresses the free air (fraction α of each volume
+    at tank pressure, isothermal): α Σ V_i (1 − p_T/p_i) is 95–100 % of the delivered volume, the
+    rest compresses the liquid (V Δp / K, K ≈ 1–2 GPa: at most 4 %)."""
+    p = CircuitParameters(fluid=fluid)
+    model = HydraulicCylinder(p)
     model.set_inputs(0.2, 0.0, 1.0)
     model.initialize()
-    assert 1e5 < model.do_step(0.0, 1e-2).pressure_a < 2e7
+    out = model.do_step(0.0, 1e-2)
+    volume_p = p.pump_line_volume
+    volume_a = p.dead_volume_a + p.line_volume_a + math.pi / 4 * p.bore ** 2 * 0.2
+    air = p.air_fraction * (volume_p * (1 - p.tank_pressure / out.pressure_p)
+                            + volume_a * (1 - p.tank_pressure / out.pressure_a))
+    assert 0.95 <= air / (p.pump_flow * 1e-2) <= 1.0
+    assert out.pressure_p > out.pressure_a > p.tank_pressure          # the flow runs P -> A
 
 
 def test_step_before_initialize_and_bad_step_size_raise_step_error():
