@@ -46,7 +46,7 @@ def fmu_runs(fmu, runs, monitors=(), force=FORCE):
 
 @pytest.fixture(scope='module')
 def lever_fmu():
-    return build_pair('lever_cylinder')[1]
+    return build_pair(ROOT / 'models' / 'lever_cylinder.toml')[1]
 
 
 def tangent_names(ndir):
@@ -72,7 +72,7 @@ def test_seed_matrix_combines_the_design_directions(lever_fmu):
 
 
 def test_scene_parameter_runs_another_scene_with_the_same_interface():
-    fmu = build_mechanism('spin_up_beam')
+    fmu = build_mechanism(ROOT / 'models' / 'spin_up_beam.toml')
     steps, names = [5e-3] * 8, ['tip_deflection.uy', 'mass']
     own, other = fmu_runs(fmu, [({}, steps), ({'scene': 'spin_up_beam_omega6'}, steps)], monitors=names, force=0.0)
     reference = MechanismStepper(load_scene(ROOT / 'models' / 'spin_up_beam_omega6.toml'),

@@ -59,7 +59,7 @@ RECORD = """
 
 @pytest.fixture(scope='module')
 def ssp():
-    pair = build_pair('lever_cylinder')
+    pair = build_pair(ROOT / 'models' / 'lever_cylinder.toml')
     return pair, write_ssp(ROOT / 'build' / 'test_lever_cylinder.ssp', 'lever_cylinder', pair[1], pair[0],
                            {'hydraulics.valve_command': VALVE}, H, T)
 
