@@ -94,12 +94,14 @@ def weir(args):
                                                  ref['ks'][ref['ks'] > 0.2])),
                     stroke_error=float(np.abs(r['stroke'][::every] - ref['stroke'][::every_ref]).max()),
                     max_ks=float(r['ks'].max()))
-    rows = [errors(ref2)]
+    rows = [errors(ref2)]                          # the monolithic row at twice the reference step
     print(f"reference: monolithic at {args.reference_step * 1e3:g} ms ({ref['wall']:.1f} s); its own error "
           f"(monolithic at {2 * args.reference_step * 1e3:g} ms): KS {rows[0]['ks_error']:.2e}, "
           f"stroke {rows[0]['stroke_error']:.2e} m", flush=True)
     for step in args.steps:
         for scheme in ('plain', 'stabilised', 'monolithic'):
+            if scheme == 'monolithic' and step <= 2 * args.reference_step:
+                continue                           # the reference itself, or its self-check row above
             rows.append(errors(run(step, scheme)))
             e = rows[-1]
             print(f"H = {step * 1e3:5.2f} ms {scheme:>10}: " + (

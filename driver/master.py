@@ -201,6 +201,11 @@ class LibraryHydraulic:
                                o.dforce_dstroke_tangent, o.dforce_dvelocity_tangent])
 
 
+def communication_step(scene):
+    """The scene's `[cosimulation] step` H [s] (default: its solver step)."""
+    return scene.cosimulation['step'] or scene.solver['step_size']
+
+
 def valve_command(scene):
     """The scene's `[cosimulation] valve_command` u(t) [-] (0 without one)."""
     u = scene.cosimulation['valve_command']

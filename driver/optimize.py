@@ -70,7 +70,7 @@ class CoupledEvaluator:
 
     def __init__(self, scene, stress_limit, ks_rho, mechanism_start=None, hydraulic_start=None):
         from driver.fmus import build_pair
-        from driver.master import valve_command
+        from driver.master import communication_step, valve_command
         from flexmbs.scene import SceneError
         self.scene, self.stress_limit, self.ks_rho = scene, stress_limit, ks_rho
         self.mechanism_start = dict(mechanism_start or {})
@@ -80,7 +80,7 @@ class CoupledEvaluator:
                              f"file; load the scene from its file")
         self.hydraulic_fmu, self.mechanism_fmu = build_pair(scene.source, ndir=max(self.k, 1))
         c = scene.cosimulation
-        self.step = c['step'] or scene.solver['step_size']
+        self.step = communication_step(scene)
         self.end_time = scene.solver['end_time']
         self.command = valve_command(scene)
         self.stabilise = c['stabilise']
@@ -226,41 +226,36 @@ def most_loaded_state(scene, design):
     """Re-run the design (values only) and return (t, q, built system) at the peak stress.
 
     Scenes with a hydraulic input run the same coupling in process (the mechanism and
-    cylinder libraries behind the master's algorithm); others run stand-alone.
+    cylinder libraries behind the master's algorithm, the evaluator's step and scheme);
+    others run stand-alone.
     """
     from flexmbs.cosim import MechanismStepper
     from flexmbs.fe.beam import equivalent_stress
-    from driver.master import LibraryHydraulic, LibraryMechanism, cosimulate
-    from hydraulics.circuit import CircuitParameters
-    from hydraulics.cylinder import HydraulicCylinder
+    from driver.master import LibraryMechanism, communication_step, cosimulate, library_pair, valve_command
 
-    mech = MechanismStepper(scene, design, seeds=np.zeros((0, len(scene.design))))
-    system = mech.stepper.sys
-    flex = [b for b in system.bodies if b.is_flexible]
+    if has_cosimulation_input(scene):
+        mech, hyd = library_pair(scene, design)
+    else:
+        mech, hyd = LibraryMechanism(MechanismStepper(scene, design, seeds=np.zeros((0, len(scene.design))))), None
+    stepper = mech.m
+    flex = [b for b in stepper.built.system.bodies if b.is_flexible]
     peak = [-1.0, None]
 
-    class Watched(LibraryMechanism):
-        def step(self, t, h):
-            super().step(t, h)
-            q = self.m.stepper.q
-            s = max(equivalent_stress(*b.stresses(b.inv, q)).max() for b in flex)
-            if s > peak[0]:
-                peak[:] = [s, (self.m.stepper.t, q.copy())]
+    def watch(*_):
+        q = stepper.stepper.q
+        s = max(equivalent_stress(*b.stresses(b.inv, q)).max() for b in flex)
+        if s > peak[0]:
+            peak[:] = [s, (stepper.stepper.t, q.copy())]
 
-    if mech.actuator is None:                                # no hydraulic input: stand-alone
-        watched = Watched(mech)
-        while mech.stepper.t < scene.solver['end_time'] - 1e-12:
-            watched.step(mech.stepper.t, mech.h)
-        t, q = peak[1]
-        return t, q, system
-    c = scene.cosimulation
-    numeric = {k: v for k, v in c['hydraulics'].items() if not isinstance(v, str)}
-    cylinder = HydraulicCylinder(CircuitParameters(**numeric), 0)
-    command = (lambda t: 0.0) if c['valve_command'] is None else (lambda t: c['valve_command'](t)[0])
-    cosimulate(Watched(mech), LibraryHydraulic(cylinder), c['step'] or scene.solver['step_size'],
-               scene.solver['end_time'], 0, command, stabilise=c['stabilise'])
+    if hyd is None:
+        while stepper.stepper.t < scene.solver['end_time'] - 1e-12:
+            mech.step(stepper.stepper.t, stepper.h)
+            watch()
+    else:
+        cosimulate(mech, hyd, communication_step(scene), scene.solver['end_time'], 0, valve_command(scene),
+                   stabilise=scene.cosimulation['stabilise'], progress=watch)
     t, q = peak[1]
-    return t, q, system
+    return t, q, stepper.built.system
 
 
 def plot_mechanism(out, scene, design, stress_limit):
@@ -319,10 +314,14 @@ def add_arguments(parser):
     parser.add_argument('--no-plot', action='store_true', help='skip the plots')
 
 
+def has_cosimulation_input(scene):
+    """The scene has an actuator driven by a co-simulation master (`input = true`)."""
+    return any(f.kind == 'actuator' and getattr(f, 'is_input', False) for f in scene.forces)
+
+
 def make_evaluator(kind, scene, args):
-    has_input = any(f.kind == 'actuator' and getattr(f, 'is_input', False) for f in scene.forces)
     if kind == 'auto':
-        kind = 'coupled' if has_input else 'inprocess'
+        kind = 'coupled' if has_cosimulation_input(scene) else 'inprocess'
     if kind == 'coupled':
         return CoupledEvaluator(scene, args.stress_limit, args.ks_rho)
     return InProcessEvaluator(scene, args.stress_limit, args.ks_rho)
