@@ -367,6 +367,7 @@ def run(args):
         plot_mechanism(args.out, scene, result.design, args.stress_limit)
     lighter = summary['mass_reduction']
     print(f"mass {summary['initial_mass']:.3f} kg -> {summary['optimal_mass']:.3f} kg "
-          f"({100 * abs(lighter):.1f} % {'lighter' if lighter >= 0 else 'heavier'}), max KS {summary['max_ks_over_limit']:.4f} of the limit, "
+          f"({100 * abs(lighter):.1f} % {'lighter' if lighter >= 0 else 'heavier'}), "
+          f"max KS {summary['max_ks_over_limit']:.4f} of the limit, "
           f"{len(summary['active_elements'])} active elements; results in {args.out}")
     return 0
