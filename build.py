@@ -8,45 +8,67 @@
 
 Each FMU is a :class:`FmuSpec` in ``FMUS``: the pythonfmu script, the project files
 and packages bundled next to it in the FMU's ``resources/`` folder (which pythonfmu
-puts on ``sys.path``, so a bundled package imports as in the repository), and whether
-its ``__init__`` takes the build-wide number of design directions ``ndir`` (passed
-to pythonfmu as the new default of that argument).  An FMU is rebuilt only when a
-digest of its sources, the build arguments and the pythonfmu version has changed
-(stored in ``<dest>/<name>.fmu.sha256``).
+puts on ``sys.path``, so a bundled package imports as in the repository), the
+installed packages it needs at run time, and whether its ``__init__`` takes the
+build-wide number of design directions ``ndir`` (passed to pythonfmu as the new
+default of that argument).  An FMU is rebuilt only when a digest of its sources, the
+wrapper sources, the build arguments and the pythonfmu version has changed (stored in
+``<dest>/<name>.fmu.sha256``).
+
+pythonfmu writes the FMU; :func:`build_fmu` then replaces its binary by the corrected
+pythonfmu wrapper (fmu_wrapper/: upstream's C++ sources plus a documented patch,
+compiled here with g++ against this interpreter's libpython; linux64 only, so the
+stock win64 binary is dropped) and adds ``resources/requirements.json`` (Python
+version and packages, checked by the FMU when it is loaded) and ``resources/guid.txt``
+(the GUID, which the wrapper compares with the host's at fmi2Instantiate).
 """
 from __future__ import annotations
 
 import argparse
 import hashlib
+import importlib.metadata
+import json
 import os
+import shutil
+import subprocess
 import sys
+import sysconfig
 import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
+WRAPPER = ROOT / "fmu_wrapper"
+WRAPPER_SOURCES = WRAPPER / "pythonfmu-0.7.0"
+WRAPPER_PATCH = WRAPPER / "pythonfmu-0.7.0-flexdesign.patch"
 
 
 @dataclass(frozen=True)
 class FmuSpec:
-    """One FMU: name (model identifier, file <name>.fmu), script, bundled files, ndir argument."""
+    """One FMU: name (model identifier, file <name>.fmu), script, bundled files, run-time packages, ndir argument."""
 
     name: str
     script: str
     project_files: tuple[str, ...] = ()
+    requirements: tuple[str, ...] = ()
     takes_ndir: bool = True
 
 
+BOUNDARY = ("fmu_src/fmu_boundary.py", "fmu_src/fmi_xml.py")       # the FMI boundary both adapters share
 FMUS = [
-    FmuSpec("HydraulicCylinder", "hydraulics/hydraulic_cylinder_fmu.py", ("hydraulics",)),
-    FmuSpec("FlexibleMechanism", "fmu_src/mechanism_fmu.py", ("fmu_src/flexmbs", "fmu_src/fmi_xml.py", "models")),
+    FmuSpec("HydraulicCylinder", "hydraulics/hydraulic_cylinder_fmu.py", ("hydraulics", *BOUNDARY),
+            ("numpy", "CoolProp")),
+    FmuSpec("FlexibleMechanism", "fmu_src/mechanism_fmu.py", ("fmu_src/flexmbs", *BOUNDARY, "models"),
+            ("numpy", "scipy")),
 ]
 
 
 def _sources(spec: FmuSpec) -> list[Path]:
-    """Script and every file of the bundled project files, sorted, without caches."""
+    """Script, every file of the bundled project files and the wrapper sources, sorted, without caches."""
     files = [ROOT / spec.script]
-    for entry in spec.project_files:
+    for entry in (*spec.project_files, WRAPPER.name):
         path = ROOT / entry
         files += sorted(p for p in path.rglob("*") if p.is_file() and "__pycache__" not in p.parts
                         and p.suffix != ".pyc") if path.is_dir() else [path]
@@ -64,23 +86,81 @@ def digest(spec: FmuSpec, newargs: dict, pythonfmu_version: str) -> str:
 
 def up_to_date(fmu: Path, stamp: Path, key: str) -> bool:
     """The FMU exists, its stamp matches the digest, and it carries its linux64 binary."""
-    import zipfile
     if not (fmu.exists() and stamp.exists() and stamp.read_text().strip() == key):
         return False
     with zipfile.ZipFile(fmu) as z:
         return any(n.startswith("binaries/linux64/") for n in z.namelist())
 
 
+def wrapper_library(cache: Path) -> Path:
+    """The corrected pythonfmu wrapper for this interpreter, compiled once into ``cache``.
+
+    Upstream sources + patch (fmu_wrapper/README.md), linked against this interpreter's
+    libpython (found at run time through RUNPATH), which the wrapper starts as this
+    interpreter (PYTHONFMU_PYTHON_EXECUTABLE) when the host is not Python.
+    """
+    cfg = sysconfig.get_config_vars()
+    if not cfg.get("Py_ENABLE_SHARED"):
+        sys.exit(f"build.py: {sys.executable} has no shared libpython; the FMU wrapper links it")
+    libdir, version = cfg["LIBDIR"], cfg["LDVERSION"]
+    command = ["g++", "-shared", "-fPIC", "-O2", "-std=c++17", "-Isrc", f"-I{sysconfig.get_paths()['include']}",
+               f'-DPYTHONFMU_PYTHON_EXECUTABLE="{sys.executable}"', "src/pythonfmu/fmi2.cpp",
+               "src/pythonfmu/PySlaveInstance.cpp", "-o", "libpythonfmu-export.so", f"-L{libdir}",
+               f"-lpython{version}", f"-Wl,-rpath,{libdir}"]
+    h = hashlib.sha256(" ".join(command).encode())
+    for f in sorted(p for p in WRAPPER.rglob("*") if p.is_file()):
+        h.update(f.read_bytes())
+    library = cache / h.hexdigest()[:16] / "libpythonfmu-export.so"
+    if not library.exists():
+        if shutil.which("g++") is None:
+            sys.exit("build.py: g++ is needed to compile the FMU wrapper (apt-get install g++)")
+        with tempfile.TemporaryDirectory() as tmp:
+            work = Path(tmp) / "wrapper"
+            shutil.copytree(WRAPPER_SOURCES, work)
+            subprocess.run(["patch", "-p1", "--quiet", "-i", str(WRAPPER_PATCH)], cwd=work, check=True)
+            subprocess.run(command, cwd=work, check=True)
+            library.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(work / "libpythonfmu-export.so", library)
+    return library
+
+
+def requirements(spec: FmuSpec) -> dict:
+    """resources/requirements.json: Python major.minor and the packages with the versions built with."""
+    return dict(fmu=spec.name, python=f"{sys.version_info.major}.{sys.version_info.minor}",
+                packages={p: importlib.metadata.version(p) for p in spec.requirements})
+
+
+def build_fmu(spec: FmuSpec, fmu: Path, newargs: dict | None = None) -> Path:
+    """Build one FMU to the path ``fmu``: pythonfmu, then the corrected wrapper and requirements.json."""
+    from pythonfmu.builder import FmuBuilder
+    for path in (ROOT / "fmu_src", ROOT):          # the adapters import fmu_boundary, fmi_xml, flexmbs
+        if str(path) not in sys.path:
+            sys.path.insert(0, str(path))
+    library = wrapper_library(fmu.parent / ".wrapper")
+    binary = f"binaries/linux64/{spec.name}.so"
+    with tempfile.TemporaryDirectory(dir=fmu.parent) as tmp:
+        stock = FmuBuilder.build_FMU(ROOT / spec.script, dest=Path(tmp) / fmu.name,
+                                     project_files=[ROOT / p for p in spec.project_files], newargs=newargs or None)
+        out = Path(tmp) / "fmu.zip"
+        with zipfile.ZipFile(stock) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
+            for name in src.namelist():
+                if not name.startswith("binaries/"):
+                    dst.writestr(name, src.read(name))
+            guid = ET.fromstring(src.read("modelDescription.xml")).get("guid")
+            dst.writestr("resources/guid.txt", guid + "\n")           # checked by the wrapper's fmi2Instantiate
+            dst.write(library, binary)
+            dst.writestr("resources/requirements.json", json.dumps(requirements(spec), indent=1) + "\n")
+        os.replace(out, fmu)
+    return fmu
+
+
 def build(specs=FMUS, dest: Path = ROOT / "build", ndir: int = 8, force: bool = False) -> list[Path]:
     """Build the FMUs of ``specs`` into ``dest``; skip those whose digest is unchanged."""
     try:
         import pythonfmu
-        from pythonfmu.builder import FmuBuilder
     except ImportError:
         sys.exit("build.py: pythonfmu is not installed; install it with `pip install pythonfmu` "
                  "(the project needs pythonfmu>=0.6.5)")
-    if str(ROOT) not in sys.path:
-        sys.path.insert(0, str(ROOT))
     dest = Path(dest).resolve()
     dest.mkdir(parents=True, exist_ok=True)
     built = []
@@ -92,11 +172,7 @@ def build(specs=FMUS, dest: Path = ROOT / "build", ndir: int = 8, force: bool = 
         if not force and up_to_date(fmu, stamp, key):
             print(f"{fmu.relative_to(dest.parent)}: up to date")
         else:
-            with tempfile.TemporaryDirectory(dir=dest) as tmp:
-                out = FmuBuilder.build_FMU(ROOT / spec.script, dest=Path(tmp) / fmu.name,
-                                           project_files=[ROOT / p for p in spec.project_files],
-                                           newargs=newargs or None)
-                os.replace(out, fmu)
+            build_fmu(spec, fmu, newargs)
             stamp.write_text(key + "\n")
             print(f"{fmu.relative_to(dest.parent)}: built ({', '.join(f'{k}={v}' for k, v in newargs.items()) or 'no build arguments'})")
         built.append(fmu)

@@ -6,20 +6,25 @@ directions).  The FMU carries ``models/`` and ``flexmbs`` in its resources; the 
 parameter ``scene`` may name another shipped scene with the same interface (design
 variables, flexible bodies and elements, recorded columns, input actuator).
 Arrays use the structured names ``name[i]`` / ``name[e,i]`` (i: direction, e: element);
-see docs/fmu_and_master.md for the full list.  Numerics live in MechanismStepper.
+see docs/fmu_and_master.md for the full list.  Numerics live in MechanismStepper; the FMI
+boundary (call order, value checks, transactional steps) in fmu_boundary.CheckedSlave.
 """
 import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import numpy as np
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real, String
-from pythonfmu.enums import Fmi2Status
+from fmu_boundary import CheckedSlave, check_runtime
 
-from fmi_xml import add_initial_unknowns, add_units
-from flexmbs.cosim import MechanismStepper
-from flexmbs.integrator import SolverError
-from flexmbs.scene import SceneError, load_scene
+check_runtime(Path(__file__).parent)             # before the packages it names are imported
+
+import numpy as np  # noqa: E402
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Real, String  # noqa: E402
+from pythonfmu.default_experiment import DefaultExperiment  # noqa: E402
+
+from fmi_xml import add_initial_unknowns, add_units, set_bounds, tangent_unit  # noqa: E402
+from flexmbs.cosim import MechanismStepper  # noqa: E402
+from flexmbs.integrator import SolverError  # noqa: E402
+from flexmbs.scene import SceneError, load_scene  # noqa: E402
 
 #: scene of the default build (the scene the driver optimises)
 DEFAULT_SCENE = "tyrolean_weir"
@@ -28,6 +33,9 @@ DEFAULT_SCENE = "tyrolean_weir"
 UNITS = {"m": (0, 1, 0), "m/s": (0, 1, -1), "s": (0, 0, 1), "1/s": (0, 0, -1), "N": (1, 1, -2),
          "N/m": (1, 0, -2), "N.s/m": (1, 0, -1), "N.m": (1, 2, -2), "Pa": (1, -1, -2), "kg": (1, 0, 0)}
 _SCENE_UNITS = {"N m": "N.m", "-": ""}        # scene output units -> FMI unit names
+
+#: most generalized-alpha substeps ceil(dt/h) of one communication step (bounded work per doStep)
+MAX_SUBSTEPS = 1000
 
 
 def layout(scene, built=None):
@@ -48,12 +56,13 @@ def _build_scene(resources, default):
     return sv.get("start")
 
 
-class FlexibleMechanism(Fmi2Slave):
+class FlexibleMechanism(CheckedSlave):
     """Flexible multibody mechanism (FFRF beams, generalized-α) with design-sensitivity outputs."""
 
     author = "flexdesign"
     description = ("Flexible multibody mechanism driven through one actuator force; stroke, velocity, "
                    "structural mass, KS stress aggregates and their directional design derivatives")
+    step_errors = (SolverError, ValueError)
 
     def __init__(self, ndir: int = 8, scene: str = DEFAULT_SCENE, **kwargs):
         super().__init__(**kwargs)
@@ -71,6 +80,10 @@ class FlexibleMechanism(Fmi2Slave):
         self.seed = np.eye(ndir, len(designs))
         self.inp = dict(force=0.0, tangent=np.zeros(ndir), dstroke=0.0, dvelocity=0.0)
         self.units = {}
+        self.bounds = {f"design.{d.name}": (d.lower, d.upper) for d in base.design} | {
+            "solver.rho_inf": (0.0, 1.0), "solver.baumgarte_alpha": (0.0, None), "solver.baumgarte_beta": (0.0, None)}
+        self.default_experiment = DefaultExperiment(0.0, base.solver["end_time"],
+                                                    (base.cosimulation or {}).get("step") or base.solver["step_size"])
         self.stepper = None
         self.out = self._initial_outputs(built, bodies, columns)
         self._register_parameters(base)
@@ -124,9 +137,9 @@ class FlexibleMechanism(Fmi2Slave):
                            getter=lambda k=key: inp[k], setter=lambda v, k=key: inp.__setitem__(k, v)), unit)
         for i in range(self.ndir):
             self._add(Real(f"actuator_force_tangent[{i}]", causality=Fmi2Causality.input, start=0.0,
-                           description=f"derivative of the actuator force in direction {i} [N per direction unit]",
+                           description=f"derivative of the actuator force in direction {i} [N per design unit]",
                            getter=lambda i=i: inp["tangent"][i],
-                           setter=lambda v, i=i: inp["tangent"].__setitem__(i, v)), "N")
+                           setter=lambda v, i=i: inp["tangent"].__setitem__(i, v)), tangent_unit("N"))
 
     def _output(self, name, unit, doc, key, index=None):
         get = (lambda: float(self.out[key])) if index is None else (lambda: float(self.out[key][index]))
@@ -138,8 +151,9 @@ class FlexibleMechanism(Fmi2Slave):
                                ("mass", "kg", "structural mass of the flexible bodies [kg]")):
             self._output(key, unit, doc, key)
             for i in range(self.ndir):
-                self._output(f"{key}_tangent[{i}]", unit, f"derivative of the {key} in direction {i} "
-                                                         f"[{unit} per direction unit]", f"{key}_tangent", (i,))
+                self._output(f"{key}_tangent[{i}]", tangent_unit(unit), f"derivative of the {key} in direction "
+                                                                       f"{i} [{unit} per design unit]",
+                             f"{key}_tangent", (i,))
         for body, ne in bodies:
             for e in range(ne):
                 self._output(f"ks_{body}[{e}]", "", f"KS aggregate over time of sigma_eq/sigma_lim, element {e} "
@@ -147,8 +161,8 @@ class FlexibleMechanism(Fmi2Slave):
                 self._output(f"stress_{body}[{e}]", "Pa", f"current peak equivalent stress, element {e} of {body} "
                                                           f"[Pa]", f"stress_{body}", (e,))
                 for i in range(self.ndir):
-                    self._output(f"ks_{body}_tangent[{e},{i}]", "", f"derivative of ks_{body}[{e}] in direction "
-                                                                   f"{i} [per direction unit]",
+                    self._output(f"ks_{body}_tangent[{e},{i}]", tangent_unit(""),
+                                 f"derivative of ks_{body}[{e}] in direction {i} [per design unit]",
                                  f"ks_{body}_tangent", (e, i))
         for c, (name, unit) in enumerate(columns):
             self._output(name, _SCENE_UNITS.get(unit, unit), f"recorded output {name} [{unit}]", "recorded", (c,))
@@ -170,13 +184,14 @@ class FlexibleMechanism(Fmi2Slave):
         return out
 
     def to_xml(self, model_options=None):
-        """pythonfmu's description plus units, UnitDefinitions, InitialUnknowns and get/set FMU state."""
+        """pythonfmu's description plus units, bounds, UnitDefinitions, InitialUnknowns and get/set FMU state."""
         root = super().to_xml(model_options or {})
         root.find("CoSimulation").set("canGetAndSetFMUstate", "true")
         for sv in root.find("ModelVariables"):
             unit = self.units[sv.get("name")]
             if unit:
                 sv.find("Real").set("unit", unit)
+        set_bounds(root, self.bounds)
         add_units(root, {u for u in self.units.values() if u}, UNITS)
         add_initial_unknowns(root, self.vars.values())
         return root
@@ -195,32 +210,28 @@ class FlexibleMechanism(Fmi2Slave):
         return scene
 
     def _check(self):
+        """The open ranges (closed ones are min/max in `bounds`, checked by CheckedSlave)."""
         p = self.p
         checks = (("solver.step_size", p["step_size"] > 0.0, "must be > 0"),
-                  ("solver.rho_inf", 0.0 <= p["rho_inf"] <= 1.0, "must be in [0, 1]"),
-                  ("solver.baumgarte_alpha", p["baumgarte_alpha"] >= 0.0, "must be >= 0"),
-                  ("solver.baumgarte_beta", p["baumgarte_beta"] >= 0.0, "must be >= 0"),
                   ("solver.newton_tol", 0.0 < p["newton_tol"] < 1e-3, "must be in (0, 1e-3)"),
                   ("ks_rho", p["ks_rho"] > 0.0, "must be > 0"),
                   ("stress_limit", p["stress_limit"] > 0.0, "must be > 0"))
         for name, ok, what in checks:
-            value = p[name.removeprefix("solver.")]
-            if not (ok and math.isfinite(value)):
-                raise SceneError(f"{name}: {what}, got {value!r}")
+            if not ok:
+                raise SceneError(f"{name}: {what}, got {p[name.removeprefix('solver.')]!r}")
 
-    def exit_initialization_mode(self):
+    def initialize(self):
         """Check the parameters, build the scene for the design, compute the initial outputs."""
+        self._check()
+        scene = self._scene()
+        design = [self.p["design"][d.name] for d in scene.design]
+        seeds = self.seed if self.p["sensitivities"] else np.zeros((0, len(design)))
+        solver = {k: self.p[k] for k in ("step_size", "rho_inf", "baumgarte_alpha", "baumgarte_beta",
+                                         "newton_tol")}
         try:
-            self._check()
-            scene = self._scene()
-            design = [self.p["design"][d.name] for d in scene.design]
-            seeds = self.seed if self.p["sensitivities"] else np.zeros((0, len(design)))
-            solver = {k: self.p[k] for k in ("step_size", "rho_inf", "baumgarte_alpha", "baumgarte_beta",
-                                             "newton_tol")}
             self.stepper = MechanismStepper(scene, design, seeds, self.p["ks_rho"], self.p["stress_limit"], solver)
-        except (SceneError, SolverError, ValueError) as exc:
-            self.log(f"invalid parameter {exc}", Fmi2Status.error)
-            raise
+        except SolverError as exc:
+            raise ValueError(f"(initial state) {exc}") from None
         self._set_inputs()
         self._update()
 
@@ -240,20 +251,25 @@ class FlexibleMechanism(Fmi2Slave):
             out |= {f"ks_{body}": ks, f"stress_{body}": stress[body], f"ks_{body}_tangent": pad(dks.T)}
         self.out = out
 
-    def do_step(self, current_time, step_size):
-        """One communication step; on failure log, keep the previous outputs and return Discard."""
+    def step_limit(self, step_size):
+        n = math.ceil(step_size / self.stepper.h - 1e-9)
+        if n > MAX_SUBSTEPS:
+            return (f"dt={step_size:g} s needs {n} substeps of solver.step_size={self.stepper.h:g} s, "
+                    f"more than {MAX_SUBSTEPS}")
+        return ""
+
+    def advance(self, current_time, step_size):
         self._set_inputs()
-        try:
-            self.stepper.do_step(current_time, step_size)
-        except (SolverError, ValueError) as exc:
-            self.log(f"step at t={current_time:g} s, dt={step_size:g} s rejected: {exc}", Fmi2Status.discard)
-            return False
+        self.stepper.do_step(current_time, step_size)
         self._update()
-        return True
 
-    def _get_fmu_state(self):
-        return dict(stepper=self.stepper.get_state(), out=dict(self.out))
+    def save(self):
+        """Stepper state (incl. tangents and KS sums), outputs and inputs."""
+        inp = self.inp
+        return dict(stepper=self.stepper.get_state(), out=dict(self.out),
+                    inp=dict(inp, tangent=inp["tangent"].copy()))
 
-    def _set_fmu_state(self, state):
+    def restore(self, state):
         self.stepper.set_state(state["stepper"])
         self.out = dict(state["out"])
+        self.inp.update(state["inp"], tangent=state["inp"]["tangent"].copy())

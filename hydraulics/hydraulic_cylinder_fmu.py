@@ -4,25 +4,45 @@ The number of design directions ``ndir`` is fixed when the FMU is built: build.p
 passes it to pythonfmu as the new default of ``__init__(ndir=...)`` (environment
 variable ``HYDRAULICS_NDIR``, default 8).  Arrays use the structured name ``name[i]``,
 i = 0 .. ndir-1.  Outputs are ``initial="calculated"`` and listed in
-ModelStructure/InitialUnknowns; units are declared in UnitDefinitions.
+ModelStructure/InitialUnknowns; units are declared in UnitDefinitions.  The FMI boundary
+(call order, value checks, transactional steps, FMU state) is fmu_boundary.CheckedSlave;
+build.py bundles fmu_boundary.py and fmi_xml.py next to this script.
 """
 from dataclasses import fields
-from xml.etree.ElementTree import Element, SubElement
+from pathlib import Path
+from xml.etree.ElementTree import Element
 
-import numpy as np
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
-from pythonfmu.enums import Fmi2Status
+from fmu_boundary import CheckedSlave, check_runtime
 
-from hydraulics.circuit import DIFFERENTIABLE, CircuitParameters, ParameterError
-from hydraulics.cylinder import HydraulicCylinder
-from hydraulics.integrator import StepError
+check_runtime(Path(__file__).parent)             # before the packages it names are imported
 
-#: SI base-unit exponents (kg, m, s, K) of every unit name used below.
+import numpy as np  # noqa: E402
+from pythonfmu import Fmi2Causality, Fmi2Variability, Integer, Real, String  # noqa: E402
+from pythonfmu.default_experiment import DefaultExperiment  # noqa: E402
+
+from fmi_xml import add_initial_unknowns, add_units, set_bounds, tangent_unit  # noqa: E402
+from hydraulics.circuit import DIFFERENTIABLE, CircuitParameters, ParameterError  # noqa: E402
+from hydraulics.cylinder import HydraulicCylinder  # noqa: E402
+from hydraulics.fluid import Fluid, FluidError  # noqa: E402
+from hydraulics.integrator import StepError  # noqa: E402
+
+#: SI base-unit exponents (kg, m, s, K) of every unit name used below; None: no integer exponents.
 UNITS = {
     "m": (0, 1, 0, 0), "m/s": (0, 1, -1, 0), "N": (1, 1, -2, 0), "N/m": (1, 0, -2, 0),
     "N.s/m": (1, 0, -1, 0), "Pa": (1, -1, -2, 0), "m3": (0, 3, 0, 0), "m3/s": (0, 3, -1, 0),
-    "m3/(s.Pa)": (-1, 4, 1, 0), "K": (0, 0, 0, 1),
+    "m3/(s.Pa)": (-1, 4, 1, 0), "K": (0, 0, 0, 1), "m3/(s.Pa0.5)": None,
 }
+
+#: FMI units of circuit parameters whose field metadata has none
+UNIT_OVERRIDES = {"valve_flow_coefficient": "m3/(s.Pa0.5)"}
+
+#: closed ranges checked at fmi2ExitInitializationMode (bounded work per doStep); the other ranges
+#: are CircuitParameters.validate()'s
+BOUNDS = {"substeps": (1, 1000), "max_newton_iterations": (1, 1000)}
+
+#: parameters that fix the fluid state checked to be liquid (CoolProp) besides the fluid name
+FLUID_STATE = ("temperature", "tank_pressure", "relief_pressure", "relief_override",
+               "initial_pressure_p", "initial_pressure_a", "initial_pressure_b")
 
 
 class UnitReal(Real):
@@ -39,12 +59,13 @@ class UnitReal(Real):
         return node
 
 
-class HydraulicCylinderSlave(Fmi2Slave):
+class HydraulicCylinderSlave(CheckedSlave):
     """Hydraulic cylinder circuit (pump, relief, proportional valve, two chambers) with tangents."""
 
     author = "flexdesign"
     description = ("Double-acting hydraulic cylinder circuit with CoolProp fluid properties; "
                    "rod force and its directional derivatives from stroke and velocity with tangents")
+    step_errors = (StepError, ValueError)
 
     def __init__(self, ndir: int = 8, **kwargs):
         super().__init__(**kwargs)
@@ -57,6 +78,8 @@ class HydraulicCylinderSlave(Fmi2Slave):
         self.velocity_tangent = np.zeros(ndir)
         self.model = None
         self.out = None
+        self.bounds = dict(BOUNDS)
+        self.default_experiment = DefaultExperiment(0.0, 1.0, 5e-3)
         self._register_parameters()
         self._register_inputs()
         self._register_outputs()
@@ -65,7 +88,7 @@ class HydraulicCylinderSlave(Fmi2Slave):
         kinds = {"float": UnitReal, "int": Integer, "str": String}
         for f in fields(CircuitParameters):
             meta = f.metadata
-            extra = {"unit": meta["unit"]} if f.type == "float" else {}
+            extra = {"unit": UNIT_OVERRIDES.get(f.name, meta["unit"])} if f.type == "float" else {}
             self.register_variable(kinds[f.type](
                 f.name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
                 description=meta["doc"], getter=lambda n=f.name: getattr(self.params, n),
@@ -87,7 +110,7 @@ class HydraulicCylinderSlave(Fmi2Slave):
                                      ("velocity_tangent", self.velocity_tangent, "m/s", "velocity")):
             for i in range(self.ndir):
                 self.register_variable(UnitReal(
-                    f"{name}[{i}]", causality=Fmi2Causality.input,
+                    f"{name}[{i}]", tangent_unit(unit), causality=Fmi2Causality.input,
                     description=f"derivative of the {doc} w.r.t. design variable {i} [{unit} per design unit]",
                     getter=lambda a=arr, i=i: a[i], setter=lambda v, a=arr, i=i: a.__setitem__(i, v)))
 
@@ -110,52 +133,60 @@ class HydraulicCylinderSlave(Fmi2Slave):
                                  ("pressure_b_tangent", "Pa", "chamber B pressure")):
             for i in range(self.ndir):
                 self.register_variable(UnitReal(
-                    f"{name}[{i}]", causality=Fmi2Causality.output,
+                    f"{name}[{i}]", tangent_unit(unit), causality=Fmi2Causality.output,
                     description=f"derivative of the {what} w.r.t. design variable {i} [{unit} per design unit]",
                     getter=lambda n=name, i=i: getattr(self.out, n)[i] if self.out else 0.0))
 
     def to_xml(self, model_options=None) -> Element:
-        """pythonfmu's description plus UnitDefinitions and ModelStructure/InitialUnknowns."""
+        """pythonfmu's description plus bounds, UnitDefinitions, InitialUnknowns and get/set FMU state."""
         root = super().to_xml(model_options or {})
-        used = sorted({v.unit for v in self.vars.values() if getattr(v, "unit", "")})
-        units = Element("UnitDefinitions")
-        for name in used:
-            base = {k: str(e) for k, e in zip(("kg", "m", "s", "K"), UNITS[name]) if e}
-            SubElement(SubElement(units, "Unit", name=name), "BaseUnit", base)
-        root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
-        initial = SubElement(root.find("ModelStructure"), "InitialUnknowns")
-        for i, v in enumerate(self.vars.values()):
-            if v.causality == Fmi2Causality.output:
-                SubElement(initial, "Unknown", index=str(i + 1))
+        root.find("CoSimulation").set("canGetAndSetFMUstate", "true")
+        set_bounds(root, self.bounds)
+        add_units(root, {v.unit for v in self.vars.values() if getattr(v, "unit", "")}, UNITS)
+        add_initial_unknowns(root, self.vars.values())
         return root
 
     def _set_inputs(self):
         self.model.set_inputs(self.stroke, self.velocity, self.valve_command,
                               self.stroke_tangent, self.velocity_tangent)
 
-    def exit_initialization_mode(self):
+    def initialize(self):
         """Validate the parameters, fill the chambers, compute the initial outputs."""
+        for i, s in enumerate(self.parameter_seed):
+            if s and s not in DIFFERENTIABLE:
+                raise ParameterError(f"parameter_seed[{i}]", f"unknown circuit parameter {s!r}")
+        self.params.validate()
         try:
-            unknown = [s for s in self.parameter_seed if s and s not in DIFFERENTIABLE]
-            if unknown:
-                raise ParameterError("parameter_seed", f"unknown circuit parameter {unknown[0]!r}")
-            seeds = [{s: 1.0} if s else {} for s in self.parameter_seed]
+            Fluid(self.params.fluid)
+        except FluidError as exc:
+            raise ParameterError("fluid", str(exc).removeprefix("fluid: ")) from None
+        seeds = [{s: 1.0} if s else {} for s in self.parameter_seed]
+        try:
             self.model = HydraulicCylinder(self.params, self.ndir, seeds)
-            self._set_inputs()
-            self.out = self.model.initialize()
         except ParameterError as exc:
-            self.log(f"invalid parameter {exc}", Fmi2Status.error)
-            raise
-        except (StepError, ValueError) as exc:
-            self.log(f"initialisation failed: {exc}", Fmi2Status.error)
-            raise
-
-    def do_step(self, current_time, step_size):
-        """One communication step; on failure log, keep the previous outputs and return Discard."""
+            if exc.parameter != "fluid":
+                raise
+            state = ", ".join(f"{n} = {getattr(self.params, n)!r}" for n in FLUID_STATE)
+            raise ParameterError("temperature or pressures", f"{exc} ({state})") from None
         self._set_inputs()
         try:
-            self.out = self.model.do_step(current_time, step_size)
-        except (StepError, ValueError) as exc:
-            self.log(f"step at t={current_time:g} s, dt={step_size:g} s rejected: {exc}", Fmi2Status.discard)
-            return False
-        return True
+            self.out = self.model.initialize()
+        except StepError as exc:
+            raise ValueError(f"(initial state) {exc} (stroke = {self.stroke!r} m)") from None
+
+    def advance(self, current_time, step_size):
+        self._set_inputs()
+        self.out = self.model.do_step(current_time, step_size)
+
+    def save(self):
+        """Model state, outputs and inputs (everything that determines the continuation)."""
+        return dict(model=self.model.get_state(), out=self.out,
+                    inputs=(self.stroke, self.velocity, self.valve_command,
+                            self.stroke_tangent.copy(), self.velocity_tangent.copy()))
+
+    def restore(self, state):
+        self.model.set_state(state["model"])
+        self.out = state["out"]
+        self.stroke, self.velocity, self.valve_command, st, vt = state["inputs"]
+        self.stroke_tangent[:] = st
+        self.velocity_tangent[:] = vt
