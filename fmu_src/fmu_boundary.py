@@ -165,7 +165,7 @@ class CheckedSlave(Fmi2Slave):
         try:
             self.initialize()
         except ValueError as exc:
-            self.refuse(f"invalid parameter {exc}")
+            self.refuse(f"invalid parameter {exc}{self.suspects()}")
         bad = self.non_finite_outputs()
         if bad:
             self.refuse(f"initialisation: {self._listing(bad)}{self.suspects()}")

@@ -67,10 +67,12 @@ PRELUDE = textwrap.dedent("""
 """)
 
 
-def in_child(code, timeout=600):
-    """Run PRELUDE + code in a fresh interpreter without the repository on the path; its last stdout line is JSON."""
+def in_child(code, timeout=600, helpers=""):
+    """Run PRELUDE + helpers + code in a fresh interpreter without the repository on the path; its last stdout
+    line is JSON."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    out = subprocess.run([sys.executable, "-c", PRELUDE + textwrap.dedent(code)], capture_output=True, text=True,
+    out = subprocess.run([sys.executable, "-c", PRELUDE + helpers + textwrap.dedent(code)], capture_output=True,
+                         text=True,
                          timeout=timeout, cwd="/", env=env)
     assert out.returncode == 0, f"host exited with {out.returncode}:\n{out.stderr[-3000:]}"
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -103,3 +105,196 @@ def test_quick_bad_input_sweep_is_refused_by_name_or_accepted_with_finite_output
            if classify(r) not in ("accepted", "refused")]
     assert not bad, bad
     assert sum(classify(r) == "refused" for r in results) >= len(results) // 2
+
+
+def test_model_descriptions_declare_units_bounds_and_default_experiment(fmus):
+    from fmpy.validation import validate_fmu
+    from flexmbs.scene import load_scene
+    hydraulic, mechanism = (read_model_description(f) for f in fmus)
+    for md, fmu in zip((hydraulic, mechanism), fmus):
+        assert validate_fmu(fmu) == []
+        assert md.defaultExperiment.startTime == "0.0" and float(md.defaultExperiment.stepSize) > 0.0
+        assert md.coSimulation.canGetAndSetFMUstate
+        units = {u.name: u for u in md.unitDefinitions}
+        for v in md.modelVariables:
+            if "_tangent[" in v.name:
+                assert v.unit.endswith("/design_unit") and units[v.unit].baseUnit is None, v.name
+    h = {v.name: v for v in hydraulic.modelVariables}
+    assert h["valve_flow_coefficient"].unit == "m3/(s.Pa0.5)"
+    assert (h["substeps"].min, h["substeps"].max) == ("1", "1000")
+    assert h["force_tangent[0]"].unit == "N/design_unit" and h["force"].unit == "N"
+    m = {v.name: v for v in mechanism.modelVariables}
+    for d in load_scene(ROOT / "models" / "tyrolean_weir.toml").design:
+        assert (float(m[f"design.{d.name}"].min), float(m[f"design.{d.name}"].max)) == (d.lower, d.upper)
+
+
+def test_strict_fmi_calls_are_answered_with_error_and_the_host_survives(fmus):
+    r = in_child(f"""
+        r = {{}}
+        fmu, md = open_fmu({fmus[0]!r})
+        bore, force = refs(md, 'bore', 'force')
+        r['doStep before initialisation'] = status(fmu.doStep, 0.0, 5e-3)
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        r['fixed parameter after initialisation'] = status(fmu.setReal, [bore], [0.06])
+        r['bore unchanged'] = fmu.getReal([bore])[0]
+        r['set an output'] = status(fmu.setReal, [force], [1.0])
+        r['get unknown value reference'] = status(fmu.getReal, [10 ** 6])
+        r['set unknown value reference'] = status(fmu.setReal, [10 ** 6], [1.0])
+        r['Integer setter on a Real'] = status(fmu.setInteger, [bore], [1])
+        r['step of inf'] = status(fmu.doStep, 0.0, math.inf)
+        r['Terminated after Discard'] = fmu.getBooleanStatus(3)
+        r['step after Discard'] = status(fmu.doStep, 0.0, 5e-3)
+        r['terminate'] = status(fmu.terminate)
+        r['second terminate'] = status(fmu.terminate)
+        fmu.freeInstance()
+        try:
+            open_fmu({fmus[0]!r}, guid='{{00000000-0000-0000-0000-000000000000}}')
+            r['wrong GUID instantiated'] = True
+        except Exception:
+            r['wrong GUID instantiated'] = False
+        r['GUID logged'] = any('fmuGUID' in m for s, m in LOG)
+        print(json.dumps(r))""")
+    assert r == {"doStep before initialisation": 3, "fixed parameter after initialisation": 3, "bore unchanged": 0.05,
+                 "set an output": 3, "get unknown value reference": 3, "set unknown value reference": 3,
+                 "Integer setter on a Real": 3, "step of inf": 2, "Terminated after Discard": False,
+                 "step after Discard": 0, "terminate": 0, "second terminate": 3, "wrong GUID instantiated": False,
+                 "GUID logged": True}
+
+
+CONTINUATION = textwrap.dedent("""
+    def steps(fmu, md, t, n, h, inputs):
+        '''n steps of h from t with the inputs of each step; all Real outputs after the last.'''
+        outputs = [v.valueReference for v in md.modelVariables if v.causality == 'output' and v.type == 'Real']
+        for k in range(n):
+            for name, f in inputs.items():
+                fmu.setReal(refs(md, name), [f(t)])
+            fmu.doStep(t, h)
+            t += h
+        return fmu.getReal(outputs)
+""")
+#: inputs per FMU: a valve that opens against a moving rod; a force ramp on the mechanism
+INPUTS = ("{'stroke': lambda t: 0.1 + 0.02 * t, 'velocity': lambda t: 0.02, 'valve_command': lambda t: 0.8, "
+          "'stroke_tangent[0]': lambda t: 1.0 + t}",
+          "{'actuator_force': lambda t: 1000.0 + 2e4 * t, 'actuator_force_tangent[0]': lambda t: 10.0}")
+
+
+@pytest.mark.parametrize("which", [0, 1], ids=["HydraulicCylinder", "FlexibleMechanism"])
+def test_state_restore_and_discarded_step_reproduce_the_continuation_bit_for_bit(fmus, which):
+    r = in_child(helpers=CONTINUATION, code=f"""
+        path, inputs = {fmus[which]!r}, {INPUTS[which]}
+        fmu, md = initialised(path)
+        h = float(md.defaultExperiment.stepSize)
+        steps(fmu, md, 0.0, 2, h, inputs)
+        state = fmu.getFMUstate()
+        first = steps(fmu, md, 2 * h, 3, h, inputs)
+        fmu.setFMUstate(state)
+        again = steps(fmu, md, 2 * h, 3, h, inputs)
+        fmu.freeFMUstate(state)
+        fmu.terminate()
+        fmu.freeInstance()
+        fmu, md = initialised(path, 'retry')
+        steps(fmu, md, 0.0, 2, h, inputs)
+        discards = [status(fmu.doStep, 2 * h, dt) for dt in (1e3, math.inf, -h)]
+        retried = steps(fmu, md, 2 * h, 3, h, inputs)
+        print(json.dumps(dict(first=first, again=again, retried=retried, discards=discards,
+                              finite=all(map(math.isfinite, first)))))""")
+    assert r["discards"] == [2, 2, 2] or which == 0 and r["discards"][1:] == [2, 2]
+    assert r["finite"] and r["again"] == r["first"] and r["retried"] == r["first"]
+
+
+BAD_PARAMETER = ("bore", 0.0), ("stress_limit", -1.0)
+
+
+@pytest.mark.parametrize("which", [0, 1], ids=["HydraulicCylinder", "FlexibleMechanism"])
+def test_free_after_failed_initialisation_then_good_runs_in_fmpy(fmus, which):
+    name, value = BAD_PARAMETER[which]
+    r = in_child(f"""
+        statuses, finite = [], []
+        for k in range(7):
+            fmu, md = open_fmu({fmus[which]!r}, f'bad{{k}}')
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            fmu.setReal(refs(md, {name!r}), [{value!r}])
+            statuses.append(status(fmu.exitInitializationMode))
+            fmu.freeInstance()
+            good, md = initialised({fmus[which]!r}, f'good{{k}}')
+            good.doStep(0.0, float(md.defaultExperiment.stepSize))
+            finite.append(all(map(math.isfinite, good.getReal(
+                [v.valueReference for v in md.modelVariables if v.causality == 'output' and v.type == 'Real']))))
+            good.terminate()
+            good.freeInstance()
+        named = any(s == 3 and {name!r} in m and {repr(value)!r} in m for s, m in LOG)
+        print(json.dumps(dict(statuses=statuses, finite=finite, named=named)))""")
+    assert r == dict(statuses=[3] * 7, finite=[True] * 7, named=True)
+
+
+#: a discarded first step in libcosim: inputs that empty a chamber; a step of 1000 s (more than 1000 substeps)
+BAD_STEP = ({"stroke": 0.45, "velocity": 100.0}, None), ({}, 1e3)
+
+
+@pytest.mark.parametrize("which", [0, 1], ids=["HydraulicCylinder", "FlexibleMechanism"])
+def test_discarded_step_then_free_then_good_runs_in_libcosimpy(fmus, which):
+    """libcosim ends the simulation on a Discard and frees the instance; the process goes on.  (libcosim 0.0.6
+    calls std::terminate on any non-OK status during initialisation, Error as Fatal: see docs/fmu_and_master.md.)"""
+    pytest.importorskip("libcosimpy")
+    inputs, bad_step = BAD_STEP[which]
+    r = in_child(f"""
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimSlave import CosimLocalSlave
+        md = read_model_description({fmus[which]!r})
+        h = float(md.defaultExperiment.stepSize)
+        ran = []
+        for k in range(3):
+            for bad in (True, False):
+                step = {bad_step!r} if bad and {bad_step!r} else h
+                ex = CosimExecution.from_step_size(step_size=int(step * 1e9))
+                index = ex.add_local_slave(CosimLocalSlave(fmu_path={fmus[which]!r}, instance_name=f's{{k}}{{bad}}'))
+                for name, value in ({inputs!r} if bad else {{}}).items():
+                    ex.real_initial_value(index, refs(md, name)[0], value)
+                ran.append(bool(ex.simulate_until(target_time=int(2 * step * 1e9))))
+                del ex
+        print(json.dumps(ran))""")
+    assert r == [False, True] * 3
+
+
+#: instantiate/free cycles of the leak check: 300 for the hydraulics; 100 for the mechanism, whose instantiation
+#: builds the weir scene (about 0.5 s each)
+CYCLES = 300, 100
+
+
+@pytest.mark.parametrize("which", [0, 1], ids=["HydraulicCylinder", "FlexibleMechanism"])
+def test_instantiate_free_cycles_do_not_leak(fmus, which):
+    """Instantiate/free cycles on one loaded library grow the resident set by < 5 KiB per cycle (after 30 cycles
+    of warm-up: first imports, allocator pools)."""
+    r = in_child(f"""
+        import gc, os
+        def rss():
+            gc.collect()
+            with open('/proc/self/statm') as f:
+                return int(f.read().split()[1]) * os.sysconf('SC_PAGE_SIZE')
+        fmu, md = open_fmu({fmus[which]!r})
+        fmu.fmi2FreeInstance(fmu.component)
+        for k in range(30 + {CYCLES[which]}):
+            if k == 30:
+                start = rss()
+            fmu.instantiate(callbacks=CALLBACKS, loggingOn=False)
+            fmu.fmi2FreeInstance(fmu.component)
+        print(json.dumps((rss() - start) / {CYCLES[which]}))""", timeout=1200)
+    assert r < 5 * 1024, f"{r / 1024:.1f} KiB per cycle"
+
+
+def test_missing_runtime_package_is_named_when_the_fmu_is_loaded(fmus, tmp_path):
+    r = in_child(f"""
+        import json as j, pathlib
+        unzipped, md = extract({fmus[0]!r}), read_model_description({fmus[0]!r})
+        req = pathlib.Path(unzipped, 'resources', 'requirements.json')
+        req.write_text(j.dumps(dict(j.loads(req.read_text()), packages={{'no_such_package': '1.0'}})))
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier='HydraulicCylinder', instanceName='x')
+        try:
+            fmu.instantiate(callbacks=CALLBACKS, loggingOn=True)
+            print(json.dumps('instantiated'))
+        except Exception:
+            print(json.dumps([m for s, m in LOG]))""")
+    assert any("missing runtime requirements: package no_such_package" in m for m in r), r

@@ -118,8 +118,7 @@ def simulate_logged(fmu, **kwargs):
 def test_bad_parameter_fails_initialisation_naming_it(fmu, name, value):
     res, log = simulate_logged(fmu, stop_time=0.02, start_values={name: value})
     assert isinstance(res, FMICallException) and res.function == "fmi2ExitInitializationMode"
-    key = name.partition("[")[0]
-    assert any(status >= 3 and f"invalid parameter {key}:" in msg for status, msg in log), log
+    assert any(status == 3 and f"invalid parameter {name}:" in msg for status, msg in log), log
 
 
 def test_failed_step_returns_discard_with_message_and_finite_outputs(fmu):
