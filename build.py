@@ -5,15 +5,18 @@
     python build.py --force         # rebuild all
     python build.py --ndir 4        # number of design directions (default $FMU_NDIR or 8)
     python build.py --dest DIR      # another output folder
+    python build.py --scene FILE    # the mechanism FMU for another scene file
 
 Each FMU is a :class:`FmuSpec` in ``FMUS``: the pythonfmu script, the project files
 and packages bundled next to it in the FMU's ``resources/`` folder (which pythonfmu
-puts on ``sys.path``, so a bundled package imports as in the repository), the
-installed packages it needs at run time, and whether its ``__init__`` takes the
-build-wide number of design directions ``ndir`` (passed to pythonfmu as the new
-default of that argument).  An FMU is rebuilt only when a digest of its sources, the
-wrapper sources, the build arguments and the pythonfmu version has changed (stored in
-``<dest>/<name>.fmu.sha256``).
+puts on ``sys.path``, so a bundled package imports as in the repository), whether
+its ``__init__`` takes the build-wide number of design directions ``ndir`` (passed
+to pythonfmu as the new default of that argument), and whether it bundles a scene
+file: the mechanism FMU carries the scene it is built for as ``resources/scene.toml``
+(default ``models/tyrolean_weir.toml``), so its contents, not its name, decide the
+build, and the installed packages it needs at run time.  An FMU is rebuilt only when a
+digest of its sources, the wrapper sources, its scene file, the build arguments and the
+pythonfmu version has changed (stored in ``<dest>/<name>.fmu.sha256``).
 
 pythonfmu writes the FMU; :func:`build_fmu` then replaces its binary by the corrected
 pythonfmu wrapper (fmu_wrapper/: upstream's C++ sources plus a documented patch,
@@ -47,13 +50,15 @@ WRAPPER_PATCH = WRAPPER / "pythonfmu-0.7.0-flexdesign.patch"
 
 @dataclass(frozen=True)
 class FmuSpec:
-    """One FMU: name (model identifier, file <name>.fmu), script, bundled files, run-time packages, ndir argument."""
+    """One FMU: name (model identifier, file <name>.fmu), script, bundled files, run-time packages, ndir
+    argument, and whether it bundles the scene file it is built for as resources/scene.toml."""
 
     name: str
     script: str
     project_files: tuple[str, ...] = ()
     requirements: tuple[str, ...] = ()
     takes_ndir: bool = True
+    bundles_scene: bool = False
 
 
 BOUNDARY = ("fmu_src/fmu_boundary.py", "fmu_src/fmi_xml.py")       # the FMI boundary both adapters share
@@ -61,8 +66,12 @@ FMUS = [
     FmuSpec("HydraulicCylinder", "hydraulics/hydraulic_cylinder_fmu.py", ("hydraulics", *BOUNDARY),
             ("numpy", "CoolProp")),
     FmuSpec("FlexibleMechanism", "fmu_src/mechanism_fmu.py", ("fmu_src/flexmbs", *BOUNDARY, "models"),
-            ("numpy", "scipy")),
+            ("numpy", "scipy"), bundles_scene=True),
 ]
+#: the scene of the default mechanism build (the scene the driver optimises)
+DEFAULT_SCENE = ROOT / "models" / "tyrolean_weir.toml"
+#: name of the bundled scene file in the FMU's resources
+BUNDLED_SCENE = "scene.toml"
 
 
 def _sources(spec: FmuSpec) -> list[Path]:
@@ -75,12 +84,15 @@ def _sources(spec: FmuSpec) -> list[Path]:
     return files
 
 
-def digest(spec: FmuSpec, newargs: dict, pythonfmu_version: str) -> str:
-    """SHA-256 over source paths and contents, build arguments and pythonfmu version."""
+def digest(spec: FmuSpec, newargs: dict, pythonfmu_version: str, scene: Path | None = None) -> str:
+    """SHA-256 over source paths and contents, the bundled scene's contents, build arguments and
+    pythonfmu version."""
     h = hashlib.sha256(f"{spec}|{sorted(newargs.items())}|{pythonfmu_version}".encode())
     for f in _sources(spec):
         h.update(str(f.relative_to(ROOT)).encode())
         h.update(f.read_bytes())
+    if scene is not None:
+        h.update(b"scene:" + Path(scene).read_bytes())
     return h.hexdigest()
 
 
@@ -130,8 +142,9 @@ def requirements(spec: FmuSpec) -> dict:
                 packages={p: importlib.metadata.version(p) for p in spec.requirements})
 
 
-def build_fmu(spec: FmuSpec, fmu: Path, newargs: dict | None = None) -> Path:
-    """Build one FMU to the path ``fmu``: pythonfmu, then the corrected wrapper and requirements.json."""
+def build_fmu(spec: FmuSpec, fmu: Path, newargs: dict | None = None, scene: Path | None = None) -> Path:
+    """Build one FMU to the path ``fmu`` (bundling the scene file ``scene`` as resources/scene.toml):
+    pythonfmu, then the corrected wrapper, requirements.json and guid.txt."""
     from pythonfmu.builder import FmuBuilder
     for path in (ROOT / "fmu_src", ROOT):          # the adapters import fmu_boundary, fmi_xml, flexmbs
         if str(path) not in sys.path:
@@ -139,8 +152,12 @@ def build_fmu(spec: FmuSpec, fmu: Path, newargs: dict | None = None) -> Path:
     library = wrapper_library(fmu.parent / ".wrapper")
     binary = f"binaries/linux64/{spec.name}.so"
     with tempfile.TemporaryDirectory(dir=fmu.parent) as tmp:
-        stock = FmuBuilder.build_FMU(ROOT / spec.script, dest=Path(tmp) / fmu.name,
-                                     project_files=[ROOT / p for p in spec.project_files], newargs=newargs or None)
+        files = [ROOT / p for p in spec.project_files]
+        if scene is not None:
+            files.append(Path(tmp) / BUNDLED_SCENE)
+            shutil.copyfile(scene, files[-1])
+        stock = FmuBuilder.build_FMU(ROOT / spec.script, dest=Path(tmp) / fmu.name, project_files=files,
+                                     newargs=newargs or None)
         out = Path(tmp) / "fmu.zip"
         with zipfile.ZipFile(stock) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
             for name in src.namelist():
@@ -154,8 +171,10 @@ def build_fmu(spec: FmuSpec, fmu: Path, newargs: dict | None = None) -> Path:
     return fmu
 
 
-def build(specs=FMUS, dest: Path = ROOT / "build", ndir: int = 8, force: bool = False) -> list[Path]:
-    """Build the FMUs of ``specs`` into ``dest``; skip those whose digest is unchanged."""
+def build(specs=FMUS, dest: Path = ROOT / "build", ndir: int = 8, force: bool = False,
+          scene: Path = DEFAULT_SCENE) -> list[Path]:
+    """Build the FMUs of ``specs`` into ``dest`` (the mechanism for the scene file ``scene``);
+    skip those whose digest is unchanged."""
     try:
         import pythonfmu
     except ImportError:
@@ -163,18 +182,22 @@ def build(specs=FMUS, dest: Path = ROOT / "build", ndir: int = 8, force: bool = 
                  "(the project needs pythonfmu>=0.6.5)")
     dest = Path(dest).resolve()
     dest.mkdir(parents=True, exist_ok=True)
+    scene = Path(scene).resolve()
+    if any(spec.bundles_scene for spec in specs) and not scene.is_file():
+        sys.exit(f"build.py: scene file {scene} does not exist")
     built = []
     for spec in specs:
         fmu = dest / f"{spec.name}.fmu"
         stamp = dest / f"{spec.name}.fmu.sha256"
         newargs = {"ndir": ndir} if spec.takes_ndir else {}
-        key = digest(spec, newargs, pythonfmu.__version__)
+        key = digest(spec, newargs, pythonfmu.__version__, scene if spec.bundles_scene else None)
         if not force and up_to_date(fmu, stamp, key):
-            print(f"{fmu.relative_to(dest.parent)}: up to date")
+            print(f"{fmu}: up to date")
         else:
-            build_fmu(spec, fmu, newargs)
+            build_fmu(spec, fmu, newargs, scene if spec.bundles_scene else None)
             stamp.write_text(key + "\n")
-            print(f"{fmu.relative_to(dest.parent)}: built ({', '.join(f'{k}={v}' for k, v in newargs.items()) or 'no build arguments'})")
+            what = [f"{k}={v}" for k, v in newargs.items()] + ([f"scene {scene}"] if spec.bundles_scene else [])
+            print(f"{fmu}: built ({', '.join(what) or 'no build arguments'})")
         built.append(fmu)
     return built
 
@@ -185,10 +208,12 @@ def main(argv=None) -> int:
     parser.add_argument("--ndir", type=int, default=int(os.environ.get("FMU_NDIR", "8")),
                         help="number of design directions (default $FMU_NDIR or 8)")
     parser.add_argument("--force", action="store_true", help="rebuild even if the sources are unchanged")
+    parser.add_argument("--scene", type=Path, default=DEFAULT_SCENE,
+                        help="scene file the mechanism FMU is built for (default models/tyrolean_weir.toml)")
     args = parser.parse_args(argv)
     if args.ndir < 1:
         parser.error("--ndir must be >= 1")
-    build(FMUS, args.dest, args.ndir, args.force)
+    build(FMUS, args.dest, args.ndir, args.force, args.scene)
     return 0
 
 
