@@ -12,7 +12,10 @@
 * steps transactionally: a step is refused before any work if the step size is not
   finite and positive or the subclass's ``step_limit`` refuses it; a step that fails or
   produces a non-finite output is answered with Discard and the FMU is put back at its
-  last good state, so the host may retry with a smaller step;
+  last good state, so the host may retry with a smaller step; repeating the discarded
+  step unchanged (same time, no smaller step, no input changed, no FMU state set) is
+  answered with Error: fmpy and fmusim retry a Discard that does not set fmi2Terminated
+  forever;
 * never returns a non-finite output with OK: after initialisation and after each step
   every Real output is checked.
 
@@ -76,6 +79,8 @@ class CheckedSlave(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.phase = "instantiated"
+        #: (t, dt) of the last discarded step while nothing changed since, else None
+        self.discarded = None
         #: closed ranges of parameters and inputs, name -> (min, max) with None for an open side;
         #: written as min/max into the modelDescription (fmi_xml.set_bounds)
         self.bounds = {}
@@ -178,9 +183,14 @@ class CheckedSlave(Fmi2Slave):
             self.log(f"step at t={current_time!r} s refused: step size must be finite and > 0, got {step_size!r} s",
                      Fmi2Status.discard)
             return False
+        if self.discarded and current_time == self.discarded[0] and step_size >= self.discarded[1]:
+            self.refuse(f"fmi2DoStep at t={current_time:g} s, dt={step_size:g} s repeats the step discarded before "
+                        f"with the same inputs and state; retry with a smaller step, other inputs or an earlier "
+                        f"FMU state")
         limit = self.step_limit(step_size)
         if limit:
             self.log(f"step at t={current_time:g} s refused before integrating: {limit}", Fmi2Status.discard)
+            self.discarded = current_time, step_size
             return False
         state = self.save()
         try:
@@ -192,7 +202,9 @@ class CheckedSlave(Fmi2Slave):
             self.restore(state)
             self.log(f"step at t={current_time:g} s, dt={step_size:g} s rejected: {exc}{self.suspects()}; "
                      f"the FMU stays at t={current_time:g} s (retry with a smaller step)", Fmi2Status.discard)
+            self.discarded = current_time, step_size
             return False
+        self.discarded = None
         return True
 
     def terminate(self):
@@ -209,6 +221,7 @@ class CheckedSlave(Fmi2Slave):
             self.refuse("fmi2SetFMUstate: not a state of this FMU")
         self.restore(state["model"])
         self.phase = state["phase"]
+        self.discarded = None
 
     def _set(self, kind, vrs, values, check=None):
         """Set variables after the checks of the module doc; ``check(var, value)`` adds type checks."""
@@ -222,6 +235,8 @@ class CheckedSlave(Fmi2Slave):
                             f"fmi2ExitInitializationMode (the FMU is {self.phase}; use fmi2Reset)")
             if check is not None:
                 check(var, value)
+            if var.causality == Fmi2Causality.input and value != var.getter():
+                self.discarded = None
             var.setter(value)
 
     def _check_real(self, var, value):

@@ -260,14 +260,15 @@ def test_discarded_step_then_free_then_good_runs_in_libcosimpy(fmus, which):
 
 
 #: instantiate/free cycles of the leak check: 300 for the hydraulics; 100 for the mechanism, whose instantiation
-#: builds the weir scene (about 0.5 s each)
-CYCLES = 300, 100
+#: builds the weir scene (about 0.5 s each); cycles of warm-up before (first imports, allocator arenas: the
+#: growth per cycle of the hydraulics falls from 7.7 KiB over the first 200 cycles to 3.4 KiB over 600 after
+#: 30 cycles of warm-up, while traced Python memory grows by 0.1 KiB per cycle)
+CYCLES, WARMUP = (300, 100), (100, 20)
 
 
 @pytest.mark.parametrize("which", [0, 1], ids=["HydraulicCylinder", "FlexibleMechanism"])
 def test_instantiate_free_cycles_do_not_leak(fmus, which):
-    """Instantiate/free cycles on one loaded library grow the resident set by < 5 KiB per cycle (after 30 cycles
-    of warm-up: first imports, allocator pools)."""
+    """Instantiate/free cycles on one loaded library grow the resident set by < 5 KiB per cycle (after warm-up)."""
     r = in_child(f"""
         import gc, os
         def rss():
@@ -276,8 +277,8 @@ def test_instantiate_free_cycles_do_not_leak(fmus, which):
                 return int(f.read().split()[1]) * os.sysconf('SC_PAGE_SIZE')
         fmu, md = open_fmu({fmus[which]!r})
         fmu.fmi2FreeInstance(fmu.component)
-        for k in range(30 + {CYCLES[which]}):
-            if k == 30:
+        for k in range({WARMUP[which]} + {CYCLES[which]}):
+            if k == {WARMUP[which]}:
                 start = rss()
             fmu.instantiate(callbacks=CALLBACKS, loggingOn=False)
             fmu.fmi2FreeInstance(fmu.component)

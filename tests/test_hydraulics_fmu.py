@@ -121,11 +121,12 @@ def test_bad_parameter_fails_initialisation_naming_it(fmu, name, value):
     assert any(status == 3 and f"invalid parameter {name}:" in msg for status, msg in log), log
 
 
-def test_failed_step_returns_discard_with_message_and_finite_outputs(fmu):
+def test_failed_step_returns_discard_with_message_then_error_on_an_unchanged_retry(fmu):
+    """fmpy retries a Discard that does not set fmi2Terminated with the same step: answered with Error."""
     t = DT * np.arange(8)
     sig = np.array(list(zip(t, np.where(t < 0.02, 0.1, 5.0))), dtype=[("time", float), ("stroke", float)])
     res, log = simulate_logged(fmu, stop_time=t[-1], input=sig, output=["force", "pressure_a", "stroke"])
     discards = [msg for status, msg in log if status == 2]
     assert len(discards) == 1 and "rejected" in discards[0] and "empties a chamber" in discards[0]
-    assert res["time"][-1] < t[-1]  # fmpy stops at the discarded step
-    assert np.isfinite(res["force"]).all() and np.isfinite(res["pressure_a"]).all()
+    assert isinstance(res, FMICallException) and res.function == "fmi2DoStep" and res.status == 3
+    assert any(status == 3 and "repeats the step discarded before" in msg for status, msg in log), log
