@@ -299,3 +299,31 @@ def test_missing_runtime_package_is_named_when_the_fmu_is_loaded(fmus, tmp_path)
         except Exception:
             print(json.dumps([m for s, m in LOG]))""")
     assert any("missing runtime requirements: package no_such_package" in m for m in r), r
+
+
+@pytest.mark.parametrize("which, output", [(0, "force"), (1, "stroke")], ids=["HydraulicCylinder", "FlexibleMechanism"])
+def test_c_host_runs_the_fmu_with_an_empty_environment_as_fmpy_does(fmus, which, output, tmp_path):
+    """A C host (tests/c_host/fmi2_host.c, no Python in the process) with only PATH set: no LD_PRELOAD,
+    PYTHONHOME or PYTHONPATH; its result equals fmpy's for the same steps."""
+    import shutil
+    import zipfile
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is needed to compile the C host")
+    host = tmp_path / "fmi2_host"
+    subprocess.run(["gcc", "-O1", "-o", str(host), str(ROOT / "tests" / "c_host" / "fmi2_host.c")], check=True)
+    unzipped = tmp_path / "fmu"
+    zipfile.ZipFile(fmus[which]).extractall(unzipped)
+    md = read_model_description(fmus[which])
+    vr = {v.name: v.valueReference for v in md.modelVariables}[output]
+    h = float(md.defaultExperiment.stepSize)
+    run = subprocess.run([str(host), str(unzipped), md.coSimulation.modelIdentifier, md.guid, str(vr), "2", repr(h)],
+                         capture_output=True, text=True, timeout=600, env={"PATH": "/usr/bin:/bin"})
+    lines = dict(line.split(" ", 1) for line in run.stdout.splitlines())
+    assert run.returncode == 0, run.stdout + run.stderr[-2000:]
+    assert [lines[k] for k in ("setup", "enter", "exit", "get", "terminate")] == ["0"] * 5
+    fmpy_value = in_child(f"""
+        fmu, md = initialised({fmus[which]!r})
+        for k in range(2):
+            fmu.doStep(k * {h!r}, {h!r})
+        print(json.dumps(fmu.getReal(refs(md, {output!r}))[0]))""")
+    assert float(lines["value"]) == fmpy_value
