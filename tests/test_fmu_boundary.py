@@ -260,10 +260,11 @@ def test_discarded_step_then_free_then_good_runs_in_libcosimpy(fmus, which):
 
 
 #: instantiate/free cycles of the leak check: 300 for the hydraulics; 100 for the mechanism, whose instantiation
-#: builds the weir scene (about 0.5 s each); cycles of warm-up before (first imports, allocator arenas: the
-#: growth per cycle of the hydraulics falls from 7.7 KiB over the first 200 cycles to 3.4 KiB over 600 after
-#: 30 cycles of warm-up, while traced Python memory grows by 0.1 KiB per cycle)
-CYCLES, WARMUP = (300, 100), (100, 20)
+#: builds the weir scene (about 0.5 s each); cycles of warm-up before them: the resident set of a fresh host grows
+#: once, by about 0.75 MiB over the first 250 cycles (HydraulicCylinder: 4.9 KiB per cycle over cycles 100-250,
+#: none over 250-400; Python heap +0.03 KiB per cycle), while the leak of the stock wrapper is linear, 35-44 KiB
+#: per cycle
+CYCLES, WARMUP = (300, 100), (250, 50)
 
 
 @pytest.mark.parametrize("which", [0, 1], ids=["HydraulicCylinder", "FlexibleMechanism"])
