@@ -284,6 +284,7 @@ def test_instantiate_free_cycles_do_not_leak(fmus, which):
             fmu.instantiate(callbacks=CALLBACKS, loggingOn=False)
             fmu.fmi2FreeInstance(fmu.component)
         print(json.dumps((rss() - start) / {CYCLES[which]}))""", timeout=1200)
+    print(f"{r / 1024:.2f} KiB per cycle")
     assert r < 5 * 1024, f"{r / 1024:.1f} KiB per cycle"
 
 
