@@ -17,6 +17,7 @@ COMMANDS = {
     'simulate': ('driver.cli', 'run a scene and write its outputs (CSV, NPZ) and a plot'),
     'cosim': ('driver.cosim', 'co-simulate the mechanism and hydraulic FMUs with sensitivities; CSV, plot, SSP'),
     'optimize': ('driver.optimize', 'minimise the structural mass under KS stress constraints with MMA'),
+    'study': ('driver.study', 'design of experiments over design variables and loads: CSV table and plots'),
 }
 
 

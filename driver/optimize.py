@@ -16,6 +16,7 @@ mass < `--ftol` (1e-3) while every constraint is satisfied within `--ctol` (0.5 
 the limit), or (2) the iteration limit (30).  The history is written after every iteration,
 so an interrupted run keeps what it has done.
 """
+import dataclasses
 import json
 import sys
 import time
@@ -65,41 +66,50 @@ class CoupledEvaluator:
     all design directions; the master carries them through the hydraulic FMU (force
     tangents) and back; mass, KS values and their gradients are read from the
     mechanism FMU's outputs at the end.  Settings come from the scene's
-    `[cosimulation]` table (valve command, hydraulic parameters, communication step).
+    `[cosimulation]` table (valve command, hydraulic parameters, communication step),
+    or from a load case's scene (driver/load_cases.py), which the mechanism FMU built for
+    `scene` runs through its `scene` parameter.  `end_time` [s] stops the master earlier
+    than the scene's `solver.end_time`.  `fmus`: the (hydraulic, mechanism) FMU pair built
+    for the scene file (default: built here).  With `keep_instances` the FMU instances stay
+    instantiated between calls and are reset (fmi2Reset) before the next evaluation.
     """
 
-    def __init__(self, scene, stress_limit, ks_rho, mechanism_start=None, hydraulic_start=None):
+    def __init__(self, scene, stress_limit, ks_rho, mechanism_start=None, hydraulic_start=None, end_time=None,
+                 fmus=None, keep_instances=False):
         from driver.fmus import build_pair
-        from driver.master import communication_step, valve_command
         from flexmbs.scene import SceneError
         self.scene, self.stress_limit, self.ks_rho = scene, stress_limit, ks_rho
         self.mechanism_start = dict(mechanism_start or {})
+        self.hydraulic_start = dict(hydraulic_start or {})
         self.k = len(scene.design)
         if scene.source is None:
             raise SceneError(f"scene {scene.name!r}: the coupled evaluator builds the mechanism FMU for a scene "
                              f"file; load the scene from its file")
-        self.hydraulic_fmu, self.mechanism_fmu = build_pair(scene.source, ndir=max(self.k, 1))
-        c = scene.cosimulation
-        self.step = communication_step(scene)
-        self.end_time = scene.solver['end_time']
-        self.command = valve_command(scene)
-        self.stabilise = c['stabilise']
-        self.hydraulic_start = dict(c['hydraulics'], **(hydraulic_start or {}))
+        if end_time is not None and not end_time > 0.0:
+            raise ValueError(f"end_time must be > 0 s, got {end_time!r}")
+        self.hydraulic_fmu, self.mechanism_fmu = fmus or build_pair(scene.source, ndir=max(self.k, 1))
+        self.end_time = end_time or scene.solver['end_time']
         self.bodies = {n: len(scene.mesh(n).elements) for n, b in scene.bodies.items() if b.flexible}
+        self.kept = {} if keep_instances else None          # directions -> (mechanism, hydraulics)
 
-    def __call__(self, design, directions=True):
-        """Mass, KS and (with `directions`) their gradients at `design`: the derivatives of exactly
-        this evaluation (the stabilisation gains carry their tangents through the master)."""
-        from driver.cosim import open_pair
-        from driver.master import cosimulate
+    def __call__(self, design, directions=True, load_case=None):
+        """Mass, KS and (with `directions`) their gradients at `design` (in the scene of `load_case`, if
+        given): the derivatives of exactly this evaluation (the stabilisation gains carry their
+        tangents through the master)."""
+        from driver.master import communication_step, cosimulate, valve_command
         t0 = time.perf_counter()
+        case = load_case or self.scene
         start = {f'design.{v.name}': float(x) for v, x in zip(self.scene.design, design)}
         start |= {'ks_rho': self.ks_rho, 'stress_limit': self.stress_limit, **self.mechanism_start}
+        if load_case is not None:
+            start['scene'] = str(load_case.source)
+        hydraulic_start = dict(case.cosimulation['hydraulics'], **self.hydraulic_start)
         k = self.k if directions else 0
-        mechanism, hydraulics = open_pair(self.hydraulic_fmu, self.mechanism_fmu, k, start, self.hydraulic_start)
-        # on a CoSimulationError the instances are left alone: freeing a failed pythonfmu instance
+        mechanism, hydraulics = self._instances(k, start, hydraulic_start)
+        # on a CoSimulationError the instances are dropped, not freed: freeing a failed pythonfmu instance
         # crashes the process
-        cosimulate(mechanism, hydraulics, self.step, self.end_time, k, self.command, stabilise=self.stabilise)
+        cosimulate(mechanism, hydraulics, communication_step(case), self.end_time, k, valve_command(case),
+                   stabilise=case.cosimulation['stabilise'])
         mass = mechanism.read(['mass'] + [f'mass_tangent[{i}]' for i in range(k)])
         labels, ks, ks_grad = [], [], []
         for body, ne in self.bodies.items():
@@ -107,11 +117,90 @@ class CoupledEvaluator:
             ks_grad.append(mechanism.read([f'ks_{body}_tangent[{e},{i}]' for e in range(ne)
                                            for i in range(k)]).reshape(ne, k))
             labels += [(body, e) for e in range(ne)]
-        for slave in (mechanism, hydraulics):
-            slave.close()
+        if self.kept is None:
+            for slave in (mechanism, hydraulics):
+                slave.close()
+        else:
+            self.kept[k] = mechanism, hydraulics
         wall = time.perf_counter() - t0
         return Evaluation(mass[0], mass[1:], np.concatenate(ks), np.concatenate(ks_grad), labels,
                           dict(total=wall))
+
+    def _instances(self, k, mechanism_start, hydraulic_start):
+        """The FMU pair for k directions with these start values: kept instances reset, or new ones."""
+        from driver.cosim import open_pair
+        kept = self.kept.pop(k, None) if self.kept is not None else None
+        if kept is None:
+            return open_pair(self.hydraulic_fmu, self.mechanism_fmu, k, mechanism_start, hydraulic_start)
+        mechanism, hydraulics = kept
+        reset(mechanism, dict({'sensitivities': k > 0}, **mechanism_start))
+        reset(hydraulics, hydraulic_start)
+        return mechanism, hydraulics
+
+    def close(self):
+        """Terminate and free the kept instances."""
+        for pair in (self.kept or {}).values():
+            for slave in pair:
+                slave.close()
+        self.kept = {} if self.kept is not None else None
+
+
+def reset(slave, start):
+    """fmi2Reset an FmuSlave (FMI 2.0: as after fmi2Instantiate, every variable at its start value), then
+    the start sequence of FmuSlave: experiment from t = 0, initialisation mode, start values."""
+    slave.fmu.reset()
+    slave.fmu.setupExperiment(startTime=0.0)
+    slave.fmu.enterInitializationMode()
+    slave.t = 0.0
+    slave.log.clear()
+    slave.set_start(start)
+
+
+class LoadCaseError(RuntimeError):
+    """A load case of a multi-case evaluation failed (the message names it and the others' results)."""
+
+
+class LoadCaseEvaluator:
+    """Every `[[load_cases]]` of the scene at one design, the cases in parallel on a runner
+    (driver/runner.py), each one coupled co-simulation of the scene's FMU pair (CoupledEvaluator).
+
+    One Evaluation: the constraints are the KS of every element in every case, labelled
+    ('<body> [<case>]', element), with the gradients each case's FMUs computed; the mass is the
+    scene's (the same in every case).  `end_time` [s] stops every case earlier than the scene's.
+    """
+
+    def __init__(self, scene, stress_limit, ks_rho, runner, end_time=None):
+        from driver.fmus import build_pair
+        from driver.load_cases import case_scene
+        from driver.runner import Request
+        self.scene, self.runner = scene, runner
+        fmus = tuple(str(p) for p in build_pair(scene.source, ndir=max(len(scene.design), 1)))
+        self.scenes = {c.name: case_scene(scene, c) for c in scene.load_cases}
+        self.requests = [Request(name, str(scene.source), fmus, (), stress_limit, ks_rho, str(s.source), end_time)
+                         for name, s in self.scenes.items()]
+
+    def __call__(self, design):
+        t0 = time.perf_counter()
+        outcomes = self.runner.map([dataclasses.replace(r, design=tuple(float(x) for x in design))
+                                    for r in self.requests])
+        failed = [o for o in outcomes if o.error is not None]
+        if failed:
+            done = ', '.join(f'{o.name} (max KS {o.evaluation.ks.max():.4f})' for o in outcomes if o.error is None)
+            raise LoadCaseError('; '.join(f'load case {o.name!r} failed: {o.error}' for o in failed)
+                                + f'; completed: {done or "none"}')
+        evaluations = [o.evaluation for o in outcomes]
+        return Evaluation(evaluations[0].mass, evaluations[0].mass_grad, np.concatenate([e.ks for e in evaluations]),
+                          np.concatenate([e.ks_grad for e in evaluations]),
+                          [(f'{b} [{o.name}]', e) for o in outcomes for b, e in o.evaluation.labels],
+                          dict(total=time.perf_counter() - t0, cases={o.name: o.wall for o in outcomes}))
+
+    def most_loaded_case(self, evaluation):
+        """The scene of the load case with the largest KS in `evaluation`."""
+        label = evaluation.labels[int(np.argmax(evaluation.ks))][0]
+        return self.scenes[label[label.rindex('[') + 1:-1]]
+
+    def close(self):
+        self.runner.close()
 
 
 @dataclass
@@ -190,15 +279,19 @@ def plot_results(out, scene, result, stress_limit):
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     ev = result.evaluation
-    bodies = list(dict.fromkeys(b for b, _ in ev.labels))
-    fig, axes = plt.subplots(1, len(bodies), figsize=(5 * len(bodies), 3.6), squeeze=False, sharey=True)
-    for ax, b in zip(axes[0], bodies):
+    bodies = list(dict.fromkeys(b for b, _ in ev.labels))        # '<body>' or '<body> [<case>]'
+    cols = min(len(bodies), 2)
+    rows = -(-len(bodies) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 3.6 * rows), squeeze=False, sharey=True)
+    for ax, b in zip(axes.flat, bodies):
         sel = [i for i, (bb, _) in enumerate(ev.labels) if bb == b]
         ax.bar(np.arange(len(sel)), ev.ks[sel] * stress_limit / 1e6, color='tab:blue')
         ax.axhline(stress_limit / 1e6, color='tab:red', lw=1.5, label=f'limit {stress_limit / 1e6:.0f} MPa')
         ax.set_title(b)
         ax.set_xlabel('element')
         ax.grid(alpha=0.3, axis='y')
+    for ax in axes.flat[len(bodies):]:
+        ax.set_visible(False)
     axes[0, 0].set_ylabel('KS estimate of max. σ_eq [MPa]')
     axes[0, 0].legend()
     fig.suptitle('Maximum stress over the motion at the optimum (KS)')
@@ -296,6 +389,7 @@ DEFAULT_SCENE = 'tyrolean_weir'
 
 
 def add_arguments(parser):
+    from driver.runner import add_cluster_arguments
     parser.add_argument('scene', nargs='?', default=DEFAULT_SCENE, help=f'scene (default: {DEFAULT_SCENE})')
     parser.add_argument('--evaluator', choices=('auto', 'coupled', 'inprocess'), default='auto',
                         help='coupled FMUs through the master, or the library in-process (auto: coupled if the '
@@ -312,6 +406,7 @@ def add_arguments(parser):
                                                                  '(default 0.005)')
     parser.add_argument('--out', type=Path, default=Path('out/optimize'), help='output folder (default out/optimize)')
     parser.add_argument('--no-plot', action='store_true', help='skip the plots')
+    add_cluster_arguments(parser)      # where the load cases of a scene with [[load_cases]] run
 
 
 def has_cosimulation_input(scene):
@@ -320,8 +415,16 @@ def has_cosimulation_input(scene):
 
 
 def make_evaluator(kind, scene, args):
+    """The evaluator of `--evaluator` (a scene with load cases: all of them, coupled, on a runner)."""
+    from flexmbs.scene import SceneError
     if kind == 'auto':
         kind = 'coupled' if has_cosimulation_input(scene) else 'inprocess'
+    if scene.load_cases:
+        if kind != 'coupled':
+            raise SceneError(f"load_cases: the load cases of {scene.name!r} run coupled (an `input = true` actuator "
+                             f"and --evaluator coupled or auto), got --evaluator {args.evaluator}")
+        from driver.runner import make_runner
+        return LoadCaseEvaluator(scene, args.stress_limit, args.ks_rho, make_runner(args.scheduler, args.workers))
     if kind == 'coupled':
         return CoupledEvaluator(scene, args.stress_limit, args.ks_rho)
     return InProcessEvaluator(scene, args.stress_limit, args.ks_rho)
@@ -338,19 +441,23 @@ def run(args):
     except SceneError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2
+    cases = f", load cases {', '.join(c.name for c in scene.load_cases)}" if scene.load_cases else ''
     print(f"optimising {scene.name}: {len(scene.design)} design variables "
           f"({', '.join(v.name for v in scene.design)}), stress limit {args.stress_limit / 1e6:g} MPa, "
-          f"evaluator {type(evaluator).__name__}")
+          f"evaluator {type(evaluator).__name__}{cases}")
     try:
         result = optimise(scene, evaluator, max_iter=args.max_iter, xtol=args.xtol, ftol=args.ftol, ctol=args.ctol,
                           move=args.move, out=args.out)
-    except (SolverError, CoSimulationError) as exc:
+    except (SolverError, CoSimulationError, LoadCaseError) as exc:
         print(f'error: the evaluation of a design failed: {exc}\nthe history so far is in {args.out}',
               file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print(f'interrupted; the history so far is in {args.out}', file=sys.stderr)
         return 130
+    finally:
+        if isinstance(evaluator, LoadCaseEvaluator):
+            evaluator.close()
     d0 = scene.check_design()
     summary = dict(scene=scene.name, converged=result.converged, reason=result.reason,
                    iterations=len(result.history), initial_mass=result.history[0]['mass'],
@@ -364,7 +471,8 @@ def run(args):
     (args.out / 'optimum.json').write_text(json.dumps(summary, indent=1))
     if not args.no_plot:
         plot_results(args.out, scene, result, args.stress_limit)
-        plot_mechanism(args.out, scene, result.design, args.stress_limit)
+        shown = evaluator.most_loaded_case(result.evaluation) if isinstance(evaluator, LoadCaseEvaluator) else scene
+        plot_mechanism(args.out, shown, result.design, args.stress_limit)
     lighter = summary['mass_reduction']
     print(f"mass {summary['initial_mass']:.3f} kg -> {summary['optimal_mass']:.3f} kg "
           f"({100 * abs(lighter):.1f} % {'lighter' if lighter >= 0 else 'heavier'}), "

@@ -543,6 +543,47 @@ def _hydraulic_parameters(t):
     return params
 
 
+@dataclass(frozen=True)
+class LoadCase:
+    """One `[[load_cases]]` entry: the scene with these loads and hydraulics (docs/scene_format.md).
+
+    force_scale: factor ≥ 0 per point or torque force (its components times the factor);
+    valve_command: the TOML value of a time function replacing `[cosimulation] valve_command`
+    (None: the scene's); hydraulics: start values of hydraulic FMU parameters over
+    `[cosimulation] hydraulics` (the merged table, checked as the scene's)."""
+    name: str
+    description: str
+    force_scale: dict
+    valve_command: object
+    hydraulics: dict
+
+
+def _time_function_as_written(v, path):
+    """A valid time function, returned as its TOML value (a derived scene file writes it back)."""
+    time_function(v, path)
+    return v
+
+
+def _load_case(t, name, scene):
+    """A `[[load_cases]]` table, checked against the scene's forces, end time and hydraulic parameters."""
+    scalable = [f.name for f in scene.forces if f.kind in ('point', 'torque')]
+    scales = t.get('force_scale', Table, Table({}, t.at('force_scale')))
+    for force, factor in scales.d.items():
+        if force not in scalable:
+            _fail(scales.at(force), f"unknown force (point and torque forces: {scalable})", force)
+        nonnegative(factor, scales.at(force))
+    command = t.get('valve_command', _time_function_as_written, None)
+    if command is not None:
+        _check_valve_command(time_function(command, t.at('valve_command')), scene.solver['end_time'],
+                             t.at('valve_command'))
+    own = t.get('hydraulics', Table, Table({}, t.at('hydraulics')))
+    hydraulics = _hydraulic_parameters(Table(dict(scene.cosimulation['hydraulics'], **own.d), own.path))
+    case = LoadCase(name, t.get('description', text, ''), {k: float(v) for k, v in scales.d.items()}, command,
+                    hydraulics)
+    t.close()
+    return case
+
+
 # --------------------------------------------------------------------------------- the scene
 @dataclass
 class BuiltScene:
@@ -608,6 +649,8 @@ class Scene:
         for i, n in enumerate(names):
             if n in names[:i]:
                 _fail(f'outputs[{i}].name', "duplicate output name", n)
+        cases = root.tables('load_cases')
+        self.load_cases = [_load_case(t, n, self) for t, n in zip(cases, _unique_names(cases, 'load case'))]
         root.close()
 
     # ----------------------------------------------------------------------------- design
