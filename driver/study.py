@@ -230,6 +230,7 @@ def add_arguments(parser):
 
 
 def run(args):
+    from driver.optimize import has_cosimulation_input
     from driver.runner import make_runner
     from flexmbs.scene import SceneError, load_scene
     try:
@@ -241,6 +242,10 @@ def run(args):
         parameters = [parse_parameter(t, scene) for t in texts]
         if args.samples < 1 or args.levels < 2:
             raise SceneError(f"--samples must be >= 1 and --levels >= 2, got {args.samples}, {args.levels}")
+        if args.end_time is not None and not args.end_time > 0.0:
+            raise SceneError(f"--end-time must be > 0 s, got {args.end_time!r}")
+        if not has_cosimulation_input(scene):
+            raise SceneError(f"{scene.name}: a study runs the coupled FMUs; the scene has no `input = true` actuator")
     except SceneError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2
