@@ -45,10 +45,12 @@ def scene_data(scene):
         return tomllib.load(fh)
 
 
-def case_data(data, case):
-    """The scene's TOML data with `case` applied and without `[[load_cases]]`."""
+def case_data(data, case, scene_name):
+    """The scene's TOML data with `case` applied, named '<scene name> [<case name>]', without `[[load_cases]]`."""
     data = copy.deepcopy(data)
     data.pop('load_cases', None)
+    data.setdefault('scene', {})['name'] = f'{scene_name} [{case.name}]'
+
     for force in data.get('forces', []):
         if force['name'] in case.force_scale:
             key = FORCE_VECTOR[force['type']]
@@ -63,7 +65,7 @@ def case_data(data, case):
 def case_scene(scene, case):
     """The load case as a scene loaded from its own file (written once per content)."""
     from flexmbs.scene import load_scene
-    text = tomli_w.dumps(case_data(scene_data(scene), case))
+    text = tomli_w.dumps(case_data(scene_data(scene), case, scene.name))
     sha = hashlib.sha256(text.encode()).hexdigest()[:12]
     path = scene_build_folder(scene.source) / 'load_cases' / f"{re.sub(r'[^A-Za-z0-9_.-]', '_', case.name)}-{sha}.toml"
     if not path.is_file():

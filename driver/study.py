@@ -190,7 +190,8 @@ def plot(path, scene, parameters, arrays):
                 ax.set_ylabel(what)
         axes[0, j].plot(x[~ok], np.full((~ok).sum(), np.nanmin(max_ks[ok]) if ok.any() else 0.0), 'x',
                         color='black', label='failed')
-    axes[0, 0].axhline(1.0, color='tab:red', lw=0.8)
+    for ax in axes[0]:
+        ax.axhline(1.0, color='tab:red', lw=0.8)                     # the stress limit
     fig.suptitle(f'{scene.name}: {len(ok)} samples ({(~ok).sum()} failed); red: gradient')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
