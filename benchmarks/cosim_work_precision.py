@@ -5,14 +5,16 @@
     python benchmarks/cosim_work_precision.py --weir tyrolean_weir [--steps 20e-3 10e-3 5e-3]
 
 --weir SCENE: the whole cleaning cycle of a weir scene, values only, in process, with the
-scene's valve command and hydraulic start values: per-element KS (σ_eq/σ_lim, ρ = 100) and
-the stroke history (at the common points of the coarsest H) of plain and stabilised
-Gauss–Seidel at each H against the implicit monolithic coupling at --reference-step
-(whose own error is estimated from the monolithic run at twice that step), and wall time.
-Writes benchmarks/results/cosim_work_precision_<scene>.{json,txt}.
+scene's valve command and hydraulic start values, mechanism step h = H: per-element KS
+(σ_eq/σ_lim, ρ = 100) and the stroke history of plain, stabilised, and stabilised Gauss–Seidel
+with 1 and 2 correction passes per step, each against the reference coupling of the same
+models at the same H (driver.master.monolithic: steps corrected until the force law meets the
+hydraulic force at the step end, to --tolerance N), the wall times, and the step error of the
+reference itself against the reference at the smallest H (stroke at the common points of the
+largest H).  Writes benchmarks/results/cosim_work_precision_<scene>.{json,txt}.
 
 For communication steps H = 0.5 .. 32 ms: error of the stroke at the common points
-(every 32 ms) against the implicit monolithic coupling at 0.5 ms (driver.master.monolithic),
+(every 32 ms) against the reference coupling at 0.5 ms (driver.master.monolithic),
 and wall time, in process.  A run that fails (solver divergence) or whose force history
 oscillates from step to step (max |ΔF| > 10 × the stabilised run's at the same H) counts
 as unstable; the threshold is the smallest unstable H.  FMU-boundary overhead: the
@@ -43,6 +45,8 @@ from hydraulics.circuit import CircuitParameters  # noqa: E402
 from hydraulics.cylinder import HydraulicCylinder  # noqa: E402
 
 STEPS = [0.5e-3, 1e-3, 2e-3, 4e-3, 8e-3, 16e-3, 32e-3]
+#: weir schemes: correction passes per step (plain: no stabilisation)
+SCHEMES = {'plain': 0, 'stabilised': 0, 'corrected-1': 1, 'corrected-2': 2}
 COMMON = 32e-3
 
 
@@ -62,66 +66,73 @@ def in_process(scene, step, end_time, stabilise, k=0):
 
 
 def weir(args):
-    """KS and stroke errors of the coupled weir against the monolithic coupling (see module doc)."""
+    """Coupling and step errors of the coupled weir (see module doc)."""
     scene = load_scene(ROOT / 'models' / f'{args.weir}.toml')
     T, command = scene.solver['end_time'], valve_command(scene)
 
     def run(step, scheme):
-        mech, hyd = library_pair(scene)
+        mech, hyd = library_pair(scene, mechanism_solver={'step_size': step})
         t0 = time.perf_counter()
         try:
-            if scheme == 'monolithic':
-                t, x, _, _ = monolithic(mech.m, hyd.c, step, T, command)
+            if scheme == 'reference':
+                r = monolithic(mech, hyd, step, T, command, tolerance=args.tolerance)
             else:
-                r = cosimulate(mech, hyd, step, T, 0, command, stabilise=scheme == 'stabilised')
-                t, x = r.times, r.stroke
+                r = cosimulate(mech, hyd, step, T, 0, command, stabilise=scheme != 'plain',
+                               corrections=SCHEMES[scheme])
         except Exception as exc:                   # a diverging coupling ends in a solver or step failure
             return dict(step=step, scheme=scheme, wall=time.perf_counter() - t0, failure=str(exc).splitlines()[0])
         ks = np.concatenate([v for v, _ in mech.m.ks_values().values()])
-        return dict(step=step, scheme=scheme, wall=time.perf_counter() - t0, ks=ks, times=t, stroke=x)
+        return dict(step=step, scheme=scheme, wall=time.perf_counter() - t0, ks=ks, times=r.times, stroke=r.stroke,
+                    passes=float(r.passes.mean()))
+
+    def error(r, ref):
+        every = round(common / r['step']), round(common / ref['step'])
+        loaded = ref['ks'] > 0.2
+        return dict(ks=float(np.max(np.abs(r['ks'] / ref['ks'] - 1.0))),
+                    ks_loaded=float(np.max(np.abs(r['ks'][loaded] / ref['ks'][loaded] - 1.0))),
+                    stroke=float(np.abs(r['stroke'][::every[0]] - ref['stroke'][::every[1]]).max()))
 
     common = max(args.steps)
-    ref = run(args.reference_step, 'monolithic')
-    ref2 = run(2 * args.reference_step, 'monolithic')
-
-    def errors(r):
-        if 'failure' in r:
-            return dict(step=r['step'], scheme=r['scheme'], wall=r['wall'], failure=r['failure'])
-        every, every_ref = round(common / r['step']), round(common / args.reference_step)
-        return dict(step=r['step'], scheme=r['scheme'], wall=r['wall'],
-                    ks_error=float(np.max(np.abs(r['ks'] / ref['ks'] - 1.0))),
-                    ks_error_loaded=float(np.max(np.abs(r['ks'] - ref['ks'])[ref['ks'] > 0.2] /
-                                                 ref['ks'][ref['ks'] > 0.2])),
-                    stroke_error=float(np.abs(r['stroke'][::every] - ref['stroke'][::every_ref]).max()),
-                    max_ks=float(r['ks'].max()))
-    rows = [errors(ref2)]                          # the monolithic row at twice the reference step
-    print(f"reference: monolithic at {args.reference_step * 1e3:g} ms ({ref['wall']:.1f} s); its own error "
-          f"(monolithic at {2 * args.reference_step * 1e3:g} ms): KS {rows[0]['ks_error']:.2e}, "
-          f"stroke {rows[0]['stroke_error']:.2e} m", flush=True)
-    for step in args.steps:
-        for scheme in ('plain', 'stabilised', 'monolithic'):
-            if scheme == 'monolithic' and step <= 2 * args.reference_step:
-                continue                           # the reference itself, or its self-check row above
-            rows.append(errors(run(step, scheme)))
-            e = rows[-1]
-            print(f"H = {step * 1e3:5.2f} ms {scheme:>10}: " + (
-                f"FAILED ({e['failure'][:90]})" if 'failure' in e else
-                f"KS error {e['ks_error']:.2e} (elements above 20 % of the limit {e['ks_error_loaded']:.2e}), "
-                f"stroke error {e['stroke_error']:.2e} m, max KS {e['max_ks']:.4f}") + f", {e['wall']:.1f} s",
-                flush=True)
+    rows, references = [], {}
+    for step in sorted(args.steps, reverse=True):
+        references[step] = ref = run(step, 'reference')
+        if 'failure' in ref:
+            raise SystemExit(f"reference at H = {step:g} s failed: {ref['failure']}")
+        print(f"H = {step * 1e3:5.2f} ms  reference: max KS {ref['ks'].max():.4f}, {ref['passes']:.2f} passes per "
+              f"step, {ref['wall']:.1f} s", flush=True)
+        for scheme in SCHEMES:
+            r = run(step, scheme)
+            row = dict(step=step, scheme=scheme, wall=r['wall'], reference_wall=ref['wall'])
+            if 'failure' in r:
+                row['failure'] = r['failure']
+            else:
+                row |= dict(max_ks=float(r['ks'].max()), passes=r['passes'], coupling=error(r, ref))
+            rows.append(row)
+            print(f"H = {step * 1e3:5.2f} ms {scheme:>13}: " + (
+                f"FAILED ({row['failure'][:90]})" if 'failure' in row else
+                f"against the reference at the same H: KS error {row['coupling']['ks']:.2e}, stroke error "
+                f"{row['coupling']['stroke']:.2e} m; max KS {row['max_ks']:.4f}") + f", {row['wall']:.1f} s", flush=True)
+    finest = references[min(args.steps)]
+    step_errors = {step: error(ref, finest) for step, ref in references.items() if step != min(args.steps)}
     res = ROOT / 'benchmarks' / 'results'
     res.mkdir(parents=True, exist_ok=True)
-    out = dict(scene=args.weir, end_time=T, reference=dict(step=args.reference_step, wall=ref['wall'],
-                                                           max_ks=float(ref['ks'].max())), rows=rows)
+    out = dict(scene=args.weir, end_time=T, tolerance=args.tolerance, rows=rows,
+               references={str(h): dict(max_ks=float(r['ks'].max()), passes=r['passes'], wall=r['wall'])
+                           for h, r in references.items()},
+               step_error_against_finest=step_errors)
     (res / f'cosim_work_precision_{args.weir}.json').write_text(json.dumps(out, indent=1))
-    lines = [f"{args.weir}: coupled errors against the monolithic coupling at {args.reference_step:g} s "
-             f"(max KS {ref['ks'].max():.4f})",
-             f"{'H [ms]':>7} {'scheme':>10} {'KS err (all)':>12} {'KS err (>20%)':>13} {'stroke err [m]':>14} "
-             f"{'wall [s]':>8}"]
+    lines = [f"{args.weir}: coupling error against the reference coupling at the same H = h (steps corrected "
+             f"until |F_law - F| <= {args.tolerance:g} N); mechanism step h = H",
+             f"{'H [ms]':>7} {'scheme':>13} {'passes':>6} {'KS err (all)':>12} {'KS err (>20%)':>13} "
+             f"{'stroke err [m]':>14} {'wall [s]':>8} {'ref wall [s]':>12}"]
     for e in rows:
-        lines.append(f"{e['step'] * 1e3:7.2f} {e['scheme']:>10} " + (
-            f"{'failed':>12}" if 'failure' in e else
-            f"{e['ks_error']:12.2e} {e['ks_error_loaded']:13.2e} {e['stroke_error']:14.2e}") + f" {e['wall']:8.1f}")
+        lines.append(f"{e['step'] * 1e3:7.2f} {e['scheme']:>13} " + (
+            f"{'failed':>6}" if 'failure' in e else
+            f"{e['passes']:6.2f} {e['coupling']['ks']:12.2e} {e['coupling']['ks_loaded']:13.2e} "
+            f"{e['coupling']['stroke']:14.2e}") + f" {e['wall']:8.1f} {e['reference_wall']:12.1f}")
+    lines.append(f"step error of the reference against the reference at H = {min(args.steps) * 1e3:g} ms:")
+    lines += [f"  H = {h * 1e3:g} ms: KS {e['ks']:.2e} (loaded {e['ks_loaded']:.2e}), stroke {e['stroke']:.2e} m"
+              for h, e in step_errors.items()]
     (res / f'cosim_work_precision_{args.weir}.txt').write_text('\n'.join(lines) + '\n')
     print('\n'.join(lines))
     return 0
@@ -131,15 +142,16 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--end-time', type=float, default=0.192)
     ap.add_argument('--weir', help='a weir scene name: its whole cycle (see module doc)')
-    ap.add_argument('--steps', type=float, nargs='+', default=[20e-3, 10e-3, 5e-3, 2.5e-3])
-    ap.add_argument('--reference-step', type=float, default=1.25e-3)
+    ap.add_argument('--steps', type=float, nargs='+', default=[20e-3, 10e-3])
+    ap.add_argument('--tolerance', type=float, default=1e-2, help='force mismatch of the reference coupling [N]')
     args = ap.parse_args(argv)
     if args.weir:
         return weir(args)
     T = args.end_time
     scene = load_scene(ROOT / 'models' / 'lever_cylinder.toml')
     t0 = time.perf_counter()
-    t_ref, x_ref, _, _ = monolithic(*pair(scene, 0), 0.5e-3, T)
+    m0, c0 = pair(scene, 0)
+    x_ref = monolithic(LibraryMechanism(m0), LibraryHydraulic(c0), 0.5e-3, T).stroke
     ref_time = time.perf_counter() - t0
     rows = []
     for step in STEPS:

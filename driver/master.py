@@ -24,10 +24,20 @@ they travel with their tangents ∇F_x, ∇F_v (mixed second derivatives of the 
 step, hydraulics/dual.py): the master's tangents are the derivatives of the very
 scheme it runs, gains included.  `result.gains` records the gains used.
 
+Corrected Gauss–Seidel (`corrections=c`, the scenes' default c = 2): each step is run
+1 + c times from its saved start (get/set FMU state).  After a pass, the force input is reset
+so that the law reproduces the hydraulic end force F_n+1 at the mechanism's end state, with the
+gains of the hydraulic step just run in their end-consistent form K = F_v/H, D = 0 (the
+hydraulics see the stroke only through the secant, so ΔF_n+1 = F_v Δx_n+1/H: a Newton step on
+the end-force mismatch F_law(t_n+1) − F_n+1).  The count is fixed, so the scheme is a smooth
+function of the design and the tangents, corrected alike, stay exact.  The first step holds F_0
+(zero gains, no corrections): the mechanism's consistent initial accelerations use F(t_0) = F_0.
+`monolithic()` is the reference: corrections until the mismatch is below a tolerance (secant
+passes after the first Newton pass).
+
 The algorithm runs on two slaves with the same vector interface, FMUs (`FmuSlave`,
 fmpy, value references resolved once, ctypes buffers reused) or the libraries in
-process (`LibraryMechanism`, `LibraryHydraulic`); `monolithic()` is the implicit
-in-process reference (trapezoidal force, iterated to convergence every step).
+process (`LibraryMechanism`, `LibraryHydraulic`).
 """
 import ctypes
 import math
@@ -38,7 +48,7 @@ import numpy as np
 from fmpy import extract, read_model_description
 from fmpy import calloc, free
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2FMUstate, fmi2Real, fmi2ValueReference)
 
 STATUS = ('OK', 'Warning', 'Discard', 'Error', 'Fatal', 'Pending')
 
@@ -140,6 +150,18 @@ class FmuSlave:
         self._call('fmi2GetReal', self._vr_out, self.n_out, self._buf_out)
         return np.frombuffer(self._buf_out, dtype=np.float64).copy()
 
+    def get_state(self):
+        """A copy of the FMU's state (fmi2GetFMUstate); release it with `free_state`."""
+        state = fmi2FMUstate()
+        self._call('fmi2GetFMUstate', ctypes.byref(state))
+        return state
+
+    def set_state(self, state):
+        self._call('fmi2SetFMUstate', state)
+
+    def free_state(self, state):
+        self._call('fmi2FreeFMUstate', ctypes.byref(state))
+
     def read(self, names):
         """Any real variables by name (after the run: responses)."""
         vr = self._refs(names)
@@ -176,6 +198,15 @@ class LibraryMechanism:
         (x, v), (dx, dv) = self.m.stroke, self.m.kinematics_tangents()
         return np.concatenate([[x, v], dx, dv])
 
+    def get_state(self):
+        return self.m.get_state()
+
+    def set_state(self, state):
+        self.m.set_state(state)
+
+    def free_state(self, state):
+        pass
+
 
 class LibraryHydraulic:
     """HydraulicCylinder behind the hydraulic FMU's vector interface."""
@@ -199,6 +230,16 @@ class LibraryHydraulic:
         o = self.out
         return np.concatenate([[o.force], o.force_tangent, [o.dforce_dstroke, o.dforce_dvelocity],
                                o.dforce_dstroke_tangent, o.dforce_dvelocity_tangent])
+
+    def get_state(self):
+        return self.c.get_state(), self.out
+
+    def set_state(self, state):
+        self.c.set_state(state[0])
+        self.out = state[1]
+
+    def free_state(self, state):
+        pass
 
 
 def communication_step(scene):
@@ -227,7 +268,9 @@ def library_pair(scene, design=None, k=0, mechanism_solver=None, hydraulic_param
 # ------------------------------------------------------------------------------------ algorithm
 @dataclass
 class CoupledResult:
-    """Interface histories at t_n: x [m], v [m/s], F [N] (N+1,), tangents (N+1, k); gains used (N, 2)."""
+    """Interface histories at t_n: x [m], v [m/s], F [N] (N+1,), tangents (N+1, k); gains used (N, 2);
+    per step (N,): passes run (1 + corrections) and the end-force mismatch F_law(t_n+1) − F_n+1 [N] of the
+    last pass (step 0 holds F_0: 0)."""
     times: np.ndarray
     stroke: np.ndarray
     velocity: np.ndarray
@@ -237,6 +280,8 @@ class CoupledResult:
     force_tangent: np.ndarray
     gains: np.ndarray
     monitors: dict = field(default_factory=dict)
+    passes: np.ndarray = None
+    mismatch: np.ndarray = None
 
 
 def constant_command(u=1.0):
@@ -245,14 +290,24 @@ def constant_command(u=1.0):
 
 
 def cosimulate(mechanism, hydraulic, step, end_time, k, command=constant_command(), scheme='gauss-seidel',
-               stabilise=False, progress=None):
-    """Run the coupled system to `end_time` with communication step `step` (see module doc)."""
+               stabilise=False, corrections=0, tolerance=None, progress=None):
+    """Run the coupled system to `end_time` with communication step `step` (see module doc).
+
+    `corrections` > 0 (Gauss–Seidel only, implies `stabilise`): each step from the second on is repeated
+    that many times from its saved start (get/set FMU state), the force input corrected so that the
+    mechanism's force law meets the hydraulic force at the step end (module doc).  With `tolerance` [N] a
+    step stops once |F_law(t_n+1) − F_n+1| ≤ tolerance, and passes after the first correction are secant
+    steps (the reference coupling, values)."""
     if scheme not in ('gauss-seidel', 'jacobi'):
         raise ValueError(f"scheme must be 'gauss-seidel' or 'jacobi', got {scheme!r}")
+    if corrections and scheme != 'gauss-seidel':
+        raise ValueError("corrections repeat Gauss–Seidel steps; the Jacobi scheme has none")
+    stabilise = stabilise or corrections > 0
     n_steps = max(1, math.ceil(end_time / step - 1e-9))
     X = np.zeros((n_steps + 1, 2 + 2 * k))           # x, v, ∇x, ∇v
     Fh = np.zeros((n_steps + 1, 3 + 3 * k))           # F, ∇F, F_x, F_v, ∇F_x, ∇F_v
     gains = np.zeros((n_steps, 2 + 2 * k))            # K, D inputs of the mechanism with tangents
+    passes, mismatch = np.ones(n_steps, dtype=int), np.zeros(n_steps)
     monitors = [f'mechanism.{m}' for m in mechanism.monitors] + [f'hydraulics.{m}' for m in hydraulic.monitors]
     mon = np.zeros((n_steps + 1, len(monitors)))
     x0 = mechanism.exit_init()
@@ -265,24 +320,66 @@ def cosimulate(mechanism, hydraulic, step, end_time, k, command=constant_command
         t = n * step
         if stabilise and n > 0:
             gains[n] = Fh[n, 1 + k:]
-        mechanism.set(np.concatenate([Fh[n, :1 + k], gains[n]]))
-        if scheme == 'jacobi':
-            hydraulic.set(_kinematics(X[n], X[n], step, command(t), k, interpolate=False))
-            hydraulic.step(t, step)
-            mechanism.step(t, step)
-            xo = mechanism.get()
-        else:
-            mechanism.step(t, step)
-            xo = mechanism.get()
-            hydraulic.set(_kinematics(X[n], xo, step, command(t), k, interpolate=True))
-            hydraulic.step(t, step)
-        ho = hydraulic.get()
+        force = Fh[n, :1 + k]
+        passes_max = 1 + corrections if n > 0 else 1   # step 0 holds F_0: q̈_0 is consistent with F(t_0) = F_0
+        saved = (mechanism.get_state(), hydraulic.get_state()) if passes_max > 1 else None
+        for j in range(passes_max):
+            if j:
+                mechanism.set_state(saved[0])
+                hydraulic.set_state(saved[1])
+            mechanism.set(np.concatenate([force, gains[n]]))
+            if scheme == 'jacobi':
+                hydraulic.set(_kinematics(X[n], X[n], step, command(t), k, interpolate=False))
+                hydraulic.step(t, step)
+                mechanism.step(t, step)
+                xo = mechanism.get()
+            else:
+                mechanism.step(t, step)
+                xo = mechanism.get()
+                hydraulic.set(_kinematics(X[n], xo, step, command(t), k, interpolate=True))
+                hydraulic.step(t, step)
+            ho = hydraulic.get()
+            mismatch_j = force[0] + _law_increment(gains[n], X[n], xo, step, k)[0] - ho[0]
+            if j == passes_max - 1 or (tolerance is not None and abs(mismatch_j) <= tolerance):
+                break
+            if tolerance is not None and j >= 1:
+                # reference coupling: secant on the force input with the gains of pass 1, robust where the
+                # Newton step overshoots a stiff friction characteristic (values only)
+                point = (force[0], mismatch_j)
+                slope = 1.0 if j == 1 or point[0] == last[0] else (point[1] - last[1]) / (point[0] - last[0])
+                last = point
+                force = np.concatenate([[force[0] - mismatch_j / slope], force[1:]])
+                continue
+            gains[n] = _end_consistent_gains(ho[1 + k:3 + 3 * k], step, k)
+            force = ho[:1 + k] - _law_increment(gains[n], X[n], xo, step, k)
+        passes[n], mismatch[n] = j + 1, 0.0 if n == 0 else mismatch_j
+        if saved is not None:
+            mechanism.free_state(saved[0])
+            hydraulic.free_state(saved[1])
         X[n + 1], Fh[n + 1] = xo[:2 + 2 * k], ho[:3 + 3 * k]
         mon[n + 1] = np.concatenate([xo[mechanism.n_coupling:], ho[hydraulic.n_coupling:]])
         if progress is not None:
             progress(n + 1, n_steps)
     return CoupledResult(step * np.arange(n_steps + 1), X[:, 0], X[:, 1], Fh[:, 0], X[:, 2:2 + k],
-                         X[:, 2 + k:], Fh[:, 1:1 + k], gains[:, :2], dict(zip(monitors, mon.T)))
+                         X[:, 2 + k:], Fh[:, 1:1 + k], gains[:, :2], dict(zip(monitors, mon.T)), passes, mismatch)
+
+
+def _law_increment(gains, start, end, step, k):
+    """Change of the mechanism's force law over a step, with tangents (k,):
+    ΔF = K Δx + D Δv, K = F_x, D = F_v − H F_x (flexmbs/cosim.py)."""
+    Fx, Fv, dFx, dFv = gains[0], gains[1], gains[2:2 + k], gains[2 + k:2 + 2 * k]
+    K, D, dK, dD = Fx, Fv - step * Fx, dFx, dFv - step * dFx
+    dx, dv = end[0] - start[0], end[1] - start[1]
+    ddx, ddv = end[2:2 + k] - start[2:2 + k], end[2 + k:2 + 2 * k] - start[2 + k:2 + 2 * k]
+    return np.concatenate([[K * dx + D * dv], dK * dx + K * ddx + dD * dv + D * ddv])
+
+
+def _end_consistent_gains(jacobian, step, k):
+    """Gains of a correction pass from the hydraulic step just run, [F_v/H, F_v, ∇F_v/H, ∇F_v]: the law
+    K = F_v/H, D = 0 is the hydraulics' own linearisation at the step end, which sees the stroke only
+    through the secant (x_n+1 − x_n)/H (ΔF = F_v Δx_n+1 / H); so the correction is a Newton step."""
+    Fv, dFv = jacobian[1], jacobian[2 + k:2 + 2 * k]
+    return np.concatenate([[Fv / step, Fv], dFv / step, dFv])
 
 
 def _kinematics(start, end, step, u, k, interpolate):
@@ -295,39 +392,15 @@ def _kinematics(start, end, step, u, k, interpolate):
     return np.concatenate([[x, v, u], dx, dv])
 
 
-def monolithic(stepper, cylinder, step, end_time, command=constant_command(), tol=1e-6, max_iter=30):
-    """Implicit in-process coupling (values): per step the force F̄ = ½(F_n + F_n+1) held over the step
-    solves F̄ = ½(F_n + Φ(F̄)), Φ = hydraulic force after both models stepped with F̄ (secant method,
-    to |residual| ≤ tol [N] + 1e-10 |F̄|)."""
-    mech, hyd = LibraryMechanism(stepper), LibraryHydraulic(cylinder)
-    n_steps = max(1, math.ceil(end_time / step - 1e-9))
-    x = np.zeros((n_steps + 1, 2))
-    F = np.zeros(n_steps + 1)
-    x[0] = mech.exit_init()[:2]
-    hyd.set(_kinematics(x[0], x[0], 0.0, command(0.0), 0, interpolate=False))
-    F[0] = hyd.exit_init()[0]
-    for n in range(n_steps):
-        t = n * step
-        saved = stepper.get_state(), cylinder.get_state()
-
-        def residual(f_bar):
-            stepper.set_state(saved[0])
-            cylinder.set_state(saved[1])
-            mech.set([f_bar, 0.0, 0.0])
-            mech.step(t, step)
-            xo = mech.get()
-            hyd.set(_kinematics(x[n], xo, step, command(t), 0, interpolate=True))
-            hyd.step(t, step)
-            return f_bar - 0.5 * (F[n] + hyd.get()[0]), xo
-
-        a, (ra, _) = F[n], residual(F[n])
-        b = F[n] + 1.0 if ra == 0.0 else F[n] - ra
-        for _ in range(max_iter):
-            rb, xo = residual(b)
-            if abs(rb) <= tol + 1e-10 * abs(b):
-                break
-            a, ra, b = b, rb, b - rb * (b - a) / (rb - ra)
-        else:
-            raise RuntimeError(f"monolithic coupling: no convergence at t = {t:g} s (residual {rb:.3g} N)")
-        x[n + 1], F[n + 1] = xo[:2], hyd.get()[0]
-    return step * np.arange(n_steps + 1), x[:, 0], x[:, 1], F
+def monolithic(mechanism, hydraulic, step, end_time, command=constant_command(), tolerance=1e-2):
+    """The reference coupling: Gauss–Seidel whose steps are corrected until the mechanism's force at the
+    step end meets the hydraulic force, |F_law(t_n+1) − F_n+1| ≤ `tolerance` [N] (values; the first step
+    holds F_0 as every scheme does).  Raises if a step needs more than MAX_COUPLING_CORRECTIONS passes."""
+    from flexmbs.scene import MAX_COUPLING_CORRECTIONS
+    r = cosimulate(mechanism, hydraulic, step, end_time, 0, command, corrections=MAX_COUPLING_CORRECTIONS,
+                   tolerance=tolerance)
+    worst = int(np.argmax(np.abs(r.mismatch)))
+    if abs(r.mismatch[worst]) > tolerance:
+        raise RuntimeError(f"monolithic coupling: no convergence at t = {worst * step:g} s (force mismatch "
+                           f"{r.mismatch[worst]:.3g} N after {r.passes[worst]} passes)")
+    return r

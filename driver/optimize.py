@@ -83,7 +83,7 @@ class CoupledEvaluator:
         self.step = communication_step(scene)
         self.end_time = scene.solver['end_time']
         self.command = valve_command(scene)
-        self.stabilise = c['stabilise']
+        self.stabilise, self.corrections = c['stabilise'], c['corrections']
         self.hydraulic_start = dict(c['hydraulics'], **(hydraulic_start or {}))
         self.bodies = {n: len(scene.mesh(n).elements) for n, b in scene.bodies.items() if b.flexible}
 
@@ -99,7 +99,8 @@ class CoupledEvaluator:
         mechanism, hydraulics = open_pair(self.hydraulic_fmu, self.mechanism_fmu, k, start, self.hydraulic_start)
         # on a CoSimulationError the instances are left alone: freeing a failed pythonfmu instance
         # crashes the process
-        cosimulate(mechanism, hydraulics, self.step, self.end_time, k, self.command, stabilise=self.stabilise)
+        cosimulate(mechanism, hydraulics, self.step, self.end_time, k, self.command, stabilise=self.stabilise,
+                   corrections=self.corrections)
         mass = mechanism.read(['mass'] + [f'mass_tangent[{i}]' for i in range(k)])
         labels, ks, ks_grad = [], [], []
         for body, ne in self.bodies.items():
@@ -253,7 +254,8 @@ def most_loaded_state(scene, design):
             watch()
     else:
         cosimulate(mech, hyd, communication_step(scene), scene.solver['end_time'], 0, valve_command(scene),
-                   stabilise=scene.cosimulation['stabilise'], progress=watch)
+                   stabilise=scene.cosimulation['stabilise'], corrections=scene.cosimulation['corrections'],
+                   progress=watch)
     t, q = peak[1]
     return t, q, stepper.built.system
 

@@ -1,7 +1,7 @@
 """Master algorithm: FMU run = in-process run; coupled sensitivities against central finite differences
 of the whole co-simulation through the FMUs (every design variable of lever_cylinder, Gauss–Seidel
-and Jacobi, plain and stabilised: every run computes its own interface-Jacobian gains, as a user's
-run does, and the gains' tangents travel with them); convergence to the implicit monolithic
+and Jacobi, plain and stabilised, Gauss–Seidel with two correction passes per step: every run computes
+its own interface-Jacobian gains, as a user's run does, and the gains' tangents travel with them); convergence to the implicit monolithic
 in-process coupling as H shrinks (order); an FMU's Discard stops the master."""
 import numpy as np
 import pytest
@@ -28,11 +28,12 @@ def scene():
     return load_scene(ROOT / 'models' / 'lever_cylinder.toml')
 
 
-def fmu_run(pair, k, design=None, scheme='gauss-seidel', stabilise=True, step=H):
+def fmu_run(pair, k, design=None, scheme='gauss-seidel', stabilise=True, step=H, corrections=0):
     start = dict(TIGHT['mechanism'], **{f'design.{n}': v for n, v in (design or {}).items()})
     mechanism, hydraulics = open_pair(*pair, k, start, TIGHT['hydraulics'])
     try:
-        res = cosimulate(mechanism, hydraulics, step, T, k, scheme=scheme, stabilise=stabilise)
+        res = cosimulate(mechanism, hydraulics, step, T, k, scheme=scheme, stabilise=stabilise,
+                         corrections=corrections)
         names = [f'ks_lever[{e}]' for e in range(6)]
         tangents = [[f'ks_lever_tangent[{e},{i}]' for e in range(6)] for i in range(k)]
         res.ks = mechanism.read(names)
@@ -43,45 +44,46 @@ def fmu_run(pair, k, design=None, scheme='gauss-seidel', stabilise=True, step=H)
     return res
 
 
-@pytest.fixture(scope='module')
-def nominal(pair):
-    return fmu_run(pair, K)
-
-
 def responses(r):
     return {'stroke': r.stroke, 'velocity': r.velocity, 'force': r.force, 'ks': r.ks}
 
 
-def test_fmu_master_equals_in_process_coupling(nominal, scene):
+@pytest.mark.parametrize('corrections', [0, 2])
+def test_fmu_master_equals_in_process_coupling(pair, scene, corrections):
+    """The same algorithm on the FMUs and on the libraries; with corrections, the FMUs' get/set FMU state
+    restore the step's start exactly."""
+    fmu = fmu_run(pair, K, corrections=corrections)
     m = MechanismStepper(scene, solver={'newton_tol': 1e-14})
     c = HydraulicCylinder(CircuitParameters(newton_tolerance=1e-13), K)
-    lib = cosimulate(LibraryMechanism(m), LibraryHydraulic(c), H, T, K, stabilise=True)
-    for a, b in ((nominal.stroke, lib.stroke), (nominal.force, lib.force),
-                 (nominal.stroke_tangent, lib.stroke_tangent), (nominal.force_tangent, lib.force_tangent)):
+    lib = cosimulate(LibraryMechanism(m), LibraryHydraulic(c), H, T, K, stabilise=True, corrections=corrections)
+    assert np.all(lib.passes[1:] == 1 + corrections)
+    for a, b in ((fmu.stroke, lib.stroke), (fmu.force, lib.force),
+                 (fmu.stroke_tangent, lib.stroke_tangent), (fmu.force_tangent, lib.force_tangent)):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-10 * np.abs(b).max())
 
 
-@pytest.mark.parametrize('scheme, stabilise, step', [('gauss-seidel', True, H), ('gauss-seidel', False, H),
-                                                     ('jacobi', True, H), ('jacobi', False, H / 2)])
-def test_coupled_sensitivities_match_central_differences(pair, scene, scheme, stabilise, step):
+@pytest.mark.parametrize('scheme, stabilise, step, corrections',
+                         [('gauss-seidel', True, H, 0), ('gauss-seidel', False, H, 0), ('gauss-seidel', True, H, 2),
+                          ('jacobi', True, H, 0), ('jacobi', False, H / 2, 0)])
+def test_coupled_sensitivities_match_central_differences(pair, scene, scheme, stabilise, step, corrections):
     """Each response history against (r(d + δ e_j) − r(d − δ e_j)) / 2δ, δ = 1e-5 d_j, of runs that
     compute their own gains; error relative to max |FD|.  FD noise floor measured in process: the
     differences at δ = 1e-5, 3e-6, 1e-6 d_j agree with the tangents to 2e-9 … 2.5e-7, except plain
     Jacobi at H = 4 ms, the edge of its stability (force jumps of 50 kN per step), where the
     round-off of the runs is amplified to 1e-5 at δ = 3e-6 d_j: plain Jacobi is checked at 2 ms."""
-    nominal = fmu_run(pair, K, scheme=scheme, stabilise=stabilise, step=step)
+    nominal = fmu_run(pair, K, scheme=scheme, stabilise=stabilise, step=step, corrections=corrections)
     worst = {}
     tangents = {'stroke': nominal.stroke_tangent, 'velocity': nominal.velocity_tangent,
                 'force': nominal.force_tangent, 'ks': nominal.ks_tangent.T}
     for j, var in enumerate(scene.design):
         delta = 1e-5 * var.start
-        plus = responses(fmu_run(pair, 0, {var.name: var.start + delta}, scheme, stabilise, step))
-        minus = responses(fmu_run(pair, 0, {var.name: var.start - delta}, scheme, stabilise, step))
+        plus = responses(fmu_run(pair, 0, {var.name: var.start + delta}, scheme, stabilise, step, corrections))
+        minus = responses(fmu_run(pair, 0, {var.name: var.start - delta}, scheme, stabilise, step, corrections))
         for key in plus:
             fd = (plus[key] - minus[key]) / (2 * delta)
             assert np.abs(fd).max() > 0.0, (var.name, key)
             worst[(var.name, key)] = np.abs(tangents[key][..., j] - fd).max() / np.abs(fd).max()
-    print(scheme, 'stabilised' if stabilise else 'plain', 'worst relative sensitivity error',
+    print(scheme, 'stabilised' if stabilise else 'plain', f'{corrections} corrections', 'worst relative sensitivity error',
           max(worst.values()), max(worst, key=worst.get))
     assert max(worst.values()) <= 1e-6, worst
 
@@ -90,12 +92,12 @@ def test_cosimulation_converges_to_the_monolithic_coupling(scene):
     """Stabilised Gauss–Seidel at H = 2..16 ms against the implicit coupling at 1 ms: stroke at the
     common points t = 16 ms k; the error falls monotonically, at first order (observed ≈ 0.8)."""
     T_end = 0.096
-    new = lambda: (MechanismStepper(scene, seeds=np.zeros((0, 3))), HydraulicCylinder(CircuitParameters(), 0))
-    t_ref, x_ref, _, _ = monolithic(*new(), 1e-3, T_end)
+    new = lambda: (LibraryMechanism(MechanismStepper(scene, seeds=np.zeros((0, 3)))),
+                   LibraryHydraulic(HydraulicCylinder(CircuitParameters(), 0)))
+    x_ref = monolithic(*new(), 1e-3, T_end).stroke
     steps, errors = [16e-3, 8e-3, 4e-3, 2e-3], []
     for step in steps:
-        m, c = new()
-        r = cosimulate(LibraryMechanism(m), LibraryHydraulic(c), step, T_end, 0, stabilise=True)
+        r = cosimulate(*new(), step, T_end, 0, stabilise=True)
         every = round(16e-3 / step)
         errors.append(np.abs(r.stroke[::every] - x_ref[::16]).max())
     order = np.polyfit(np.log(steps), np.log(errors), 1)[0]

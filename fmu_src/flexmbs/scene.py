@@ -496,14 +496,31 @@ def _solver(t):
     return s
 
 
+#: correction passes per communication step of the coupled run (driver/master.py): chosen from the
+#: measured error table of the coarse weir (docs/fmu_and_master.md, "Converged coupling")
+COUPLING_CORRECTIONS = 2
+MAX_COUPLING_CORRECTIONS = 20
+
+
+def correction_count(v, path):
+    """Correction passes per step: an integer 0 .. MAX_COUPLING_CORRECTIONS (bounded work per step)."""
+    if integer(v, path) > MAX_COUPLING_CORRECTIONS:
+        _fail(path, f"must be at most {MAX_COUPLING_CORRECTIONS}", v)
+    return v
+
+
 def _cosimulation(t, solver):
     """Coupling with the hydraulic cylinder FMU: communication step [s] (default: the solver step),
-    valve command u(t) ∈ [-1, 1], start values of hydraulic FMU parameters (names, SI units and
+    valve command u(t) ∈ [-1, 1], stabilised or plain, correction passes per step, start values of hydraulic FMU parameters (names, SI units and
     ranges of the cylinder's CircuitParameters)."""
     c = dict(step=t.get('step', positive, None), valve_command=t.get('valve_command', time_function, None),
              stabilise=t.get('stabilise', boolean, True),
+             corrections=t.get('corrections', correction_count, COUPLING_CORRECTIONS),
              hydraulics=_hydraulic_parameters(t.get('hydraulics', Table, Table({}, t.at('hydraulics')))))
     t.close()
+    if c['corrections'] and not c['stabilise']:
+        _fail(t.at('corrections'), "needs stabilise = true (a correction pass runs the stabilised force law)",
+              c['corrections'])
     if c['step'] is not None and c['step'] > solver['end_time']:
         _fail(t.at('step'), f"must not exceed solver.end_time = {solver['end_time']:g} s", c['step'])
     if c['valve_command'] is not None:
