@@ -109,7 +109,7 @@ class CoupledEvaluator:
         # on a CoSimulationError the instances are dropped, not freed: freeing a failed pythonfmu instance
         # crashes the process
         cosimulate(mechanism, hydraulics, communication_step(case), self.end_time, k, valve_command(case),
-                   stabilise=case.cosimulation['stabilise'])
+                   stabilise=case.cosimulation['stabilise'], corrections=case.cosimulation['corrections'])
         mass = mechanism.read(['mass'] + [f'mass_tangent[{i}]' for i in range(k)])
         labels, ks, ks_grad = [], [], []
         for body, ne in self.bodies.items():
@@ -346,7 +346,8 @@ def most_loaded_state(scene, design):
             watch()
     else:
         cosimulate(mech, hyd, communication_step(scene), scene.solver['end_time'], 0, valve_command(scene),
-                   stabilise=scene.cosimulation['stabilise'], progress=watch)
+                   stabilise=scene.cosimulation['stabilise'], corrections=scene.cosimulation['corrections'],
+                   progress=watch)
     t, q = peak[1]
     return t, q, stepper.built.system
 
