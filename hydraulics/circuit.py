@@ -64,7 +64,9 @@ class CircuitParameters:
     pump_flow: float = _param(2.0e-4, "m3/s", "pump delivery [m^3/s]")
     relief_pressure: float = _param(1.8e7, "Pa", "relief cracking pressure above tank [Pa]")
     relief_override: float = _param(1.0e6, "Pa", "pressure rise over cracking at full pump flow [Pa]")
-    valve_flow_coefficient: float = _param(3.333e-7, "", "C_v per metering edge at full opening [m^3/(s Pa^0.5)]")
+    valve_flow_coefficient: float = _param(3.333e-7, "m3/(s.Pa0.5)",
+                                           "orifice coefficient C_v per metering edge at full opening, "
+                                           "Q = C_v a(u) sqrt(dp) [m^3/(s Pa^0.5)]")
     valve_leakage: float = _param(1.0e-13, "m3/(s.Pa)", "laminar leakage per metering edge [m^3/(s Pa)]")
     piston_leakage: float = _param(1.0e-14, "m3/(s.Pa)", "laminar piston leakage A->B [m^3/(s Pa)]")
     regularisation_pressure: float = _param(1.0e4, "Pa", "orifice laminar-zone pressure drop [Pa]")
@@ -139,12 +141,31 @@ class Circuit:
         self.params = params
         try:
             self.fluid = Fluid(params.fluid)
-            for name in ("tank_pressure", "initial_pressure_p", "initial_pressure_a", "initial_pressure_b"):
-                self.fluid.check_liquid(getattr(params, name), params.temperature)
-            self.fluid.check_liquid(params.tank_pressure + params.relief_pressure + params.relief_override,
-                                    params.temperature)
         except FluidError as exc:
             raise ParameterError("fluid", str(exc).removeprefix("fluid: ")) from None
+        self._check_fluid_states(params)
+
+    def _check_fluid_states(self, params: CircuitParameters) -> None:
+        """Raise ParameterError unless the fluid is a liquid at the temperature and every pressure the
+        parameters fix (tank, initial, relief line p_T + p_cr + dp_override): a temperature or a pressure
+        outside the range of the equation of state names that parameter, a state that is not liquid the fluid."""
+        t_min, t_max, p_max = self.fluid.limits()
+        temperature = params.temperature
+        if not t_min <= temperature <= t_max:
+            raise ParameterError("temperature", f"must be in [{t_min:g}, {t_max:g}] K, the range of the "
+                                                f"'{params.fluid}' equation of state, got {temperature!r}")
+        relief_line = params.tank_pressure + params.relief_pressure + params.relief_override
+        for name, p in (*((n, getattr(params, n)) for n in ("tank_pressure", "initial_pressure_p",
+                                                             "initial_pressure_a", "initial_pressure_b")),
+                        ("relief_pressure", relief_line)):
+            if p > p_max:
+                raise ParameterError(name, f"{getattr(params, name)!r} Pa gives p = {p:g} Pa, above {p_max:g} Pa, "
+                                           f"the range of the '{params.fluid}' equation of state")
+            try:
+                self.fluid.check_liquid(p, temperature)
+            except FluidError as exc:
+                raise ParameterError("fluid", f"{str(exc).removeprefix('fluid: ')} ({name} = "
+                                              f"{getattr(params, name)!r} Pa, temperature = {temperature!r} K)") from None
 
     def constants(self, values: dict) -> SimpleNamespace:
         """Derived constants from parameter values (floats or duals): areas, mixture, pump mass flow.

@@ -49,6 +49,10 @@ class Fluid:
         self.name = name
         self.property_calls = 0
 
+    def limits(self) -> tuple[float, float, float]:
+        """(T_min [K], T_max [K], p_max [Pa]): the range of the equation of state."""
+        return self._state.Tmin(), self._state.Tmax(), self._state.pmax()
+
     def check_liquid(self, p: float, temperature: float) -> None:
         """Raise FluidError unless the fluid is a liquid at (p, T)."""
         try:

@@ -33,16 +33,9 @@ UNITS = {
     "m3/(s.Pa)": (-1, 4, 1, 0), "K": (0, 0, 0, 1), "m3/(s.Pa0.5)": None,
 }
 
-#: FMI units of circuit parameters whose field metadata has none
-UNIT_OVERRIDES = {"valve_flow_coefficient": "m3/(s.Pa0.5)"}
-
 #: closed ranges checked at fmi2ExitInitializationMode (bounded work per doStep); the other ranges
 #: are CircuitParameters.validate()'s
 BOUNDS = {"substeps": (1, 1000), "max_newton_iterations": (1, 1000)}
-
-#: parameters that fix the fluid state checked to be liquid (CoolProp) besides the fluid name
-FLUID_STATE = ("temperature", "tank_pressure", "relief_pressure", "relief_override",
-               "initial_pressure_p", "initial_pressure_a", "initial_pressure_b")
 
 
 class UnitReal(Real):
@@ -88,7 +81,7 @@ class HydraulicCylinderSlave(CheckedSlave):
         kinds = {"float": UnitReal, "int": Integer, "str": String}
         for f in fields(CircuitParameters):
             meta = f.metadata
-            extra = {"unit": UNIT_OVERRIDES.get(f.name, meta["unit"])} if f.type == "float" else {}
+            extra = {"unit": meta["unit"]} if f.type == "float" else {}
             self.register_variable(kinds[f.type](
                 f.name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
                 description=meta["doc"], getter=lambda n=f.name: getattr(self.params, n),
@@ -163,13 +156,7 @@ class HydraulicCylinderSlave(CheckedSlave):
         except FluidError as exc:
             raise ParameterError("fluid", str(exc).removeprefix("fluid: ")) from None
         seeds = [{s: 1.0} if s else {} for s in self.parameter_seed]
-        try:
-            self.model = HydraulicCylinder(self.params, self.ndir, seeds)
-        except ParameterError as exc:
-            if exc.parameter != "fluid":
-                raise
-            state = ", ".join(f"{n} = {getattr(self.params, n)!r}" for n in FLUID_STATE)
-            raise ParameterError("temperature or pressures", f"{exc} ({state})") from None
+        self.model = HydraulicCylinder(self.params, self.ndir, seeds)
         self._set_inputs()
         try:
             self.out = self.model.initialize()
