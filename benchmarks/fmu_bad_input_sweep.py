@@ -1,6 +1,6 @@
 """Bad-input sweep over every parameter and input of an FMU, as an FMI host would try it.
 
-    python benchmarks/fmu_bad_input_sweep.py [--fmu FILE ...] [--before DIR] [--fresh] [--quick]
+    python benchmarks/fmu_bad_input_sweep.py [--fmu FILE ...] [--before DIR] [--fresh] [--quick] [--only REGEX]
 
 Each case sets one variable to one bad value (Real: NaN, ±inf, 0, -1, ±1e300; Integer: 0,
 -1, ±2^31-1; String: '', an unknown name; Boolean: false, true) in a new instance: a
@@ -8,7 +8,9 @@ parameter before fmi2ExitInitializationMode, an input after it; then two doSteps
 default experiment's step, all outputs read, terminate, free.  Cases run in child
 processes (fmpy's FMU2Slave), by default several per process; a crash or a hang (no
 answer within ``--timeout`` s) ends that child and is the outcome of its case; the next
-case starts in a new process.  ``--fresh`` runs every case in its own process.
+case starts in a new process.  ``--fresh`` runs every case in its own process, forked from
+the child after it has imported the libraries the FMUs use (``PRELOAD``): the FMU's wrapper,
+its modules and its instance are new in each case's process.
 
 Outcome classes:
 
@@ -30,6 +32,7 @@ import argparse
 import json
 import math
 import os
+import re
 import select
 import subprocess
 import sys
@@ -48,9 +51,15 @@ BAD = {"Real": [math.nan, math.inf, -math.inf, 0.0, -1.0, 1e300, -1e300],
 QUICK = {"Real": [math.nan, 1e300], "Integer": [2147483647], "String": ["no_such_thing"], "Boolean": [False]}
 CLASSES = ("accepted", "refused", "unnamed", "NaN with OK", "Fatal", "crash", "hang")
 
-#: run by each child: cases as JSON lines on stdin, one JSON result line per case on stdout
+#: imported by the child before it forks a process per case (``--fresh``), so that each case starts warm: the
+#: libraries the two FMUs import (the FMU's own modules, its wrapper and its instance are loaded in the case's process)
+PRELOAD = ("numpy", "scipy.linalg", "scipy.sparse.linalg", "scipy.special", "CoolProp.CoolProp")
+
+#: run by each child: cases as JSON lines on stdin, one JSON result line per case on stdout; with argv[2] = TIMEOUT
+#: each case runs in a process forked for it, and the child reports its crash (a signal) or hang (killed after
+#: TIMEOUT s) as the outcome of the case
 CHILD = textwrap.dedent(r"""
-    import json, math, shutil, sys
+    import importlib, json, math, os, shutil, signal, sys, time
     from ctypes import CDLL
     from ctypes.util import find_library
     from fmpy import extract, read_model_description
@@ -59,6 +68,7 @@ CHILD = textwrap.dedent(r"""
                            fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
     fmu = sys.argv[1]
+    fork_timeout = float(sys.argv[2]) if len(sys.argv) > 2 else None
     md = read_model_description(fmu)
     unzipped = extract(fmu)
     by_name = {v.name: v for v in md.modelVariables}
@@ -71,9 +81,8 @@ CHILD = textwrap.dedent(r"""
         lambda env, name, status, category, message: log.append((status, message.decode(errors='replace'))))
     callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(libc.calloc)
     callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(libc.free)
-    print(json.dumps({'ready': True}), flush=True)
-    for line in sys.stdin:
-        case = json.loads(line)
+
+    def run_case(case):
         log.clear()
         calls = {}
         slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
@@ -110,16 +119,48 @@ CHILD = textwrap.dedent(r"""
                 finite = finite and (values is None or all(math.isfinite(x) for x in values))
             call('terminate', slave.terminate)
         slave.freeInstance()
-        print(json.dumps(dict(case, calls=calls, finite=finite, log=log[-20:])), flush=True)
+        return dict(case, calls=calls, finite=finite, log=log[-20:])
+
+    def run_forked(case):
+        pid = os.fork()
+        if pid == 0:
+            print(json.dumps(run_case(case)), flush=True)
+            os._exit(0)
+        deadline = time.monotonic() + fork_timeout
+        while time.monotonic() < deadline:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                return None if os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0 else dict(case, outcome='crash')
+            time.sleep(0.02)
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        return dict(case, outcome='hang')
+
+    if fork_timeout is not None:
+        for module in PRELOAD:
+            try:
+                importlib.import_module(module)
+            except ImportError:
+                pass
+    print(json.dumps({'ready': True}), flush=True)
+    for line in sys.stdin:
+        case = json.loads(line)
+        if fork_timeout is None:
+            print(json.dumps(run_case(case)), flush=True)
+        else:
+            outcome = run_forked(case)
+            if outcome is not None:
+                print(json.dumps(outcome), flush=True)
     shutil.rmtree(unzipped, ignore_errors=True)
-""")
+""").replace("PRELOAD", repr(PRELOAD))
 
 
-def cases(fmu, values=BAD):
-    """One case per settable variable (parameters, inputs) and bad value of its type."""
+def cases(fmu, values=BAD, only=None):
+    """One case per settable variable (parameters, inputs; ``only``: those whose name matches that regular
+    expression) and bad value of its type."""
     md = read_model_description(fmu)
     return [dict(name=v.name, value=x) for v in md.modelVariables if v.causality in ("parameter", "input")
-            for x in values[v.type]]
+            and (only is None or re.search(only, v.name)) for x in values[v.type]]
 
 
 def _formats(value):
@@ -153,21 +194,22 @@ def run(fmu, todo, fresh=False, timeout=120.0, progress=False):
     """Results of the cases ``todo`` on ``fmu`` (list of dicts; see CHILD), children as in the module doc."""
     results = []
     todo = list(todo)
+    fork = [repr(timeout)] if fresh else []
+    answer_within = timeout + 60.0 if fresh else timeout      # a forked case is timed by the child itself
     while todo:
-        batch = todo[:1] if fresh else list(todo)
-        child = subprocess.Popen([sys.executable, "-c", CHILD, str(fmu)], stdin=subprocess.PIPE,
+        child = subprocess.Popen([sys.executable, "-c", CHILD, str(fmu), *fork], stdin=subprocess.PIPE,
                                  stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=_env())
         ready = child.stdout.readline()
         if not ready:
             raise RuntimeError(f"the sweep child could not load {fmu}")
-        for case in batch:
+        for case in list(todo):
             try:
                 child.stdin.write(json.dumps(case) + "\n")
                 child.stdin.flush()
             except BrokenPipeError:
                 pass
             line = ""
-            if select.select([child.stdout], [], [], timeout)[0]:
+            if select.select([child.stdout], [], [], answer_within)[0]:
                 line = child.stdout.readline()
             todo.pop(0)
             if line:
@@ -198,11 +240,11 @@ def table(title, counts):
     return "\n".join(rows)
 
 
-def sweep(fmus, values, fresh, timeout, progress=False):
+def sweep(fmus, values, fresh, timeout, progress=False, only=None):
     counts, worst = {}, {}
     for fmu in fmus:
         t0 = time.perf_counter()
-        results = run(fmu, cases(fmu, values), fresh, timeout, progress)
+        results = run(fmu, cases(fmu, values, only), fresh, timeout, progress)
         classes = [classify(r) for r in results]
         counts[Path(fmu).stem] = Counter(classes)
         worst[Path(fmu).stem] = [(r["name"], r["value"], c) for r, c in zip(results, classes)
@@ -219,6 +261,7 @@ def main(argv=None):
     parser.add_argument("--fresh", action="store_true", help="one process per case")
     parser.add_argument("--quick", action="store_true", help="the quick subset of bad values")
     parser.add_argument("--progress", action="store_true", help="one line per case on stderr")
+    parser.add_argument("--only", help="only the variables whose name matches this regular expression")
     parser.add_argument("--timeout", type=float, default=120.0, help="seconds without answer that count as a hang")
     args = parser.parse_args(argv)
     values = QUICK if args.quick else BAD
@@ -226,7 +269,7 @@ def main(argv=None):
                         (None, None), ("after (this build)", args.fmu)):
         if fmus is None:
             continue
-        counts, worst = sweep(fmus, values, args.fresh, args.timeout, args.progress)
+        counts, worst = sweep(fmus, values, args.fresh, args.timeout, args.progress, args.only)
         print(table(title, counts))
         for name, examples in worst.items():
             for example in examples:
