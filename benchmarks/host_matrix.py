@@ -277,7 +277,9 @@ def run_c_host(case, host, unzipped, md):
     said = f"exit {lines.get('exit')}" + (f", doStep {lines['step']}" if "step" in lines else "")
     if case["sequence"] == "bad parameter":
         said += f", log names {case['bad'][0]}: {_named(proc.stderr, *case['bad'])}"
-    return proc.returncode, f"{said}; freed; second instance: {case['output']} = {float(lines.get('second value', 'nan')):.10g}"
+    second = (f"{case['output']} = {float(lines['second value']):.10g}" if "second value" in lines else
+              f"the same step: doStep {lines.get('second step')}")
+    return proc.returncode, f"{said}; freed; second instance (no settings): {second}"
 
 
 #: an input the C host sets to its start value, so that the discard runs the free-then-second-instance sequence

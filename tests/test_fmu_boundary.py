@@ -329,3 +329,58 @@ def test_c_host_runs_the_fmu_with_an_empty_environment_as_fmpy_does(fmus, which,
             fmu.doStep(k * {h!r}, {h!r})
         print(json.dumps(fmu.getReal(refs(md, {output!r}))[0]))""")
     assert float(lines["value"]) == fmpy_value
+
+
+@pytest.mark.parametrize("name, value", [("temperature", 1e300), ("tank_pressure", 1e300)])
+def test_fluid_state_outside_the_equation_of_state_names_the_parameter_not_the_fluid(fmus, name, value):
+    (result,) = run(fmus[0], [dict(name=name, value=value)], timeout=300)
+    assert classify(result) == "refused"
+    assert any(m.startswith(f"invalid parameter {name}: ") for s, m in result["log"]), result["log"]
+
+
+def test_libcosim_aborts_its_process_after_the_fmus_named_error_at_initialisation(fmus):
+    """libcosim 0.0.6 throws cosim::error in its worker thread for the FMU's Error at fmi2ExitInitializationMode,
+    and nothing catches it: std::terminate ends the process (SIGABRT).  The FMU's part is a named Error."""
+    pytest.importorskip("libcosimpy")
+    code = textwrap.dedent(f"""
+        from fmpy import read_model_description
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+        from libcosimpy.CosimSlave import CosimLocalSlave
+        md = read_model_description({fmus[0]!r})
+        log_output_level(CosimLogLevel.DEBUG)          # libcosim turns on the FMU's logging at this level
+        ex = CosimExecution.from_step_size(step_size=5000000)
+        index = ex.add_local_slave(CosimLocalSlave(fmu_path={fmus[0]!r}, instance_name='bad'))
+        ex.real_initial_value(index, {{v.name: v.valueReference for v in md.modelVariables}}['bore'], 0.0)
+        print('simulate_until returned', ex.simulate_until(target_time=10000000))""")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, cwd="/", env=env)
+    assert out.returncode == -6 and "simulate_until returned" not in out.stdout, (out.returncode, out.stdout)
+    assert "[FMI status=error, category=logStatusError] invalid parameter bore: must be > 0, got 0.0" in out.stderr
+    assert "terminate called after throwing an instance of 'cosim::error'" in out.stderr, out.stderr[-2000:]
+
+
+def test_c_host_exit_does_not_finalise_the_interpreter_the_wrapper_started(fmus, tmp_path):
+    """Py_Finalize at process exit runs after the C++ static destructors of CoolProp and numpy and corrupted the
+    heap (SIGABRT after fmi2FreeInstance in fmusim): the wrapper leaves its interpreter to the OS.  Probe: a
+    sitecustomize on PYTHONPATH that marks its import and registers an atexit hook (run by Py_Finalize only)."""
+    import shutil
+    import zipfile
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is needed to compile the C host")
+    host = tmp_path / "fmi2_host"
+    subprocess.run(["gcc", "-O1", "-o", str(host), str(ROOT / "tests" / "c_host" / "fmi2_host.c")], check=True)
+    (tmp_path / "probe").mkdir()
+    (tmp_path / "probe" / "sitecustomize.py").write_text(textwrap.dedent(f"""
+        import atexit, pathlib
+        pathlib.Path({str(tmp_path / 'imported')!r}).touch()
+        atexit.register(pathlib.Path({str(tmp_path / 'finalised')!r}).touch)"""))
+    unzipped = tmp_path / "fmu"
+    zipfile.ZipFile(fmus[0]).extractall(unzipped)
+    md = read_model_description(fmus[0])
+    force = {v.name: v.valueReference for v in md.modelVariables}["force"]
+    run = subprocess.run([str(host), str(unzipped), "HydraulicCylinder", md.guid, str(force), "1", "0.005"],
+                         capture_output=True, text=True, timeout=600,
+                         env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(tmp_path / "probe")})
+    assert run.returncode == 0 and "terminate 0" in run.stdout, run.stdout + run.stderr[-2000:]
+    assert (tmp_path / "imported").exists() and not (tmp_path / "finalised").exists()
