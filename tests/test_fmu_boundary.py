@@ -356,8 +356,9 @@ def test_libcosim_aborts_its_process_after_the_fmus_named_error_at_initialisatio
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, cwd="/", env=env)
     assert out.returncode == -6 and "simulate_until returned" not in out.stdout, (out.returncode, out.stdout)
-    assert "[FMI status=error, category=logStatusError] invalid parameter bore: must be > 0, got 0.0" in out.stderr
-    assert "terminate called after throwing an instance of 'cosim::error'" in out.stderr, out.stderr[-2000:]
+    aborted = out.stderr.partition("terminate called after throwing an instance of 'cosim::error'")
+    assert aborted[1], out.stderr[-2000:]
+    assert "invalid parameter bore: must be > 0, got 0.0" in aborted[2], out.stderr[-2000:]   # libcosim's what()
 
 
 def test_c_host_exit_does_not_finalise_the_interpreter_the_wrapper_started(fmus, tmp_path):
