@@ -55,7 +55,7 @@ def test_coupled_gradients_match_central_differences(coarse, case):
         plus, minus = d0.copy(), d0.copy()
         plus[j] += delta
         minus[j] -= delta
-        p, m = ev(plus), ev(minus)
+        p, m = ev(plus, directions=False), ev(minus, directions=False)     # values: the same run without tangents
         for key, dd, fd in (('mass', nominal.mass_grad[j:j + 1], np.array([(p.mass - m.mass) / (2 * delta)])),
                             ('ks', nominal.ks_grad[:, j], (p.ks - m.ks) / (2 * delta))):
             assert np.abs(fd).max() > 0.0, (var.name, key)
