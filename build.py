@@ -16,7 +16,10 @@ file: the mechanism FMU carries the scene it is built for as ``resources/scene.t
 (default ``models/tyrolean_weir.toml``), so its contents, not its name, decide the
 build, and the installed packages it needs at run time.  An FMU is rebuilt only when a
 digest of its sources, the wrapper sources, its scene file, the build arguments and the
-pythonfmu version has changed (stored in ``<dest>/<name>.fmu.sha256``).
+pythonfmu version has changed (stored in ``<dest>/<name>.fmu.sha256``).  Builds are safe to run
+concurrently (parallel test workers, two shells): a build into ``dest`` holds an exclusive lock on
+``<dest>/.build.lock``, and the compiled wrapper, cached once per interpreter in
+``build/.wrapper/`` for every destination, is compiled under the lock of that cache.
 
 pythonfmu writes the FMU; :func:`build_fmu` then replaces its binary by the corrected
 pythonfmu wrapper (fmu_wrapper/: upstream's C++ sources plus a documented patch,
@@ -28,6 +31,8 @@ version and packages, checked by the FMU when it is loaded) and ``resources/guid
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import hashlib
 import importlib.metadata
 import json
@@ -46,6 +51,9 @@ ROOT = Path(__file__).resolve().parent
 WRAPPER = ROOT / "fmu_wrapper"
 WRAPPER_SOURCES = WRAPPER / "pythonfmu-0.7.0"
 WRAPPER_PATCH = WRAPPER / "pythonfmu-0.7.0-flexdesign.patch"
+#: the compiled wrappers, one per interpreter and wrapper source digest, shared by every build destination
+WRAPPER_CACHE = ROOT / "build" / ".wrapper"
+LOCK_FILE = ".build.lock"
 
 
 @dataclass(frozen=True)
@@ -68,6 +76,8 @@ FMUS = [
     FmuSpec("FlexibleMechanism", "fmu_src/mechanism_fmu.py", ("fmu_src/flexmbs", *BOUNDARY, "models"),
             ("numpy", "scipy"), bundles_scene=True),
 ]
+#: number of design directions of a build unless told otherwise
+DEFAULT_NDIR = 8
 #: the scene of the default mechanism build (the scene the driver optimises)
 DEFAULT_SCENE = ROOT / "models" / "tyrolean_weir.toml"
 #: name of the bundled scene file in the FMU's resources
@@ -104,7 +114,20 @@ def up_to_date(fmu: Path, stamp: Path, key: str) -> bool:
         return any(n.startswith("binaries/linux64/") for n in z.namelist())
 
 
-def wrapper_library(cache: Path) -> Path:
+@contextlib.contextmanager
+def exclusive_lock(folder: Path):
+    """Hold an exclusive advisory lock (flock) on ``<folder>/.build.lock``: one build per folder at a time,
+    across processes; released when the block ends or the process dies."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / LOCK_FILE, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def wrapper_library(cache: Path = WRAPPER_CACHE) -> Path:
     """The corrected pythonfmu wrapper for this interpreter, compiled once into ``cache``.
 
     Upstream sources + patch (fmu_wrapper/README.md), linked against this interpreter's
@@ -123,17 +146,23 @@ def wrapper_library(cache: Path) -> Path:
     for f in sorted(p for p in WRAPPER.rglob("*") if p.is_file()):
         h.update(f.read_bytes())
     library = cache / h.hexdigest()[:16] / "libpythonfmu-export.so"
-    if not library.exists():
-        if shutil.which("g++") is None:
-            sys.exit("build.py: g++ is needed to compile the FMU wrapper (apt-get install g++)")
-        with tempfile.TemporaryDirectory() as tmp:
-            work = Path(tmp) / "wrapper"
-            shutil.copytree(WRAPPER_SOURCES, work)
-            subprocess.run(["patch", "-p1", "--quiet", "-i", str(WRAPPER_PATCH)], cwd=work, check=True)
-            subprocess.run(command, cwd=work, check=True)
-            library.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(work / "libpythonfmu-export.so", library)
+    with exclusive_lock(cache):
+        if not library.exists():
+            _compile_wrapper(command, library)
     return library
+
+
+def _compile_wrapper(command: list[str], library: Path):
+    """Patch a copy of the upstream wrapper sources and compile them with ``command`` into ``library``."""
+    if shutil.which("g++") is None:
+        sys.exit("build.py: g++ is needed to compile the FMU wrapper (apt-get install g++)")
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp) / "wrapper"
+        shutil.copytree(WRAPPER_SOURCES, work)
+        subprocess.run(["patch", "-p1", "--quiet", "-i", str(WRAPPER_PATCH)], cwd=work, check=True)
+        subprocess.run(command, cwd=work, check=True)
+        library.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(work / "libpythonfmu-export.so", library)
 
 
 def requirements(spec: FmuSpec) -> dict:
@@ -149,7 +178,7 @@ def build_fmu(spec: FmuSpec, fmu: Path, newargs: dict | None = None, scene: Path
     for path in (ROOT / "fmu_src", ROOT):          # the adapters import fmu_boundary, fmi_xml, flexmbs
         if str(path) not in sys.path:
             sys.path.insert(0, str(path))
-    library = wrapper_library(fmu.parent / ".wrapper")
+    library = wrapper_library()
     binary = f"binaries/linux64/{spec.name}.so"
     with tempfile.TemporaryDirectory(dir=fmu.parent) as tmp:
         files = [ROOT / p for p in spec.project_files]
@@ -171,7 +200,7 @@ def build_fmu(spec: FmuSpec, fmu: Path, newargs: dict | None = None, scene: Path
     return fmu
 
 
-def build(specs=FMUS, dest: Path = ROOT / "build", ndir: int = 8, force: bool = False,
+def build(specs=FMUS, dest: Path = ROOT / "build", ndir: int = DEFAULT_NDIR, force: bool = False,
           scene: Path = DEFAULT_SCENE) -> list[Path]:
     """Build the FMUs of ``specs`` into ``dest`` (the mechanism for the scene file ``scene``);
     skip those whose digest is unchanged."""
@@ -186,26 +215,27 @@ def build(specs=FMUS, dest: Path = ROOT / "build", ndir: int = 8, force: bool = 
     if any(spec.bundles_scene for spec in specs) and not scene.is_file():
         sys.exit(f"build.py: scene file {scene} does not exist")
     built = []
-    for spec in specs:
-        fmu = dest / f"{spec.name}.fmu"
-        stamp = dest / f"{spec.name}.fmu.sha256"
-        newargs = {"ndir": ndir} if spec.takes_ndir else {}
-        key = digest(spec, newargs, pythonfmu.__version__, scene if spec.bundles_scene else None)
-        if not force and up_to_date(fmu, stamp, key):
-            print(f"{fmu}: up to date")
-        else:
-            build_fmu(spec, fmu, newargs, scene if spec.bundles_scene else None)
-            stamp.write_text(key + "\n")
-            what = [f"{k}={v}" for k, v in newargs.items()] + ([f"scene {scene}"] if spec.bundles_scene else [])
-            print(f"{fmu}: built ({', '.join(what) or 'no build arguments'})")
-        built.append(fmu)
+    with exclusive_lock(dest):
+        for spec in specs:
+            fmu = dest / f"{spec.name}.fmu"
+            stamp = dest / f"{spec.name}.fmu.sha256"
+            newargs = {"ndir": ndir} if spec.takes_ndir else {}
+            key = digest(spec, newargs, pythonfmu.__version__, scene if spec.bundles_scene else None)
+            if not force and up_to_date(fmu, stamp, key):
+                print(f"{fmu}: up to date")
+            else:
+                build_fmu(spec, fmu, newargs, scene if spec.bundles_scene else None)
+                stamp.write_text(key + "\n")
+                what = [f"{k}={v}" for k, v in newargs.items()] + ([f"scene {scene}"] if spec.bundles_scene else [])
+                print(f"{fmu}: built ({', '.join(what) or 'no build arguments'})")
+            built.append(fmu)
     return built
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description="Build every FMU of the project.")
     parser.add_argument("--dest", type=Path, default=ROOT / "build", help="output folder (default build/)")
-    parser.add_argument("--ndir", type=int, default=int(os.environ.get("FMU_NDIR", "8")),
+    parser.add_argument("--ndir", type=int, default=int(os.environ.get("FMU_NDIR", DEFAULT_NDIR)),
                         help="number of design directions (default $FMU_NDIR or 8)")
     parser.add_argument("--force", action="store_true", help="rebuild even if the sources are unchanged")
     parser.add_argument("--scene", type=Path, default=DEFAULT_SCENE,

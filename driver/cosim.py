@@ -2,8 +2,11 @@
 
 Builds the FMU pair for the scene (driver/fmus.py), runs the master (driver/master.py)
 with progress output, and writes out/<scene>_cosim.csv (interface histories with
-their tangents, pressures), out/<scene>_cosim.png, build/<scene>.ssp and, with
---cross-check DIR, the FMI cross-check folders of both FMUs.
+their tangents, pressures), out/<scene>_cosim.png, build/<scene>.ssp (when the valve
+command is constant: an SSP start value is a number) and, with --cross-check DIR, the FMI
+cross-check folders of both FMUs.  The communication step and the valve command are the
+scene's `[cosimulation]` step and valve_command (driver.master.communication_step,
+valve_command) unless --step or --valve give them.
 """
 import argparse
 import sys
@@ -14,8 +17,8 @@ import numpy as np
 
 from driver.cli import print_progress, resolve_scene
 from driver.fmus import ROOT, build_pair
-from driver.master import (CoSimulationError, FmuSlave, constant_command, cosimulate, hydraulic_ports,
-                           mechanism_ports)
+from driver.master import (CoSimulationError, FmuSlave, communication_step, constant_command, cosimulate,
+                           hydraulic_ports, mechanism_ports, valve_command)
 from flexmbs.simulation import Progress
 
 #: the small coupled scene (1000 mechanism steps per second of motion); the weir's coupled cycle is
@@ -26,9 +29,13 @@ HYDRAULIC_MONITORS = ('pressure_a', 'pressure_b', 'flow_relief')
 
 def add_arguments(parser):
     parser.add_argument('--scene', default=DEFAULT_SCENE, help=f'coupled scene: a shipped name or a scene file (default {DEFAULT_SCENE})')
-    parser.add_argument('--step', type=float, default=4e-3, help='communication step H [s] (default 4e-3)')
+    parser.add_argument('--step', type=positive_step, default=None,
+                        help="communication step H [s] (default: the scene's [cosimulation] step, else its "
+                             "solver step)")
     parser.add_argument('--end-time', type=float, default=1.0, help='end time [s] (default 1.0)')
-    parser.add_argument('--valve', type=valve_command, default=1.0, help='valve command u, -1..1 (default 1)')
+    parser.add_argument('--valve', type=constant_valve_command, default=None,
+                        help="constant valve command u, -1..1 (default: the scene's [cosimulation] valve_command "
+                             "u(t), else 0)")
     parser.add_argument('--scheme', choices=('gauss-seidel', 'jacobi'), default='gauss-seidel')
     parser.add_argument('--plain', action='store_true', help='no Jacobian stabilisation (zero-order hold)')
     parser.add_argument('--directions', type=int, default=None,
@@ -38,7 +45,15 @@ def add_arguments(parser):
     parser.add_argument('--no-plot', action='store_true', help='skip the PNG plot')
 
 
-def valve_command(text):
+def positive_step(text):
+    """The --step argument: a number > 0 [s]."""
+    h = float(text)
+    if not h > 0.0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {h:g}")
+    return h
+
+
+def constant_valve_command(text):
     """The --valve argument: a number in [-1, 1]."""
     u = float(text)
     if not -1.0 <= u <= 1.0:
@@ -65,12 +80,13 @@ def close_all(slaves):
 
 
 def recorded_inputs(result, command):
-    """Inputs each FMU received at the communication points (Gauss–Seidel): for the cross-check."""
+    """Inputs each FMU received at the communication points (Gauss–Seidel): for the cross-check.
+    `command` = the valve command u(t) [-]."""
     H = result.times[1] - result.times[0]
     secant = np.append(np.diff(result.stroke) / H, np.diff(result.stroke)[-1] / H)
     gains = np.vstack([result.gains, result.gains[-1:]])
     return {'HydraulicCylinder': (result.times, {'stroke': result.stroke, 'velocity': secant,
-                                                 'valve_command': np.full(len(result.times), command)}),
+                                                 'valve_command': np.array([command(t) for t in result.times])}),
             'FlexibleMechanism': (result.times, {'actuator_force': result.force, 'actuator_force_dstroke': gains[:, 0],
                                                  'actuator_force_dvelocity': gains[:, 1]})}
 
@@ -111,22 +127,30 @@ def run(args):
         print(f'error: {exc}', file=sys.stderr)
         return 2
     k = len(scene.design) if args.directions is None else args.directions
+    step = communication_step(scene) if args.step is None else args.step
+    command = valve_command(scene) if args.valve is None else constant_command(args.valve)
     hydraulic_fmu, mechanism_fmu = build_pair(scene.source, ndir=max(k, 8))
-    print(f"{scene.name}: {len(scene.design)} design variables, {k} directions, H = {args.step:g} s, "
-          f"{args.scheme}{'' if args.plain else ' stabilised'}, u = {args.valve:g}")
+    if args.valve is not None:
+        valve = f'u = {args.valve:g}'
+    elif scene.cosimulation['valve_command'] is not None:
+        valve = 'u(t) of [cosimulation]'
+    else:
+        valve = 'u = 0 (no valve_command)'
+    print(f"{scene.name}: {len(scene.design)} design variables, {k} directions, H = {step:g} s, "
+          f"{args.scheme}{'' if args.plain else ' stabilised'}, {valve}")
     t0 = time.perf_counter()
 
     def progress(n, total, last=[t0]):
         now = time.perf_counter()
         if now - last[0] >= 1.0 or n == total:
-            print_progress(Progress(n * args.step, total * args.step, n, total, now - t0))
+            print_progress(Progress(n * step, total * step, n, total, now - t0))
             last[0] = now
 
     slaves = []
     try:
         slaves += open_pair(hydraulic_fmu, mechanism_fmu, k, monitors=HYDRAULIC_MONITORS)
         mechanism, hydraulics = slaves
-        result = cosimulate(mechanism, hydraulics, args.step, args.end_time, k, constant_command(args.valve),
+        result = cosimulate(mechanism, hydraulics, step, args.end_time, k, command,
                             args.scheme, not args.plain, progress=progress)
         responses = {n: mechanism.read([n])[0] for n in ('mass',)}
     except CoSimulationError as exc:
@@ -150,19 +174,21 @@ def run(args):
                header=','.join(cols), comments='', fmt='%.10g')
     written = [stem.with_suffix('.csv')]
     if not args.no_plot:
-        plot(result, k, stem.with_suffix('.png'), f'{scene.name}: co-simulation, H = {args.step:g} s')
+        plot(result, k, stem.with_suffix('.png'), f'{scene.name}: co-simulation, H = {step:g} s')
         written.append(stem.with_suffix('.png'))
-    ssp = write_ssp(ROOT / 'build' / f'{scene.name}.ssp', scene.name, mechanism_fmu, hydraulic_fmu,
-                    {'hydraulics.valve_command': args.valve},
-                    args.step, args.end_time)
-    written.append(ssp)
+    commands = {command(t) for t in result.times}
+    if len(commands) == 1:
+        written.append(write_ssp(ROOT / 'build' / f'{scene.name}.ssp', scene.name, mechanism_fmu, hydraulic_fmu,
+                                 {'hydraulics.valve_command': commands.pop()}, step, args.end_time))
+    else:
+        print("no SSP file: the valve command varies in time, and an SSP start value is a constant")
     if args.cross_check:
         written += export_cross_check(args.cross_check, scene.name, {'HydraulicCylinder': hydraulic_fmu,
                                                          'FlexibleMechanism': mechanism_fmu},
-                                      recorded_inputs(result, args.valve),
+                                      recorded_inputs(result, command),
                                       {'HydraulicCylinder': ['force', 'pressure_a', 'pressure_b'],
                                        'FlexibleMechanism': ['stroke', 'velocity', 'mass']},
-                                      args.step, args.end_time)
+                                      step, args.end_time)
     print(f"{len(result.times) - 1} communication steps in {wall:.2f} s; final stroke {result.stroke[-1]:.5g} m, "
           f"force {result.force[-1]:.5g} N, structural mass {responses['mass']:.5g} kg")
     print('wrote ' + ', '.join(str(p) for p in written))

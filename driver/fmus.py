@@ -5,6 +5,9 @@ as its resources/scene.toml, see build.py) into
 ``<dest>/scenes/<file stem>-<first 12 hex digits of its SHA-256>/FlexibleMechanism.fmu``
 (the file name stays the model identifier): an edited copy of a shipped scene, even
 with the same ``[scene] name``, gets its own build, and an unchanged file reuses its build.
+The hydraulic FMU goes to ``<dest>/HydraulicCylinder.fmu`` (build.py's default build) for
+build.py's default number of directions, and to ``<dest>/ndir<n>/`` for another one: a run
+with another number of directions does not rebuild the FMU that other runs are loading.
 """
 import hashlib
 import sys
@@ -29,7 +32,12 @@ def scene_build_folder(scene_file, dest=ROOT / 'build'):
     return Path(dest) / 'scenes' / f'{scene_file.stem}-{sha}'
 
 
-def build_mechanism(scene_file, dest=ROOT / 'build', ndir=8, force=False):
+def hydraulic_build_folder(ndir, dest=ROOT / 'build'):
+    """Where the hydraulic FMU for `ndir` directions goes: `dest` for build.py's default, else dest/ndir<n>."""
+    return Path(dest) if ndir == build.DEFAULT_NDIR else Path(dest) / f'ndir{ndir}'
+
+
+def build_mechanism(scene_file, dest=ROOT / 'build', ndir=build.DEFAULT_NDIR, force=False):
     """FlexibleMechanism.fmu for the scene file `scene_file`, rebuilt only when its digest changed."""
     if not _pythonfmu_usable():
         return _in_subprocess('build_mechanism', scene_file, dest, ndir, force)
@@ -37,11 +45,11 @@ def build_mechanism(scene_file, dest=ROOT / 'build', ndir=8, force=False):
     return build.build([SPECS['FlexibleMechanism']], folder, ndir, force, Path(scene_file))[0]
 
 
-def build_pair(scene_file, dest=ROOT / 'build', ndir=8, force=False):
+def build_pair(scene_file, dest=ROOT / 'build', ndir=build.DEFAULT_NDIR, force=False):
     """(HydraulicCylinder.fmu, FlexibleMechanism.fmu for the scene file `scene_file`)."""
     if not _pythonfmu_usable():
         return _in_subprocess('build_pair', scene_file, dest, ndir, force)
-    hydraulic = build.build([SPECS['HydraulicCylinder']], Path(dest), ndir, force)[0]
+    hydraulic = build.build([SPECS['HydraulicCylinder']], hydraulic_build_folder(ndir, dest), ndir, force)[0]
     return hydraulic, build_mechanism(scene_file, dest, ndir, force)
 
 

@@ -4,13 +4,17 @@ status, no traceback)."""
 import csv
 import json
 import re
+import zipfile
 from pathlib import Path
+from xml.etree.ElementTree import fromstring
 
 import numpy as np
 import pytest
 from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
 from fmpy.util import read_csv
 
+from driver.master import cosimulate, library_pair
+from driver.ssp import SSD, SSV
 from flexmbs.scene import load_scene
 from test_simulate_cli import run_driver
 
@@ -23,19 +27,32 @@ def read_table(path):
     return rows[0], np.array(rows[1:], dtype=float)
 
 
-def short_lever(tmp_path, cosimulation):
-    """lever_cylinder (same mechanism, so the same FMU) run for 40 ms with a [cosimulation] table."""
+def short_lever(tmp_path, cosimulation, name='lever_cylinder'):
+    """lever_cylinder (same mechanism) run for 40 ms with a [cosimulation] table, as scene `name`."""
     text = LEVER.replace('end_time = 1.0 ', 'end_time = 0.04').replace('[materials.steel]',
                                                                        f'[cosimulation]\n{cosimulation}\n\n[materials.steel]')
-    assert 'end_time = 0.04' in text
+    text = text.replace('name = "lever_cylinder"', f'name = "{name}"')
+    assert 'end_time = 0.04' in text and f'name = "{name}"' in text
     path = tmp_path / 'short_lever.toml'
     path.write_text(text)
     return path
 
 
+def ssp_settings(path):
+    """(valve_command start value of the hydraulics, OSP base step) of an SSP file written by cosim."""
+    with zipfile.ZipFile(path) as z:
+        root = fromstring(z.read('SystemStructure.ssd'))
+    ns = {'ssd': SSD, 'ssv': SSV}
+    valve = root.find(".//ssd:Component[@name='hydraulics']//ssv:Parameter[@name='valve_command']/ssv:Real", ns)
+    base = next(e for e in root.iter() if e.tag.endswith('FixedStepAlgorithm'))
+    return float(valve.get('value')), float(base.get('baseStepSize'))
+
+
 def test_cosim_writes_histories_and_a_cross_check_that_reproduces_them(tmp_path):
-    proc = run_driver('cosim', '--end-time', '0.04', '--out', str(tmp_path), '--cross-check', str(tmp_path / 'xc'),
-                      '--no-plot')
+    """The scene's [cosimulation] step (4 ms) and valve command (1) run when no flag gives them."""
+    scene = short_lever(tmp_path, 'step = 4e-3\nvalve_command = 1.0')
+    proc = run_driver('cosim', '--scene', str(scene), '--end-time', '0.04', '--out', str(tmp_path),
+                      '--cross-check', str(tmp_path / 'xc'), '--no-plot')
     assert proc.returncode == 0, proc.stderr[-3000:]
     head, table = read_table(tmp_path / 'lever_cylinder_cosim.csv')
     assert len(table) == 11 and table[-1, 0] == 0.04                      # t = 0, 4 ms, ..., 40 ms
@@ -43,7 +60,7 @@ def test_cosim_writes_histories_and_a_cross_check_that_reproduces_them(tmp_path)
     printed = float(re.search(r'structural mass ([\d.]+) kg', proc.stdout).group(1))
     mass = load_scene(ROOT / 'models' / 'lever_cylinder.toml').structural_mass()
     assert printed == float(f'{mass:.5g}')
-    assert (ROOT / 'build' / 'lever_cylinder.ssp').is_file()
+    assert ssp_settings(ROOT / 'build' / 'lever_cylinder.ssp') == (1.0, 4e-3)
     folders = {p.name: p for p in (tmp_path / 'xc').glob('fmus/2.0/cs/linux64/*/*/*')}
     assert set(folders) == {'FlexibleMechanism', 'HydraulicCylinder'}
     for model, folder in folders.items():
@@ -63,6 +80,24 @@ def test_cosim_writes_histories_and_a_cross_check_that_reproduces_them(tmp_path)
 def test_cosim_refuses_a_valve_command_out_of_range():
     proc = run_driver('cosim', '--valve', '5')
     assert proc.returncode == 2 and 'argument --valve: must be in [-1, 1], got 5' in proc.stderr
+    proc = run_driver('cosim', '--step', '0')
+    assert proc.returncode == 2 and 'argument --step: must be > 0, got 0' in proc.stderr
+
+
+def test_cosim_runs_the_scene_cosimulation_settings_unless_flags_override_them(tmp_path):
+    """[cosimulation] step = 2 ms, valve_command = 0.5: the run without flags is the in-process coupling
+    (library slaves) at 2 ms and u = 0.5, the run with --step 4e-3 --valve 1 that at 4 ms and u = 1; the
+    SSP file carries the settings that ran."""
+    path = short_lever(tmp_path, 'step = 2e-3\nvalve_command = 0.5', name='lever_settings')
+    for flags, step, valve in (((), 2e-3, 0.5), (('--step', '4e-3', '--valve', '1'), 4e-3, 1.0)):
+        proc = run_driver('cosim', '--scene', str(path), '--end-time', '0.02', '--directions', '0', '--out',
+                          str(tmp_path), '--no-plot', *flags)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        head, table = read_table(tmp_path / 'lever_settings_cosim.csv')
+        reference = cosimulate(*library_pair(load_scene(path)), step, 0.02, 0, lambda t: valve, stabilise=True)
+        np.testing.assert_allclose(table[:, 0], reference.times, rtol=1e-12)
+        np.testing.assert_allclose(table[:, head.index('stroke [m]')], reference.stroke, rtol=1e-9)
+        assert ssp_settings(ROOT / 'build' / 'lever_settings.ssp') == (valve, step)
 
 
 def test_optimize_two_iterations_write_a_consistent_result(tmp_path):
