@@ -69,13 +69,18 @@ def test_relief_valve_and_reversal_are_exercised():
     assert out["flow_a"].min() < 0 < out["flow_a"].max()
 
 
-def test_parameter_tangents_match_central_differences():
-    tangent = run(BASE, seeds=[{name: 1.0} for name in PARAMS])
-    for i, name in enumerate(PARAMS):
-        value = getattr(BASE, name)
-        fd = finite_difference(lambda s: run(BASE.replace(**{name: value + s})), 1e-6 * value)
-        for key in TARGET:
-            assert_tangent(tangent[f"{key}_tangent"][:, i], fd[key], f"d {key} / d {name}")
+@pytest.fixture(scope="module")
+def parameter_tangents():
+    """One run with a direction per parameter of PARAMS."""
+    return run(BASE, seeds=[{name: 1.0} for name in PARAMS])
+
+
+@pytest.mark.parametrize("name", PARAMS)
+def test_parameter_tangents_match_central_differences(parameter_tangents, name):
+    i, value = PARAMS.index(name), getattr(BASE, name)
+    fd = finite_difference(lambda s: run(BASE.replace(**{name: value + s})), 1e-6 * value)
+    for key in TARGET:
+        assert_tangent(parameter_tangents[f"{key}_tangent"][:, i], fd[key], f"d {key} / d {name}")
 
 
 def test_input_tangents_match_central_differences():

@@ -11,6 +11,7 @@
   start that violates the limit, and writes its history.
 """
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,11 +23,12 @@ TIGHT_MECHANISM = {'solver.newton_tol': 1e-14}
 TIGHT_HYDRAULICS = {'newton_tolerance': 1e-13}
 #: another oil: n-decane at 10 °C instead of n-dodecane at 40 °C
 OTHER_FLUID = {'fluid': 'n-Decane', 'temperature': 283.15}
+COARSE = Path(__file__).resolve().parent.parent / 'models' / 'tyrolean_weir_coarse.toml'
 
 
 @pytest.fixture(scope='module')
 def coarse():
-    return load_scene('models/tyrolean_weir_coarse.toml')
+    return load_scene(COARSE)
 
 
 def moved_design(scene):
@@ -39,28 +41,42 @@ def moved_design(scene):
     return np.array(d)
 
 
-@pytest.mark.parametrize('case', ['default', 'moved'])
-def test_coupled_gradients_match_central_differences(coarse, case):
+DESIGN = [v.name for v in load_scene(COARSE).design]
+
+
+@pytest.fixture(scope='module', params=[pytest.param(case, marks=pytest.mark.xdist_group(f'optimize_fd_{case}'))
+                                        for case in ('default', 'moved')])
+def fd_case(coarse, request):
+    """(evaluator, design d0, its evaluation with gradients) at the default design or the moved one with
+    another fluid; the evaluator's Newton tolerances at the round-off floor.  The tests of one case share
+    a worker (xdist_group)."""
     lower = np.array([v.lower for v in coarse.design])
-    if case == 'default':
+    if request.param == 'default':
         d0, hydraulics = np.maximum(coarse.start, lower * (1.0 + 1e-5)), {}   # inside the bounds for FD
     else:
         d0, hydraulics = moved_design(coarse), OTHER_FLUID
         assert np.all(np.abs(d0 / coarse.start - 1.0) >= 0.199)
     ev = CoupledEvaluator(coarse, 100e6, 100.0, TIGHT_MECHANISM, dict(TIGHT_HYDRAULICS, **hydraulics))
-    nominal = ev(d0)
+    return ev, d0, ev(d0)
+
+
+@pytest.mark.parametrize('name', DESIGN)
+def test_coupled_gradients_match_central_differences(coarse, fd_case, name):
+    """d mass / d name and d KS_e / d name for every element against (r(d + δ e_j) − r(d − δ e_j)) / 2δ,
+    relative to max |FD| of each."""
+    ev, d0, nominal = fd_case
+    j = DESIGN.index(name)
+    delta = 2e-6 * d0[j]
+    plus, minus = d0.copy(), d0.copy()
+    plus[j] += delta
+    minus[j] -= delta
+    p, m = ev(plus), ev(minus)
     worst = {}
-    for j, var in enumerate(coarse.design):
-        delta = 2e-6 * d0[j]
-        plus, minus = d0.copy(), d0.copy()
-        plus[j] += delta
-        minus[j] -= delta
-        p, m = ev(plus), ev(minus)
-        for key, dd, fd in (('mass', nominal.mass_grad[j:j + 1], np.array([(p.mass - m.mass) / (2 * delta)])),
-                            ('ks', nominal.ks_grad[:, j], (p.ks - m.ks) / (2 * delta))):
-            assert np.abs(fd).max() > 0.0, (var.name, key)
-            worst[(var.name, key)] = np.abs(dd - fd).max() / np.abs(fd).max()
-    print(case, 'worst relative gradient error', max(worst.values()), max(worst, key=worst.get))
+    for key, dd, fd in (('mass', nominal.mass_grad[j:j + 1], np.array([(p.mass - m.mass) / (2 * delta)])),
+                        ('ks', nominal.ks_grad[:, j], (p.ks - m.ks) / (2 * delta))):
+        assert np.abs(fd).max() > 0.0, key
+        worst[key] = np.abs(dd - fd).max() / np.abs(fd).max()
+    print(name, 'relative gradient error', worst)
     assert max(worst.values()) <= 1e-6, worst
 
 

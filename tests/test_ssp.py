@@ -21,6 +21,9 @@ from driver.fmus import ROOT, build_pair
 from driver.master import cosimulate
 from driver.ssp import PARAMETER_SET, SSD, SSV, write_ssp
 
+#: the module's tests share an expensive fixture: one worker runs them all (pytest -n 2 --dist loadgroup)
+pytestmark = pytest.mark.xdist_group('ssp_hosts')
+
 H, T, VALVE = 4e-3, 0.1, 0.8
 
 HOSTS = {
@@ -58,10 +61,10 @@ RECORD = """
 
 
 @pytest.fixture(scope='module')
-def ssp():
+def ssp(tmp_path_factory):
     pair = build_pair(ROOT / 'models' / 'lever_cylinder.toml')
-    return pair, write_ssp(ROOT / 'build' / 'test_lever_cylinder.ssp', 'lever_cylinder', pair[1], pair[0],
-                           {'hydraulics.valve_command': VALVE}, H, T)
+    return pair, write_ssp(tmp_path_factory.mktemp('ssp') / 'lever_cylinder.ssp', 'lever_cylinder', pair[1],
+                           pair[0], {'hydraulics.valve_command': VALVE}, H, T)
 
 
 class FirstStepStabilised:

@@ -17,6 +17,9 @@ from flexmbs.scene import load_scene
 from flexmbs.sensitivity import simulate_with_sensitivities
 from flexmbs.simulation import simulate
 
+#: the module's tests share an expensive fixture: one worker runs them all (pytest -n 2 --dist loadgroup)
+pytestmark = pytest.mark.xdist_group('weir_cycle')
+
 ROOT = Path(__file__).resolve().parent.parent
 MODELS = ROOT / 'models'
 DEFAULT, COARSE = MODELS / 'tyrolean_weir.toml', MODELS / 'tyrolean_weir_coarse.toml'
@@ -144,11 +147,16 @@ def test_cycle_runs_to_the_end(cycle):
     assert np.all(np.isfinite(res.data))
 
 
+def _comb_angle(res, names):
+    """Rotation of the comb about its hinge (0, -0.35) from the middle tine tip [rad], 0 at rest."""
+    x, z = _col(res, names, 'tip_middle.x'), _col(res, names, 'tip_middle.z')
+    return np.arctan2(z + 0.35, x) - math.atan2(0.23, 1.9)
+
+
 def test_cleaning_rack_rotates_through_its_working_angle(cycle):
     res, names = cycle
-    x, z = _col(res, names, 'tip_middle.x'), _col(res, names, 'tip_middle.z')
-    # comb angle about the hinge (0, -0.35) from the tine tip, 0 at rest
-    angle = np.degrees(np.arctan2(z + 0.35, x) - math.atan2(0.23, 1.9))
+    z = _col(res, names, 'tip_middle.z')
+    angle = np.degrees(_comb_angle(res, names))
     assert angle.max() == pytest.approx(12.0, abs=0.6)
     assert z[0] == pytest.approx(-0.12, abs=1e-3)       # tips below the screen top at rest
     assert z.max() > 0.25                               # ... lifted ~0.27 m above it
@@ -175,8 +183,8 @@ def test_stresses_of_the_expected_order_at_the_initial_design(cycle):
     for body in ('trash_rack', 'cleaning_rack'):
         peak = _stress(res, names, body).max(axis=0)
         ks = res.ks[body][0] * LIMIT
-        # candidates for active constraints at and above the limit ...
-        assert 90e6 < peak.max() < 160e6
+        # candidates for active constraints near and above the limit (the level of the tine
+        # roots against a hand calculation: test_tine_root_stress_...) ...
         assert np.sum(ks > 0.9 * LIMIT) >= 2
         # ... and elements well below it (the coarse comb has one element per tine, so its
         # least loaded elements are the outer back-beam spans at ~75 MPa)
@@ -185,3 +193,27 @@ def test_stresses_of_the_expected_order_at_the_initial_design(cycle):
         # ln(8 recovery points)/rho of the limit above it, and a few % below it
         assert np.all(ks <= peak + math.log(8) / 100.0 * LIMIT)
         assert np.all(ks[peak > 20e6] >= 0.9 * peak[peak > 20e6])
+
+
+def test_tine_root_stress_while_carrying_the_debris_matches_the_cantilever_by_hand(cycle):
+    """Each tine (flat bar b x h = 15 x 50 mm, root (0.5, y, -0.35) to tip (1.9, y, -0.12), L = 1.419 m) is
+    a cantilever from the back beam: its root moment is that of the loads outboard, statically determinate,
+    M = F_perp L + q_perp L^2/2 with the debris F = 500 N at the tip (full from 0.8 to 1.2 s) and the own
+    weight q = rho b h g, both true-vertical, perp = the part normal to the tine at the comb angle; sigma =
+    M / (b h^2 / 6).  The lift is slow (0.2 rad/s: inertia loads < 1 %); the FE value differs by the
+    one-element recovery of the own-weight moment (5/12 instead of 1/2 of q L^2: -1.3 %) and the elastic
+    vibration (+-2 %)."""
+    res, names = cycle
+    b, h, rho = 0.015, 0.05, 7850.0
+    L = math.hypot(1.4, 0.23)
+    gravity = np.array([3.3552176060248105, 0.0, -9.218384609909762])
+    down = gravity / np.linalg.norm(gravity)
+    carrying = (res.times >= 0.8) & (res.times <= 1.2)
+    axis_angle = math.atan2(0.23, 1.4) + _comb_angle(res, names)[carrying]
+    along = np.column_stack([np.cos(axis_angle), np.zeros_like(axis_angle), np.sin(axis_angle)]) @ down
+    perp = np.sqrt(1.0 - along ** 2)
+    moment = 500.0 * perp * L + rho * b * h * np.linalg.norm(gravity) * perp * L ** 2 / 2
+    hand = moment / (b * h ** 2 / 6)                                              # ~122.7 MPa
+    tines = _stress(res, names, 'cleaning_rack')[carrying][:, 8:13]              # elements 8-12: the tines
+    assert np.all(np.abs(tines.mean(axis=0) / hand.mean() - 1.0) < 0.03)
+    assert np.all(np.abs(tines / hand[:, None] - 1.0) < 0.05)
