@@ -38,6 +38,9 @@ def add_arguments(parser):
                              "u(t), else 0)")
     parser.add_argument('--scheme', choices=('gauss-seidel', 'jacobi'), default='gauss-seidel')
     parser.add_argument('--plain', action='store_true', help='no Jacobian stabilisation (zero-order hold)')
+    parser.add_argument('--corrections', type=int, default=None,
+                        help="correction passes per step, 0..20 (default: the scene's [cosimulation] corrections "
+                             "for stabilised Gauss-Seidel, else 0)")
     parser.add_argument('--directions', type=int, default=None,
                         help='directional derivatives to propagate (default: number of design variables)')
     parser.add_argument('--out', type=Path, default=Path('out'), help='output directory (default out/)')
@@ -61,6 +64,23 @@ def constant_valve_command(text):
     return u
 
 
+def coupling_corrections(args, scene):
+    """Correction passes per step: --corrections, else the scene's for stabilised Gauss–Seidel, else 0;
+    None (after a message) when --corrections cannot apply."""
+    from flexmbs.scene import MAX_COUPLING_CORRECTIONS
+    repeatable = args.scheme == 'gauss-seidel' and not args.plain
+    if args.corrections is None:
+        return scene.cosimulation['corrections'] if repeatable else 0
+    if not 0 <= args.corrections <= MAX_COUPLING_CORRECTIONS:
+        print(f"error: --corrections must be in 0..{MAX_COUPLING_CORRECTIONS}, got {args.corrections}", file=sys.stderr)
+        return None
+    if args.corrections and not repeatable:
+        print("error: --corrections repeats stabilised Gauss–Seidel steps; not with --plain or --scheme jacobi",
+              file=sys.stderr)
+        return None
+    return args.corrections
+
+
 def open_pair(hydraulic_fmu, mechanism_fmu, k, mechanism_start=None, hydraulic_start=None, monitors=()):
     """Both FMUs as FmuSlaves wired for k directions (the mechanism's sensitivities off if k = 0)."""
     mi, mo = mechanism_ports(k)
@@ -80,14 +100,15 @@ def close_all(slaves):
 
 
 def recorded_inputs(result, command):
-    """Inputs each FMU received at the communication points (Gauss–Seidel): for the cross-check.
-    `command` = the valve command u(t) [-]."""
+    """Inputs each FMU received at the communication points in the last pass of each step
+    (Gauss–Seidel): for the cross-check.  `command` = the valve command u(t) [-]."""
     H = result.times[1] - result.times[0]
     secant = np.append(np.diff(result.stroke) / H, np.diff(result.stroke)[-1] / H)
     gains = np.vstack([result.gains, result.gains[-1:]])
+    force = np.append(result.force_input, result.force_input[-1])
     return {'HydraulicCylinder': (result.times, {'stroke': result.stroke, 'velocity': secant,
                                                  'valve_command': np.array([command(t) for t in result.times])}),
-            'FlexibleMechanism': (result.times, {'actuator_force': result.force, 'actuator_force_dstroke': gains[:, 0],
+            'FlexibleMechanism': (result.times, {'actuator_force': force, 'actuator_force_dstroke': gains[:, 0],
                                                  'actuator_force_dvelocity': gains[:, 1]})}
 
 
@@ -128,6 +149,9 @@ def run(args):
         return 2
     k = len(scene.design) if args.directions is None else args.directions
     step = communication_step(scene) if args.step is None else args.step
+    corrections = coupling_corrections(args, scene)
+    if corrections is None:
+        return 2
     command = valve_command(scene) if args.valve is None else constant_command(args.valve)
     hydraulic_fmu, mechanism_fmu = build_pair(scene.source, ndir=max(k, 8))
     if args.valve is not None:
@@ -137,7 +161,7 @@ def run(args):
     else:
         valve = 'u = 0 (no valve_command)'
     print(f"{scene.name}: {len(scene.design)} design variables, {k} directions, H = {step:g} s, "
-          f"{args.scheme}{'' if args.plain else ' stabilised'}, {valve}")
+          f"{args.scheme}{'' if args.plain else ' stabilised'}, {corrections} corrections per step, {valve}")
     t0 = time.perf_counter()
 
     def progress(n, total, last=[t0]):
@@ -151,7 +175,7 @@ def run(args):
         slaves += open_pair(hydraulic_fmu, mechanism_fmu, k, monitors=HYDRAULIC_MONITORS)
         mechanism, hydraulics = slaves
         result = cosimulate(mechanism, hydraulics, step, args.end_time, k, command,
-                            args.scheme, not args.plain, progress=progress)
+                            args.scheme, not args.plain, corrections, progress=progress)
         responses = {n: mechanism.read([n])[0] for n in ('mass',)}
     except CoSimulationError as exc:
         print(f"error: the co-simulation failed: {exc}", file=sys.stderr)

@@ -269,8 +269,8 @@ def library_pair(scene, design=None, k=0, mechanism_solver=None, hydraulic_param
 @dataclass
 class CoupledResult:
     """Interface histories at t_n: x [m], v [m/s], F [N] (N+1,), tangents (N+1, k); gains used (N, 2);
-    per step (N,): passes run (1 + corrections) and the end-force mismatch F_law(t_n+1) − F_n+1 [N] of the
-    last pass (step 0 holds F_0: 0)."""
+    per step (N,): passes run (1 + corrections), the end-force mismatch F_law(t_n+1) − F_n+1 [N] and the
+    mechanism's force input F_in [N] of the last pass (step 0 holds F_0: mismatch 0, F_in = F_0)."""
     times: np.ndarray
     stroke: np.ndarray
     velocity: np.ndarray
@@ -282,6 +282,7 @@ class CoupledResult:
     monitors: dict = field(default_factory=dict)
     passes: np.ndarray = None
     mismatch: np.ndarray = None
+    force_input: np.ndarray = None
 
 
 def constant_command(u=1.0):
@@ -307,7 +308,7 @@ def cosimulate(mechanism, hydraulic, step, end_time, k, command=constant_command
     X = np.zeros((n_steps + 1, 2 + 2 * k))           # x, v, ∇x, ∇v
     Fh = np.zeros((n_steps + 1, 3 + 3 * k))           # F, ∇F, F_x, F_v, ∇F_x, ∇F_v
     gains = np.zeros((n_steps, 2 + 2 * k))            # K, D inputs of the mechanism with tangents
-    passes, mismatch = np.ones(n_steps, dtype=int), np.zeros(n_steps)
+    passes, mismatch, force_input = np.ones(n_steps, dtype=int), np.zeros(n_steps), np.zeros(n_steps)
     monitors = [f'mechanism.{m}' for m in mechanism.monitors] + [f'hydraulics.{m}' for m in hydraulic.monitors]
     mon = np.zeros((n_steps + 1, len(monitors)))
     x0 = mechanism.exit_init()
@@ -352,7 +353,7 @@ def cosimulate(mechanism, hydraulic, step, end_time, k, command=constant_command
                 continue
             gains[n] = _end_consistent_gains(ho[1 + k:3 + 3 * k], step, k)
             force = ho[:1 + k] - _law_increment(gains[n], X[n], xo, step, k)
-        passes[n], mismatch[n] = j + 1, 0.0 if n == 0 else mismatch_j
+        passes[n], mismatch[n], force_input[n] = j + 1, 0.0 if n == 0 else mismatch_j, force[0]
         if saved is not None:
             mechanism.free_state(saved[0])
             hydraulic.free_state(saved[1])
@@ -361,7 +362,8 @@ def cosimulate(mechanism, hydraulic, step, end_time, k, command=constant_command
         if progress is not None:
             progress(n + 1, n_steps)
     return CoupledResult(step * np.arange(n_steps + 1), X[:, 0], X[:, 1], Fh[:, 0], X[:, 2:2 + k],
-                         X[:, 2 + k:], Fh[:, 1:1 + k], gains[:, :2], dict(zip(monitors, mon.T)), passes, mismatch)
+                         X[:, 2 + k:], Fh[:, 1:1 + k], gains[:, :2], dict(zip(monitors, mon.T)), passes, mismatch,
+                         force_input)
 
 
 def _law_increment(gains, start, end, step, k):

@@ -28,9 +28,9 @@ def read_table(path):
 
 
 def short_lever(tmp_path, cosimulation, name='lever_cylinder'):
-    """lever_cylinder (same mechanism) run for 40 ms with a [cosimulation] table, as scene `name`."""
-    text = LEVER.replace('end_time = 1.0 ', 'end_time = 0.04').replace('[materials.steel]',
-                                                                       f'[cosimulation]\n{cosimulation}\n\n[materials.steel]')
+    """lever_cylinder (same mechanism) run for 40 ms with its [cosimulation] table replaced, as scene `name`."""
+    shipped = LEVER[LEVER.index('[cosimulation]'):LEVER.index('[materials.steel]')]
+    text = LEVER.replace('end_time = 1.0 ', 'end_time = 0.04').replace(shipped, f'[cosimulation]\n{cosimulation}\n\n')
     text = text.replace('name = "lever_cylinder"', f'name = "{name}"')
     assert 'end_time = 0.04' in text and f'name = "{name}"' in text
     path = tmp_path / 'short_lever.toml'
@@ -82,6 +82,10 @@ def test_cosim_refuses_a_valve_command_out_of_range():
     assert proc.returncode == 2 and 'argument --valve: must be in [-1, 1], got 5' in proc.stderr
     proc = run_driver('cosim', '--step', '0')
     assert proc.returncode == 2 and 'argument --step: must be > 0, got 0' in proc.stderr
+    proc = run_driver('cosim', '--corrections', '21')
+    assert proc.returncode == 2 and '--corrections must be in 0..20, got 21' in proc.stderr
+    proc = run_driver('cosim', '--corrections', '1', '--plain')
+    assert proc.returncode == 2 and 'not with --plain or --scheme jacobi' in proc.stderr
 
 
 def test_cosim_runs_the_scene_cosimulation_settings_unless_flags_override_them(tmp_path):
@@ -94,7 +98,9 @@ def test_cosim_runs_the_scene_cosimulation_settings_unless_flags_override_them(t
                           str(tmp_path), '--no-plot', *flags)
         assert proc.returncode == 0, proc.stderr[-3000:]
         head, table = read_table(tmp_path / 'lever_settings_cosim.csv')
-        reference = cosimulate(*library_pair(load_scene(path)), step, 0.02, 0, lambda t: valve, stabilise=True)
+        scene = load_scene(path)
+        reference = cosimulate(*library_pair(scene), step, 0.02, 0, lambda t: valve, stabilise=True,
+                               corrections=scene.cosimulation['corrections'])
         np.testing.assert_allclose(table[:, 0], reference.times, rtol=1e-12)
         np.testing.assert_allclose(table[:, head.index('stroke [m]')], reference.stroke, rtol=1e-9)
         assert ssp_settings(ROOT / 'build' / 'lever_settings.ssp') == (valve, step)
