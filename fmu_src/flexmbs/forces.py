@@ -9,6 +9,10 @@
   The external part u is `force_function(t)` plus `input_force` (set by a co-simulation
   master, e.g. the hydraulic FMU's cylinder force), whose design tangent enters the
   pseudo-load as −du ∂ℓ/∂q.
+
+`evaluate(t, jets, ms, q, qd, jacobian)` returns the residual part −Q over the force's
+columns `idx` and, with `jacobian`, its partials −∂Q/∂q, −∂Q/∂q̇ (None otherwise: the
+residual-only evaluations of Newton need no Hessians).
 """
 import numpy as np
 
@@ -25,10 +29,13 @@ class PointForce:
         self.i = ms.index[id(self.marker)]
         self.idx = ms.cols[self.i]
 
-    def evaluate(self, t, jets, ms, q, qd):
+    def evaluate(self, t, jets, ms, q, qd, jacobian):
         F = np.array([f(t)[0] for f in self.f])
+        r = -(jets.J[self.i].T @ F)
+        if not jacobian:
+            return r, None, None
         H = ms.hessians(jets, [self.i], F[None, :])[0]
-        return -(jets.J[self.i].T @ F), -H, np.zeros_like(H)
+        return r, -H, np.zeros_like(H)
 
 
 class BodyTorque:
@@ -42,20 +49,21 @@ class BodyTorque:
     def bind(self, ms):
         pass
 
-    def evaluate(self, t, jets, ms, q, qd):
+    def evaluate(self, t, jets, ms, q, qd, jacobian):
         tau = np.array([f(t)[0] for f in self.f])
         p = q[self.body.p_idx]
-        A = rotation_homogeneous(p)
-        Gp = gbar(p)
-        tb = A.T @ tau
+        tb = rotation_homogeneous(p).T @ tau
         n = len(self.idx)
         r = np.zeros(n, dtype=q.dtype)
-        Jq = np.zeros((n, n), dtype=q.dtype)
-        r[:4] = -(Gp.T @ tb)
-        dtb = d_rot_transpose_times(p, tau)
-        Jq[:4, :4] = -(gbar_transpose_jacobian(tb) + Gp.T @ dtb)
+        r[:4] = -(gbar(p).T @ tb)
         if self.node_rot_idx is not None:
             r[4:] = -tb
+        if not jacobian:
+            return r, None, None
+        Jq = np.zeros((n, n), dtype=q.dtype)
+        dtb = d_rot_transpose_times(p, tau)
+        Jq[:4, :4] = -(gbar_transpose_jacobian(tb) + gbar(p).T @ dtb)
+        if self.node_rot_idx is not None:
             Jq[4:, :4] = -dtb
         return r, Jq, np.zeros((n, n))
 
@@ -104,11 +112,13 @@ class Actuator:
         ld_q = dd @ ((np.eye(3) - np.outer(e, e)) / length) @ Jd + e @ Jdd_q
         return dq[:, self.idx] @ l_q, dq[:, self.idx] @ ld_q + dqd[:, self.idx] @ l_q
 
-    def evaluate(self, t, jets, ms, q, qd):
+    def evaluate(self, t, jets, ms, q, qd, jacobian):
         length, vel, e, dd, Jd, Jdd_q = self.kinematics(jets)
         F = self.force(t, length, vel)
-        P = (np.eye(3) - np.outer(e, e)) / length
         l_q = e @ Jd
+        if not jacobian:
+            return -F * l_q, None, None
+        P = (np.eye(3) - np.outer(e, e)) / length
         ld_q = dd @ P @ Jd + e @ Jdd_q
         H = np.zeros((20, 20), dtype=l_q.dtype)
         H[:10, :10] = -ms.hessians(jets, [self.i1], e[None, :])[0]

@@ -110,15 +110,15 @@ class Piecewise(TimeFunction):
         if np.any(np.diff(t) <= 0):
             raise ValueError(f"time function 'piecewise': times must increase strictly, got {list(t)}")
         self.t, self.v = t, v
+        self.segments = [SmoothStep(t0=t[i], t1=t[i + 1], start_value=v[i], end_value=v[i + 1])
+                         for i in range(len(t) - 1)]
 
     def __call__(self, t):
         if t <= self.t[0]:
             return self.v[0], 0.0, 0.0
         if t >= self.t[-1]:
             return self.v[-1], 0.0, 0.0
-        i = int(np.searchsorted(self.t, t, side='right')) - 1
-        seg = SmoothStep(t0=self.t[i], t1=self.t[i + 1], start_value=self.v[i], end_value=self.v[i + 1])
-        return seg(t)
+        return self.segments[int(np.searchsorted(self.t, t, side='right')) - 1](t)
 
 
 KINDS = {c.kind: c for c in (Constant, Polynomial, Sine, SmoothStep, SpinUp, Piecewise)}

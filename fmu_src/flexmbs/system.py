@@ -115,7 +115,7 @@ class System:
         jets = self.jets(q, qd, qdd)
         ms = self.markerset
         for f in self.forces:
-            r, Jq, Jqd = f.evaluate(t, jets, ms, q, qd)
+            r, Jq, Jqd = f.evaluate(t, jets, ms, q, qd, jacobian)
             np.add.at(F, f.idx, r)
             if jacobian:
                 trip.add('q', f.idx, f.idx, Jq)
