@@ -26,11 +26,14 @@ energy-conserving.  This is M q̈ − Q_v − Q_e + K q + D q̇ of eq. (1) writt
 linear in the invariants, so `residual(dI, ...)` with invariant tangents dI is the
 design pseudo-load of eq. (3).
 """
+from typing import NamedTuple
+
 import numpy as np
 import scipy.sparse as sp
 
+from .compiled import kernel
 from .kinematics import d_rot_transpose_times, d_rot_times, gbar, gbar_transpose_jacobian, rotation_homogeneous, skew
-from .numerics import sum_by
+from .numerics import cross, csr_times, mat_t_vec, mat_vec, sum_by
 
 EPS = np.zeros((3, 3, 3))
 EPS[0, 1, 2] = EPS[1, 2, 0] = EPS[2, 0, 1] = 1.0
@@ -47,14 +50,85 @@ def _vec_eps(T):
     return EPS_T9 @ T.ravel()
 
 
-def cross(a, b):
-    """a × b for 3-vectors (np.cross is slow on small arrays)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
 def _contract(c, G):
     """Σ_kl c[i, k, l] G[k, l, :] for c (3, 3, 3), G (3, 3, nf) -> (3, nf)."""
     return c.reshape(3, 9) @ G.reshape(9, -1)
+
+
+class BodyTerms(NamedTuple):
+    """Output of `_body_kernel`: the residual r and the terms its Jacobian reuses."""
+    r: np.ndarray
+    A: np.ndarray
+    Gp: np.ndarray
+    w: np.ndarray
+    wd: np.ndarray
+    gb: np.ndarray
+    G: np.ndarray        # G_kl (3, 3, nf)
+    Sqd: np.ndarray      # S_kl q̇_f (3, 3, nf)
+    Sqdd: np.ndarray     # S_kl q̈_f (3, 3, nf)
+    St: np.ndarray
+    Std: np.ndarray      # S̄ q̇_f
+    Ith: np.ndarray
+    Gam: np.ndarray
+    J1qd: np.ndarray
+    a_c: np.ndarray      # body-frame acceleration term of R_R: R_R = m(R̈ − g) + A a_c
+    rot: np.ndarray      # Rot, R_p = Ḡᵀ Rot
+    W: np.ndarray        # ω̇̃ + ω̃ω̃
+
+
+@kernel
+def _body_kernel(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_data, S_ind, S_ptr,
+                 M_data, M_ind, M_ptr, K_data, K_ind, K_ptr, J0, J1, ray_a, ray_b):
+    """The residual [R_R, R_p, R_f] of the module docstring and its intermediate terms (`BodyTerms`);
+    matrices S (stacked S_kl), M_ff, K in CSR form, everything else dense."""
+    nf = len(qf)
+    dt = qf.dtype
+    A = rotation_homogeneous(p)
+    Gp = gbar(p)
+    w, wd = mat_vec(Gp, pd), mat_vec(Gp, pdd)
+    gb = mat_t_vec(A, Rdd - gravity)
+    G = np.empty((3, 3, nf), dtype=dt)
+    Sqd, Sqdd = np.empty((3, 3, nf), dtype=dt), np.empty((3, 3, nf), dtype=dt)
+    sq, sqd, sqdd = (csr_times(S_data, S_ind, S_ptr, qf), csr_times(S_data, S_ind, S_ptr, qfd),
+                     csr_times(S_data, S_ind, S_ptr, qfdd))
+    Pi, Gam, Tdd = P0 + 0.0 * A, np.zeros((3, 3), dtype=dt), np.zeros((3, 3), dtype=dt)
+    for k in range(3):
+        for l in range(3):
+            o = (3 * k + l) * nf
+            acc_pi, acc_g, acc_t = Pi[k, l], Gam[k, l], Tdd[k, l]
+            for n in range(nf):
+                g = h[k, l, n] + sq[o + n]
+                G[k, l, n] = g
+                Sqd[k, l, n], Sqdd[k, l, n] = sqd[o + n], sqdd[o + n]
+                acc_pi += (h[l, k, n] + g) * qf[n]
+                acc_g += g * qfd[n]
+                acc_t += g * qfdd[n]
+            Pi[k, l], Gam[k, l], Tdd[k, l] = acc_pi, acc_g, acc_t
+    St = I1 + mat_vec(Sbar, qf)
+    Std, Stdd, J1qd = mat_vec(Sbar, qfd), mat_vec(Sbar, qfdd), mat_vec(J1, qfd)
+    Ith = (Pi[0, 0] + Pi[1, 1] + Pi[2, 2]) * np.eye(3) - Pi + J0
+    a_c = cross(wd, St) + cross(w, cross(w, St)) + 2.0 * cross(w, Std) + Stdd
+    r = np.zeros(7 + nf, dtype=dt)
+    r[0:3] = m * (Rdd - gravity) + mat_vec(A, a_c)
+    eps_T = np.empty(3, dtype=dt)                    # (ε:T)_i = ε_ijk T_kj
+    eps_T[0], eps_T[1], eps_T[2] = Tdd[2, 1] - Tdd[1, 2], Tdd[0, 2] - Tdd[2, 0], Tdd[1, 0] - Tdd[0, 1]
+    tr_gam = Gam[0, 0] + Gam[1, 1] + Gam[2, 2]
+    rot = (cross(St, gb) + mat_vec(Ith, wd) + cross(w, mat_vec(Ith, w)) + 2.0 * (tr_gam * w - mat_vec(Gam, w))
+           + cross(w, J1qd) + eps_T + mat_vec(J1, qfdd))
+    r[3:7] = mat_t_vec(Gp, rot)
+    W = skew(wd) + np.outer(w, w) - (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * np.eye(3)
+    if nf:
+        Wt = skew(w)
+        rf = mat_t_vec(Sbar, gb) + mat_t_vec(J1, wd)
+        for k in range(3):
+            for l in range(3):
+                c1, c2 = W[k, l], 2.0 * Wt[k, l]
+                for n in range(nf):
+                    rf[n] += c1 * G[k, l, n] + c2 * Sqd[k, l, n]
+        rf += (csr_times(M_data, M_ind, M_ptr, qfdd + ray_a * qfd)
+               + csr_times(K_data, K_ind, K_ptr, qf + ray_b * qfd))
+        r[7:] = rf
+    return r, A, Gp, w, wd, gb, G, Sqd, Sqdd, St, Std, Ith, Gam, J1qd, a_c, rot, W
 
 
 class Body:
@@ -139,68 +213,27 @@ class Body:
         _, N, g, _ = self._geometric(inv, qf)
         return sum_by(self._edofs.ravel(), (N[:, None] * g).ravel(), self.nf + 1)[:self.nf]
 
-    # ----------------------------------------------------------------------------- kinematic terms
-    def motion(self, q, qd, qdd):
-        """The invariant-free kinematic terms of the body at (q, q̇, q̈)."""
-        t = {'Rdd': qdd[self.R_idx]}
-        p, pd, pdd = q[self.p_idx], qd[self.p_idx], qdd[self.p_idx]
-        t.update(p=p, pd=pd, pdd=pdd, qf=q[self.f_idx], qfd=qd[self.f_idx], qfdd=qdd[self.f_idx])
-        t['A'] = rotation_homogeneous(p)
-        t['Gp'] = gbar(p)
-        t['w'] = t['Gp'] @ pd
-        t['wd'] = t['Gp'] @ pdd
-        t['gb'] = t['A'].T @ (t['Rdd'] - self.gravity)
-        return t
-
-    def _terms(self, inv, q, qd, qdd, motion=None):
-        nf = self.nf
-        t = dict(self.motion(q, qd, qdd) if motion is None else motion)
-        qf, qfd, qfdd = t['qf'], t['qfd'], t['qfdd']
-        if nf:
-            Sq = (inv.S @ qf).reshape(3, 3, nf)
-            t['Sqd'] = (inv.S @ qfd).reshape(3, 3, nf)
-            t['Sqdd'] = (inv.S @ qfdd).reshape(3, 3, nf)
-            G = inv.h + Sq
-        else:
-            G = np.zeros((3, 3, 0))
-            t['Sqd'] = t['Sqdd'] = G
-        t['G'] = G
-        t['St'] = inv.I1 + inv.Sbar @ qf
-        t['Std'] = inv.Sbar @ qfd
-        t['Stdd'] = inv.Sbar @ qfdd
-        Pi = inv.P0 + np.einsum('lkn,n->kl', inv.h, qf) + G @ qf
-        t['Gam'] = G @ qfd
-        t['Tdd'] = G @ qfdd
-        t['Ith'] = np.trace(Pi) * I3 - Pi + inv.J0
-        t['J1qd'] = inv.J1 @ qfd
-        return t
-
     # ----------------------------------------------------------------------------- residual
+    def motion(self, q, qd, qdd):
+        """The body's slices of (q, q̇, q̈), in one common dtype: the kernel's state arguments."""
+        dt = np.result_type(q, qd, qdd)
+        return tuple(np.ascontiguousarray(x[idx], dtype=dt) for x, idx in
+                     ((qdd, self.R_idx), (q, self.p_idx), (qd, self.p_idx), (qdd, self.p_idx),
+                      (q, self.f_idx), (qd, self.f_idx), (qdd, self.f_idx)))
+
+    def terms(self, inv, q, qd, qdd, motion=None):
+        """`BodyTerms` (residual and the terms the Jacobian reuses) from the compiled kernel."""
+        state = self.motion(q, qd, qdd) if motion is None else motion
+        a, b = self.rayleigh
+        out = BodyTerms(*_body_kernel(*state, self.gravity, float(inv.m), inv.I1, inv.Sbar, inv.P0, inv.h,
+                                      *inv.csr('S'), *inv.csr('Mff'), *inv.csr('K'), inv.J0, inv.J1, a, b))
+        if self.geometric_stiffening:
+            out.r[7:] += self._geometric_force(inv, state[4])
+        return out
+
     def residual(self, inv, q, qd, qdd, motion=None):
         """Body residual [R_R, R_p, R_f] (linear in `inv`); `motion` reuses `motion(q, q̇, q̈)`."""
-        return self._residual_from_terms(inv, self._terms(inv, q, qd, qdd, motion))
-
-    def _residual_from_terms(self, inv, t):
-        """The residual; leaves a_c, Rot and W in `t` for the Jacobian."""
-        w, wd, St, A = t['w'], t['wd'], t['St'], t['A']
-        a_c = cross(wd, St) + cross(w, cross(w, St)) + 2.0 * cross(w, t['Std']) + t['Stdd']
-        r_R = inv.m * (t['Rdd'] - self.gravity) + A @ a_c
-        Ith, Gam = t['Ith'], t['Gam']
-        rot = (cross(St, t['gb']) + Ith @ wd + cross(w, Ith @ w)
-               + 2.0 * (np.trace(Gam) * w - Gam @ w) + cross(w, t['J1qd'])
-               + _vec_eps(t['Tdd']) + inv.J1 @ t['qfdd'])
-        r_p = t['Gp'].T @ rot
-        W = skew(wd) + np.outer(w, w) - (w @ w) * I3
-        t.update(a_c=a_c, rot=rot, W=W)
-        if not self.nf:
-            return np.concatenate([r_R, r_p])
-        a, b = self.rayleigh
-        r_f = (inv.Sbar.T @ t['gb'] + W.ravel() @ t['G'].reshape(9, -1)
-               + 2.0 * skew(w).ravel() @ t['Sqd'].reshape(9, -1) + inv.Mff @ t['qfdd']
-               + inv.J1.T @ wd + inv.K @ (t['qf'] + b * t['qfd']) + a * (inv.Mff @ t['qfd']))
-        if self.geometric_stiffening:
-            r_f = r_f + self._geometric_force(inv, t['qf'])
-        return np.concatenate([r_R, r_p, r_f])
+        return self.terms(inv, q, qd, qdd, motion).r
 
     # ----------------------------------------------------------------------------- Jacobian
     def residual_and_jacobian(self, q, qd, qdd):
@@ -210,21 +243,22 @@ class Body:
         block is zero, and that block's data (3 × nnz) on the pattern of `_sparse_basis`.
         """
         inv = self.inv
-        t = self._terms(inv, q, qd, qdd)
-        r = self._residual_from_terms(inv, t)
+        Rdd, p, pd, pdd, qf, _, _ = self.motion(q, qd, qdd)
+        t = self.terms(inv, q, qd, qdd)
+        r = t.r
         n, nf = self.n, self.nf
-        A, Gp, w, wd, St = t['A'], t['Gp'], t['w'], t['wd'], t['St']
-        Wp, Wdp = -gbar(t['pd']), -gbar(t['pdd'])           # ∂ω/∂p, ∂ω̇/∂p
-        dgb_dp = d_rot_transpose_times(t['p'], t['Rdd'] - self.gravity)
+        A, Gp, w, wd, St = t.A, t.Gp, t.w, t.wd, t.St
+        Wp, Wdp = -gbar(pd), -gbar(pdd)           # ∂ω/∂p, ∂ω̇/∂p
+        dgb_dp = d_rot_transpose_times(p, Rdd - self.gravity)
         Jq, Jqd, Jqdd = (np.zeros((n, n)) for _ in range(3))
         R, P, F = slice(0, 3), slice(3, 7), slice(7, n)
 
         # translation
-        a_c, rot, W = t['a_c'], t['rot'], t['W']
-        da_dw = (w @ St) * I3 + np.outer(w, St) - 2.0 * np.outer(St, w) - 2.0 * skew(t['Std'])
+        a_c, rot, W = t.a_c, t.rot, t.W
+        da_dw = (w @ St) * I3 + np.outer(w, St) - 2.0 * np.outer(St, w) - 2.0 * skew(t.Std)
         da_dwd = -skew(St)
         Jqdd[R, R] = inv.m * I3
-        Jq[R, P] = d_rot_times(t['p'], a_c) + A @ (da_dw @ Wp + da_dwd @ Wdp)
+        Jq[R, P] = d_rot_times(p, a_c) + A @ (da_dw @ Wp + da_dwd @ Wdp)
         Jqd[R, P] = A @ da_dw @ Gp
         Jqdd[R, P] = A @ da_dwd @ Gp
         if nf:
@@ -233,8 +267,8 @@ class Body:
             Jqdd[R, F] = A @ inv.Sbar
 
         # rotation, projected by Ḡᵀ
-        Ith, Gam, G = t['Ith'], t['Gam'], t['G']
-        drot_dw = skew(w) @ Ith - skew(Ith @ w) + 2.0 * (np.trace(Gam) * I3 - Gam) - skew(t['J1qd'])
+        Ith, Gam, G = t.Ith, t.Gam, t.G
+        drot_dw = skew(w) @ Ith - skew(Ith @ w) + 2.0 * (np.trace(Gam) * I3 - Gam) - skew(t.J1qd)
         StT = skew(St)
         Jqdd[P, R] = Gp.T @ StT @ A.T
         Jq[P, P] = Gp.T @ (StT @ dgb_dp + drot_dw @ Wp + Ith @ Wdp) + gbar_transpose_jacobian(rot)
@@ -245,9 +279,9 @@ class Body:
                    - np.einsum('l,ik->ikl', w, skew(w)))      # ∂Rot_i/∂Π_kl ; (ω×e_k)_i = ω̃_ik
             cGam = 2.0 * (np.einsum('kl,i->ikl', I3, w) - np.einsum('ik,l->ikl', I3, w))
             cT = np.transpose(EPS, (0, 2, 1))                  # ∂(ε:T)_i/∂T_kl = ε_ilk
-            Sqd_t = np.transpose(t['Sqd'], (1, 0, 2))
-            Sqdd_t = np.transpose(t['Sqdd'], (1, 0, 2))
-            drot_dq = (-skew(t['gb']) @ inv.Sbar + _contract(cPi, G + np.transpose(G, (1, 0, 2)))
+            Sqd_t = np.transpose(t.Sqd, (1, 0, 2))
+            Sqdd_t = np.transpose(t.Sqdd, (1, 0, 2))
+            drot_dq = (-skew(t.gb) @ inv.Sbar + _contract(cPi, G + np.transpose(G, (1, 0, 2)))
                        + _contract(cGam, Sqd_t) + _contract(cT, Sqdd_t))
             Jq[P, F] = Gp.T @ drot_dq
             Jqd[P, F] = Gp.T @ (_contract(cGam, G) + skew(w) @ inv.J1)
@@ -257,7 +291,7 @@ class Body:
             drf_dwd = -(EPS9 @ G.reshape(9, -1)).T + inv.J1.T
             drf_dw = (np.einsum('mln,l->nm', G, w) + np.einsum('kmn,k->nm', G, w)
                       - 2.0 * np.outer(G[0, 0] + G[1, 1] + G[2, 2], w)
-                      - 2.0 * (EPS9 @ t['Sqd'].reshape(9, -1)).T)
+                      - 2.0 * (EPS9 @ t.Sqd.reshape(9, -1)).T)
             Jqdd[F, R] = inv.Sbar.T @ A.T
             Jq[F, P] = inv.Sbar.T @ dgb_dp + drf_dw @ Wp + drf_dwd @ Wdp
             Jqd[F, P] = drf_dw @ Gp
@@ -271,7 +305,7 @@ class Body:
             coef[2, 10] = 1.0
             ff = coef @ self._basis[2]
             if self.geometric_stiffening:
-                _, N, g, _ = self._geometric(inv, t['qf'])
+                _, N, g, _ = self._geometric(inv, qf)
                 ax = inv.axial
                 He = N[:, None, None] * inv.Kg + g[:, :, None] * ax[:, None, :]
                 ff[0] += np.bincount(self._geo_pos, He.ravel()[self._geo_ok], ff.shape[1])
@@ -281,9 +315,9 @@ class Body:
 
     # ----------------------------------------------------------------------------- outputs
     def _velocity_terms(self, q, qd):
-        """ω, St, Ω_q = ε:Γ + J1 q̇_f (= I_θf q̇_f) and S̄ q̇_f."""
-        t = self._terms(self.inv, q, qd, np.zeros_like(qd))
-        return t, _vec_eps(t['Gam']) + self.inv.J1 @ t['qfd']
+        """Terms at q̈ = 0 and Ω_q = ε:Γ + J1 q̇_f (= I_θf q̇_f)."""
+        t = self.terms(self.inv, q, qd, np.zeros_like(qd))
+        return t, _vec_eps(t.Gam) + self.inv.J1 @ qd[self.f_idx]
 
     def energy(self, q, qd):
         """(kinetic, gravitational, elastic) energy [J]:
@@ -291,13 +325,13 @@ class Body:
         V_g = −g·(m R + A St), V_e = ½ q_fᵀ K q_f."""
         inv = self.inv
         t, Iqf = self._velocity_terms(q, qd)
-        Rd, w = qd[self.R_idx], t['w']
-        kin = (0.5 * inv.m * Rd @ Rd + Rd @ (t['A'] @ (cross(w, t['St']) + t['Std'])) + 0.5 * w @ t['Ith'] @ w
-               + w @ Iqf + 0.5 * t['qfd'] @ (inv.Mff @ t['qfd']))
-        grav = -self.gravity @ (inv.m * q[self.R_idx] + t['A'] @ t['St'])
-        elastic = 0.5 * t['qf'] @ (inv.K @ t['qf'])
+        Rd, w, qf, qfd = qd[self.R_idx], t.w, q[self.f_idx], qd[self.f_idx]
+        kin = (0.5 * inv.m * Rd @ Rd + Rd @ (t.A @ (cross(w, t.St) + t.Std)) + 0.5 * w @ t.Ith @ w
+               + w @ Iqf + 0.5 * qfd @ (inv.Mff @ qfd))
+        grav = -self.gravity @ (inv.m * q[self.R_idx] + t.A @ t.St)
+        elastic = 0.5 * qf @ (inv.K @ qf)
         if self.geometric_stiffening:            # ½ Σ N_e s_e: the work of the axial forces (approximate)
-            _, N, _, s = self._geometric(inv, t['qf'])
+            _, N, _, s = self._geometric(inv, qf)
             elastic += 0.5 * N @ s
         return kin, grav, elastic
 
@@ -306,9 +340,9 @@ class Body:
         origin H = R×P + A[St×AᵀṘ + I_θθ ω + I_θf q̇_f] (global)."""
         inv = self.inv
         t, Iqf = self._velocity_terms(q, qd)
-        A, Rd, w, St = t['A'], qd[self.R_idx], t['w'], t['St']
-        P = inv.m * Rd + A @ (cross(w, St) + t['Std'])
-        H = cross(q[self.R_idx], P) + A @ (cross(St, A.T @ Rd) + t['Ith'] @ w + Iqf)
+        A, Rd, w, St = t.A, qd[self.R_idx], t.w, t.St
+        P = inv.m * Rd + A @ (cross(w, St) + t.Std)
+        H = cross(q[self.R_idx], P) + A @ (cross(St, A.T @ Rd) + t.Ith @ w + Iqf)
         return P, H
 
     def stresses(self, inv, q):

@@ -49,6 +49,15 @@ class Invariants:
     def nf(self):
         return self.Sbar.shape[1]
 
+    def csr(self, name):
+        """Matrix field `name` as CSR arrays (data, indices, indptr) for the compiled kernels (kept)."""
+        cache = self.__dict__.setdefault('_csr', {})
+        if name not in cache:
+            M = sp.csr_matrix(getattr(self, name))
+            M.sort_indices()
+            cache[name] = (np.ascontiguousarray(M.data, dtype=float), M.indices.astype(np.int64), M.indptr.astype(np.int64))
+        return cache[name]
+
     def for_compute(self, dense_limit=150):
         """The same invariants with the matrices dense when nf ≤ `dense_limit`: scipy's sparse
         products cost tens of µs each, dense ones of that size a few."""

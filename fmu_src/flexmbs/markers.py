@@ -23,7 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import C_AB_IJ, C_IA_JB, C_ROT, skew
+from .compiled import kernel
+from .kinematics import C_AB_IJ, C_ROT, bilinear, d_rot_times, rotation_homogeneous, skew
+from .numerics import mat_mat, mat_vec
 
 # ∂²(f·A(p)v)/∂p_a∂v_j = 2 Σ_ib C[i, j, a, b] f_i p_b as a map (i b) -> (a j)
 C_JA_IB_T = np.transpose(C_ROT, (0, 3, 2, 1)).reshape(12, 12)
@@ -72,14 +74,42 @@ def _outer(a, b):
     return (a[:, :, None] * b[:, None, :]).reshape(len(a), a.shape[1] * b.shape[1])
 
 
-def _bilinear(p, w):
-    """C(p, w) per marker: (M, 3, 3) with C(p, p) = A(p)."""
-    return (_outer(p, w) @ C_AB_IJ).reshape(len(p), 3, 3)
-
-
-def _d_rot(p, v):
-    """∂(A(p) v)/∂p per marker, (M, 3, 4) = 2 Σ_jb C[:, j, :, b] v_j p_b."""
-    return 2.0 * (_outer(v, p) @ C_IA_JB.T).reshape(len(p), 3, 4)
+@kernel
+def _jets_kernel(q, qd, qdd, R_idx, p_idx, e_idx, delta, y0, L, valid):
+    """y, ẏ, ÿ, J, ∂ẏ/∂q, ∂ÿ/∂q, p, ū of every marker (the formulas of the module docstring) on
+    the extended coordinates; columns that are not `valid` carry zeros."""
+    M = len(delta)
+    zero = 0.0 * q[0]
+    y, yd, ydd, P, UB = (np.zeros((M, 3)) + zero, np.zeros((M, 3)) + zero, np.zeros((M, 3)) + zero,
+                         np.zeros((M, 4)) + zero, np.zeros((M, 3)) + zero)
+    J, yd_q, ydd_q = (np.zeros((M, 3, N_LOCAL)) + zero, np.zeros((M, 3, N_LOCAL)) + zero,
+                      np.zeros((M, 3, N_LOCAL)) + zero)
+    for m in range(M):
+        p, pd, pdd = q[p_idx[m]], qd[p_idx[m]], qdd[p_idx[m]]
+        Lm = L[m] + zero
+        ub = y0[m] + mat_vec(Lm, q[e_idx[m]])
+        ud, udd = mat_vec(Lm, qd[e_idx[m]]), mat_vec(Lm, qdd[e_idx[m]])
+        A = rotation_homogeneous(p)
+        B_pd, B_pdd, A_pd = bilinear(p, pd), bilinear(p, pdd), bilinear(pd, pd)
+        d = delta[m]
+        y[m] = d * q[R_idx[m]] + mat_vec(A, ub)
+        yd[m] = d * qd[R_idx[m]] + 2.0 * mat_vec(B_pd, ub) + mat_vec(A, ud)
+        ydd[m] = (d * qdd[R_idx[m]] + 2.0 * mat_vec(B_pdd, ub) + 2.0 * mat_vec(A_pd, ub)
+                  + 4.0 * mat_vec(B_pd, ud) + mat_vec(A, udd))
+        P[m], UB[m] = p, ub
+        J[m, :, 0:3] = d * np.eye(3)
+        J[m, :, 3:7] = d_rot_times(p, ub)
+        J[m, :, 7:10] = mat_mat(A, Lm)
+        yd_q[m, :, 3:7] = d_rot_times(pd, ub) + d_rot_times(p, ud)
+        yd_q[m, :, 7:10] = 2.0 * mat_mat(B_pd, Lm)
+        ydd_q[m, :, 3:7] = d_rot_times(pdd, ub) + 2.0 * d_rot_times(pd, ud) + d_rot_times(p, udd)
+        ydd_q[m, :, 7:10] = mat_mat(2.0 * B_pdd + 2.0 * A_pd, Lm)
+        for c in range(N_LOCAL):
+            if not valid[m, c]:
+                J[m, :, c] = zero
+                yd_q[m, :, c] = zero
+                ydd_q[m, :, c] = zero
+    return y, yd, ydd, J, yd_q, ydd_q, P, UB
 
 
 class MarkerSet:
@@ -120,33 +150,10 @@ class MarkerSet:
 
     def jets(self, q, qd, qdd):
         """Jets of all markers at global q, q̇, q̈."""
-        qe, qde, qdde = self._extend(q, qd, qdd)
-        p, pd, pdd = qe[self.p_idx], qde[self.p_idx], qdde[self.p_idx]
-        L = self.L
-        ub = self.y0 + (L @ qe[self.e_idx][:, :, None])[:, :, 0]
-        ud = (L @ qde[self.e_idx][:, :, None])[:, :, 0]
-        udd = (L @ qdde[self.e_idx][:, :, None])[:, :, 0]
-        A = _bilinear(p, p)
-        B_pd, B_pdd, A_pd = _bilinear(p, pd), _bilinear(p, pdd), _bilinear(pd, pd)
-        d = self.delta[:, None]
-        mv = lambda X, v: (X @ v[:, :, None])[:, :, 0]
-        y = d * qe[self.R_idx] + mv(A, ub)
-        yd = d * qde[self.R_idx] + 2.0 * mv(B_pd, ub) + mv(A, ud)
-        ydd = (d * qdde[self.R_idx] + 2.0 * mv(B_pdd, ub) + 2.0 * mv(A_pd, ub)
-               + 4.0 * mv(B_pd, ud) + mv(A, udd))
-        M = len(self.markers)
         dt = np.result_type(q, qd, qdd)
-        J, yd_q, ydd_q = (np.zeros((M, 3, N_LOCAL), dtype=dt) for _ in range(3))
-        J[:, :, 0:3] = self.delta[:, None, None] * np.eye(3)
-        J[:, :, 3:7] = _d_rot(p, ub)
-        J[:, :, 7:10] = A @ L
-        yd_q[:, :, 3:7] = _d_rot(pd, ub) + _d_rot(p, ud)
-        yd_q[:, :, 7:10] = 2.0 * B_pd @ L
-        ydd_q[:, :, 3:7] = _d_rot(pdd, ub) + 2.0 * _d_rot(pd, ud) + _d_rot(p, udd)
-        ydd_q[:, :, 7:10] = (2.0 * B_pdd + 2.0 * A_pd) @ L
-        mask = self.valid[:, None, :]
-        J, yd_q, ydd_q = J * mask, yd_q * mask, ydd_q * mask
-        return Jets(y, yd, ydd, J, yd_q, ydd_q, p, ub)
+        qe, qde, qdde = (x.astype(dt, copy=False) for x in self._extend(q, qd, qdd))
+        return Jets(*_jets_kernel(qe, qde, qdde, self.R_idx, self.p_idx, self.e_idx, self.delta, self.y0, self.L,
+                                  self.valid))
 
     def hessians(self, jets, which, f):
         """∂²(f_t · y_m)/∂q² for markers `which` (T,) and vectors f (T, 3): (T, 10, 10)."""

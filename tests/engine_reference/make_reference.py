@@ -46,8 +46,10 @@ def scene_data(name):
 
 def record(name, load_scene, simulate_with_sensitivities):
     """Arrays of one short run of scene `name`, keyed 'NAME/field'."""
-    res = simulate_with_sensitivities(load_scene(scene_data(name)), end_time=HORIZON[name])
-    out = {'times': res.times, 'data': res.data, 'tangents': res.tangents, 'mass': np.array(res.mass),
+    scene = load_scene(scene_data(name))
+    res = simulate_with_sensitivities(scene, end_time=HORIZON[name])
+    out = {'columns': np.array([c for c, _ in res.columns]), 'design': scene.build().design_values,
+           'times': res.times, 'data': res.data, 'tangents': res.tangents, 'mass': np.array(res.mass),
            'mass_tangent': res.mass_tangent, 'newton_iterations': np.array(res.stats['newton_iterations'])}
     for body, (ks, dks) in res.ks.items():
         out[f'ks.{body}'], out[f'dks.{body}'] = ks, dks

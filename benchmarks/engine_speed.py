@@ -1,0 +1,105 @@
+"""CPU seconds per simulated second of this engine against the numpy engine at a git tag, in one run.
+
+Scenes: the stand-alone Tyrolean weir cycle (servo drive of weir_mesh_convergence.py, 3.2 s),
+the flexible pendulum and the slider-crank (0.5 s each).  Every (engine, scene) runs in its own
+process: the reference engine is `git archive`d from the tag (default `engine-python-0a15627`,
+the last pure-numpy engine) into a temporary folder.  Reported per run: CPU time of the time loop
+(process time, after one short warm-up run), CPU s per simulated s, ms per step, Newton
+iterations per step, and the warm-up's time, which for this engine contains loading the
+compiled kernels.  The compile time proper is measured once with an empty kernel cache.
+
+    python benchmarks/engine_speed.py [--quick] [--reference TAG]
+
+Writes benchmarks/results/engine_speed.txt.
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / 'benchmarks' / 'results'
+SCENES = {'tyrolean_weir': 3.2, 'flexible_pendulum': 0.5, 'slider_crank': 0.5}
+
+
+def worker(engine, name, end_time):
+    """Run one scene on the engine at `engine` (an fmu_src folder); print a JSON line."""
+    sys.path.insert(0, str(engine))
+    sys.path.insert(0, str(ROOT / 'benchmarks'))
+    import tomllib
+    from flexmbs.scene import load_scene
+    from flexmbs.simulation import simulate
+    with (ROOT / 'models' / f'{name}.toml').open('rb') as fh:
+        data = tomllib.load(fh)
+    data.setdefault('scene', {}).setdefault('name', name)
+    if name.startswith('tyrolean_weir'):
+        from weir_mesh_convergence import standalone       # scene data only; flexmbs is already imported
+        data = standalone(data)
+    import flexmbs
+    assert Path(flexmbs.__file__).resolve().parent == (engine / 'flexmbs').resolve(), flexmbs.__file__
+    t0 = time.process_time()
+    simulate(load_scene(data).build(), end_time=max(0.02, end_time / 50))
+    warm_up = time.process_time() - t0
+    built = load_scene(data).build()
+    t0 = time.process_time()
+    r = simulate(built, end_time=end_time)
+    cpu = time.process_time() - t0
+    print(json.dumps(dict(cpu=cpu, warm_up=warm_up, steps=r.stats['steps'],
+                          newton=r.stats['newton_iterations'], end_time=end_time)))
+
+
+def run(engine, name, end_time, env=None):
+    out = subprocess.run([sys.executable, __file__, '--worker', str(engine), name, str(end_time)],
+                         capture_output=True, text=True, env=env, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--quick', action='store_true', help='a tenth of the simulated time')
+    ap.add_argument('--reference', default='engine-python-0a15627', help='git tag or commit of the reference engine')
+    ap.add_argument('--worker', nargs=3, help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.worker:
+        return worker(Path(a.worker[0]), a.worker[1], float(a.worker[2]))
+    scale = 0.1 if a.quick else 1.0
+    head = subprocess.run(['git', '-C', str(ROOT), 'rev-parse', '--short', 'HEAD'], capture_output=True,
+                          text=True).stdout.strip()
+    lines = [f'this engine: {head} (+ working tree); reference: {a.reference}']
+    with tempfile.TemporaryDirectory() as tmp:
+        archive = Path(tmp) / 'ref.tar'
+        subprocess.run(['git', '-C', str(ROOT), 'archive', '-o', str(archive), a.reference, 'fmu_src'], check=True)
+        with tarfile.open(archive) as tf:
+            tf.extractall(tmp, filter='data')
+        engines = {a.reference: Path(tmp) / 'fmu_src', 'this engine': ROOT / 'fmu_src'}
+        cold = dict(os.environ, FLEXMBS_CACHE_DIR=str(Path(tmp) / 'kernel-cache'))
+        t0 = time.perf_counter()
+        first = run(ROOT / 'fmu_src', 'flexible_pendulum', 0.02, env=cold)
+        lines.append(f'compiling the kernels into an empty cache (pendulum warm-up run, float64 only): '
+                     f'{first["warm_up"]:.1f} s CPU, {time.perf_counter() - t0:.1f} s wall for the process')
+        hdr = (f'{"scene":18s} {"engine":22s} {"sim [s]":>7s} {"steps":>6s} {"CPU [s]":>8s} {"CPU s/sim s":>11s} '
+               f'{"ms/step":>8s} {"Newton/step":>11s} {"warm-up [s]":>11s}')
+        lines += ['', hdr, '-' * len(hdr)]
+        ratios = []
+        for name, T in SCENES.items():
+            res = {}
+            for label, eng in engines.items():
+                r = res[label] = run(eng, name, T * scale)
+                lines.append(f'{name:18s} {label:22s} {r["end_time"]:7.2f} {r["steps"]:6d} {r["cpu"]:8.2f} '
+                             f'{r["cpu"] / r["end_time"]:11.2f} {1e3 * r["cpu"] / r["steps"]:8.2f} '
+                             f'{r["newton"] / r["steps"]:11.2f} {r["warm_up"]:11.2f}')
+            ratios.append(f'{name}: {res[a.reference]["cpu"] / res["this engine"]["cpu"]:.2f}x')
+        lines += ['', 'CPU time of the reference / this engine: ' + ', '.join(ratios)]
+    text = '\n'.join(lines)
+    print(text)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / 'engine_speed.txt').write_text(text + '\n')
+
+
+if __name__ == '__main__':
+    main()
