@@ -1,4 +1,4 @@
-"""`python -m driver optimize`: lightweight design by MMA on the exact design gradients.
+"""`python -m driver optimize`: lightweight design by MMA on the semi-analytical design gradients.
 
 Problem (design d, bounds d_min ≤ d ≤ d_max):
 
@@ -328,6 +328,7 @@ def make_evaluator(kind, scene, args):
 
 
 def run(args):
+    from driver.master import CoSimulationError
     from flexmbs.integrator import SolverError
     from flexmbs.scene import SceneError, load_scene
 
@@ -343,8 +344,9 @@ def run(args):
     try:
         result = optimise(scene, evaluator, max_iter=args.max_iter, xtol=args.xtol, ftol=args.ftol, ctol=args.ctol,
                           move=args.move, out=args.out)
-    except SolverError as exc:
-        print(f'error: {exc}', file=sys.stderr)
+    except (SolverError, CoSimulationError) as exc:
+        print(f'error: the evaluation of a design failed: {exc}\nthe history so far is in {args.out}',
+              file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print(f'interrupted; the history so far is in {args.out}', file=sys.stderr)
@@ -363,7 +365,9 @@ def run(args):
     if not args.no_plot:
         plot_results(args.out, scene, result, args.stress_limit)
         plot_mechanism(args.out, scene, result.design, args.stress_limit)
+    lighter = summary['mass_reduction']
     print(f"mass {summary['initial_mass']:.3f} kg -> {summary['optimal_mass']:.3f} kg "
-          f"({100 * summary['mass_reduction']:.1f} % lighter), max KS {summary['max_ks_over_limit']:.4f} of the limit, "
+          f"({100 * abs(lighter):.1f} % {'lighter' if lighter >= 0 else 'heavier'}), "
+          f"max KS {summary['max_ks_over_limit']:.4f} of the limit, "
           f"{len(summary['active_elements'])} active elements; results in {args.out}")
     return 0
