@@ -51,9 +51,19 @@ def output_groups(columns):
     return [np.flatnonzero(prefix == p) for p in dict.fromkeys(prefix)]
 
 
+def reference_rows(name, times):
+    """Rows of the reference recorded at `times`: the engine at the tag recorded the sensitivity
+    run at every step, since 2bbb057 it honours the scene's `output_every`."""
+    ref_times = REFERENCE[f'{name}/times']
+    rows = np.abs(ref_times[:, None] - times[None, :]).argmin(axis=0)
+    np.testing.assert_allclose(ref_times[rows], times, rtol=0, atol=1e-12)
+    return rows
+
+
 def deviations(name, arrays):
     """Relative deviation of every recorded field of scene `name` from the reference."""
     outputs = output_groups(REFERENCE[f'{name}/columns'])
+    rows = reference_rows(name, arrays[f'{name}/times'])
     design = REFERENCE[f'{name}/design']
     worst = {}
     for k in arrays:
@@ -61,6 +71,8 @@ def deviations(name, arrays):
         if field in ('columns', 'times', 'design', 'newton_iterations'):
             continue
         value, ref = np.atleast_1d(arrays[k]), np.atleast_1d(REFERENCE[k])
+        if field in ('data', 'tangents'):
+            ref = ref[rows]
         if field in ('tangents', 'mass_tangent') or field.startswith('dks'):      # d_j ∂y/∂d_j: one unit
             d = design[:, None] if ref.ndim > 1 else design
             value, ref = value * d, ref * d
@@ -73,7 +85,7 @@ def deviations(name, arrays):
 def test_shipped_scene_matches_the_python_engine(name):
     arrays = MAKER.record(name, load_scene, simulate_with_sensitivities)
     assert sorted(arrays) == sorted(k for k in REFERENCE.files if k.startswith(name + '/'))
-    for field in ('columns', 'times', 'design'):
+    for field in ('columns', 'design'):
         np.testing.assert_array_equal(arrays[f'{name}/{field}'], REFERENCE[f'{name}/{field}'])
     bad = {k: v for k, v in deviations(name, arrays).items() if not v <= REL}
     assert not bad, f"{name}: relative deviation above {REL}: {bad}"

@@ -31,9 +31,9 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
-from .compiled import kernel
-from .kinematics import d_rot_transpose_times, d_rot_times, gbar, gbar_transpose_jacobian, rotation_homogeneous, skew
-from .numerics import cross, csr_times, mat_t_vec, mat_vec, sum_by
+from .compiled import kernels
+from .kinematics import cross, d_rot_transpose_times, d_rot_times, gbar, gbar_transpose_jacobian, skew
+from .numerics import sum_by
 
 EPS = np.zeros((3, 3, 3))
 EPS[0, 1, 2] = EPS[1, 2, 0] = EPS[2, 0, 1] = 1.0
@@ -56,7 +56,7 @@ def _contract(c, G):
 
 
 class BodyTerms(NamedTuple):
-    """Output of `_body_kernel`: the residual r and the terms its Jacobian reuses."""
+    """Output of `kernels.body_terms`: the residual r and the terms its Jacobian reuses."""
     r: np.ndarray
     A: np.ndarray
     Gp: np.ndarray
@@ -74,61 +74,6 @@ class BodyTerms(NamedTuple):
     a_c: np.ndarray      # body-frame acceleration term of R_R: R_R = m(R̈ − g) + A a_c
     rot: np.ndarray      # Rot, R_p = Ḡᵀ Rot
     W: np.ndarray        # ω̇̃ + ω̃ω̃
-
-
-@kernel
-def _body_kernel(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_data, S_ind, S_ptr,
-                 M_data, M_ind, M_ptr, K_data, K_ind, K_ptr, J0, J1, ray_a, ray_b):
-    """The residual [R_R, R_p, R_f] of the module docstring and its intermediate terms (`BodyTerms`);
-    matrices S (stacked S_kl), M_ff, K in CSR form, everything else dense."""
-    nf = len(qf)
-    dt = qf.dtype
-    A = rotation_homogeneous(p)
-    Gp = gbar(p)
-    w, wd = mat_vec(Gp, pd), mat_vec(Gp, pdd)
-    gb = mat_t_vec(A, Rdd - gravity)
-    G = np.empty((3, 3, nf), dtype=dt)
-    Sqd, Sqdd = np.empty((3, 3, nf), dtype=dt), np.empty((3, 3, nf), dtype=dt)
-    sq, sqd, sqdd = (csr_times(S_data, S_ind, S_ptr, qf), csr_times(S_data, S_ind, S_ptr, qfd),
-                     csr_times(S_data, S_ind, S_ptr, qfdd))
-    Pi, Gam, Tdd = P0 + 0.0 * A, np.zeros((3, 3), dtype=dt), np.zeros((3, 3), dtype=dt)
-    for k in range(3):
-        for l in range(3):
-            o = (3 * k + l) * nf
-            acc_pi, acc_g, acc_t = Pi[k, l], Gam[k, l], Tdd[k, l]
-            for n in range(nf):
-                g = h[k, l, n] + sq[o + n]
-                G[k, l, n] = g
-                Sqd[k, l, n], Sqdd[k, l, n] = sqd[o + n], sqdd[o + n]
-                acc_pi += (h[l, k, n] + g) * qf[n]
-                acc_g += g * qfd[n]
-                acc_t += g * qfdd[n]
-            Pi[k, l], Gam[k, l], Tdd[k, l] = acc_pi, acc_g, acc_t
-    St = I1 + mat_vec(Sbar, qf)
-    Std, Stdd, J1qd = mat_vec(Sbar, qfd), mat_vec(Sbar, qfdd), mat_vec(J1, qfd)
-    Ith = (Pi[0, 0] + Pi[1, 1] + Pi[2, 2]) * np.eye(3) - Pi + J0
-    a_c = cross(wd, St) + cross(w, cross(w, St)) + 2.0 * cross(w, Std) + Stdd
-    r = np.zeros(7 + nf, dtype=dt)
-    r[0:3] = m * (Rdd - gravity) + mat_vec(A, a_c)
-    eps_T = np.empty(3, dtype=dt)                    # (ε:T)_i = ε_ijk T_kj
-    eps_T[0], eps_T[1], eps_T[2] = Tdd[2, 1] - Tdd[1, 2], Tdd[0, 2] - Tdd[2, 0], Tdd[1, 0] - Tdd[0, 1]
-    tr_gam = Gam[0, 0] + Gam[1, 1] + Gam[2, 2]
-    rot = (cross(St, gb) + mat_vec(Ith, wd) + cross(w, mat_vec(Ith, w)) + 2.0 * (tr_gam * w - mat_vec(Gam, w))
-           + cross(w, J1qd) + eps_T + mat_vec(J1, qfdd))
-    r[3:7] = mat_t_vec(Gp, rot)
-    W = skew(wd) + np.outer(w, w) - (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) * np.eye(3)
-    if nf:
-        Wt = skew(w)
-        rf = mat_t_vec(Sbar, gb) + mat_t_vec(J1, wd)
-        for k in range(3):
-            for l in range(3):
-                c1, c2 = W[k, l], 2.0 * Wt[k, l]
-                for n in range(nf):
-                    rf[n] += c1 * G[k, l, n] + c2 * Sqd[k, l, n]
-        rf += (csr_times(M_data, M_ind, M_ptr, qfdd + ray_a * qfd)
-               + csr_times(K_data, K_ind, K_ptr, qf + ray_b * qfd))
-        r[7:] = rf
-    return r, A, Gp, w, wd, gb, G, Sqd, Sqdd, St, Std, Ith, Gam, J1qd, a_c, rot, W
 
 
 class Body:
@@ -225,8 +170,7 @@ class Body:
         """`BodyTerms` (residual and the terms the Jacobian reuses) from the compiled kernel."""
         state = self.motion(q, qd, qdd) if motion is None else motion
         a, b = self.rayleigh
-        out = BodyTerms(*_body_kernel(*state, self.gravity, float(inv.m), inv.I1, inv.Sbar, inv.P0, inv.h,
-                                      *inv.csr('S'), *inv.csr('Mff'), *inv.csr('K'), inv.J0, inv.J1, a, b))
+        out = BodyTerms(*kernels.body_terms(*state, self.gravity, *inv.kernel_arrays(), a, b))
         if self.geometric_stiffening:
             out.r[7:] += self._geometric_force(inv, state[4])
         return out

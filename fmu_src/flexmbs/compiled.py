@@ -1,53 +1,116 @@
-"""Compiled kernels of the hot path: numba's `njit` with an on-disk cache.
+"""The compiled kernels (`kernels.py`), imported so that numba's disk cache holds across runs,
+processes and FMU instances.
 
-`kernel(fn)` compiles `fn` on its first call for the argument types it gets (float64,
-and complex128 for the complex-step checks: one source, both types) and stores the
-machine code in numba's cache, so a later process loads it instead of compiling.
+numba (`cache=True`) files a compiled kernel under a folder named after the absolute path
+of the kernel's source folder and validates it by a hash of the source file's contents.
+Every FMU instance unpacks the package to a new temporary folder, whose resources may be
+read-only, so kernels imported from there would be compiled anew (about a minute) in every
+process.  Instead `kernels.py` is copied once, named by its content digest, to
 
-Cache directory: `<base>/flexmbs-<digest>` with base `FLEXMBS_CACHE_DIR`, else
-`NUMBA_CACHE_DIR`, else `$XDG_CACHE_HOME/flexdesign/numba` (default `~/.cache/flexdesign/numba`): a per-user
-writable folder, never the package folder, which inside an FMU may be read-only.  The
-digest covers every source file of the package and the numba version: numba
-invalidates a cached kernel when its own file changes but not when a kernel it calls
-(in another file) does, so without the digest an edit of `kinematics.py` could leave
-stale machine code in `markers.py`'s kernels.  This is set through `NUMBA_CACHE_DIR`
-before numba is imported (if the host process imported numba earlier, numba's own
-choice applies).  Numba keys an entry by the source file's path and modification
-time, so FMU instances unpacked to the same folder share it; instances in one process
-share the compiled code in memory.
+    <base>/kernels-<digest>/flexmbs_kernels.py
+
+and imported from there under the module name `flexmbs_kernels_<digest>`.  base is
+`FLEXMBS_CACHE_DIR`, else `$XDG_CACHE_HOME/flexdesign`, else `~/.cache/flexdesign` (a
+per-user writable folder, never the package folder); the digest covers the file and the
+numba version.  Any process that imports the same kernel source, from the repository or
+from any unpacked FMU, uses the same folder and so the same compiled code.  numba keeps
+its cache in that folder's `__pycache__` (or under `NUMBA_CACHE_DIR` if the user set one,
+again keyed by this stable path).
+
+The float64 variants of the kernels the engine calls (`float64_signatures`) are compiled
+or loaded from the cache on import, under a file lock in the folder, so that processes
+starting together on an empty cache compile once, not once each; the time this took
+is `LOAD_SECONDS` (wall; `LOAD_CPU_SECONDS` CPU: compile time is reported apart from run time).  Other argument types
+(complex128 in the complex-step checks) compile on first use and are cached as well.
 """
+import fcntl
 import hashlib
+import importlib.util
 import os
 import sys
+import tempfile
+import time
+import warnings
 from importlib.metadata import version
 from pathlib import Path
 
-PACKAGE = Path(__file__).resolve().parent
+SOURCE = Path(__file__).resolve().parent / 'kernels.py'
 
 
-def source_digest():
-    """SHA-256 (16 hex digits) over the package's Python sources and the numba version."""
+def float64_signatures():
+    """The float64 argument types of the kernels the engine calls from Python: state slices and
+    dense invariants C-contiguous (`Body.motion`, `Invariants.kernel_arrays`), CSR indices int64.
+    (numba types, not strings: numba files a kernel compiled for a string signature under another
+    cache key than the same kernel compiled as a callee.)"""
+    from numba import types as t
+    V, M, T, I, I2 = t.float64[::1], t.float64[:, ::1], t.float64[:, :, ::1], t.int64[::1], t.int64[:, ::1]
+    csr = (V, I, I)
+    return {
+        'body_terms': [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64)],
+        'marker_jets': [(V, V, V, I2, I2, I2, V, M, T, t.boolean[:, ::1])],
+        **{fn: [(V,)] for fn in ('skew', 'gbar', 'rotation_homogeneous')},
+        **{fn: [(V, V)] for fn in ('cross', 'd_rot_times', 'd_rot_transpose_times')},
+    }
+
+
+def kernel_digest():
+    """SHA-256 (16 hex digits) of the kernel source and the numba version."""
     h = hashlib.sha256(version('numba').encode())
-    for f in sorted(PACKAGE.rglob('*.py')):
-        h.update(str(f.relative_to(PACKAGE)).encode())
-        h.update(f.read_bytes())
+    h.update(SOURCE.read_bytes())
     return h.hexdigest()[:16]
 
 
-def cache_dir():
-    """The folder for compiled kernels (see the module docstring)."""
-    base = (os.environ.get('FLEXMBS_CACHE_DIR') or os.environ.get('NUMBA_CACHE_DIR')
-            or Path(os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache') / 'flexdesign' / 'numba')
-    return Path(base) / f'flexmbs-{source_digest()}'
+def cache_base():
+    """The per-user folder that holds the kernel copies (see the module docstring)."""
+    base = os.environ.get('FLEXMBS_CACHE_DIR')
+    if base:
+        return Path(base)
+    return Path(os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache') / 'flexdesign'
 
 
-if 'numba' not in sys.modules:
-    os.environ['NUMBA_CACHE_DIR'] = str(cache_dir())
+def _stable_copy(folder):
+    """`kernels.py` copied into `folder` (atomically: concurrent processes write the same bytes)."""
+    target = folder / 'flexmbs_kernels.py'
+    if not target.exists():
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, suffix='.tmp')
+        with os.fdopen(fd, 'wb') as fh:
+            fh.write(SOURCE.read_bytes())
+        os.replace(tmp, target)
+    return target
 
-import numba  # noqa: E402  (reads NUMBA_CACHE_DIR on import)
+
+def _import(path, name):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
-def kernel(fn):
-    """`fn` compiled in nopython mode, cached on disk; IEEE semantics on division by zero
-    (inf/NaN as numpy gives them, which the stepper reports as a failed residual)."""
-    return numba.njit(cache=True, error_model='numpy')(fn)
+def load():
+    """The kernel module from its stable copy, float64 kernels compiled or loaded from the cache."""
+    digest = kernel_digest()
+    name = f'flexmbs_kernels_{digest}'
+    if name in sys.modules:
+        return sys.modules[name]
+    folder = cache_base() / f'kernels-{digest}'
+    try:
+        path = _stable_copy(folder)
+    except OSError as err:                      # e.g. a read-only home: the system's temporary folder
+        folder = Path(tempfile.gettempdir()) / f'flexdesign-{os.getuid()}' / f'kernels-{digest}'
+        warnings.warn(f'flexmbs: kernel cache {cache_base()} not writable ({err}); using {folder}')
+        path = _stable_copy(folder)
+    with open(folder / 'compile.lock', 'w') as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)        # released when the file closes
+        module = _import(path, name)
+        for fn, signatures in float64_signatures().items():
+            for sig in signatures:
+                getattr(module, fn).compile(sig)
+    return module
+
+
+_wall, _cpu = time.perf_counter(), time.process_time()
+kernels = load()
+LOAD_SECONDS = time.perf_counter() - _wall
+LOAD_CPU_SECONDS = time.process_time() - _cpu

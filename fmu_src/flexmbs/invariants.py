@@ -49,14 +49,19 @@ class Invariants:
     def nf(self):
         return self.Sbar.shape[1]
 
-    def csr(self, name):
-        """Matrix field `name` as CSR arrays (data, indices, indptr) for the compiled kernels (kept)."""
-        cache = self.__dict__.setdefault('_csr', {})
-        if name not in cache:
-            M = sp.csr_matrix(getattr(self, name))
-            M.sort_indices()
-            cache[name] = (np.ascontiguousarray(M.data, dtype=float), M.indices.astype(np.int64), M.indptr.astype(np.int64))
-        return cache[name]
+    def kernel_arrays(self):
+        """(m, I1, S̄, P0, h, S, M_ff, K, J0, J1) as `kernels.body_terms` takes them, computed once:
+        dense fields C-contiguous, S, M_ff and K as CSR (data, indices, indptr) with int64 indices
+        (one memory layout per argument, so one compiled variant of the kernel)."""
+        if '_kernel_arrays' not in self.__dict__:
+            def csr(M):
+                M = sp.csr_matrix(M)
+                M.sort_indices()
+                return np.ascontiguousarray(M.data), M.indices.astype(np.int64), M.indptr.astype(np.int64)
+            dense = [np.ascontiguousarray(x) for x in (self.I1, self.Sbar, self.P0, self.h)]
+            self._kernel_arrays = (float(self.m), *dense, *csr(self.S), *csr(self.Mff), *csr(self.K),
+                                   np.ascontiguousarray(self.J0), np.ascontiguousarray(self.J1))
+        return self._kernel_arrays
 
     def for_compute(self, dense_limit=150):
         """The same invariants with the matrices dense when nf ≤ `dense_limit`: scipy's sparse

@@ -23,14 +23,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .compiled import kernel
-from .kinematics import C_AB_IJ, C_ROT, bilinear, d_rot_times, rotation_homogeneous, skew
-from .numerics import mat_mat, mat_vec
+from .compiled import kernels
+from .kinematics import C_AB_IJ, C_ROT, skew
 
 # ∂²(f·A(p)v)/∂p_a∂v_j = 2 Σ_ib C[i, j, a, b] f_i p_b as a map (i b) -> (a j)
 C_JA_IB_T = np.transpose(C_ROT, (0, 3, 2, 1)).reshape(12, 12)
 
-N_LOCAL = 10
+N_LOCAL = kernels.N_LOCAL
 _EXT = 7          # appended coordinates: identity quaternion (4) + zeros (3)
 
 
@@ -74,44 +73,6 @@ def _outer(a, b):
     return (a[:, :, None] * b[:, None, :]).reshape(len(a), a.shape[1] * b.shape[1])
 
 
-@kernel
-def _jets_kernel(q, qd, qdd, R_idx, p_idx, e_idx, delta, y0, L, valid):
-    """y, ẏ, ÿ, J, ∂ẏ/∂q, ∂ÿ/∂q, p, ū of every marker (the formulas of the module docstring) on
-    the extended coordinates; columns that are not `valid` carry zeros."""
-    M = len(delta)
-    zero = 0.0 * q[0]
-    y, yd, ydd, P, UB = (np.zeros((M, 3)) + zero, np.zeros((M, 3)) + zero, np.zeros((M, 3)) + zero,
-                         np.zeros((M, 4)) + zero, np.zeros((M, 3)) + zero)
-    J, yd_q, ydd_q = (np.zeros((M, 3, N_LOCAL)) + zero, np.zeros((M, 3, N_LOCAL)) + zero,
-                      np.zeros((M, 3, N_LOCAL)) + zero)
-    for m in range(M):
-        p, pd, pdd = q[p_idx[m]], qd[p_idx[m]], qdd[p_idx[m]]
-        Lm = L[m] + zero
-        ub = y0[m] + mat_vec(Lm, q[e_idx[m]])
-        ud, udd = mat_vec(Lm, qd[e_idx[m]]), mat_vec(Lm, qdd[e_idx[m]])
-        A = rotation_homogeneous(p)
-        B_pd, B_pdd, A_pd = bilinear(p, pd), bilinear(p, pdd), bilinear(pd, pd)
-        d = delta[m]
-        y[m] = d * q[R_idx[m]] + mat_vec(A, ub)
-        yd[m] = d * qd[R_idx[m]] + 2.0 * mat_vec(B_pd, ub) + mat_vec(A, ud)
-        ydd[m] = (d * qdd[R_idx[m]] + 2.0 * mat_vec(B_pdd, ub) + 2.0 * mat_vec(A_pd, ub)
-                  + 4.0 * mat_vec(B_pd, ud) + mat_vec(A, udd))
-        P[m], UB[m] = p, ub
-        J[m, :, 0:3] = d * np.eye(3)
-        J[m, :, 3:7] = d_rot_times(p, ub)
-        J[m, :, 7:10] = mat_mat(A, Lm)
-        yd_q[m, :, 3:7] = d_rot_times(pd, ub) + d_rot_times(p, ud)
-        yd_q[m, :, 7:10] = 2.0 * mat_mat(B_pd, Lm)
-        ydd_q[m, :, 3:7] = d_rot_times(pdd, ub) + 2.0 * d_rot_times(pd, ud) + d_rot_times(p, udd)
-        ydd_q[m, :, 7:10] = mat_mat(2.0 * B_pdd + 2.0 * A_pd, Lm)
-        for c in range(N_LOCAL):
-            if not valid[m, c]:
-                J[m, :, c] = zero
-                yd_q[m, :, c] = zero
-                ydd_q[m, :, c] = zero
-    return y, yd, ydd, J, yd_q, ydd_q, P, UB
-
-
 class MarkerSet:
     """All markers of a system, evaluated together."""
 
@@ -152,7 +113,7 @@ class MarkerSet:
         """Jets of all markers at global q, q̇, q̈."""
         dt = np.result_type(q, qd, qdd)
         qe, qde, qdde = (x.astype(dt, copy=False) for x in self._extend(q, qd, qdd))
-        return Jets(*_jets_kernel(qe, qde, qdde, self.R_idx, self.p_idx, self.e_idx, self.delta, self.y0, self.L,
+        return Jets(*kernels.marker_jets(qe, qde, qdde, self.R_idx, self.p_idx, self.e_idx, self.delta, self.y0, self.L,
                                   self.valid))
 
     def hessians(self, jets, which, f):
