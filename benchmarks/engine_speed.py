@@ -5,8 +5,10 @@ the flexible pendulum and the slider-crank (0.5 s each).  Every (engine, scene) 
 process: the reference engine is `git archive`d from the tag (default `engine-python-0a15627`,
 the last pure-numpy engine) into a temporary folder.  Reported per run: CPU time of the time loop
 (process time, after one short warm-up run), CPU s per simulated s, ms per step, Newton
-iterations per step, and the warm-up's time, which for this engine contains loading the
-compiled kernels.  The compile time proper is measured once with an empty kernel cache.
+iterations per step, the warm-up's time, and for this engine the time its import took to load
+the compiled kernels from the cache (`flexmbs.compiled.LOAD_CPU_SECONDS`).  The compile time
+proper is measured with an empty kernel cache: a first process compiles, a second fresh
+process must only load.
 
     python benchmarks/engine_speed.py [--quick] [--reference TAG]
 
@@ -42,6 +44,7 @@ def worker(engine, name, end_time):
         data = standalone(data)
     import flexmbs
     assert Path(flexmbs.__file__).resolve().parent == (engine / 'flexmbs').resolve(), flexmbs.__file__
+    compiled = sys.modules.get('flexmbs.compiled')       # None for the numpy engine
     t0 = time.process_time()
     simulate(load_scene(data).build(), end_time=max(0.02, end_time / 50))
     warm_up = time.process_time() - t0
@@ -49,7 +52,8 @@ def worker(engine, name, end_time):
     t0 = time.process_time()
     r = simulate(built, end_time=end_time)
     cpu = time.process_time() - t0
-    print(json.dumps(dict(cpu=cpu, warm_up=warm_up, steps=r.stats['steps'],
+    print(json.dumps(dict(cpu=cpu, warm_up=warm_up, kernel_load=compiled and compiled.LOAD_CPU_SECONDS,
+                          kernel_load_wall=compiled and compiled.LOAD_SECONDS, steps=r.stats['steps'],
                           newton=r.stats['newton_iterations'], end_time=end_time)))
 
 
@@ -78,10 +82,10 @@ def main():
             tf.extractall(tmp, filter='data')
         engines = {a.reference: Path(tmp) / 'fmu_src', 'this engine': ROOT / 'fmu_src'}
         cold = dict(os.environ, FLEXMBS_CACHE_DIR=str(Path(tmp) / 'kernel-cache'))
-        t0 = time.perf_counter()
-        first = run(ROOT / 'fmu_src', 'flexible_pendulum', 0.02, env=cold)
-        lines.append(f'compiling the kernels into an empty cache (pendulum warm-up run, float64 only): '
-                     f'{first["warm_up"]:.1f} s CPU, {time.perf_counter() - t0:.1f} s wall for the process')
+        for label in ('compiling the kernels into an empty cache', 'a second fresh process, same cache'):
+            first = run(ROOT / 'fmu_src', 'flexible_pendulum', 0.02, env=cold)
+            lines.append(f'{label}: import {first["kernel_load"]:.1f} s CPU ({first["kernel_load_wall"]:.1f} s wall), '
+                         f'then the first run {first["warm_up"]:.2f} s CPU')
         hdr = (f'{"scene":18s} {"engine":22s} {"sim [s]":>7s} {"steps":>6s} {"CPU [s]":>8s} {"CPU s/sim s":>11s} '
                f'{"ms/step":>8s} {"Newton/step":>11s} {"warm-up [s]":>11s}')
         lines += ['', hdr, '-' * len(hdr)]
