@@ -26,3 +26,4 @@ def sum_by(index, w, size):
     if np.iscomplexobj(w):
         return np.bincount(index, w.real, size) + 1j * np.bincount(index, w.imag, size)
     return np.bincount(index, w, size)
+
