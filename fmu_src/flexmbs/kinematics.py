@@ -15,22 +15,18 @@ The body-frame angular velocity is ω̄ = Ḡ(p) ṗ with Ḡ = 2Ē, Ē = [−θ
 Ḡ is linear in p, Ḡ(p) p = 0 and Ḡ(ṗ) ṗ = 0, hence ω̄̇ = Ḡ(p) p̈.
 
 Every function here is complex-safe (no conjugation), so complex-step
-differentiation of anything built on it is exact.
+differentiation of anything built on it is exact.  A(p), C(p, w), Ḡ(p), ∂(A v)/∂p,
+∂(Aᵀv)/∂p, ṽ and a × b are compiled kernels (`kernels.py`, loaded by `compiled.py`),
+callable from Python and from other kernels; the constant tensors below are numpy.
 """
 import numpy as np
 
+from .compiled import kernels
 
-def skew(v):
-    """Cross-product matrix ṽ with ṽ w = v × w."""
-    return np.array([[0.0 * v[0], -v[2], v[1]],
-                     [v[2], 0.0 * v[0], -v[0]],
-                     [-v[1], v[0], 0.0 * v[0]]])
-
-
-def rotation_homogeneous(p):
-    """A(p) = (p0² − θ·θ) I + 2 θ θᵀ + 2 p0 θ̃ (rotation matrix times |p|²)."""
-    p0, th = p[0], p[1:]
-    return (p0 * p0 - th @ th) * np.eye(3) + 2.0 * np.outer(th, th) + 2.0 * p0 * skew(th)
+# compiled (kernels.py), callable from Python and from other kernels
+skew, cross, gbar = kernels.skew, kernels.cross, kernels.gbar
+rotation_homogeneous, bilinear = kernels.rotation_homogeneous, kernels.bilinear
+d_rot_times, d_rot_transpose_times = kernels.d_rot_times, kernels.d_rot_transpose_times
 
 
 def _quadratic_tensor():
@@ -51,29 +47,11 @@ def _gbar_tensor():
     return Gt
 
 
-def gbar(p):
-    """Ḡ(p) = 2 [−θ, −θ̃ + p0 I] (3×4), ω̄ = Ḡ(p) ṗ."""
-    p0, th = p[0], p[1:]
-    return 2.0 * np.column_stack([-th, -skew(th) + p0 * np.eye(3)])
-
-
 C_ROT = _quadratic_tensor()
 G_BAR = _gbar_tensor()
 # matrix forms of the tensors, so that the hot paths are plain matrix products
-C_IA_JB = np.transpose(C_ROT, (0, 2, 1, 3)).reshape(12, 12)     # (i a), (j b)
-C_JA_IB = np.transpose(C_ROT, (1, 2, 0, 3)).reshape(12, 12)     # (j a), (i b)
 C_AB_IJ = np.transpose(C_ROT, (2, 3, 0, 1)).reshape(16, 9)      # (a b), (i j)
 G_BA_I = np.transpose(G_BAR, (2, 1, 0)).reshape(16, 3)          # (b a), i
-
-
-def d_rot_times(p, v):
-    """∂(A(p) v)/∂p (3×4) = 2 Σ_jb C[:, j, :, b] v_j p_b."""
-    return 2.0 * (C_IA_JB @ np.outer(v, p).ravel()).reshape(3, 4)
-
-
-def d_rot_transpose_times(p, v):
-    """∂(A(p)ᵀ v)/∂p (3×4) = 2 Σ_ib C[i, :, :, b] v_i p_b."""
-    return 2.0 * (C_JA_IB @ np.outer(v, p).ravel()).reshape(3, 4)
 
 
 def gbar_transpose_jacobian(v):
