@@ -6,6 +6,7 @@ Every host runs in a child process (`in_child`): a crash of the host is a failed
 """
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -385,3 +386,57 @@ def test_c_host_exit_does_not_finalise_the_interpreter_the_wrapper_started(fmus,
                          env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(tmp_path / "probe")})
     assert run.returncode == 0 and "terminate 0" in run.stdout, run.stdout + run.stderr[-2000:]
     assert (tmp_path / "imported").exists() and not (tmp_path / "finalised").exists()
+
+
+def wrapper_errors(valgrind_log: str) -> list[str]:
+    """valgrind error records with a frame in the FMU's binary (binaries/linux64/...so)."""
+    records = re.split(r"\n==\d+== \n", valgrind_log)
+    return [r for r in records if re.search(r"(Invalid|uninitialised|Mismatched|free\(\))", r)
+            and "binaries/linux64/" in r]
+
+
+#: the slave module of the probe FMU for memcheck: build.py's wrapper and packaging, a slave without imports
+#: beyond pythonfmu (the real slaves' imports of numpy and CoolProp take minutes under valgrind)
+PROBE_SLAVE = """
+from pythonfmu import Fmi2Slave
+
+
+class HydraulicCylinder(Fmi2Slave):
+    def do_step(self, current_time, step_size):
+        return step_size == 0.5
+"""
+
+
+def test_the_wrapper_makes_no_invalid_memory_access_up_to_process_exit(fmus, tmp_path):
+    """memcheck over a whole fmpy host: instantiate, a good and a discarded step, free, the same again and the
+    process exit,
+    where the library destructor runs (pythonfmu 0.7 released its PyState there a second time: "corrupted
+    double-linked list" in 1 of about 30 fresh-clone CI runs).  The FMU is HydraulicCylinder.fmu as built, with
+    its slave module replaced by PROBE_SLAVE: the wrapper binary is the same in both FMUs."""
+    import shutil
+    import zipfile
+    valgrind = shutil.which("valgrind")
+    assert valgrind, "valgrind is on every machine kind of this project's CI"
+    probe = tmp_path / "probe.fmu"
+    with zipfile.ZipFile(fmus[0]) as src, zipfile.ZipFile(probe, "w") as dst:
+        module = src.read("resources/slavemodule.txt").decode().strip()
+        for item in src.infolist():
+            data = PROBE_SLAVE.encode() if item.filename == f"resources/{module}.py" else src.read(item)
+            dst.writestr(item, data)
+    script = tmp_path / "host.py"
+    script.write_text(PRELUDE + textwrap.dedent(f"""
+        steps = []
+        for k in range(2):
+            fmu, md = initialised({str(probe)!r}, f'probe{{k}}')
+            steps += [status(fmu.doStep, 0.0, 0.5), status(fmu.doStep, 0.5, 0.25)]
+            fmu.terminate()
+            fmu.freeInstance()
+        print(json.dumps(steps))"""))
+    log = tmp_path / "memcheck.log"
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"} | {"PYTHONMALLOC": "malloc"}
+    run = subprocess.run([valgrind, "--undef-value-errors=no", f"--log-file={log}", "--num-callers=20",
+                          os.path.realpath(sys.executable), str(script)],
+                         capture_output=True, text=True, timeout=1200, cwd="/", env=env)
+    assert run.returncode == 0 and json.loads(run.stdout.strip().splitlines()[-1]) == [0, 2, 0, 2], run.stderr[-3000:]
+    errors = wrapper_errors(log.read_text())
+    assert not errors, "\n\n".join(errors)
