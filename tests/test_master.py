@@ -1,8 +1,9 @@
 """Master algorithm: FMU run = in-process run; coupled sensitivities against central finite differences
 of the whole co-simulation through the FMUs (every design variable of lever_cylinder, Gauss–Seidel
 and Jacobi, plain and stabilised, Gauss–Seidel with two correction passes per step: every run computes
-its own interface-Jacobian gains, as a user's run does, and the gains' tangents travel with them); convergence to the implicit monolithic
-in-process coupling as H shrinks (order); an FMU's Discard stops the master."""
+its own interface-Jacobian gains, as a user's run does, and the gains' tangents travel with them); the
+coupling error against the reference coupling at the same step is first order in H (theory, on a smooth
+problem); an FMU's Discard stops the master."""
 import numpy as np
 import pytest
 
@@ -88,21 +89,35 @@ def test_coupled_sensitivities_match_central_differences(pair, scene, scheme, st
     assert max(worst.values()) <= 1e-6, worst
 
 
-def test_cosimulation_converges_to_the_monolithic_coupling(scene):
-    """Stabilised Gauss–Seidel at H = 2..16 ms against the implicit coupling at 1 ms: stroke at the
-    common points t = 16 ms k; the error falls monotonically, at first order (observed ≈ 0.8)."""
+def smooth_opening(t, duration=0.05):
+    """Valve command u(t) = (1 − cos(π t / duration)) / 2 up to `duration` [s], then 1 [-]: C1 at both ends."""
+    return 0.5 * (1.0 - np.cos(np.pi * min(t / duration, 1.0)))
+
+
+def test_coupling_error_is_first_order_in_the_communication_step(scene):
+    """Theory: stabilised Gauss–Seidel integrates the mechanism over [t_n, t_n+1] with the force law
+    F_n + K Δx + D Δv, which misses the part of the force change not driven by the stroke (the pressures
+    the valve builds up), F(t) − F_law(t) = O(t − t_n); the error of Δv per step is O(H²), over T/H steps
+    O(H): the coupling error is first order, e(H) = C H + O(H²), so the local order
+    log2(e(2H) / e(H)) = 1 + O(H).  Measured on a smooth problem (the valve opens along a C1 ramp; no
+    Coulomb friction, whose tanh with a 1 mm/s velocity scale switches inside one step), the coupling
+    error alone: the stroke against the reference coupling (`monolithic`, every step corrected to
+    1e-3 N) at the same H, the same mechanism substeps (1 ms) and the same hydraulic substeps (H/4).
+    At H = 4, 2, 1 ms the local orders approach 1 (observed 1.09, 1.03): within 0.1 of it at the finest
+    pair, and closer than at the coarser one."""
     T_end = 0.096
+    parameters = CircuitParameters(coulomb_friction=0.0)
     new = lambda: (LibraryMechanism(MechanismStepper(scene, seeds=np.zeros((0, 3)))),
-                   LibraryHydraulic(HydraulicCylinder(CircuitParameters(), 0)))
-    x_ref = monolithic(*new(), 1e-3, T_end).stroke
-    steps, errors = [16e-3, 8e-3, 4e-3, 2e-3], []
+                   LibraryHydraulic(HydraulicCylinder(parameters, 0)))
+    steps, errors = [4e-3, 2e-3, 1e-3], []
     for step in steps:
-        r = cosimulate(*new(), step, T_end, 0, stabilise=True)
-        every = round(16e-3 / step)
-        errors.append(np.abs(r.stroke[::every] - x_ref[::16]).max())
-    order = np.polyfit(np.log(steps), np.log(errors), 1)[0]
-    print('errors', errors, 'observed order', order)
-    assert all(a > b for a, b in zip(errors, errors[1:])) and order > 0.7     # first order (≈ 0.8)
+        reference = monolithic(*new(), step, T_end, smooth_opening, tolerance=1e-3)
+        run = cosimulate(*new(), step, T_end, 0, smooth_opening, stabilise=True)
+        errors.append(np.abs(run.stroke - reference.stroke).max())
+    orders = np.log2(np.array(errors[:-1]) / errors[1:])
+    print('coupling errors [m]', errors, 'local orders', orders)
+    assert errors[0] > 1e-4                                   # the coupling error is measurable
+    assert abs(orders[-1] - 1.0) <= 0.1 and abs(orders[-1] - 1.0) < abs(orders[0] - 1.0)
 
 
 def test_discard_stops_the_master_naming_the_fmu_time_and_log(pair):
