@@ -1,21 +1,31 @@
-"""Suite-wide settings: the longest tests are collected first.
+"""Suite-wide settings: the longest tests are collected first, and run in that order.
 
-With `pytest -n 2 --dist loadgroup` (README, .ci/run) the workers take the tests in collection
-order; the longest ones (the coarse weir optimisation, its two groups of coupled central
-differences, the hydraulic tangent differences, the leak checks) start first, so that no worker
-is left with a long test when the other has finished.  Each module's tests stay together and in
-their order, so module fixtures are set up once per worker.
+With `pytest -n 2 --dist loadgroup` (README, .ci/run) the workers take the work units (an
+xdist_group, or a single test) in collection order; the longest ones (the group of coupled
+central differences of the weir at its default design, the coarse weir optimisation, the
+directional differences at the moved design, the coupled weir against its reference coupling,
+the hydraulic tangent differences, the leak checks) start first, so that no worker is left with
+a long test when the other has finished.  pytest-xdist would sort the groups by their number of
+tests instead (`--loadscope-reorder`, its default): this order replaces it.  Each module's tests
+stay together and in their order, so module fixtures are set up once per worker.
 """
 
-#: node-id prefixes (relative to tests/), longest first; the rest keeps the file order
+#: node-id prefixes (relative to tests/), longest first (measured CPU times); the rest keeps the file order
 LONGEST_FIRST = (
+    'test_optimize.py::test_coupled_gradients_match_central_differences[default',
     'test_optimize.py::test_coarse_optimisation',
     'test_optimize.py',
+    'test_coupling_convergence.py::test_default_weir_coupling',
     'test_hydraulics_tangents.py',
     'test_fmu_boundary.py',
     'test_master.py',
     'test_weir_model.py',
 )
+
+
+def pytest_configure(config):
+    if hasattr(config.option, 'loadscopereorder'):        # pytest-xdist: keep the collection order below
+        config.option.loadscopereorder = False
 
 
 def _rank(item):
