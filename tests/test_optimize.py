@@ -5,10 +5,14 @@
   `CoupledEvaluator` re-run at d ± δ e_j, every run computing its own stabilisation gains
   from the hydraulic FMU's interface Jacobian (δ = 2e-6 d_j: the KS with ρ = 100 is strongly
   curved, a larger step shows its truncation error), with Newton tolerances at the
-  round-off floor; at the default design and at a design with every variable moved by
-  20-25 % and another fluid at another temperature.
+  round-off floor; at the default design each of the 8 columns of the gradient (d ± δ e_j);
+  at a design with every variable moved by 20-25 % and another fluid at another temperature,
+  the gradient along two directions that move every variable at once (d ∘ (1 ± δ s), s of
+  signs ±1 in two patterns: the directional derivative Σ_j ∂r/∂d_j d_j s_j sums all 8 columns
+  of the run, so a wrong column shows in both).
 * A coarse optimisation converges to a feasible design lighter than a fully stressed
-  start that violates the limit, and writes its history.
+  start that violates the limit, which meets the first-order (KKT) conditions with the
+  gradients of its last evaluation, and writes its history.
 """
 import json
 from pathlib import Path
@@ -42,12 +46,15 @@ def moved_design(scene):
 
 
 DESIGN = [v.name for v in load_scene(COARSE).design]
+#: sign patterns s of the relative directions at the moved design
+SIGNS = {'alternating': np.resize([1.0, -1.0], len(DESIGN)), 'pairs': np.resize([1.0, 1.0, -1.0, -1.0], len(DESIGN))}
+#: (case, label) of every check: the columns at the default design, the directions at the moved one
+CHECKS = [('default', name) for name in DESIGN] + [('moved', label) for label in SIGNS]
 
 
-@pytest.fixture(scope='module', params=[pytest.param(case, marks=pytest.mark.xdist_group(f'optimize_fd_{case}'))
-                                        for case in ('default', 'moved')])
+@pytest.fixture(scope='module')
 def fd_case(coarse, request):
-    """(evaluator, design d0, its evaluation with gradients) at the default design or the moved one with
+    """(case, evaluator, design d0, its evaluation with gradients) at the default design or the moved one with
     another fluid; the evaluator's Newton tolerances at the round-off floor.  The tests of one case share
     a worker (xdist_group)."""
     lower = np.array([v.lower for v in coarse.design])
@@ -57,27 +64,48 @@ def fd_case(coarse, request):
         d0, hydraulics = moved_design(coarse), OTHER_FLUID
         assert np.all(np.abs(d0 / coarse.start - 1.0) >= 0.199)
     ev = CoupledEvaluator(coarse, 100e6, 100.0, TIGHT_MECHANISM, dict(TIGHT_HYDRAULICS, **hydraulics))
-    return ev, d0, ev(d0)
+    return request.param, ev, d0, ev(d0)
 
 
-@pytest.mark.parametrize('name', DESIGN)
-def test_coupled_gradients_match_central_differences(coarse, fd_case, name):
-    """d mass / d name and d KS_e / d name for every element against (r(d + δ e_j) − r(d − δ e_j)) / 2δ,
-    relative to max |FD| of each."""
-    ev, d0, nominal = fd_case
-    j = DESIGN.index(name)
-    delta = 2e-6 * d0[j]
-    plus, minus = d0.copy(), d0.copy()
-    plus[j] += delta
-    minus[j] -= delta
-    p, m = ev(plus, directions=False), ev(minus, directions=False)     # values: the same run without tangents
+def relative_direction(case, label, d0):
+    """The perturbation direction p of a check (d0 ± δ p): d0_j e_j for a column, d0 ∘ s for a sign pattern."""
+    if case == 'default':
+        return d0 * np.eye(len(d0))[DESIGN.index(label)]
+    return d0 * SIGNS[label]
+
+
+@pytest.mark.parametrize('fd_case, label', [pytest.param(case, label, marks=pytest.mark.xdist_group(
+    f'optimize_fd_{case}'), id=f'{case}-{label}') for case, label in CHECKS], indirect=['fd_case'])
+def test_coupled_gradients_match_central_differences(fd_case, label):
+    """The derivative of the mass and of KS_e of every element along p = d0_j e_j (one variable) or d0 ∘ s
+    (all at once), ∇r · p, against (r(d0 + δ p) − r(d0 − δ p)) / 2δ with δ = 2e-6, relative to max |FD|
+    of each."""
+    case, ev, d0, nominal = fd_case
+    delta, p = 2e-6, relative_direction(case, label, d0)
+    plus, minus = ev(d0 + delta * p, directions=False), ev(d0 - delta * p, directions=False)   # values only
     worst = {}
-    for key, dd, fd in (('mass', nominal.mass_grad[j:j + 1], np.array([(p.mass - m.mass) / (2 * delta)])),
-                        ('ks', nominal.ks_grad[:, j], (p.ks - m.ks) / (2 * delta))):
+    for key, dd, fd in (('mass', np.array([nominal.mass_grad @ p]), np.array([(plus.mass - minus.mass) / (2 * delta)])),
+                        ('ks', nominal.ks_grad @ p, (plus.ks - minus.ks) / (2 * delta))):
         assert np.abs(fd).max() > 0.0, key
         worst[key] = np.abs(dd - fd).max() / np.abs(fd).max()
-    print(name, 'relative gradient error', worst)
+    print(label, 'relative gradient error', worst)
     assert max(worst.values()) <= 1e-6, worst
+
+
+def kkt_residual(scene, result, ctol=5e-3, at_bound=1e-3):
+    """First-order optimality of result.design in the optimiser's scaled design x ∈ [0, 1]:
+    ∇f + Σ_A λ_i ∇g_i − Σ_L μ_j e_j + Σ_U μ_j e_j = 0 with λ, μ ≥ 0, A the constraints within `ctol`
+    of the limit (KS ≥ 1 − ctol), L, U the variables within `at_bound` of their lower, upper bound.
+    The multipliers by non-negative least squares (scipy.optimize.nnls), independent of MMA's own;
+    returns the residual relative to |∇f|."""
+    from scipy.optimize import nnls
+    lower, upper = (np.array([getattr(v, side) for v in scene.design]) for side in ('lower', 'upper'))
+    span, ev = upper - lower, result.evaluation
+    x = (result.design - lower) / span
+    df, dg = ev.mass_grad * span, ev.ks_grad[ev.ks >= 1.0 - ctol] * span
+    normals = [dg.T, -np.eye(len(x))[:, x <= at_bound], np.eye(len(x))[:, x >= 1.0 - at_bound]]
+    _, residual = nnls(np.hstack(normals), -df)
+    return residual / np.linalg.norm(df)
 
 
 def test_coarse_optimisation_reaches_a_lighter_feasible_design(coarse, tmp_path):
@@ -88,7 +116,8 @@ def test_coarse_optimisation_reaches_a_lighter_feasible_design(coarse, tmp_path)
     assert result.converged, lines
     assert last['max_constraint'] <= 1.005                       # KS ≤ 100 MPa within 0.5 %
     assert first['max_constraint'] > 1.05                        # the start violates the limit ...
-    assert last['mass'] < 1.1 * first['mass']                    # ... and is not fixed by mass alone
+    assert last['mass'] < first['mass']                          # ... and the optimum is lighter
+    assert kkt_residual(coarse, result) <= 1e-6                  # a first-order optimum
     bodies = {b for (b, _), k in zip(result.evaluation.labels, result.evaluation.ks) if k > 0.99}
     assert bodies == {'trash_rack', 'cleaning_rack'}             # active in both flexible bodies
     hist = json.loads((tmp_path / 'history.json').read_text())
