@@ -34,6 +34,7 @@ import scipy.sparse as sp
 from .compiled import kernels
 from .kinematics import cross, d_rot_transpose_times, d_rot_times, gbar, gbar_transpose_jacobian, skew
 from .numerics import sum_by
+from .reduction import interface_columns
 
 EPS = np.zeros((3, 3, 3))
 EPS[0, 1, 2] = EPS[1, 2, 0] = EPS[2, 0, 1] = 1.0
@@ -80,7 +81,7 @@ class Body:
     """A floating-frame body; `inv` are its invariants, `offset` its first global coordinate."""
 
     def __init__(self, name, inv, offset, gravity=(0.0, 0.0, -9.81), rayleigh=(0.0, 0.0),
-                 mesh=None, reference_node=None, elastic_map=None, geometric_stiffening=False):
+                 mesh=None, reference_node=None, elastic_map=None, geometric_stiffening=False, basis=None):
         self.name = name
         self.nf = inv.nf
         self.n = 7 + self.nf
@@ -92,7 +93,8 @@ class Body:
         self.gravity = np.asarray(gravity, dtype=float)
         self.rayleigh = tuple(float(c) for c in rayleigh)
         self.mesh, self.reference_node = mesh, reference_node
-        self.elastic_map = elastic_map          # full FE DOF -> global coordinate index (-1: clamped)
+        self.elastic_map = elastic_map          # full FE DOF -> global coordinate index (-1: clamped or interior)
+        self.basis = basis                      # reduced body: u = basis q_f over the FE DOFs (reduction.py)
         self.geometric_stiffening = bool(geometric_stiffening) and self.nf > 0
         self._edofs = None
         if self.geometric_stiffening:
@@ -111,9 +113,16 @@ class Body:
         return self.nf > 0
 
     def node_elastic_idx(self, node, rotations=False):
-        """Global indices of a node's 3 translations (or rotations); None at the reference node."""
+        """Global indices of a node's 3 translations (or rotations); None at the reference node.
+        On a reduced body they are read through the node's rows of the basis, which must be unit
+        rows (an interface node of the Craig–Bampton basis)."""
         dofs = np.arange(self.mesh.n_dof)[self.mesh.node_dofs(node)]
         sel = dofs[3:6] if rotations else dofs[0:3]
+        if self.basis is not None:
+            cols = interface_columns(self.basis[sel])
+            if cols is None:
+                raise ValueError(f"node {node} of reduced body '{self.name}' is not one of its interface nodes")
+            return None if np.all(cols < 0) else self.offset + 7 + cols
         gi = self.elastic_map[sel]
         if np.all(gi < 0):
             return None

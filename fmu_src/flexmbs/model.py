@@ -36,6 +36,18 @@ def perpendicular_pair(a):
     return b, np.cross(a, b)
 
 
+def node_at_point(nodes, position, orientation, point, body_name, tol=1e-6):
+    """Index of the node (body-frame `nodes`) at a global point of a flexible body placed at
+    `position` with Euler parameters `orientation` (ValueError if none)."""
+    local = rotation_homogeneous(orientation).T @ (np.asarray(point, float) - position)
+    d = np.linalg.norm(nodes - local, axis=1)
+    i = int(np.argmin(d))
+    if d[i] > tol * max(1.0, np.max(np.abs(nodes))):
+        raise ValueError(f"point {list(np.round(point, 6))} is not a node of flexible body '{body_name}' "
+                         f"(nearest node {i} at distance {d[i]:.3g} m)")
+    return i
+
+
 @dataclass
 class _Placed:
     name: str
@@ -77,15 +89,27 @@ class Model:
 
     def add_flexible_body(self, name, mesh, reference_node=0, position=(0, 0, 0), orientation=(1, 0, 0, 0),
                           velocity=(0, 0, 0), angular_velocity=(0, 0, 0), rayleigh=(0.0, 0.0), invariants=None,
-                          geometric_stiffening=False):
-        """FFRF beam body clamped to `reference_node` (frame = mesh frame placed at position/orientation)."""
+                          geometric_stiffening=False, basis=None):
+        """FFRF beam body clamped to `reference_node` (frame = mesh frame placed at position/orientation).
+
+        With `basis` (n_dof × n_η, the FE DOFs per reduced coordinate: `reduction.full_basis`) the
+        body is reduced, q_f = η, and `invariants` must be its reduced invariants."""
         inv = invariants if invariants is not None else compute_invariants(mesh, reference_node)
-        _, keep = reduction_matrix(mesh.n_dof, mesh.node_dofs(reference_node))
         emap = -np.ones(mesh.n_dof, dtype=int)
-        emap[keep] = self._offset + 7 + np.arange(len(keep))
+        if basis is None:
+            _, keep = reduction_matrix(mesh.n_dof, mesh.node_dofs(reference_node))
+            emap[keep] = self._offset + 7 + np.arange(len(keep))
+        else:
+            if geometric_stiffening:
+                raise ValueError(f"body '{name}': geometric stiffening is not available on a reduced body")
+            if basis.shape != (mesh.n_dof, inv.nf):
+                raise ValueError(f"body '{name}': basis shape {basis.shape} does not match "
+                                 f"({mesh.n_dof}, {inv.nf}) (FE DOFs, reduced coordinates)")
+            unit = (np.count_nonzero(basis, axis=1) == 1) & (np.max(basis, axis=1) == 1.0)
+            emap[unit] = self._offset + 7 + np.argmax(basis[unit], axis=1)
         return self._place(name, inv, position, orientation, velocity, angular_velocity, rayleigh=rayleigh,
                            mesh=mesh, reference_node=reference_node, elastic_map=emap,
-                           geometric_stiffening=geometric_stiffening)
+                           geometric_stiffening=geometric_stiffening, basis=basis)
 
     def body(self, name):
         if name == GROUND:
@@ -115,16 +139,10 @@ class Model:
         self.markers.append(m)
         return m
 
-    def node_at(self, body_name, point, tol=1e-6):
+    def node_at(self, body_name, point):
         """Index of the node of a flexible body at a global point (ValueError if none)."""
         pl = self.body(body_name)
-        local = rotation_homogeneous(pl.p0).T @ (np.asarray(point, float) - pl.R0)
-        d = np.linalg.norm(pl.body.mesh.nodes - local, axis=1)
-        i = int(np.argmin(d))
-        if d[i] > tol * max(1.0, np.max(np.abs(pl.body.mesh.nodes))):
-            raise ValueError(f"point {list(np.round(point, 6))} is not a node of flexible body '{body_name}' "
-                             f"(nearest node {i} at distance {d[i]:.3g} m)")
-        return i
+        return node_at_point(pl.body.mesh.nodes, pl.R0, pl.p0, point, body_name)
 
     def _ground_axes(self, label):
         return [self._marker('axis', GROUND, e, f'{label}.e{i}') for i, e in enumerate(np.eye(3))]

@@ -23,8 +23,10 @@ from . import outputs as out
 from .fe.mesh import BeamMesh, Material
 from .fe.sections import SECTION_DIMS, make_section
 from .functions import make_function
-from .invariants import compute_invariants
-from .model import GROUND, Model, euler_parameters
+from .invariants import compute_invariants, reduction_matrix
+from .model import GROUND, Model, euler_parameters, node_at_point
+from .reduction import (METHODS as REDUCTION_METHODS, Reduction, ReductionError, boundary_coordinates,
+                        craig_bampton, full_basis, reduce_invariants)
 
 
 class SceneError(ValueError):
@@ -253,6 +255,8 @@ class BodySpec:
     reference_node: int = 0
     rayleigh: tuple = (0.0, 0.0)
     geometric_stiffening: bool = False
+    reduction: Reduction = None         # component-mode reduction (None: the nodal body)
+    interface_nodes: tuple = ()         # nodes kept as coordinates by the reduction (reference first)
     mass: float = 0.0
     inertia: np.ndarray = None
     com: np.ndarray = None
@@ -406,8 +410,18 @@ def _check_connected(body, t):
               nodes[loose[0]].tolist())
 
 
+def _reduction(v, path):
+    """`reduction = { method = "craig_bampton", modes = N }` (N ≥ 0 fixed-interface modes)."""
+    t = Table(v, path)
+    r = Reduction(t.get('method', one_of(*REDUCTION_METHODS)), t.get('modes', integer))
+    t.close()
+    return r
+
+
 def _body(name, t, sections, materials):
     kind = t.get('type', one_of('rigid', 'flexible'))
+    if kind == 'rigid' and t.has('reduction'):
+        _fail(t.at('reduction'), "a reduction applies to flexible bodies only; this body is rigid", t.d['reduction'])
     if kind == 'rigid':
         body = BodySpec(name, False, {}, mass=t.get('mass', positive), inertia=t.get('inertia', _inertia),
                         com=t.get('com', vector, np.zeros(3)))
@@ -417,6 +431,10 @@ def _body(name, t, sections, materials):
         body.reference_node = t.get('reference_node', _node(len(nodes)), 0)
         body.rayleigh = t.get('rayleigh', _rayleigh, (0.0, 0.0))
         body.geometric_stiffening = t.get('geometric_stiffening', boolean, False)
+        body.reduction = t.get('reduction', _reduction, None)
+        if body.reduction is not None and body.geometric_stiffening:
+            _fail(t.at('geometric_stiffening'), "geometric stiffening is not available on a reduced body "
+                                                "(remove the reduction or set it false)", True)
         _members(body, t, sections, materials)
     body.placement = _placement(t)
     t.close()
@@ -666,6 +684,11 @@ class Scene:
         for i, n in enumerate(names):
             if n in names[:i]:
                 _fail(f'outputs[{i}].name', "duplicate output name", n)
+        self._reference_modes = {}
+        for name, b in self.bodies.items():
+            if b.reduction is not None:
+                b.interface_nodes = self._interface_nodes(b)
+                self.reduction_basis(name)            # the reference modes, and the checks of `modes`
         cases = root.tables('load_cases')
         self.load_cases = [_load_case(t, n, self) for t, n in zip(cases, _unique_names(cases, 'load case'))]
         root.close()
@@ -730,9 +753,61 @@ class Scene:
         return b
 
     def body_invariants(self, body_name, design=None):
-        """Invariants of a flexible body for a design vector (pure; for finite differences)."""
+        """Invariants of a flexible body for a design vector (pure; for finite differences); of a
+        reduced body its reduced invariants (`reduction.reduce_invariants`)."""
         body = self._flexible(body_name)
-        return compute_invariants(self.mesh(body_name, design), body.reference_node)
+        mesh = self.mesh(body_name, design)
+        if body.reduction is None:
+            return compute_invariants(mesh, body.reference_node)
+        return self._reduced(body, mesh)[0]
+
+    # ----------------------------------------------------------------------------- reduction
+    def _interface_nodes(self, body):
+        """The reference node and every node of `body` used by a joint, force, actuator or output."""
+        nodes = self._mesh(body, self.sections(self.start)).nodes
+        p0 = body.placement['orientation'] / np.linalg.norm(body.placement['orientation'])
+        used = {body.reference_node}
+        for item in self.joints + self.forces:
+            for body_key, point_key in (('body1', 'point'), ('body2', 'point'), ('body1', 'point1'),
+                                        ('body2', 'point2'), ('body', 'point')):
+                if item.kwargs.get(body_key) == body.name and item.kwargs.get(point_key) is not None:
+                    with _at(item.path):
+                        used.add(node_at_point(nodes, body.placement['position'], p0, item.kwargs[point_key],
+                                               body.name))
+        used.update(o['node'] for o in self.outputs if o.get('body') == body.name and 'node' in o)
+        return (body.reference_node, *sorted(used - {body.reference_node}))
+
+    def reduction_basis(self, body_name, design=None):
+        """The Craig–Bampton basis (`reduction.CraigBamptonBasis`) of a reduced body for a design; its
+        fixed-interface modes tracked to those of the start design (module docstring of reduction.py)."""
+        body = self._flexible(body_name)
+        if body.reduction is None:
+            raise SceneError(f"bodies.{body_name}: has no reduction")
+        mesh = self.mesh(body_name, design)
+        return self._basis(body, compute_invariants(mesh, body.reference_node), self._kept_dofs(body, mesh))
+
+    @staticmethod
+    def _kept_dofs(body, mesh):
+        return reduction_matrix(mesh.n_dof, mesh.node_dofs(body.reference_node))[1]
+
+    def _basis(self, body, nodal, keep):
+        """Craig–Bampton basis from the nodal invariants; the first call (start design) sets the reference."""
+        boundary = boundary_coordinates(keep, body.interface_nodes[1:])
+        reference = self._reference_modes.get(body.name)
+        try:
+            basis = craig_bampton(nodal.K, nodal.Mff, boundary, body.reduction.modes, reference)
+        except ReductionError as exc:
+            raise SceneError(f"bodies.{body.name}.reduction.modes: {exc}") from None
+        if reference is None:
+            self._reference_modes[body.name] = basis.modes
+        return basis
+
+    def _reduced(self, body, mesh):
+        """Reduced invariants of a body and its basis BΦ over the FE DOFs."""
+        nodal = compute_invariants(mesh, body.reference_node)
+        keep = self._kept_dofs(body, mesh)
+        Phi = self._basis(body, nodal, keep).Phi
+        return reduce_invariants(nodal, Phi), full_basis(Phi, keep, mesh.n_dof)
 
     def structural_mass(self, design=None):
         """Mass of all beams [kg] (rigid bodies excluded) for a design vector."""
@@ -750,8 +825,10 @@ class Scene:
         for name, b in self.bodies.items():
             if b.flexible:
                 meshes[name] = self._mesh(b, sections)
+                inv, basis = self._reduced(b, meshes[name]) if b.reduction is not None else (None, None)
                 model.add_flexible_body(name, meshes[name], b.reference_node, rayleigh=b.rayleigh,
-                                        geometric_stiffening=b.geometric_stiffening, **b.placement)
+                                        geometric_stiffening=b.geometric_stiffening, invariants=inv, basis=basis,
+                                        **b.placement)
             else:
                 model.add_rigid_body(name, b.mass, b.inertia, b.com, **b.placement)
         inputs = []

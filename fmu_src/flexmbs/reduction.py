@@ -1,0 +1,160 @@
+"""Component-mode (Craig–Bampton) reduction of an FFRF beam body.
+
+The nodal elastic coordinates q_f (after the reference condition) are split into the
+boundary set b, every DOF of the interface nodes (the nodes used by joints, forces,
+actuators and outputs; the reference node is clamped already), and the interior set i.
+Craig & Bampton (1968):
+
+    q_f = Φ η,   Φ = [[ I        0  ],      η = [u_b; η_n]
+                      [ Ψ_c      Ψ_n ]]
+
+with the static constraint modes Ψ_c = −K_ii⁻¹ K_ib (unit displacement of one boundary
+DOF, the others held) and the first `modes` fixed-interface normal modes Ψ_n of
+K_ii ψ = ω² M_ii ψ (M_ii-orthonormal).  The boundary rows of Φ are unit rows, so the
+interface displacements stay coordinates: markers, forces and outputs at an interface
+node read η_b directly (`Body.node_elastic_idx` checks the rows).
+
+The FFRF equations are linear in the invariants (`invariants.py`), so the reduced body
+is the nodal body with every invariant projected: S̄Φ, hΦ, ΦᵀS_klΦ, ΦᵀM_ffΦ, ΦᵀKΦ,
+J1Φ, S_σΦ, S_τΦ (`reduce_invariants`).
+
+Design partials of the reduced invariants are central differences of this pure step
+(`invariants.design_partials`), which now contains an eigen-solution.  An eigensolver
+returns each mode up to its sign and a degenerate pair up to a rotation, so the
+differences are taken on a *tracked* basis: Ψ_n Q with Q the orthogonal polar factor of
+Ψ_nᵀ M_ii Ψ_ref (orthogonal Procrustes onto a fixed reference basis Ψ_ref, the modes of
+the scene's start design).  Ψ_n Q depends only on the subspace span(Ψ_n) — Ψ_n R Q(Ψ_n R)
+= Ψ_n Q(Ψ_n) for every orthogonal R — so it is smooth in the design whenever the
+subspace is, i.e. when ω_modes < ω_modes+1 (checked: `MIN_GAP`).  The responses of the
+reduced model depend on span(Φ) only, so this change of modal coordinates changes no
+result, and Q = I at the reference design.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from .invariants import Invariants
+
+METHODS = ('craig_bampton',)
+
+#: smallest relative gap (ω_{m+1} − ω_m)/ω_m between the last kept and the first dropped
+#: fixed-interface mode: below it the kept subspace is not a smooth function of the design
+#: over a finite-difference step (δ = 1e-5 d moves the frequencies by about 1e-5 relative)
+MIN_GAP = 1e-4
+
+
+@dataclass(frozen=True)
+class Reduction:
+    """The reduction of one flexible body: method and number of fixed-interface modes."""
+    method: str
+    modes: int
+
+
+class ReductionError(ValueError):
+    """A reduction that cannot be built as asked (the message says why and what to choose)."""
+
+
+@dataclass
+class CraigBamptonBasis:
+    """Φ (nf × (n_b + modes)) over the elastic coordinates and the fixed-interface modes."""
+    Phi: np.ndarray
+    boundary: np.ndarray        # elastic coordinate indices of the interface DOFs (η_b order)
+    modes: np.ndarray           # Ψ_n (n_i × modes), tracked (see module docstring)
+    frequencies: np.ndarray     # fixed-interface eigenfrequencies of the kept modes [Hz]
+
+
+def boundary_coordinates(keep, interface_nodes):
+    """Elastic coordinate indices (positions in `keep`, the kept FE DOFs) of the 6 DOFs of every
+    interface node, node by node; the reference node's DOFs are not in `keep`."""
+    dofs = [6 * n + k for n in interface_nodes for k in range(6)]
+    return np.flatnonzero(np.isin(keep, dofs))
+
+
+def available_modes(nf, boundary):
+    """Number of fixed-interface modes a body has: its interior elastic coordinates."""
+    return nf - len(boundary)
+
+
+def craig_bampton(K, M, boundary, modes, reference=None):
+    """Craig–Bampton basis of the elastic coordinates for stiffness K and mass M (nf × nf).
+
+    `reference` (n_i × modes) is the basis the fixed-interface modes are tracked to
+    (None: the modes as the eigensolver returns them, for the reference design itself)."""
+    K = K.toarray() if sp.issparse(K) else np.asarray(K)
+    M = M.toarray() if sp.issparse(M) else np.asarray(M)
+    nf = K.shape[0]
+    interior = np.setdiff1d(np.arange(nf), boundary)
+    n_i = len(interior)
+    if not 0 <= modes <= n_i:
+        raise ReductionError(f"modes = {modes}: the body has {n_i} fixed-interface modes "
+                             f"({nf} elastic coordinates, {len(boundary)} at interface nodes)")
+    Kii, Kib, Mii = K[np.ix_(interior, interior)], K[np.ix_(interior, boundary)], M[np.ix_(interior, interior)]
+    constraint = -sla.solve(Kii, Kib, assume_a='pos') if len(boundary) else np.zeros((n_i, 0))
+    if modes:
+        top = min(modes + 1, n_i)
+        lam, psi = sla.eigh(Kii, Mii, subset_by_index=[0, top - 1])
+        if top > modes and not _separated(lam, modes):
+            f = np.sqrt(lam[modes - 1:modes + 1]) / (2 * np.pi)
+            every = sla.eigvalsh(Kii, Mii)
+            below = max((m for m in range(modes) if m == 0 or _separated(every, m)), default=0)
+            above = next((m for m in range(modes + 1, n_i) if _separated(every, m)), n_i)
+            raise ReductionError(
+                f"modes = {modes} cuts between two (nearly) equal fixed-interface frequencies "
+                f"{f[0]:.9g} Hz and {f[1]:.9g} Hz: the kept subspace is not defined; choose "
+                f"modes = {below} or {above}")
+        lam, psi = lam[:modes], psi[:, :modes]
+        if reference is not None:
+            U, _, Vt = np.linalg.svd(psi.T @ Mii @ reference)
+            psi = psi @ (U @ Vt)
+    else:
+        lam, psi = np.zeros(0), np.zeros((n_i, 0))
+    nb = len(boundary)
+    Phi = np.zeros((nf, nb + modes))
+    Phi[boundary, np.arange(nb)] = 1.0
+    Phi[np.ix_(interior, np.arange(nb))] = constraint
+    Phi[np.ix_(interior, np.arange(nb, nb + modes))] = psi
+    return CraigBamptonBasis(Phi, np.asarray(boundary), psi, np.sqrt(np.maximum(lam, 0.0)) / (2 * np.pi))
+
+
+def _separated(lam, m):
+    """Whether eigenvalue m (0-based, the first dropped) is MIN_GAP above eigenvalue m − 1 in frequency."""
+    return np.sqrt(lam[m]) - np.sqrt(lam[m - 1]) >= MIN_GAP * np.sqrt(lam[m - 1])
+
+
+def reduce_invariants(inv, Phi):
+    """The invariants of the body with q_f = Φ η (the FFRF terms are linear in them):
+    S̄Φ, hΦ, ΦᵀS_klΦ, ΦᵀM_ffΦ, ΦᵀKΦ, J1Φ, S_σΦ, S_τΦ; m, I1, P0, J0 and the mass unchanged.
+    The element geometric stiffness is not carried (geometric stiffening is refused with a
+    reduction: `scene.py`)."""
+    nf = inv.nf
+
+    def project(A):
+        return sp.csr_matrix(Phi.T @ (A @ Phi))
+    S = sp.vstack([project(inv.S[(3 * k + l) * nf:(3 * k + l + 1) * nf]) for k in range(3) for l in range(3)])
+    return Invariants(
+        m=inv.m, I1=inv.I1, Sbar=np.asarray(inv.Sbar @ Phi), P0=inv.P0, h=np.asarray(inv.h @ Phi),
+        S=S.tocsr(), Mff=project(inv.Mff), K=project(inv.K), J0=inv.J0, J1=np.asarray(inv.J1 @ Phi),
+        S_sigma=sp.csr_matrix(inv.S_sigma @ Phi), S_tau=sp.csr_matrix(inv.S_tau @ Phi), mass=inv.mass,
+        Kg=np.zeros((0, 12, 12)), axial=np.zeros((0, 12)))
+
+
+def full_basis(Phi, keep, n_dof):
+    """B Φ: the FE DOF vector u = (BΦ) η of a reduced body (zero rows at the reference node)."""
+    full = np.zeros((n_dof, Phi.shape[1]))
+    full[keep] = Phi
+    return full
+
+
+def interface_columns(rows):
+    """Columns of η that rows of BΦ read when they are unit rows (interface DOFs); None if any
+    row is not a unit row (an interior node), all −1 for zero rows (the reference node)."""
+    cols = np.argmax(np.abs(rows), axis=1)
+    unit = np.zeros_like(rows)
+    unit[np.arange(len(rows)), cols] = 1.0
+    if np.array_equal(rows, unit):
+        return cols
+    if not np.any(rows):
+        return -np.ones(len(rows), dtype=int)
+    return None
