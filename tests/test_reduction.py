@@ -1,0 +1,136 @@
+"""Craig–Bampton reduction of flexible bodies (fmu_src/flexmbs/reduction.py).
+
+References independent of the reduction code: the Euler–Bernoulli clamped–clamped beam
+frequencies (the fixed-interface modes of the pendulum, interfaces at both ends), the
+eigenfrequencies of the full FE body (the reduced body is a Rayleigh–Ritz model of it:
+its frequencies lie above and converge), the nodal simulation (a basis spanning every
+elastic coordinate reproduces it), and central differences of the whole reduced
+simulation for the design sensitivities, with the machinery of test_sensitivity.py.
+"""
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from flexmbs.scene import SceneError, load_scene
+from flexmbs.sensitivity import simulate_with_sensitivities
+from test_sensitivity import H, T_END, response_groups, scene_data, tangent_groups
+
+#: kept fixed-interface modes per body: the slider-crank's tubes have equal frequency pairs
+#: (the rod a fourfold cluster, two equal clamped halves), the counts keep whole clusters
+MODES = {'flexible_pendulum': {'beam': 4}, 'slider_crank': {'crank': 5, 'rod': 8}}
+
+
+def reduced_data(name, modes=None):
+    d = scene_data(name)
+    for body, m in (modes or MODES[name]).items():
+        d['bodies'][body]['reduction'] = {'method': 'craig_bampton', 'modes': m}
+    return d
+
+
+def rejected(edit, match):
+    d = reduced_data('flexible_pendulum')
+    edit(d)
+    with pytest.raises(SceneError, match=match):
+        load_scene(d)
+
+
+def test_scene_rejects_bad_reductions():
+    beam = lambda d: d['bodies']['beam']['reduction']
+    rejected(lambda d: beam(d).update(method='guyan'), r"bodies\.beam\.reduction\.method: must be one of")
+    rejected(lambda d: beam(d).update(modes=-1), r"bodies\.beam\.reduction\.modes: must be an integer >= 0")
+    rejected(lambda d: beam(d).update(modes=43), r"bodies\.beam\.reduction\.modes: modes = 43: the body has 42 "
+                                                 r"fixed-interface modes")
+    rejected(lambda d: beam(d).update(nodes=3), r"bodies\.beam\.reduction\.nodes: unknown key")
+    rejected(lambda d: d['bodies']['tipmass'].update(reduction={'method': 'craig_bampton', 'modes': 2}),
+             r"bodies\.tipmass\.reduction: a reduction applies to flexible bodies only")
+    rejected(lambda d: d['bodies']['beam'].update(geometric_stiffening=True),
+             r"bodies\.beam\.geometric_stiffening: geometric stiffening is not available on a reduced body")
+
+
+def test_a_cut_inside_a_degenerate_cluster_is_refused_with_the_valid_counts():
+    with pytest.raises(SceneError, match=r"bodies\.rod\.reduction\.modes: modes = 6 cuts between two \(nearly\) "
+                                         r"equal fixed-interface frequencies .* choose modes = 4 or 8"):
+        load_scene(reduced_data('slider_crank', {'rod': 6}))
+
+
+def test_interface_nodes_are_coordinates_and_interior_nodes_are_refused():
+    scene = load_scene(reduced_data('flexible_pendulum'))
+    assert scene.bodies['beam'].interface_nodes == (0, 1)           # reference node, pin ... tip outputs
+    built = scene.build()
+    body = built.system.bodies[0]
+    assert body.nf == 6 + 4                                          # tip node's 6 DOFs + 4 modes
+    np.testing.assert_array_equal(body.node_elastic_idx(1), body.f_idx[:3])
+    np.testing.assert_array_equal(body.node_elastic_idx(1, rotations=True), body.f_idx[3:6])
+    assert body.node_elastic_idx(0) is None
+    with pytest.raises(ValueError, match="node 5 of reduced body 'beam' is not one of its interface nodes"):
+        body.node_elastic_idx(5)
+
+
+def test_fixed_interface_frequencies_match_the_clamped_clamped_beam():
+    """Pendulum: interfaces at both ends, so the fixed-interface modes are the clamped–clamped
+    beam's, f_n = (β_n L)²/(2π L²) √(EI/ρA) with β_1 L = 4.73004, bending about y (EI_y) first."""
+    basis = load_scene(reduced_data('flexible_pendulum')).reduction_basis('beam')
+    E, rho, b, h, L = 210e9, 7850.0, 0.02, 0.01, 1.0
+    f_y = 4.73004074 ** 2 / (2 * np.pi * L ** 2) * np.sqrt(E * b * h ** 3 / 12 / (rho * b * h))
+    f_z = 4.73004074 ** 2 / (2 * np.pi * L ** 2) * np.sqrt(E * h * b ** 3 / 12 / (rho * b * h))
+    assert basis.frequencies[0] == pytest.approx(f_y, rel=2e-3)     # 8 elements: FE error ~1e-4 .. 1e-3
+    assert basis.frequencies[1] == pytest.approx(f_z, rel=2e-3)
+
+
+def test_reduced_frequencies_bound_and_converge_to_the_full_fe_body():
+    scene = load_scene(reduced_data('flexible_pendulum'))
+    nodal = load_scene(scene_data('flexible_pendulum')).body_invariants('beam')
+    full = np.sqrt(sla.eigvalsh(nodal.K.toarray(), nodal.Mff.toarray())[:4])
+    errors = []
+    for modes in (2, 4, 8, 16):
+        d = reduced_data('flexible_pendulum', {'beam': modes})
+        inv = load_scene(d).body_invariants('beam')
+        reduced = np.sqrt(sla.eigvalsh(inv.K.toarray(), inv.Mff.toarray())[:4])
+        assert np.all(reduced >= full * (1 - 1e-12))                # Rayleigh–Ritz upper bounds
+        errors.append(np.max(reduced / full - 1))
+    assert all(a > b for a, b in zip(errors, errors[1:])), errors
+    assert errors[-1] < 1e-4, errors                                # measured 2.0e-5 with 16 modes
+    assert scene.body_invariants('beam').nf == 10
+
+
+def test_a_basis_of_every_interior_mode_reproduces_the_nodal_simulation():
+    nodal = simulate_with_sensitivities(load_scene(scene_data('flexible_pendulum')), seeds=np.zeros((0, 2)),
+                                        end_time=0.05, step_size=H)
+    full = simulate_with_sensitivities(load_scene(reduced_data('flexible_pendulum', {'beam': 42})),
+                                       seeds=np.zeros((0, 2)), end_time=0.05, step_size=H)
+    assert [c for c in full.columns] == [c for c in nodal.columns]
+    np.testing.assert_allclose(full.data, nodal.data, rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(full.ks['beam'][0], nodal.ks['beam'][0], rtol=1e-8)
+
+
+def test_tracked_basis_is_continuous_in_the_design_through_a_degenerate_cluster():
+    """The rod's fourfold cluster: the eigensolver's modes jump under a 1e-5 design step, the
+    tracked basis moves by O(step)."""
+    scene = load_scene(reduced_data('slider_crank'))
+    d = scene.start.copy()
+    step = 1e-5 * d[0]
+    base = scene.reduction_basis('rod', d).Phi
+    up = d.copy()
+    up[0] += step
+    moved = scene.reduction_basis('rod', up).Phi
+    assert np.max(np.abs(moved - base)) / step < 1e3 * np.max(np.abs(base))
+
+
+@pytest.mark.parametrize('name', ['flexible_pendulum', 'slider_crank'])
+def test_direct_differentiation_of_the_reduced_body_matches_central_differences(name):
+    """As test_sensitivity.py: δ = 1e-5 d, every design variable, nodes, KS per body and mass."""
+    scene = load_scene(reduced_data(name))
+    res = simulate_with_sensitivities(scene, end_time=T_END, step_size=H)
+    x0, none = scene.start, np.zeros((0, len(scene.start)))
+    _, node_cols = response_groups(res, scene)
+    worst = {}
+    for j, var in enumerate(scene.design):
+        delta = 1e-5 * x0[j]
+        at = [response_groups(simulate_with_sensitivities(scene, x0 + s * delta * np.eye(len(x0))[j], none,
+                                                          end_time=T_END, step_size=H), scene)[0] for s in (1, -1)]
+        dd = tangent_groups(res, node_cols, j)
+        for g in at[0]:
+            fd = (at[0][g] - at[1][g]) / (2.0 * delta)
+            assert np.max(np.abs(fd)) > 0.0, f'{name}: {g} does not depend on {var.name}'
+            worst[(var.name, g)] = np.max(np.abs(dd[g] - fd)) / np.max(np.abs(fd))
+    assert max(worst.values()) < 1e-6, worst
