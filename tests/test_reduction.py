@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
+from flexmbs.reduction import ReductionError, craig_bampton
 from flexmbs.scene import SceneError, load_scene
 from flexmbs.sensitivity import simulate_with_sensitivities
 from test_sensitivity import H, T_END, response_groups, scene_data, tangent_groups
@@ -134,3 +135,16 @@ def test_direct_differentiation_of_the_reduced_body_matches_central_differences(
             assert np.max(np.abs(fd)) > 0.0, f'{name}: {g} does not depend on {var.name}'
             worst[(var.name, g)] = np.max(np.abs(dd[g] - fd)) / np.max(np.abs(fd))
     assert max(worst.values()) < 1e-6, worst
+
+
+def test_tracking_to_an_orthogonal_reference_is_refused():
+    """A reference subspace M-orthogonal to the kept one (the next modes): the polar factor is
+    undefined and the basis is refused, not returned with arbitrary signs."""
+    scene = load_scene(reduced_data('flexible_pendulum'))
+    inv = load_scene(scene_data('flexible_pendulum')).body_invariants('beam')
+    boundary = scene.reduction_basis('beam').boundary
+    next_modes = craig_bampton(inv.K, inv.Mff, boundary, 8).modes[:, 4:]
+    with pytest.raises(ReductionError, match="mode tracking is lost"):
+        craig_bampton(inv.K, inv.Mff, boundary, 4, reference=next_modes)
+    same = craig_bampton(inv.K, inv.Mff, boundary, 4, reference=scene.reduction_basis('beam').modes)
+    np.testing.assert_allclose(same.Phi, scene.reduction_basis('beam').Phi, atol=1e-12)

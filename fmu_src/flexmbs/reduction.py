@@ -45,6 +45,11 @@ METHODS = ('craig_bampton',)
 MIN_GAP = 1e-4
 
 
+#: smallest cosine of the principal angles between the kept subspace and the reference one for
+#: which the tracking (polar factor of Ψ_nᵀ M_ii Ψ_ref) is accepted: it is singular at 0
+MIN_OVERLAP = 0.05
+
+
 @dataclass(frozen=True)
 class Reduction:
     """The reduction of one flexible body: method and number of fixed-interface modes."""
@@ -106,7 +111,12 @@ def craig_bampton(K, M, boundary, modes, reference=None):
                 f"modes = {below} or {above}")
         lam, psi = lam[:modes], psi[:, :modes]
         if reference is not None:
-            U, _, Vt = np.linalg.svd(psi.T @ Mii @ reference)
+            U, cosines, Vt = np.linalg.svd(psi.T @ Mii @ reference)
+            if cosines.min() < MIN_OVERLAP:
+                raise ReductionError(
+                    f"modes = {modes}: the kept fixed-interface subspace has turned away from that of the "
+                    f"start design (smallest principal cosine {cosines.min():.3g} < {MIN_OVERLAP}): the "
+                    f"mode tracking is lost; start the scene nearer this design or keep more modes")
             psi = psi @ (U @ Vt)
     else:
         lam, psi = np.zeros(0), np.zeros((n_i, 0))
