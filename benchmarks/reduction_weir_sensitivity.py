@@ -44,7 +44,8 @@ def main(end_time):
         dd = tangent_groups(res, node_cols, j)
         for g in at[0]:
             fd = (at[0][g] - at[1][g]) / (2.0 * delta)
-            rows.append((var.name, g, f'{np.max(np.abs(fd)):.4g}', f'{np.max(np.abs(dd[g] - fd)) / np.max(np.abs(fd)):.2e}'))
+            error = np.max(np.abs(dd[g] - fd)) / np.max(np.abs(fd))
+            rows.append((var.name, g, f'{np.max(np.abs(fd)):.4g}', f'{error:.2e}'))
     title = (f"Coarse weir stand-alone, reduced (modes {used}), {end_time} s, {res.stats['steps']} steps: "
              f"DDM against central differences of the whole run, delta = 1e-5 d")
     print(title)
