@@ -5,11 +5,9 @@
   `CoupledEvaluator` re-run at d ± δ e_j, every run computing its own stabilisation gains
   from the hydraulic FMU's interface Jacobian (δ = 2e-6 d_j: the KS with ρ = 100 is strongly
   curved, a larger step shows its truncation error), with Newton tolerances at the
-  round-off floor; at the default design each of the 8 columns of the gradient (d ± δ e_j);
-  at a design with every variable moved by 20-25 % and another fluid at another temperature,
-  the gradient along two directions that move every variable at once (d ∘ (1 ± δ s), s of
-  signs ±1 in two patterns: the directional derivative Σ_j ∂r/∂d_j d_j s_j sums all 8 columns
-  of the run, so a wrong column shows in both).
+  round-off floor; each of the 8 columns of the gradient (d ± δ e_j), at the default design
+  and at a design with every variable moved by 20-25 % and another fluid at another
+  temperature.
 * A coarse optimisation converges to a feasible design lighter than a fully stressed
   start that violates the limit, which meets the first-order (KKT) conditions with the
   gradients of its last evaluation, and writes its history.
@@ -46,10 +44,8 @@ def moved_design(scene):
 
 
 DESIGN = [v.name for v in load_scene(COARSE).design]
-#: sign patterns s of the relative directions at the moved design
-SIGNS = {'alternating': np.resize([1.0, -1.0], len(DESIGN)), 'pairs': np.resize([1.0, 1.0, -1.0, -1.0], len(DESIGN))}
-#: (case, label) of every check: the columns at the default design, the directions at the moved one
-CHECKS = [('default', name) for name in DESIGN] + [('moved', label) for label in SIGNS]
+#: (case, design variable) of every check: each column of the gradient at both designs
+CHECKS = [(case, name) for case in ('default', 'moved') for name in DESIGN]
 
 
 @pytest.fixture(scope='module')
@@ -67,21 +63,13 @@ def fd_case(coarse, request):
     return request.param, ev, d0, ev(d0)
 
 
-def relative_direction(case, label, d0):
-    """The perturbation direction p of a check (d0 ± δ p): d0_j e_j for a column, d0 ∘ s for a sign pattern."""
-    if case == 'default':
-        return d0 * np.eye(len(d0))[DESIGN.index(label)]
-    return d0 * SIGNS[label]
-
-
 @pytest.mark.parametrize('fd_case, label', [pytest.param(case, label, marks=pytest.mark.xdist_group(
     f'optimize_fd_{case}'), id=f'{case}-{label}') for case, label in CHECKS], indirect=['fd_case'])
 def test_coupled_gradients_match_central_differences(fd_case, label):
-    """The derivative of the mass and of KS_e of every element along p = d0_j e_j (one variable) or d0 ∘ s
-    (all at once), ∇r · p, against (r(d0 + δ p) − r(d0 − δ p)) / 2δ with δ = 2e-6, relative to max |FD|
-    of each."""
+    """The derivative of the mass and of KS_e of every element along p = d0_j e_j (variable j), ∇r · p,
+    against (r(d0 + δ p) − r(d0 − δ p)) / 2δ with δ = 2e-6, relative to max |FD| of each."""
     case, ev, d0, nominal = fd_case
-    delta, p = 2e-6, relative_direction(case, label, d0)
+    delta, p = 2e-6, d0 * np.eye(len(d0))[DESIGN.index(label)]
     plus, minus = ev(d0 + delta * p, directions=False), ev(d0 - delta * p, directions=False)   # values only
     worst = {}
     for key, dd, fd in (('mass', np.array([nominal.mass_grad @ p]), np.array([(plus.mass - minus.mass) / (2 * delta)])),
