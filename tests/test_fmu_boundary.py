@@ -409,9 +409,8 @@ class HydraulicCylinder(Fmi2Slave):
 
 def test_the_wrapper_makes_no_invalid_memory_access_up_to_process_exit(fmus, tmp_path):
     """memcheck over a whole fmpy host: instantiate, a good and a discarded step, free, the same again and the
-    process exit,
-    where the library destructor runs (pythonfmu 0.7 released its PyState there a second time: "corrupted
-    double-linked list" in 1 of about 30 fresh-clone CI runs).  The FMU is HydraulicCylinder.fmu as built, with
+    process exit, where the library destructor runs (pythonfmu 0.7 released its PyState there a second time:
+    "corrupted double-linked list" in 1 of about 30 fresh-clone CI runs).  The FMU is HydraulicCylinder.fmu as built, with
     its slave module replaced by PROBE_SLAVE: the wrapper binary is the same in both FMUs."""
     import shutil
     import zipfile
