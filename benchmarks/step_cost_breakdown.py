@@ -1,19 +1,27 @@
-"""Where a time step of the stand-alone weir goes: Newton counts and the cost of each call.
+"""Where a time step goes: Newton counts and the cost of each call, plain and with 8 directions.
 
-One process, the stand-alone Tyrolean weir (servo drive of weir_mesh_convergence.py) over
-``--end-time`` seconds at its scene step, run twice each without and with the 8 design
-directions (`simulate`, `simulate_with_sensitivities`); the second run of each is reported.
-Per step: CPU time, Newton iterations, residual-only evaluations (`System.residual`),
-evaluations with the Jacobian (`System.evaluate`) and iteration matrices
-(`System.iteration_matrix`, each one LU); for the sensitivity run also the time of the
-invariant partials (once per run) and of the tangent part of the steps (both wall time).  Then the median CPU
-time of one call of each at a state of the run.
+One process per engine; per scene (the stand-alone Tyrolean weir with the servo drive of
+weir_mesh_convergence.py, and any other models/ scene as it is) over ``--end-time`` seconds at
+its scene step, run twice each without and with 8 design directions (`simulate`,
+`simulate_with_sensitivities`; a scene with fewer design variables cycles its seeds through
+them); the second run of each is reported.  Per step: CPU time, Newton iterations,
+residual-only evaluations (`System.residual`), evaluations with the Jacobian (`System.evaluate`)
+and iteration matrices (`System.iteration_matrix`, each one LU); for the sensitivity run also the
+time of the invariant partials (once per run) and of the tangent part of the steps (both wall
+time).  Then the median CPU time of one call of each at a state of the run.
 
-    python benchmarks/step_cost_breakdown.py [--end-time 0.8] [--scene tyrolean_weir]
+``--baseline DIR`` first runs the same measurement on the engine in DIR (an fmu_src directory,
+e.g. of a `git worktree` of an older commit) in a subprocess, so that both engines are measured
+in one run under the same machine load.
+
+    python benchmarks/step_cost_breakdown.py [--scene tyrolean_weir slider_crank] [--end-time 0.8 0.2]
+        [--baseline DIR]
 
 Writes benchmarks/results/step_cost_breakdown.txt.
 """
 import argparse
+import json
+import subprocess
 import sys
 import time
 import tomllib
@@ -23,18 +31,11 @@ import numpy as np
 import scipy.linalg as sla
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path[:0] = [str(ROOT), str(ROOT / 'fmu_src'), str(ROOT / 'benchmarks')]
-
-from flexmbs.scene import load_scene                      # noqa: E402
-from flexmbs.sensitivity import simulate_with_sensitivities  # noqa: E402
-from flexmbs.simulation import new_stepper, simulate      # noqa: E402
-from flexmbs.system import System                         # noqa: E402
-from weir_mesh_convergence import standalone              # noqa: E402
-
 COUNTED = ('residual', 'evaluate', 'iteration_matrix')
+DIRECTIONS = 8
 
 
-def counting():
+def counting(System):
     """Wrap the counted System methods; returns the dict of call counts."""
     calls = dict.fromkeys(COUNTED, 0)
     for name in COUNTED:
@@ -56,38 +57,30 @@ def median_ms(f, n=30):
     return 1e3 * float(np.median(samples))
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--scene', default='tyrolean_weir')
-    ap.add_argument('--end-time', type=float, default=0.8)
-    a = ap.parse_args()
-    with (ROOT / 'models' / f'{a.scene}.toml').open('rb') as fh:
-        scene = load_scene(standalone(tomllib.load(fh)))
-    calls = counting()
+def measure(scene_name, end_time):
+    """Rows (plain, 8 directions) and the per-call costs of one scene, with the engine on sys.path."""
+    from flexmbs.scene import load_scene
+    from flexmbs.sensitivity import simulate_with_sensitivities
+    from flexmbs.simulation import new_stepper, simulate
+    from flexmbs.system import System
+    from weir_mesh_convergence import CYCLES, standalone
+    with (ROOT / 'models' / f'{scene_name}.toml').open('rb') as fh:
+        data = tomllib.load(fh)
+    scene = load_scene(standalone(data) if data['scene']['name'] in CYCLES else data)
+    nd = len(scene.build().design)
+    seeds = np.eye(nd)[np.arange(DIRECTIONS) % nd]
+    calls = counting(System)
     rows = {}
-    for label in ('plain', '8 directions') * 2:
+    for label in ('plain', f'{DIRECTIONS} directions') * 2:
         for k in calls:
             calls[k] = 0
         t0 = time.process_time()
         if label == 'plain':
-            r = simulate(scene.build(), end_time=a.end_time)
+            r = simulate(scene.build(), end_time=end_time)
         else:
-            r = simulate_with_sensitivities(scene, end_time=a.end_time)
+            r = simulate_with_sensitivities(scene, end_time=end_time, seeds=seeds)
         cpu = time.process_time() - t0
-        rows[label] = dict(cpu=cpu, stats=r.stats, calls=dict(calls))
-    lines = [f'stand-alone {a.scene}, {a.end_time} s; CPU per step (second run of each), counts per step', '',
-             f'{"run":14s} {"steps":>6s} {"CPU [s]":>8s} {"ms/step":>8s} {"Newton":>7s} {"residual":>9s} '
-             f'{"Jacobian":>9s} {"LU":>5s} {"partials [s wall]":>17s} {"tangents [ms/step wall]":>24s}']
-    for label, row in rows.items():
-        s, c, n = row['stats'], row['calls'], row['stats']['steps']
-        lines.append(f'{label:14s} {n:6d} {row["cpu"]:8.2f} {1e3 * row["cpu"] / n:8.1f} '
-                     f'{s["newton_iterations"] / n:7.2f} {c["residual"] / n:9.2f} {c["evaluate"] / n:9.2f} '
-                     f'{c["iteration_matrix"] / n:5.2f} {s.get("partials_time", 0.0):17.2f} '
-                     f'{1e3 * s.get("tangent_time", 0.0) / n:24.1f}')
-    sens, plain = rows['8 directions'], rows['plain']
-    stepping = (sens['cpu'] - sens['stats']['partials_time']) / plain['cpu']
-    lines += ['', f'8 directions / plain, CPU of the whole run: {sens["cpu"] / plain["cpu"]:.2f}x; '
-                  f'without the invariant partials (once per run): {stepping:.2f}x']
+        rows[label] = dict(cpu=cpu, stats={k: float(v) for k, v in r.stats.items()}, calls=dict(calls))
     built = scene.build()
     st = new_stepper(built, built.solver['step_size']).initialize()
     for _ in range(10):
@@ -95,13 +88,60 @@ def main():
     sysm, z = built.system, np.concatenate([st.qdd, st.lam])
     sysm.evaluate(st.t, st.q, st.qd, z)
     matrix = sysm.iteration_matrix(st.beta_p, st.gamma_p, st.dense)
-    lines += ['', f'one call at t = {st.t:.2f} s (N = {sysm.N}), median CPU [ms]:',
-              f'  residual only                 {median_ms(lambda: sysm.residual(st.t, st.q, st.qd, z)):7.2f}',
-              f'  residual + Jacobian           {median_ms(lambda: sysm.evaluate(st.t, st.q, st.qd, z)):7.2f}',
-              f'  iteration matrix              '
-              f'{median_ms(lambda: sysm.iteration_matrix(st.beta_p, st.gamma_p, st.dense)):7.2f}',
-              f'  LU of it (dense)              '
-              f'{median_ms(lambda: sla.lu_factor(matrix, check_finite=False)):7.2f}']
+    costs = dict(t=st.t, N=sysm.N, dense=st.dense,
+                 residual=median_ms(lambda: sysm.residual(st.t, st.q, st.qd, z)),
+                 evaluate=median_ms(lambda: sysm.evaluate(st.t, st.q, st.qd, z)),
+                 matrix=median_ms(lambda: sysm.iteration_matrix(st.beta_p, st.gamma_p, st.dense)),
+                 lu=median_ms(lambda: sla.lu_factor(matrix, check_finite=False)) if st.dense else float('nan'))
+    return dict(rows=rows, costs=costs)
+
+
+def table(label, scene_name, end_time, m):
+    rows, c = m['rows'], m['costs']
+    lines = [f'{label}: {scene_name}, {end_time} s; CPU per step (second run of each), counts per step', '',
+             f'{"run":14s} {"steps":>6s} {"CPU [s]":>8s} {"ms/step":>8s} {"Newton":>7s} {"residual":>9s} '
+             f'{"Jacobian":>9s} {"LU":>5s} {"partials [s wall]":>17s} {"tangents [ms/step wall]":>24s}']
+    for run, row in rows.items():
+        s, k, n = row['stats'], row['calls'], row['stats']['steps']
+        lines.append(f'{run:14s} {int(n):6d} {row["cpu"]:8.2f} {1e3 * row["cpu"] / n:8.1f} '
+                     f'{s["newton_iterations"] / n:7.2f} {k["residual"] / n:9.2f} {k["evaluate"] / n:9.2f} '
+                     f'{k["iteration_matrix"] / n:5.2f} {s.get("partials_time", 0.0):17.2f} '
+                     f'{1e3 * s.get("tangent_time", 0.0) / n:24.1f}')
+    sens, plain = rows[f'{DIRECTIONS} directions'], rows['plain']
+    stepping = (sens['cpu'] - sens['stats']['partials_time']) / plain['cpu']
+    lines += ['', f'{DIRECTIONS} directions / plain, CPU of the whole run: {sens["cpu"] / plain["cpu"]:.2f}x; '
+                  f'without the invariant partials (once per run): {stepping:.2f}x',
+              '', f'one call at t = {c["t"]:.2f} s (N = {c["N"]}), median CPU [ms]:',
+              f'  residual only                 {c["residual"]:7.2f}',
+              f'  residual + Jacobian           {c["evaluate"]:7.2f}',
+              f'  iteration matrix              {c["matrix"]:7.2f}',
+              f'  LU of it (dense)              {c["lu"]:7.2f}', '']
+    return lines
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--scene', nargs='+', default=['tyrolean_weir', 'slider_crank'])
+    ap.add_argument('--end-time', nargs='+', type=float, default=[0.8, 0.2], help='one per scene [s]')
+    ap.add_argument('--baseline', help='fmu_src directory of an engine to measure first, in a subprocess')
+    ap.add_argument('--engine', help=argparse.SUPPRESS)        # the subprocess: this engine, JSON to stdout
+    a = ap.parse_args()
+    if len(a.end_time) != len(a.scene):
+        ap.error(f'--end-time needs one value per scene ({len(a.scene)}), got {len(a.end_time)}')
+    engine = Path(a.engine or ROOT / 'fmu_src').resolve()
+    sys.path[:0] = [str(engine), str(ROOT / 'benchmarks')]
+    if a.engine:
+        json.dump([measure(s, T) for s, T in zip(a.scene, a.end_time)], sys.stdout)
+        return
+    lines = []
+    if a.baseline:
+        baseline = Path(a.baseline).resolve()
+        out = subprocess.run([sys.executable, __file__, '--engine', str(baseline), '--scene', *a.scene,
+                              '--end-time', *map(str, a.end_time)], check=True, capture_output=True, text=True)
+        for s, T, m in zip(a.scene, a.end_time, json.loads(out.stdout)):
+            lines += table(f'baseline engine {baseline}', s, T, m)
+    for s, T in zip(a.scene, a.end_time):
+        lines += table(f'this engine {engine}', s, T, measure(s, T))
     text = '\n'.join(lines)
     print(text)
     out = ROOT / 'benchmarks' / 'results'

@@ -9,8 +9,15 @@ spectral radius ρ∞:  α_m = (2ρ∞ − 1)/(ρ∞ + 1), α_f = ρ∞/(ρ∞ +
     q̇_{n+1}  = q̇_n + h(1 − γ) a_n + h γ a_{n+1}
 
 so ∂q/∂q̈ = β' = h²β(1 − α_f)/(1 − α_m), ∂q̇/∂q̈ = γ' = hγ(1 − α_f)/(1 − α_m), and the
-Newton iteration matrix is S = J_z + γ' J_q̇ + β' J_q.  Predictor: z⁰ = [q̈_n, λ_n];
-corrector: Newton–Raphson; the factorised S is reused across iterations and steps
+Newton iteration matrix is S = J_z + γ' J_q̇ + β' J_q.  Predictor
+
+    z⁰ = (1 − ρ∞) z_n + ρ∞ z_{n−1},   z = [q̈, λ]   (z⁰ = z_n on the first step),
+
+exact for constant z and for a sequence (−ρ∞)^n: for ωh → ∞ all eigenvalues of the scheme's
+amplification matrix tend to −ρ∞, so a mode the step does not resolve alternates in sign and
+shrinks by about ρ∞ per step (on the stand-alone weir at h = 20 ms, where such modes dominate
+the change of q̈ between steps, this predictor saves about one iteration per step).
+Corrector: Newton–Raphson; the factorised S is reused across iterations and steps
 (modified Newton) and refreshed when the contraction is slower than 0.2 per iteration
 (`jacobian_reuse=False` gives full Newton).
 
@@ -21,10 +28,12 @@ differentiating F(z_{n+1}(d); q_{n+1}(d), q̇_{n+1}(d), d) = 0 gives, per direct
 
 where ∇q_pred, ∇q̇_pred are the parts of ∇q_{n+1}, ∇q̇_{n+1} that do not depend on
 ∇q̈_{n+1}, and ∇_d F is the pseudo-load (body residuals evaluated with the invariant
-tangents, plus −∇F ∂ℓ/∂q of actuators whose u, k, c carry tangents).  With tangents, S is evaluated and
-factorised once per step at the converged point and all directions reuse it (the next
-step's Newton starts from this matrix).  The tangents are then advanced by the same
-update formulas as the values.
+tangents, plus −∇F ∂ℓ/∂q of actuators whose u, k, c carry tangents).  This needs S at the
+converged point: with tangents, the Newton iteration that is expected to be the last one
+(predicted correction ‖Δz_k‖²/‖Δz_{k−1}‖ ≤ tol) is made with a fresh S, and the step only
+converges on a fresh iteration whose correction is below tol, so that S is the matrix at
+the result up to tol; all directions reuse its LU (and so does the next step's Newton).
+The tangents are then advanced by the same update formulas as the values.
 """
 import copy
 import time
@@ -96,6 +105,7 @@ class GeneralizedAlpha:
         self.q, self.qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
         n = system.n
         self.qdd, self.a, self.lam = np.zeros(n), np.zeros(n), np.zeros(system.m)
+        self.z_previous = None            # z_{n−1} of the predictor, None before the first step
         self.tangents = tangents
         self.newton_iterations = 0
         self.tangent_time = 0.0           # wall time [s] of the sensitivity part of the steps
@@ -160,6 +170,7 @@ class GeneralizedAlpha:
                 break
         self.qdd, self.lam = z[:n].copy(), z[n:].copy()
         self.a = self.qdd.copy()
+        self.z_previous = None
         if self.tangents is not None:
             tg = self.tangents
             tg.reset(n, self.sys.m)
@@ -179,14 +190,15 @@ class GeneralizedAlpha:
         a_base = (af * self.qdd - am * self.a) / (1.0 - am)           # a_{n+1} = c q̈ + a_base
         q_pred = self.q + h * self.qd + h * h * (0.5 - bet) * self.a + h * h * bet * a_base
         qd_pred = self.qd + h * (1.0 - gam) * self.a + h * gam * a_base
-        z0 = np.concatenate([self.qdd, self.lam])
+        z_n = np.concatenate([self.qdd, self.lam])
+        z0 = z_n if self.z_previous is None else (1.0 - self.rho_inf) * z_n + self.rho_inf * self.z_previous
         if self.jacobian_reuse:
             try:
-                z, err_hist = self._newton(t1, q_pred, qd_pred, z0, reuse=True)
+                z, err_hist, exact = self._newton(t1, q_pred, qd_pred, z0, reuse=True)
             except SolverError:                   # e.g. a singular matrix at a diverged iterate
                 z = None
         if not self.jacobian_reuse or z is None:
-            z, err_hist = self._newton(t1, q_pred, qd_pred, z0, reuse=False)
+            z, err_hist, exact = self._newton(t1, q_pred, qd_pred, z0, reuse=False)
         if z is None:
             raise self._failure(t1, f"Newton–Raphson diverged or stalled, with modified and with full Newton "
                                     f"(scaled corrections {', '.join(f'{e:.1e}' for e in err_hist[-4:])}); "
@@ -195,24 +207,28 @@ class GeneralizedAlpha:
         a_new = (1.0 - af) / (1.0 - am) * qdd + a_base
         q, qd = q_pred + self.beta_p * qdd, qd_pred + self.gamma_p * qdd
         if self.tangents is not None:
-            # the tangents need the exact iteration matrix at the converged point
             t_tan = time.perf_counter()
-            self._refresh_jacobian(t1, q, qd, z)
+            if not exact:         # stalled at the round-off floor, or out of iterations: S at the result
+                self._refresh_jacobian(t1, q, qd, z)
             self._step_tangents(self._factor, q, qd, qdd)
             self.tangent_time += time.perf_counter() - t_tan
-        self.q, self.qd = q, qd
+        self.q, self.qd, self.z_previous = q, qd, z_n
         self.qdd, self.a, self.lam = qdd.copy(), a_new, z[n:].copy()
         self.t, self.n_steps = t1, self.n_steps + 1
         self._check_deformation()
         return self
 
     def _newton(self, t1, q_pred, qd_pred, z0, reuse):
-        """Newton–Raphson for z_{n+1} from the predictor z0; (z, corrections), z None if it failed.
+        """Newton–Raphson for z_{n+1} from the predictor z0; (z, corrections, exact), z None if it
+        failed; exact: the factorised matrix is S at z up to tol (the last iteration was fresh and
+        its correction below tol).
 
         reuse: modified Newton — start from the factorised matrix of an earlier step, refresh it
         when it contracts slower than 0.2 per iteration, restart once from the predictor with a
-        fresh matrix when an old one diverges.  Otherwise full Newton."""
+        fresh matrix when an old one diverges.  Otherwise full Newton.  With tangents the step
+        ends on an exact iteration (see the module doc)."""
         n = self.sys.n
+        exact_wanted = self.tangents is not None
         z = z0.copy()
         err_hist, refresh = [], self._factor is None or not reuse
         restarted = fresh_this_step = False
@@ -231,8 +247,13 @@ class GeneralizedAlpha:
                       np.max(np.abs(dz[n:]), initial=0.0) / (1.0 + np.max(np.abs(z[n:]), initial=0.0)))
             err_hist.append(err)
             # converged, or (exact Newton) stagnating at the round-off floor below √tol
-            if err <= self.tol or (fresh and it > 1 and err >= 0.5 * err_hist[-2] and err <= np.sqrt(self.tol)):
-                return z, err_hist
+            converged = err <= self.tol
+            if (converged and (fresh or not exact_wanted or it == self.max_iter)) or \
+                    (fresh and it > 1 and err >= 0.5 * err_hist[-2] and err <= np.sqrt(self.tol)):
+                return z, err_hist, fresh and converged
+            if converged:                          # tangents: one more iteration, with S at z
+                refresh = True
+                continue
             if not fresh and it > 1 and err > err_hist[-2]:
                 if not (restarted or fresh_this_step):
                     # a matrix of an earlier step diverges (the model changed, e.g. new coupling
@@ -243,9 +264,11 @@ class GeneralizedAlpha:
                 continue
             if it >= 4 and err > 1e3 * err_hist[0]:
                 break
-            # modified Newton: a new Jacobian when the old one contracts too slowly
-            refresh = not reuse or (it > 1 and err > 0.2 * err_hist[-2])
-        return None, err_hist
+            # modified Newton: a new Jacobian when the old one contracts too slowly; with tangents
+            # also for the iteration expected to be the last (correction err²/err_prev ≤ tol)
+            theta = err / err_hist[-2] if it > 1 else None
+            refresh = not reuse or (theta is not None and (theta > 0.2 or exact_wanted and theta * err <= self.tol))
+        return None, err_hist, False
 
     def _check_deformation(self):
         """Linear FFRF holds for small elastic deformation: warn once beyond 20 % of a body's
@@ -297,7 +320,7 @@ class GeneralizedAlpha:
     # ----------------------------------------------------------------------------- state
     def get_state(self):
         """A deep copy of everything that determines the continuation of the run."""
-        return copy.deepcopy({k: getattr(self, k) for k in ('t', 'n_steps', 'q', 'qd', 'qdd', 'a', 'lam',
+        return copy.deepcopy({k: getattr(self, k) for k in ('t', 'n_steps', 'q', 'qd', 'qdd', 'a', 'lam', 'z_previous',
                                                              'newton_iterations', '_jacobian_point')}
                              | {'tangents': None if self.tangents is None else self.tangents.state()})
 

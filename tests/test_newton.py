@@ -1,0 +1,91 @@
+"""The Newton corrector of the generalized-α stepper (integrator.py).
+
+* the first Newton iterate is the predictor z⁰ = (1 − ρ∞) z_n + ρ∞ z_{n−1} (its effect on the
+  iteration counts is measured in benchmarks/step_cost_breakdown.py);
+* with design tangents no Jacobian is evaluated besides the Newton iterations, and every step
+  ends on a fresh iteration at a point within tol of the result (the matrix of the tangent solve);
+* a restored state continues the run bit-identically, also the predictor's history and the tangents.
+"""
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from flexmbs.integrator import DesignTangents
+from flexmbs.scene import load_scene
+from flexmbs.sensitivity import DesignPartials
+from flexmbs.simulation import new_stepper
+
+MODELS = Path(__file__).resolve().parents[1] / 'models'
+
+
+class RecordingSystem:
+    """A System that records the z of every residual-only and every Jacobian evaluation."""
+
+    def __init__(self, system):
+        self._system, self.calls = system, []
+
+    def __getattr__(self, name):
+        return getattr(self._system, name)
+
+    def residual(self, t, q, qd, z):
+        self.calls.append(('residual', z.copy()))
+        return self._system.residual(t, q, qd, z)
+
+    def evaluate(self, t, q, qd, z):
+        self.calls.append(('jacobian', z.copy()))
+        return self._system.evaluate(t, q, qd, z)
+
+
+def scaled_distance(a, b, n):
+    """The stepper's scaled norm of a − b: max over the q̈ and λ parts of max|Δ| / (1 + max|b|)."""
+    d = np.abs(a - b)
+    return max(d[:n].max() / (1.0 + np.abs(b[:n]).max()),
+               d[n:].max(initial=0.0) / (1.0 + np.abs(b[n:]).max(initial=0.0)))
+
+
+def pendulum_stepper(with_tangents=True):
+    """The shipped flexible pendulum, with design tangents in both directions."""
+    with (MODELS / 'flexible_pendulum.toml').open('rb') as fh:
+        scene = load_scene(tomllib.load(fh))
+    built = scene.build()
+    rec = RecordingSystem(built.system)
+    built.system = rec
+    tangents = None
+    if with_tangents:
+        partials = DesignPartials(scene, built.design_values)
+        tangents = DesignTangents(partials.seeded(built, np.eye(len(built.design))), built.inputs)
+    return new_stepper(built, built.solver['step_size'], tangents).initialize(), rec
+
+
+def test_tangent_steps_start_from_the_predictor_and_need_no_jacobian_beyond_the_newton_iterations():
+    st, rec = pendulum_stepper()
+    n, rho_inf = st.sys.n, st.rho_inf
+    z_previous = None
+    for _ in range(40):
+        z_n = np.concatenate([st.qdd, st.lam])
+        rec.calls.clear()
+        iterations = st.newton_iterations
+        st.step()
+        predictor = z_n if z_previous is None else (1.0 - rho_inf) * z_n + rho_inf * z_previous
+        np.testing.assert_array_equal(rec.calls[0][1], predictor)
+        z_previous = z_n
+        assert len(rec.calls) == st.newton_iterations - iterations     # no extra evaluation
+        kind, z_matrix = rec.calls[-1]
+        assert kind == 'jacobian'                                      # the last iteration is fresh
+        assert scaled_distance(z_matrix, np.concatenate([st.qdd, st.lam]), n) <= st.tol
+
+
+def test_restored_state_continues_bit_identically_with_tangents():
+    st, _ = pendulum_stepper()
+    for _ in range(15):
+        st.step()
+    saved = st.get_state()
+    for _ in range(15):
+        st.step()
+    first = st.q.copy(), st.lam.copy(), st.tangents.dq.copy(), st.newton_iterations
+    st.set_state(saved)
+    for _ in range(15):
+        st.step()
+    for a, b in zip(first, (st.q, st.lam, st.tangents.dq, st.newton_iterations)):
+        np.testing.assert_array_equal(a, b)
