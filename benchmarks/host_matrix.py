@@ -9,7 +9,7 @@ Sequences per FMU:
                      output (force, stroke), terminate, free;
 * ``cross-check``    the FMU of a cross-check folder (``python -m driver cosim --cross-check DIR``)
                      driven by its ``<Model>_in.csv``, compared with ``<Model>_ref.csv`` (the hosts
-                     that read an input file: fmpy, fmusim);
+                     that read an input file: fmpy, our C host, fmusim);
 * ``bad parameter``  a bad parameter (``BAD_PARAMETER``) must give Error at
                      fmi2ExitInitializationMode with a log line naming it; the instance is freed and
                      a good instance runs in the same process where the host allows it;
@@ -252,10 +252,27 @@ def run_ecos(case):
                              f"{case['output']} = {r['then good']:.10g}")
 
 
-def run_c_host(case, host, unzipped, md):
-    """tests/c_host/fmi2_host.c on the unzipped FMU; with settings it frees the instance and runs a second one."""
+def run_c_host(case, host, unzipped, md, workdir):
+    """tests/c_host/fmi2_host.c on the unzipped FMU; with settings it frees the instance and runs a second one;
+    for the cross-check it is driven by the `_in.csv` file."""
     model = md.coSimulation.modelIdentifier
     vr = {v.name: v.valueReference for v in md.modelVariables}
+    if case["sequence"] == "cross-check":
+        with open(case["input"]) as f:
+            inputs = next(csv.reader(f))[1:]
+        steps = round(case["stop"] / case["step"])
+        proc = subprocess.run([str(host), str(unzipped), model, md.guid, ",".join(str(vr[c]) for c in case["columns"]),
+                               str(steps), repr(case["step"]), "--input", case["input"],
+                               ",".join(str(vr[c]) for c in inputs)],
+                              capture_output=True, text=True, timeout=TIMEOUT, env=C_ENV)
+        if proc.returncode != 0:
+            return proc.returncode, f"failed: {proc.stdout.strip().splitlines()[-1:]}"
+        out = workdir / f"{model}_c_host.csv"
+        with out.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["time", *case["columns"]])
+            w.writerows(line.split()[1:] for line in proc.stdout.splitlines() if line.startswith("row "))
+        return proc.returncode, f"max deviation from _ref.csv: {_deviation(out, case['ref'], case['columns'])}"
     steps, step, sets = case["steps"], case["h"], []
     if case["sequence"] == "bad parameter":
         sets = [case["bad"]]
@@ -385,7 +402,7 @@ def main(argv=None):
                         continue
                     case |= cross_check_case(folder, model)
                 for host in hosts:
-                    if sequence == "cross-check" and host not in ("fmpy", "fmusim"):
+                    if sequence == "cross-check" and host not in ("fmpy", "c_host", "fmusim"):
                         continue
                     if host == "fmpy":
                         code, said = run_fmpy(case)
@@ -401,7 +418,7 @@ def main(argv=None):
                     elif host == "ecospy":
                         code, said = run_ecos(case)
                     elif host == "c_host":
-                        code, said = run_c_host(case, c_host, unzipped, md)
+                        code, said = run_c_host(case, c_host, unzipped, md, tmp)
                     else:
                         code, said = run_fmusim(case, args.fmusim, md, tmp)
                     print(f"| {model} | {sequence} | {host} | {code} | {said} |", flush=True)

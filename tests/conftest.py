@@ -9,6 +9,13 @@ a long test when the other has finished.  pytest-xdist would sort the groups by 
 tests instead (`--loadscope-reorder`, its default): this order replaces it.  Each module's tests
 stay together and in their order, so module fixtures are set up once per worker.
 """
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
 
 #: node-id prefixes (relative to tests/), longest first (measured CPU times); the rest keeps the file order
 LONGEST_FIRST = (
@@ -35,3 +42,13 @@ def _rank(item):
 
 def pytest_collection_modifyitems(items):
     items.sort(key=_rank)          # stable: the order inside each rank is the collection order
+
+
+@pytest.fixture(scope='session')
+def c_host(tmp_path_factory):
+    """tests/c_host/fmi2_host.c compiled with gcc (which build.py's g++ brings along): a C FMI host."""
+    assert shutil.which('gcc'), 'gcc is needed to compile the C host tests/c_host/fmi2_host.c'
+    host = tmp_path_factory.mktemp('c_host') / 'fmi2_host'
+    subprocess.run(['gcc', '-O1', '-Wall', '-Werror', '-o', str(host), str(ROOT / 'tests' / 'c_host' / 'fmi2_host.c')],
+                   check=True)
+    return host

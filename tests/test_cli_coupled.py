@@ -4,12 +4,14 @@ status, no traceback)."""
 import csv
 import json
 import re
+import subprocess
 import zipfile
 from pathlib import Path
 from xml.etree.ElementTree import fromstring
 
 import numpy as np
 import pytest
+from fmpy import read_model_description
 from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
 from fmpy.util import read_csv
 
@@ -48,8 +50,9 @@ def ssp_settings(path):
     return float(valve.get('value')), float(base.get('baseStepSize'))
 
 
-def test_cosim_writes_histories_and_a_cross_check_that_reproduces_them(tmp_path):
-    """The scene's [cosimulation] step (4 ms) and valve command (1) run when no flag gives them."""
+def test_cosim_writes_histories_and_a_cross_check_that_reproduces_them(tmp_path, c_host):
+    """The scene's [cosimulation] step (4 ms) and valve command (1) run when no flag gives them; each FMU of
+    the cross-check, driven by its inputs, reproduces the coupled histories in fmpy (`_ref.csv`) and in a C host."""
     scene = short_lever(tmp_path, 'step = 4e-3\nvalve_command = 1.0')
     proc = run_driver('cosim', '--scene', str(scene), '--end-time', '0.04', '--out', str(tmp_path),
                       '--cross-check', str(tmp_path / 'xc'), '--no-plot')
@@ -75,6 +78,30 @@ def test_cosim_writes_histories_and_a_cross_check_that_reproduces_them(tmp_path)
     np.testing.assert_allclose(mechanism['stroke'], stroke, rtol=1e-9, atol=0)
     np.testing.assert_allclose(hydraulics['force'][1:], force[1:], rtol=1e-9, atol=1e-9 * np.abs(force).max())
     np.testing.assert_allclose(mechanism['mass'], mass, rtol=1e-12)
+    for model, folder in folders.items():
+        assert_c_host_reproduces(c_host, folder, model, tmp_path / model)
+
+
+def assert_c_host_reproduces(c_host, folder, model, workdir):
+    """A C host (tests/c_host/fmi2_host.c, no Python in the process, only PATH set) driving the cross-check
+    FMU by `<model>_in.csv` gives `<model>_ref.csv` (fmpy's run) to the last digit written."""
+    zipfile.ZipFile(folder / f'{model}.fmu').extractall(workdir)
+    md = read_model_description(folder / f'{model}.fmu')
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    inputs, reference = read_csv(folder / f'{model}_in.csv'), read_csv(folder / f'{model}_ref.csv')
+    step = float(dict(line.split(', ') for line in (folder / f'{model}_ref.opt').read_text().splitlines())['StepSize'])
+    ins, outs = inputs.dtype.names[1:], reference.dtype.names[1:]
+    run = subprocess.run([str(c_host), str(workdir), md.coSimulation.modelIdentifier, md.guid,
+                          ','.join(str(vr[n]) for n in outs), str(len(reference) - 1), repr(step),
+                          '--input', str(folder / f'{model}_in.csv'), ','.join(str(vr[n]) for n in ins)],
+                         capture_output=True, text=True, timeout=900, env={'PATH': '/usr/bin:/bin'})
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    rows = np.array([line.split()[1:] for line in run.stdout.splitlines() if line.startswith('row ')], dtype=float)
+    assert ['terminate 0', 'freed 0'] == run.stdout.splitlines()[-2:], run.stdout[-2000:]
+    assert rows.shape == (len(reference), 1 + len(outs)), run.stdout[-2000:]
+    np.testing.assert_allclose(rows[:, 0], reference['time'], rtol=1e-15, atol=1e-15)
+    for k, name in enumerate(outs):
+        np.testing.assert_allclose(rows[:, 1 + k], reference[name], rtol=1e-12, atol=0, err_msg=f'{model}.{name}')
 
 
 def test_cosim_refuses_a_valve_command_out_of_range():

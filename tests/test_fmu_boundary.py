@@ -305,21 +305,16 @@ def test_missing_runtime_package_is_named_when_the_fmu_is_loaded(fmus, tmp_path)
 
 
 @pytest.mark.parametrize("which, output", [(0, "force"), (1, "stroke")], ids=["HydraulicCylinder", "FlexibleMechanism"])
-def test_c_host_runs_the_fmu_with_an_empty_environment_as_fmpy_does(fmus, which, output, tmp_path):
+def test_c_host_runs_the_fmu_with_an_empty_environment_as_fmpy_does(fmus, which, output, tmp_path, c_host):
     """A C host (tests/c_host/fmi2_host.c, no Python in the process) with only PATH set: no LD_PRELOAD,
     PYTHONHOME or PYTHONPATH; its result equals fmpy's for the same steps."""
-    import shutil
     import zipfile
-    if shutil.which("gcc") is None:
-        pytest.skip("gcc is needed to compile the C host")
-    host = tmp_path / "fmi2_host"
-    subprocess.run(["gcc", "-O1", "-o", str(host), str(ROOT / "tests" / "c_host" / "fmi2_host.c")], check=True)
     unzipped = tmp_path / "fmu"
     zipfile.ZipFile(fmus[which]).extractall(unzipped)
     md = read_model_description(fmus[which])
     vr = {v.name: v.valueReference for v in md.modelVariables}[output]
     h = float(md.defaultExperiment.stepSize)
-    run = subprocess.run([str(host), str(unzipped), md.coSimulation.modelIdentifier, md.guid, str(vr), "2", repr(h)],
+    run = subprocess.run([str(c_host), str(unzipped), md.coSimulation.modelIdentifier, md.guid, str(vr), "2", repr(h)],
                          capture_output=True, text=True, timeout=600, env={"PATH": "/usr/bin:/bin"})
     lines = dict(line.split(" ", 1) for line in run.stdout.splitlines())
     assert run.returncode == 0, run.stdout + run.stderr[-2000:]
@@ -362,16 +357,11 @@ def test_libcosim_aborts_its_process_after_the_fmus_named_error_at_initialisatio
     assert "invalid parameter bore: must be > 0, got 0.0" in aborted[2], out.stderr[-2000:]   # libcosim's what()
 
 
-def test_c_host_exit_does_not_finalise_the_interpreter_the_wrapper_started(fmus, tmp_path):
+def test_c_host_exit_does_not_finalise_the_interpreter_the_wrapper_started(fmus, tmp_path, c_host):
     """Py_Finalize at process exit runs after the C++ static destructors of CoolProp and numpy and corrupted the
     heap (SIGABRT after fmi2FreeInstance in fmusim): the wrapper leaves its interpreter to the OS.  Probe: a
     sitecustomize on PYTHONPATH that marks its import and registers an atexit hook (run by Py_Finalize only)."""
-    import shutil
     import zipfile
-    if shutil.which("gcc") is None:
-        pytest.skip("gcc is needed to compile the C host")
-    host = tmp_path / "fmi2_host"
-    subprocess.run(["gcc", "-O1", "-o", str(host), str(ROOT / "tests" / "c_host" / "fmi2_host.c")], check=True)
     (tmp_path / "probe").mkdir()
     (tmp_path / "probe" / "sitecustomize.py").write_text(textwrap.dedent(f"""
         import atexit, pathlib
@@ -381,7 +371,7 @@ def test_c_host_exit_does_not_finalise_the_interpreter_the_wrapper_started(fmus,
     zipfile.ZipFile(fmus[0]).extractall(unzipped)
     md = read_model_description(fmus[0])
     force = {v.name: v.valueReference for v in md.modelVariables}["force"]
-    run = subprocess.run([str(host), str(unzipped), "HydraulicCylinder", md.guid, str(force), "1", "0.005"],
+    run = subprocess.run([str(c_host), str(unzipped), "HydraulicCylinder", md.guid, str(force), "1", "0.005"],
                          capture_output=True, text=True, timeout=600,
                          env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(tmp_path / "probe")})
     assert run.returncode == 0 and "terminate 0" in run.stdout, run.stdout + run.stderr[-2000:]

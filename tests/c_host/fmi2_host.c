@@ -10,6 +10,14 @@
  * them, the instance is freed whatever its calls returned (also after a failed initialisation)
  * and a second instance runs the same steps without them: its lines start with "second ".
  * The steps stop at the first status that is not OK.
+ *
+ *     fmi2_host UNZIPPED_DIR MODEL_IDENTIFIER GUID OUTPUT_VR[,VR...] STEPS STEP_SIZE --input CSV VR[,VR...]
+ *
+ * drives the FMU by an input file as fmpy's simulate_fmu and fmusim do for a cross-check
+ * (`<Model>_in.csv`: a header line, then rows "t, u_1, ..., u_m" at the communication points
+ * t_k = k h; column i is set to the i-th input VR): the row at t_0 in initialisation mode, the
+ * row at t_k before the step from t_k, and after initialisation and after every step a line
+ * "row t y_1 ... y_p" with the outputs.
  */
 #include <dlfcn.h>
 #include <stdarg.h>
@@ -92,16 +100,114 @@ static int run(const Fmi2* fmi, const char* guid, const char* resources, fmi2Val
     return 0;
 }
 
+/* Comma-separated unsigned integers of `text` into `vrs` (at most `max`); returns the count. */
+static int parse_vrs(const char* text, fmi2ValueReference* vrs, int max)
+{
+    int n = 0;
+    for (const char* s = text; *s && n < max; s = strchr(s, ',') ? strchr(s, ',') + 1 : s + strlen(s)) {
+        vrs[n++] = (fmi2ValueReference)strtoul(s, NULL, 10);
+    }
+    return n;
+}
+
+#define MAX_VRS 64
+#define MAX_LINE 65536
+
+/* Reads the next row of the input file and sets its values to the input VRs; the row must be at time t.
+ * Returns the fmi2SetReal status, or 3 if the file ends or the row is at another time. */
+static int set_input_row(const Fmi2* fmi, fmi2Component c, FILE* file, const fmi2ValueReference* vrs, int n,
+                         double t)
+{
+    static char line[MAX_LINE];
+    double u[MAX_VRS];
+    if (!fgets(line, sizeof line, file)) {
+        printf("input file ends before t = %.17g\n", t);
+        return 3;
+    }
+    char* s = line;
+    double row_time = strtod(s, &s);
+    if (row_time - t > 1e-12 * (1.0 + t) || t - row_time > 1e-12 * (1.0 + t)) {
+        printf("input row at t = %.17g, expected %.17g\n", row_time, t);
+        return 3;
+    }
+    for (int i = 0; i < n; i++) {
+        u[i] = strtod(s + 1, &s);                      /* s + 1 skips the comma */
+    }
+    int status = fmi->setReal(c, vrs, (size_t)n, u);
+    if (status != 0) {
+        printf("set %d\n", status);
+    }
+    return status;
+}
+
+/* The input-file run: see the header.  Returns 0, or 3 if the input file does not fit the steps. */
+static int run_with_input(const Fmi2* fmi, const char* guid, const char* resources, const char* outputs,
+                          int steps, double h, const char* csv, const char* inputs)
+{
+    fmi2ValueReference out_vr[MAX_VRS], in_vr[MAX_VRS];
+    int n_out = parse_vrs(outputs, out_vr, MAX_VRS), n_in = parse_vrs(inputs, in_vr, MAX_VRS);
+    static char header[MAX_LINE];
+    FILE* file = fopen(csv, "r");
+    if (!file || !fgets(header, sizeof header, file)) {
+        printf("cannot read %s\n", csv);
+        return 2;
+    }
+    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+    fmi2Component c = fmi->instantiate("c_host", 1 /* fmi2CoSimulation */, guid, resources, &callbacks, 0, 1);
+    if (!c) {
+        printf("instantiate failed\n");
+        fclose(file);
+        return 1;
+    }
+    double y[MAX_VRS];
+    printf("setup %d\n", fmi->setup(c, 0, 0.0, 0.0, 0, 0.0));
+    printf("enter %d\n", fmi->enter(c));
+    int status = set_input_row(fmi, c, file, in_vr, n_in, 0.0);
+    if (status == 0) {
+        status = fmi->exit(c);
+        printf("exit %d\n", status);
+    }
+    for (int k = 0; status == 0; k++) {                /* after the step to t_k (k = 0: initialisation) */
+        if ((status = fmi->getReal(c, out_vr, (size_t)n_out, y)) != 0) {
+            printf("get %d\n", status);
+            break;
+        }
+        printf("row %.17g", k * h);
+        for (int i = 0; i < n_out; i++) {
+            printf(" %.17g", y[i]);
+        }
+        printf("\n");
+        if (k == steps) {
+            break;
+        }
+        if (k > 0 && (status = set_input_row(fmi, c, file, in_vr, n_in, k * h)) != 0) {
+            break;                                     /* (the row at t_0 was set in initialisation mode) */
+        }
+        if ((status = fmi->doStep(c, k * h, h, 1)) != 0) {
+            printf("step %d\n", status);
+        }
+    }
+    fclose(file);
+    if (status == 0) {
+        printf("terminate %d\n", fmi->terminate(c));
+    }
+    fmi->freeInstance(c);
+    printf("freed 0\n");
+    return status == 3 ? 3 : 0;
+}
+
 #define LOAD(field, name) fmi.field = (void*)dlsym(lib, #name); if (!fmi.field) { printf("missing %s\n", #name); return 2; }
 
 int main(int argc, char** argv)
 {
     if (argc < 7) {
-        fprintf(stderr, "usage: %s UNZIPPED_DIR MODEL_IDENTIFIER GUID OUTPUT_VR STEPS STEP_SIZE [VR=VALUE ...]\n",
-                argv[0]);
+        fprintf(stderr, "usage: %s UNZIPPED_DIR MODEL_IDENTIFIER GUID OUTPUT_VR STEPS STEP_SIZE [VR=VALUE ...]\n"
+                        "   or: %s UNZIPPED_DIR MODEL_IDENTIFIER GUID OUTPUT_VR[,VR...] STEPS STEP_SIZE --input CSV VR[,VR...]\n",
+                argv[0], argv[0]);
         return 2;
     }
-    for (int k = 7; k < argc; k++) {
+    int input_mode = argc == 10 && strcmp(argv[7], "--input") == 0;
+    for (int k = 7; k < argc && !input_mode; k++) {
         if (!strchr(argv[k], '=')) {
             fprintf(stderr, "not VR=VALUE: %s\n", argv[k]);
             return 2;
@@ -128,6 +234,9 @@ int main(int argc, char** argv)
     fmi2ValueReference vr = (fmi2ValueReference)atoi(argv[4]);
     int steps = atoi(argv[5]);
     double h = atof(argv[6]);
+    if (input_mode) {
+        return run_with_input(&fmi, argv[3], resources, argv[4], steps, h, argv[8], argv[9]);
+    }
     if (run(&fmi, argv[3], resources, vr, steps, h, argc - 7, argv + 7, "")) {
         return 1;
     }
