@@ -7,15 +7,17 @@ its scene step, run twice each without and with 8 design directions (`simulate`,
 them); the second run of each is reported.  Per step: CPU time, Newton iterations,
 residual-only evaluations (`System.residual`), evaluations with the Jacobian (`System.evaluate`)
 and iteration matrices (`System.iteration_matrix`, each one LU); for the sensitivity run also the
-time of the invariant partials (once per run) and of the tangent part of the steps (both wall
-time).  Then the median CPU time of one call of each at a state of the run.
+CPU time of the invariant partials (once per run, measured by a separate `DesignPartials`) and
+the wall time of the tangent part of the steps.  Then the median CPU time of one call of each at
+a state of the run.
 
-``--baseline DIR`` first runs the same measurement on the engine in DIR (an fmu_src directory,
-e.g. of a `git worktree` of an older commit) in a subprocess, so that both engines are measured
-in one run under the same machine load.
+``--baseline DIR`` also runs the measurement on the engine in DIR (an fmu_src directory, e.g. of
+a `git worktree` of an older commit) in a subprocess, alternating with this engine ``--repeat``
+times, so that both engines are measured in one run under the same machine load; every CPU time
+reported is the least over the repetitions (the counts do not change).
 
     python benchmarks/step_cost_breakdown.py [--scene tyrolean_weir slider_crank] [--end-time 0.8 0.2]
-        [--baseline DIR]
+        [--baseline DIR] [--repeat 2]
 
 Writes benchmarks/results/step_cost_breakdown.txt.
 """
@@ -60,7 +62,7 @@ def median_ms(f, n=30):
 def measure(scene_name, end_time):
     """Rows (plain, 8 directions) and the per-call costs of one scene, with the engine on sys.path."""
     from flexmbs.scene import load_scene
-    from flexmbs.sensitivity import simulate_with_sensitivities
+    from flexmbs.sensitivity import DesignPartials, simulate_with_sensitivities
     from flexmbs.simulation import new_stepper, simulate
     from flexmbs.system import System
     from weir_mesh_convergence import CYCLES, standalone
@@ -82,6 +84,9 @@ def measure(scene_name, end_time):
         cpu = time.process_time() - t0
         rows[label] = dict(cpu=cpu, stats={k: float(v) for k, v in r.stats.items()}, calls=dict(calls))
     built = scene.build()
+    t0 = time.process_time()
+    DesignPartials(scene, built.design_values)
+    rows[f'{DIRECTIONS} directions']['partials_cpu'] = time.process_time() - t0
     st = new_stepper(built, built.solver['step_size']).initialize()
     for _ in range(10):
         st.step()
@@ -96,19 +101,30 @@ def measure(scene_name, end_time):
     return dict(rows=rows, costs=costs)
 
 
+def least(measurements):
+    """One measurement of a scene from repetitions: each CPU time the least over them."""
+    first = measurements[0]
+    rows = {run: dict(row, cpu=min(m['rows'][run]['cpu'] for m in measurements)) for run, row in first['rows'].items()}
+    run = f'{DIRECTIONS} directions'
+    rows[run]['partials_cpu'] = min(m['rows'][run]['partials_cpu'] for m in measurements)
+    costs = {k: min(m['costs'][k] for m in measurements) if k in ('residual', 'evaluate', 'matrix', 'lu') else v
+             for k, v in first['costs'].items()}
+    return dict(rows=rows, costs=costs)
+
+
 def table(label, scene_name, end_time, m):
     rows, c = m['rows'], m['costs']
     lines = [f'{label}: {scene_name}, {end_time} s; CPU per step (second run of each), counts per step', '',
              f'{"run":14s} {"steps":>6s} {"CPU [s]":>8s} {"ms/step":>8s} {"Newton":>7s} {"residual":>9s} '
-             f'{"Jacobian":>9s} {"LU":>5s} {"partials [s wall]":>17s} {"tangents [ms/step wall]":>24s}']
+             f'{"Jacobian":>9s} {"LU":>5s} {"partials [s CPU]":>16s} {"tangents [ms/step wall]":>24s}']
     for run, row in rows.items():
         s, k, n = row['stats'], row['calls'], row['stats']['steps']
         lines.append(f'{run:14s} {int(n):6d} {row["cpu"]:8.2f} {1e3 * row["cpu"] / n:8.1f} '
                      f'{s["newton_iterations"] / n:7.2f} {k["residual"] / n:9.2f} {k["evaluate"] / n:9.2f} '
-                     f'{k["iteration_matrix"] / n:5.2f} {s.get("partials_time", 0.0):17.2f} '
+                     f'{k["iteration_matrix"] / n:5.2f} {row.get("partials_cpu", 0.0):16.2f} '
                      f'{1e3 * s.get("tangent_time", 0.0) / n:24.1f}')
     sens, plain = rows[f'{DIRECTIONS} directions'], rows['plain']
-    stepping = (sens['cpu'] - sens['stats']['partials_time']) / plain['cpu']
+    stepping = (sens['cpu'] - sens['partials_cpu']) / plain['cpu']
     lines += ['', f'{DIRECTIONS} directions / plain, CPU of the whole run: {sens["cpu"] / plain["cpu"]:.2f}x; '
                   f'without the invariant partials (once per run): {stepping:.2f}x',
               '', f'one call at t = {c["t"]:.2f} s (N = {c["N"]}), median CPU [ms]:',
@@ -124,6 +140,7 @@ def main():
     ap.add_argument('--scene', nargs='+', default=['tyrolean_weir', 'slider_crank'])
     ap.add_argument('--end-time', nargs='+', type=float, default=[0.8, 0.2], help='one per scene [s]')
     ap.add_argument('--baseline', help='fmu_src directory of an engine to measure first, in a subprocess')
+    ap.add_argument('--repeat', type=int, default=2, help='alternating runs of the two engines (with --baseline)')
     ap.add_argument('--engine', help=argparse.SUPPRESS)        # the subprocess: this engine, JSON to stdout
     a = ap.parse_args()
     if len(a.end_time) != len(a.scene):
@@ -133,15 +150,17 @@ def main():
     if a.engine:
         json.dump([measure(s, T) for s, T in zip(a.scene, a.end_time)], sys.stdout)
         return
-    lines = []
-    if a.baseline:
-        baseline = Path(a.baseline).resolve()
-        out = subprocess.run([sys.executable, __file__, '--engine', str(baseline), '--scene', *a.scene,
-                              '--end-time', *map(str, a.end_time)], check=True, capture_output=True, text=True)
-        for s, T, m in zip(a.scene, a.end_time, json.loads(out.stdout)):
-            lines += table(f'baseline engine {baseline}', s, T, m)
-    for s, T in zip(a.scene, a.end_time):
-        lines += table(f'this engine {engine}', s, T, measure(s, T))
+    lines, runs = [], {}
+    for _ in range(a.repeat if a.baseline else 1):
+        if a.baseline:
+            baseline = Path(a.baseline).resolve()
+            out = subprocess.run([sys.executable, __file__, '--engine', str(baseline), '--scene', *a.scene,
+                                  '--end-time', *map(str, a.end_time)], check=True, capture_output=True, text=True)
+            runs.setdefault(f'baseline engine {baseline}', []).append(json.loads(out.stdout))
+        runs.setdefault(f'this engine {engine}', []).append([measure(s, T) for s, T in zip(a.scene, a.end_time)])
+    for label, repetitions in runs.items():
+        for i, (s, T) in enumerate(zip(a.scene, a.end_time)):
+            lines += table(label, s, T, least([r[i] for r in repetitions]))
     text = '\n'.join(lines)
     print(text)
     out = ROOT / 'benchmarks' / 'results'
