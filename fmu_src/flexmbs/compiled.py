@@ -39,15 +39,21 @@ SOURCE = Path(__file__).resolve().parent / 'kernels.py'
 
 def float64_signatures():
     """The float64 argument types of the kernels the engine calls from Python: state slices and
-    dense invariants C-contiguous (`Body.motion`, `Invariants.kernel_arrays`), CSR indices int64.
+    dense invariants and marker jets C-contiguous (`Body.motion`, `Invariants.kernel_arrays`,
+    `ConstraintSet.evaluate`), CSR and marker indices int64.
     (numba types, not strings: numba files a kernel compiled for a string signature under another
     cache key than the same kernel compiled as a callee.)"""
     from numba import types as t
     V, M, T, I, I2 = t.float64[::1], t.float64[:, ::1], t.float64[:, :, ::1], t.int64[::1], t.int64[:, ::1]
+    B = t.boolean[:, ::1]
     csr = (V, I, I)
     return {
         'body_terms': [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64)],
-        'marker_jets': [(V, V, V, I2, I2, I2, V, M, T, t.boolean[:, ::1])],
+        'marker_jets': [(V, V, V, I2, I2, I2, V, M, T, B)],
+        'marker_hessians': [(M, M, T, B, I, M)],
+        'joint_phi': [(M, M, M, I, I, I, V, V, V, M)],
+        'constraint_terms': [(M, M, M, T, T, T, M, M, T, B, I, I, I, V, V, V, M, M, M, M, V, t.float64, t.float64,
+                              t.boolean)],
         **{fn: [(V,)] for fn in ('skew', 'gbar', 'rotation_homogeneous')},
         **{fn: [(V, V)] for fn in ('cross', 'd_rot_times', 'd_rot_transpose_times')},
     }

@@ -17,8 +17,8 @@ and every partial of g follows exactly from the marker jets.
 """
 import numpy as np
 
+from .compiled import kernels
 from .functions import Constant
-from .numerics import sum_by
 
 
 class Equation:
@@ -29,10 +29,15 @@ class Equation:
 
 
 class ConstraintSet:
-    """All joint equations and the Euler-parameter normalisations, evaluated together.
+    """All joint equations and the Euler-parameter normalisations, evaluated together by
+    `kernels.constraint_terms` (one call per residual).
 
     Terms of all equations are stacked (T terms); marker jets come from the
-    `MarkerSet`; contributions are returned as COO data on fixed index arrays.
+    `MarkerSet`; contributions are returned as COO data on fixed index arrays, in the
+    kernel's order: ∂g/∂q = [side a, side b (T×10 each), the Hessian blocks λc (J_aᵀJ_b,
+    J_bᵀJ_a, H_a(y_b), H_b(y_a)) (T×10×10 each), normalisation rows, 2λ_n I];
+    ∂g/∂q̇ = [side a, side b, normalisation rows]; ∂F/∂z = [Φ_q and Φ_qᵀ of side a, of
+    side b, then 2p and 2pᵀ of the normalisations].
     """
 
     def __init__(self, equations, markerset, n, bodies):
@@ -45,21 +50,27 @@ class ConstraintSet:
                 a.append(ms.index[id(ma)])
                 b.append(ms.index[id(mb)])
                 coefs.append(cf)
-        self.eq, self.a, self.b = np.array(eq, int), np.array(a, int), np.array(b, int)
+        self.eq, self.a, self.b = (np.array(x, dtype=np.int64) for x in (eq, a, b))
         self.mj = len(self.equations)
         self.n = n
         self.c_const = np.array([cf(0.0)[0] if isinstance(cf, Constant) else 0.0 for cf in coefs])
         self.c_timed = [(t, cf) for t, cf in enumerate(coefs) if not isinstance(cf, Constant)]
         self.o_const = np.array([e.offset(0.0)[0] if isinstance(e.offset, Constant) else 0.0 for e in self.equations])
         self.o_timed = [(i, e.offset) for i, e in enumerate(self.equations) if not isinstance(e.offset, Constant)]
-        rows = (n + self.eq)[:, None] * np.ones(10, int)
-        ca, cb = ms.cols[self.a], ms.cols[self.b]
-        self.rows, self.cols_a, self.cols_b = rows, ca, cb
-        sq = lambda r, c: (np.repeat(r[:, :, None], 10, axis=2), np.repeat(c[:, None, :], 10, axis=1))
-        self.h_blocks = [sq(ca, cb), sq(cb, ca), sq(ca, ca), sq(cb, cb)]
-        self.p_idx = np.array([bd.p_idx for bd in bodies], int).reshape(-1, 4)
+        self.p_idx = np.array([bd.p_idx for bd in bodies], dtype=np.int64).reshape(-1, 4)
         self.m = self.mj + len(bodies)
-        self.norm_rows = (n + self.mj + np.arange(len(bodies)))[:, None] * np.ones(4, int)
+        rows = ((n + self.eq)[:, None] * np.ones(10, int)).ravel()
+        ca, cb = ms.cols[self.a], ms.cols[self.b]
+        sq = lambda r, c: (np.repeat(r[:, :, None], 10, axis=2).ravel(), np.repeat(c[:, None, :], 10, axis=1).ravel())
+        h_blocks = [sq(ca, cb), sq(cb, ca), sq(ca, ca), sq(cb, cb)]
+        ca, cb = ca.ravel(), cb.ravel()
+        norm_rows, pc = ((n + self.mj + np.arange(len(bodies)))[:, None] * np.ones(4, int)).ravel(), self.p_idx.ravel()
+        cat = np.concatenate
+        self.pattern = {'q': (cat([rows, rows] + [r for r, _ in h_blocks] + [norm_rows, pc]),
+                              cat([ca, cb] + [c for _, c in h_blocks] + [pc, pc])),
+                        'qd': (cat([rows, rows, norm_rows]), cat([ca, cb, pc])),
+                        'z': (cat([rows, ca, rows, cb, norm_rows, pc]), cat([ca, rows, cb, rows, pc, norm_rows]))}
+        self.force_rows = cat([ca, cb, pc])
 
     def _coefficients(self, t):
         T = len(self.eq)
@@ -73,62 +84,23 @@ class ConstraintSet:
         return c, cd, cdd, o
 
     def phi(self, t, jets):
-        """Φ, Φ̇, Φ̈ of the joint equations (3, mj)."""
-        c, cd, cdd, o = self._coefficients(t)
-        a, b = self.a, self.b
-        D = np.sum(jets.y[a] * jets.y[b], axis=1)
-        Dd = np.sum(jets.yd[a] * jets.y[b] + jets.y[a] * jets.yd[b], axis=1)
-        Ddd = np.sum(jets.ydd[a] * jets.y[b] + 2.0 * jets.yd[a] * jets.yd[b] + jets.y[a] * jets.ydd[b], axis=1)
-        bc = lambda w: sum_by(self.eq, w, self.mj)
-        return np.array([bc(c * D), bc(cd * D + c * Dd), bc(cdd * D + 2.0 * cd * Dd + c * Ddd)]) + o, (c, cd, cdd)
+        """Φ, Φ̇, Φ̈ of the joint equations (3, mj) (`kernels.joint_phi`)."""
+        return kernels.joint_phi(jets.y, jets.yd, jets.ydd, self.eq, self.a, self.b, *self._coefficients(t))
 
     def evaluate(self, t, jets, markerset, q, qd, qdd, lam, alpha, beta, add=None):
-        """g = Φ̈ + 2α Φ̇ + β² Φ (m,), the forces Φ_qᵀλ as (rows, values), and Jacobian data via `add`."""
-        (phi, (c, cd, cdd)) = self.phi(t, jets)
-        g = np.empty(self.m, dtype=phi.dtype)
-        g[:self.mj] = phi[2] + 2.0 * alpha * phi[1] + beta * beta * phi[0]
-        lam_t = lam[self.eq]
-        force_rows, force_vals = [], []
-        for s, o, cols in ((self.a, self.b, self.cols_a), (self.b, self.a, self.cols_b)):
-            D_q = np.einsum('ti,tij->tj', jets.y[o], jets.J[s])
-            phi_q = c[:, None] * D_q
-            force_rows.append(cols.ravel())
-            force_vals.append((lam_t[:, None] * phi_q).ravel())
-            if add is None:
-                continue
-            Dd_q = np.einsum('ti,tij->tj', jets.y[o], jets.yd_q[s]) + np.einsum('ti,tij->tj', jets.yd[o], jets.J[s])
-            Ddd_q = (np.einsum('ti,tij->tj', jets.y[o], jets.ydd_q[s]) + np.einsum('ti,tij->tj', jets.ydd[o], jets.J[s])
-                     + 2.0 * np.einsum('ti,tij->tj', jets.yd[o], jets.yd_q[s]))
-            C, Cd, Cdd = c[:, None], cd[:, None], cdd[:, None]
-            g_q = (Cdd * D_q + 2.0 * Cd * Dd_q + C * Ddd_q + 2.0 * alpha * (Cd * D_q + C * Dd_q)
-                   + beta * beta * C * D_q)
-            g_qd = 2.0 * Cd * D_q + 2.0 * C * Dd_q + 2.0 * alpha * C * D_q      # ∂D̈/∂q̇ = 2 ∂Ḋ/∂q
-            add('q', self.rows.ravel(), cols.ravel(), g_q.ravel())
-            add('qd', self.rows.ravel(), cols.ravel(), g_qd.ravel())
-            add('z', self.rows.ravel(), cols.ravel(), phi_q.ravel())
-            add('z', cols.ravel(), self.rows.ravel(), phi_q.ravel())
+        """g = Φ̈ + 2α Φ̇ + β² Φ (m,), the forces Φ_qᵀλ as (rows, values), and Jacobian data via `add`
+        (`kernels.constraint_terms`)."""
+        dt = np.result_type(jets.y, lam)
+        cast = lambda x: np.ascontiguousarray(x, dtype=dt)
+        p, pd, pdd = (cast(x[self.p_idx]) for x in (q, qd, qdd))
+        g, forces, vq, vqd, vz = kernels.constraint_terms(
+            *(cast(x) for x in (jets.y, jets.yd, jets.ydd, jets.J, jets.yd_q, jets.ydd_q, jets.p, jets.ub)),
+            markerset.L, markerset.valid, self.eq, self.a, self.b, *self._coefficients(t), p, pd, pdd, cast(lam),
+            float(alpha), float(beta), add is not None)
         if add is not None:
-            w = (lam_t * c)[:, None, None]
-            cross = np.einsum('tia,tib->tab', jets.J[self.a], jets.J[self.b])
-            Ha = markerset.hessians(jets, self.a, jets.y[self.b])
-            Hb = markerset.hessians(jets, self.b, jets.y[self.a])
-            for (r, cl), blk in zip(self.h_blocks, (cross, np.transpose(cross, (0, 2, 1)), Ha, Hb)):
-                add('q', r.ravel(), cl.ravel(), (w * blk).ravel())
-        # Euler-parameter normalisation Φ = p·p − 1 of every body
-        p, pd, pdd = q[self.p_idx], qd[self.p_idx], qdd[self.p_idx]
-        phin = np.array([np.sum(p * p, 1) - 1.0, 2.0 * np.sum(p * pd, 1), 2.0 * np.sum(p * pdd + pd * pd, 1)])
-        g[self.mj:] = phin[2] + 2.0 * alpha * phin[1] + beta * beta * phin[0]
-        lam_n = lam[self.mj:, None]
-        force_rows.append(self.p_idx.ravel())
-        force_vals.append((2.0 * lam_n * p).ravel())
-        if add is not None:
-            r, cl = self.norm_rows.ravel(), self.p_idx.ravel()
-            add('q', r, cl, (2.0 * pdd + 4.0 * alpha * pd + 2.0 * beta * beta * p).ravel())
-            add('qd', r, cl, (4.0 * pd + 4.0 * alpha * p).ravel())
-            add('z', r, cl, (2.0 * p).ravel())
-            add('z', cl, r, (2.0 * p).ravel())
-            add('q', cl, cl, (2.0 * lam_n * np.ones_like(p)).ravel())
-        return g, np.concatenate(force_rows), np.concatenate(force_vals)
+            for kind, values in zip(('q', 'qd', 'z'), (vq, vqd, vz)):
+                add(kind, *self.pattern[kind], values)
+        return g, self.force_rows, forces
 
 
 def _const(v):

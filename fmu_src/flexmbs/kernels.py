@@ -12,7 +12,10 @@ its content digest (never import it directly: see `compiled.py`).
   `rotation_homogeneous`, `bilinear`, `d_rot_times`, `d_rot_transpose_times`, `gbar`;
 * `body_terms`: the FFRF body residual [R_R, R_p, R_f] of `bodies.py` and the terms its
   Jacobian reuses;
-* `marker_jets`: y, ẏ, ÿ and their partials of every marker (`markers.py`).
+* `marker_jets`: y, ẏ, ÿ and their partials of every marker (`markers.py`);
+* `marker_hessian`, `marker_hessians`: ∂²(f·y)/∂q² of a marker (`markers.py`);
+* `joint_phi`, `constraint_terms`: Φ, Φ̇, Φ̈ of the joint equations, the constraint rows
+  g, the forces Φ_qᵀλ and the Jacobian values of `joints.ConstraintSet`.
 """
 import numba
 import numpy as np
@@ -248,3 +251,143 @@ def marker_jets(q, qd, qdd, R_idx, p_idx, e_idx, delta, y0, L, valid):
                 yd_q[m, :, c] = zero
                 ydd_q[m, :, c] = zero
     return y, yd, ydd, J, yd_q, ydd_q, P, UB
+
+
+@kernel
+def marker_hessian(p, ub, L, valid, f):
+    """∂²(f·y)/∂q² (10×10) of one marker y = δR + A(p) ū, ū = y0 + L e, over its local columns.
+    ∂(A v)/∂p = D(p, v) (`d_rot_times`) is linear in p and in v, so
+    H_pp[a, b] = Σ_i f_i D(e_b, ū)[i, a] and H_pe[a, k] = Σ_i f_i D(p, L[:, k])[i, a];
+    the R rows and columns are zero, columns that are not `valid` carry zeros."""
+    H = np.zeros((N_LOCAL, N_LOCAL), dtype=(p[:1] * f[:1]).dtype)
+    e = np.zeros(4, dtype=p.dtype)
+    for b in range(4):
+        e[:] = 0.0
+        e[b] = 1.0
+        H[3:7, 3 + b] = mat_t_vec(d_rot_times(e, ub), f)
+    Lt = L.T.copy()
+    for k in range(3):
+        Hpe = mat_t_vec(d_rot_times(p, Lt[k]), f)
+        H[3:7, 7 + k] = Hpe
+        H[7 + k, 3:7] = Hpe
+    for i in range(N_LOCAL):
+        for j in range(N_LOCAL):
+            if not (valid[i] and valid[j]):
+                H[i, j] = 0.0
+    return H
+
+
+@kernel
+def marker_hessians(P, UB, L, valid, which, F):
+    """`marker_hessian` of markers `which` (T,) with vectors F (T, 3): (T, 10, 10)."""
+    H = np.empty((len(which), N_LOCAL, N_LOCAL), dtype=(P[:1, :1] * F[:1, :1]).dtype)
+    for t in range(len(which)):
+        m = which[t]
+        H[t] = marker_hessian(P[m], UB[m], L[m], valid[m], F[t])
+    return H
+
+
+@kernel
+def joint_phi(y, yd, ydd, eq, a, b, c, cd, cdd, offset):
+    """Φ, Φ̇, Φ̈ (3, mj) of the equations Φ_k = Σ_{t: eq_t = k} c_t D_t + c0_k with D_t = y_a·y_b
+    (a, b: marker of each term t): Ḋ = ẏ_a·y_b + y_a·ẏ_b, D̈ = ÿ_a·y_b + 2 ẏ_a·ẏ_b + y_a·ÿ_b;
+    `offset` holds c0, ċ0, c̈0."""
+    phi = np.zeros(offset.shape, dtype=y.dtype)
+    zero = np.zeros(1, dtype=y.dtype)[0]
+    for t in range(len(eq)):
+        ia, ib, k = a[t], b[t], eq[t]
+        D, Dd, Ddd = zero, zero, zero
+        for i in range(3):
+            D += y[ia, i] * y[ib, i]
+            Dd += yd[ia, i] * y[ib, i] + y[ia, i] * yd[ib, i]
+            Ddd += ydd[ia, i] * y[ib, i] + 2.0 * yd[ia, i] * yd[ib, i] + y[ia, i] * ydd[ib, i]
+        phi[0, k] += c[t] * D
+        phi[1, k] += cd[t] * D + c[t] * Dd
+        phi[2, k] += cdd[t] * D + 2.0 * cd[t] * Dd + c[t] * Ddd
+    return phi + offset
+
+
+@kernel
+def constraint_terms(y, yd, ydd, J, yd_q, ydd_q, P, UB, L, valid, eq, a, b, c, cd, cdd, offset,
+                     p_norm, pd_norm, pdd_norm, lam, alpha, beta, jacobian):
+    """The constraint rows g = Φ̈ + 2αΦ̇ + β²Φ (joint equations of `joint_phi`, then the
+    normalisations Φ = p·p − 1 of every body), the forces Φ_qᵀλ and, with `jacobian`, the values
+    of ∂g/∂q, ∂g/∂q̇, ∂g/∂z, ∂(Φ_qᵀλ)/∂q in the order of `joints.ConstraintSet` (its docstring).
+
+    Per term t and side s (o the other marker): D_q = y_oᵀ J_s, Ḋ_q = y_oᵀ ẏ_q,s + ẏ_oᵀ J_s,
+    D̈_q = y_oᵀ ÿ_q,s + ÿ_oᵀ J_s + 2 ẏ_oᵀ ẏ_q,s, ∂D̈/∂q̇ = 2 Ḋ_q; Φ_q = c D_q;
+    ∂²D/∂q² = J_aᵀ J_b + J_bᵀ J_a + H_a(y_b) + H_b(y_a), weighted by λ c."""
+    T, mj, nb = len(eq), offset.shape[1], p_norm.shape[0]
+    dt = y.dtype
+    zero = np.zeros(1, dtype=dt)[0]
+    phi = joint_phi(y, yd, ydd, eq, a, b, c, cd, cdd, offset)
+    g = np.empty(mj + nb, dtype=dt)
+    bb = beta * beta
+    for k in range(mj):
+        g[k] = phi[2, k] + 2.0 * alpha * phi[1, k] + bb * phi[0, k]
+    forces = np.empty(2 * T * N_LOCAL + 4 * nb, dtype=dt)
+    n_q, n_qd, n_z = (2 * T * N_LOCAL + 4 * T * N_LOCAL * N_LOCAL + 8 * nb, 2 * T * N_LOCAL + 4 * nb,
+                      4 * T * N_LOCAL + 8 * nb)
+    if not jacobian:
+        n_q, n_qd, n_z = 0, 0, 0
+    vq, vqd, vz = np.empty(n_q, dtype=dt), np.empty(n_qd, dtype=dt), np.empty(n_z, dtype=dt)
+    for side in range(2):
+        for t in range(T):
+            s, o = (a[t], b[t]) if side == 0 else (b[t], a[t])
+            lt = lam[eq[t]]
+            base = (side * T + t) * N_LOCAL
+            for j in range(N_LOCAL):
+                D_q, Dd_q, Ddd_q = zero, zero, zero
+                for i in range(3):
+                    D_q += y[o, i] * J[s, i, j]
+                    Dd_q += y[o, i] * yd_q[s, i, j] + yd[o, i] * J[s, i, j]
+                    Ddd_q += y[o, i] * ydd_q[s, i, j] + ydd[o, i] * J[s, i, j] + 2.0 * yd[o, i] * yd_q[s, i, j]
+                phi_q = c[t] * D_q
+                forces[base + j] = lt * phi_q
+                if jacobian:
+                    vq[base + j] = (cdd[t] * D_q + 2.0 * cd[t] * Dd_q + c[t] * Ddd_q
+                                    + 2.0 * alpha * (cd[t] * D_q + c[t] * Dd_q) + bb * c[t] * D_q)
+                    vqd[base + j] = 2.0 * cd[t] * D_q + 2.0 * c[t] * Dd_q + 2.0 * alpha * c[t] * D_q
+                    zb = (2 * side * T + t) * N_LOCAL          # the block, then its transpose
+                    vz[zb + j] = phi_q
+                    vz[zb + T * N_LOCAL + j] = phi_q
+    if jacobian:
+        nn = N_LOCAL * N_LOCAL
+        h0 = 2 * T * N_LOCAL
+        for t in range(T):
+            ia, ib = a[t], b[t]
+            w = lam[eq[t]] * c[t]
+            Ha = marker_hessian(P[ia], UB[ia], L[ia], valid[ia], y[ib])
+            Hb = marker_hessian(P[ib], UB[ib], L[ib], valid[ib], y[ia])
+            for r in range(N_LOCAL):
+                for cl in range(N_LOCAL):
+                    cr = zero
+                    for i in range(3):
+                        cr += J[ia, i, r] * J[ib, i, cl]
+                    k = t * nn + r * N_LOCAL + cl
+                    vq[h0 + k] = w * cr
+                    vq[h0 + T * nn + cl * N_LOCAL + r + t * nn] = w * cr
+                    vq[h0 + 2 * T * nn + k] = w * Ha[r, cl]
+                    vq[h0 + 3 * T * nn + k] = w * Hb[r, cl]
+    # Euler-parameter normalisation Φ = p·p − 1: Φ̇ = 2 p·ṗ, Φ̈ = 2 (p·p̈ + ṗ·ṗ)
+    fn, qn, zn = 2 * T * N_LOCAL, 2 * T * N_LOCAL + 4 * T * N_LOCAL * N_LOCAL, 4 * T * N_LOCAL
+    for k in range(nb):
+        pp, ppd, ppdd = zero, zero, zero
+        for i in range(4):
+            p, pd, pdd = p_norm[k, i], pd_norm[k, i], pdd_norm[k, i]
+            pp += p * p
+            ppd += p * pd
+            ppdd += p * pdd + pd * pd
+        ph0, ph1, ph2 = pp - 1.0, 2.0 * ppd, 2.0 * ppdd
+        g[mj + k] = ph2 + 2.0 * alpha * ph1 + bb * ph0
+        ln = lam[mj + k]
+        for i in range(4):
+            p, pd, pdd = p_norm[k, i], pd_norm[k, i], pdd_norm[k, i]
+            forces[fn + 4 * k + i] = 2.0 * ln * p
+            if jacobian:
+                vq[qn + 4 * k + i] = 2.0 * pdd + 4.0 * alpha * pd + 2.0 * bb * p
+                vq[qn + 4 * nb + 4 * k + i] = 2.0 * ln
+                vqd[fn + 4 * k + i] = 4.0 * pd + 4.0 * alpha * p
+                vz[zn + 4 * k + i] = 2.0 * p
+                vz[zn + 4 * nb + 4 * k + i] = 2.0 * p
+    return g, forces, vq, vqd, vz

@@ -8,8 +8,8 @@ We use the *homogeneous* rotation matrix (Shabana, Dynamics of Multibody Systems
     A(p) = (p0² − θ·θ) I + 2 θ θᵀ + 2 p0 θ̃ ,      θ = [p1, p2, p3],
 
 which equals the rotation matrix on |p| = 1 and is a quadratic form in p:
-A_ij = pᵀ C_ij p with a constant tensor C (3×3×4×4).  All derivatives of A with
-respect to p are therefore exact, constant-coefficient polynomials.
+A(p) = C(p, p) with the symmetric bilinear form C (`bilinear`).  All derivatives of A
+with respect to p are therefore exact, constant-coefficient polynomials.
 
 The body-frame angular velocity is ω̄ = Ḡ(p) ṗ with Ḡ = 2Ē, Ē = [−θ, −θ̃ + p0 I];
 Ḡ is linear in p, Ḡ(p) p = 0 and Ḡ(ṗ) ṗ = 0, hence ω̄̇ = Ḡ(p) p̈.
@@ -17,7 +17,7 @@ The body-frame angular velocity is ω̄ = Ḡ(p) ṗ with Ḡ = 2Ē, Ē = [−θ
 Every function here is complex-safe (no conjugation), so complex-step
 differentiation of anything built on it is exact.  A(p), C(p, w), Ḡ(p), ∂(A v)/∂p,
 ∂(Aᵀv)/∂p, ṽ and a × b are compiled kernels (`kernels.py`, loaded by `compiled.py`),
-callable from Python and from other kernels; the constant tensors below are numpy.
+callable from Python and from other kernels; the constant tensor of Ḡ below is numpy.
 """
 import numpy as np
 
@@ -29,16 +29,6 @@ rotation_homogeneous, bilinear = kernels.rotation_homogeneous, kernels.bilinear
 d_rot_times, d_rot_transpose_times = kernels.d_rot_times, kernels.d_rot_transpose_times
 
 
-def _quadratic_tensor():
-    """C[i, j] with A_ij(p) = pᵀ C[i, j] p, by polarisation of the quadratic form."""
-    E = np.eye(4)
-    C = np.zeros((3, 3, 4, 4))
-    for a in range(4):
-        for b in range(4):
-            C[:, :, a, b] = 0.25 * (rotation_homogeneous(E[a] + E[b]) - rotation_homogeneous(E[a] - E[b]))
-    return C
-
-
 def _gbar_tensor():
     """Gt[i, a, b] with Ḡ(p)_ib = Σ_a Gt[i, a, b] p_a (Ḡ is linear in p)."""
     Gt = np.zeros((3, 4, 4))
@@ -47,10 +37,8 @@ def _gbar_tensor():
     return Gt
 
 
-C_ROT = _quadratic_tensor()
 G_BAR = _gbar_tensor()
-# matrix forms of the tensors, so that the hot paths are plain matrix products
-C_AB_IJ = np.transpose(C_ROT, (2, 3, 0, 1)).reshape(16, 9)      # (a b), (i j)
+# matrix form of the tensor, so that the hot path is a plain matrix product
 G_BA_I = np.transpose(G_BAR, (2, 1, 0)).reshape(16, 3)          # (b a), i
 
 

@@ -24,10 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .compiled import kernels
-from .kinematics import C_AB_IJ, C_ROT, skew
-
-# ∂²(f·A(p)v)/∂p_a∂v_j = 2 Σ_ib C[i, j, a, b] f_i p_b as a map (i b) -> (a j)
-C_JA_IB_T = np.transpose(C_ROT, (0, 3, 2, 1)).reshape(12, 12)
+from .kinematics import skew
 
 N_LOCAL = kernels.N_LOCAL
 _EXT = 7          # appended coordinates: identity quaternion (4) + zeros (3)
@@ -66,11 +63,6 @@ class Jets:
     ydd_q: np.ndarray    # ∂ÿ/∂q   (∂ÿ/∂q̇ = 2 ∂ẏ/∂q)
     p: np.ndarray        # (M, 4) Euler parameters of the carrying body
     ub: np.ndarray       # (M, 3) ū = y0 + L e
-
-
-def _outer(a, b):
-    """Row-wise outer products, flattened: (M, len(a[0])·len(b[0]))."""
-    return (a[:, :, None] * b[:, None, :]).reshape(len(a), a.shape[1] * b.shape[1])
 
 
 class MarkerSet:
@@ -117,13 +109,8 @@ class MarkerSet:
                                   self.valid))
 
     def hessians(self, jets, which, f):
-        """∂²(f_t · y_m)/∂q² for markers `which` (T,) and vectors f (T, 3): (T, 10, 10)."""
-        p, ub = jets.p[which], jets.ub[which]
-        T = len(which)
-        H = np.zeros((T, N_LOCAL, N_LOCAL), dtype=np.result_type(p, f))
-        H[:, 3:7, 3:7] = 2.0 * (_outer(f, ub) @ C_AB_IJ.T).reshape(-1, 4, 4)
-        Hpe = 2.0 * (_outer(f, p) @ C_JA_IB_T).reshape(-1, 4, 3) @ self.L[which]
-        H[:, 3:7, 7:10] = Hpe
-        H[:, 7:10, 3:7] = np.transpose(Hpe, (0, 2, 1))
-        v = self.valid[which]
-        return H * (v[:, :, None] & v[:, None, :])
+        """∂²(f_t · y_m)/∂q² for markers `which` (T,) and vectors f (T, 3): (T, 10, 10)
+        (`kernels.marker_hessian`)."""
+        dt = np.result_type(jets.p, f)
+        return kernels.marker_hessians(jets.p.astype(dt, copy=False), jets.ub.astype(dt, copy=False), self.L,
+                                       self.valid, np.asarray(which, dtype=np.int64), np.ascontiguousarray(f, dtype=dt))
