@@ -32,28 +32,16 @@ import numpy as np
 import scipy.sparse as sp
 
 from .compiled import kernels
-from .kinematics import cross, d_rot_transpose_times, d_rot_times, gbar, gbar_transpose_jacobian, skew
+from .kinematics import cross
 from .numerics import sum_by
 from .reduction import interface_columns
 
-EPS = np.zeros((3, 3, 3))
-EPS[0, 1, 2] = EPS[1, 2, 0] = EPS[2, 0, 1] = 1.0
-EPS[0, 2, 1] = EPS[2, 1, 0] = EPS[1, 0, 2] = -1.0
-I3 = np.eye(3)
-
-
-EPS9 = EPS.reshape(3, 9)                       # ε_i,(jk)
-EPS_T9 = np.transpose(EPS, (0, 2, 1)).reshape(3, 9)   # ε_i,(kj)
+EPS_T9 = np.transpose(kernels.levi_civita(), (0, 2, 1)).reshape(3, 9)   # ε_i,(kj)
 
 
 def _vec_eps(T):
     """(ε:T)_i = Σ_jk ε_ijk T_kj."""
     return EPS_T9 @ T.ravel()
-
-
-def _contract(c, G):
-    """Σ_kl c[i, k, l] G[k, l, :] for c (3, 3, 3), G (3, 3, nf) -> (3, nf)."""
-    return c.reshape(3, 9) @ G.reshape(9, -1)
 
 
 class BodyTerms(NamedTuple):
@@ -97,6 +85,7 @@ class Body:
         self.basis = basis                      # reduced body: u = basis q_f over the FE DOFs (reduction.py)
         self.geometric_stiffening = bool(geometric_stiffening) and self.nf > 0
         self._edofs = None
+        self._motion_n = None                   # `motion`'s gather indices are built for this len(q)
         if self.geometric_stiffening:
             emap = elastic_map[mesh.element_dofs]
             self._edofs = np.where(emap >= 0, emap - (offset + 7), self.nf)     # slot nf: clamped DOF
@@ -169,102 +158,58 @@ class Body:
 
     # ----------------------------------------------------------------------------- residual
     def motion(self, q, qd, qdd):
-        """The body's slices of (q, q̇, q̈), in one common dtype: the kernel's state arguments."""
-        dt = np.result_type(q, qd, qdd)
-        return tuple(np.ascontiguousarray(x[idx], dtype=dt) for x, idx in
-                     ((qdd, self.R_idx), (q, self.p_idx), (qd, self.p_idx), (qdd, self.p_idx),
-                      (q, self.f_idx), (qd, self.f_idx), (qdd, self.f_idx)))
+        """The body's slices of (q, q̇, q̈), in one common dtype: the kernel's state arguments
+        (R̈, p, ṗ, p̈, q_f, q̇_f, q̈_f; one gather from [q; q̇; q̈], then contiguous views)."""
+        n = len(q)
+        if self._motion_n != n:
+            picks = (2 * n + self.R_idx, self.p_idx, n + self.p_idx, 2 * n + self.p_idx,
+                     self.f_idx, n + self.f_idx, 2 * n + self.f_idx)
+            self._motion_gather = np.concatenate(picks)
+            ends = np.cumsum([len(x) for x in picks])
+            self._motion_slices = [slice(e - len(x), e) for e, x in zip(ends, picks)]
+            self._motion_n = n
+        x = np.concatenate([q, qd, qdd])[self._motion_gather]
+        return tuple(x[s] for s in self._motion_slices)
+
+    def _kernel_arguments(self, inv, state):
+        a, b = self.rayleigh
+        return (*state, self.gravity, *inv.kernel_arrays(), a, b)
+
+    def _add_geometric_force(self, inv, state, r):
+        if self.geometric_stiffening:
+            r[7:] += self._geometric_force(inv, state[4])
+        return r
 
     def terms(self, inv, q, qd, qdd, motion=None):
         """`BodyTerms` (residual and the terms the Jacobian reuses) from the compiled kernel."""
         state = self.motion(q, qd, qdd) if motion is None else motion
-        a, b = self.rayleigh
-        out = BodyTerms(*kernels.body_terms(*state, self.gravity, *inv.kernel_arrays(), a, b))
-        if self.geometric_stiffening:
-            out.r[7:] += self._geometric_force(inv, state[4])
+        out = BodyTerms(*kernels.body_terms(*self._kernel_arguments(inv, state)))
+        self._add_geometric_force(inv, state, out.r)
         return out
 
     def residual(self, inv, q, qd, qdd, motion=None):
         """Body residual [R_R, R_p, R_f] (linear in `inv`); `motion` reuses `motion(q, q̇, q̈)`."""
-        return self.terms(inv, q, qd, qdd, motion).r
+        state = self.motion(q, qd, qdd) if motion is None else motion
+        return self._add_geometric_force(inv, state, kernels.body_residual(*self._kernel_arguments(inv, state)))
 
     # ----------------------------------------------------------------------------- Jacobian
     def residual_and_jacobian(self, q, qd, qdd):
-        """Residual and its exact partials w.r.t. q, q̇, q̈ of the body's own coordinates.
+        """Residual and its exact partials w.r.t. q, q̇, q̈ of the body's own coordinates
+        (`kernels.body_jacobian`).
 
         Returns r, (Jq, Jqd, Jqdd) as dense `n × n` arrays whose elastic–elastic
         block is zero, and that block's data (3 × nnz) on the pattern of `_sparse_basis`.
         """
         inv = self.inv
-        Rdd, p, pd, pdd, qf, _, _ = self.motion(q, qd, qdd)
-        t = self.terms(inv, q, qd, qdd)
-        r = t.r
-        n, nf = self.n, self.nf
-        A, Gp, w, wd, St = t.A, t.Gp, t.w, t.wd, t.St
-        Wp, Wdp = -gbar(pd), -gbar(pdd)           # ∂ω/∂p, ∂ω̇/∂p
-        dgb_dp = d_rot_transpose_times(p, Rdd - self.gravity)
-        Jq, Jqd, Jqdd = (np.zeros((n, n)) for _ in range(3))
-        R, P, F = slice(0, 3), slice(3, 7), slice(7, n)
-
-        # translation
-        a_c, rot, W = t.a_c, t.rot, t.W
-        da_dw = (w @ St) * I3 + np.outer(w, St) - 2.0 * np.outer(St, w) - 2.0 * skew(t.Std)
-        da_dwd = -skew(St)
-        Jqdd[R, R] = inv.m * I3
-        Jq[R, P] = d_rot_times(p, a_c) + A @ (da_dw @ Wp + da_dwd @ Wdp)
-        Jqd[R, P] = A @ da_dw @ Gp
-        Jqdd[R, P] = A @ da_dwd @ Gp
-        if nf:
-            Jq[R, F] = A @ W @ inv.Sbar
-            Jqd[R, F] = 2.0 * A @ skew(w) @ inv.Sbar
-            Jqdd[R, F] = A @ inv.Sbar
-
-        # rotation, projected by Ḡᵀ
-        Ith, Gam, G = t.Ith, t.Gam, t.G
-        drot_dw = skew(w) @ Ith - skew(Ith @ w) + 2.0 * (np.trace(Gam) * I3 - Gam) - skew(t.J1qd)
-        StT = skew(St)
-        Jqdd[P, R] = Gp.T @ StT @ A.T
-        Jq[P, P] = Gp.T @ (StT @ dgb_dp + drot_dw @ Wp + Ith @ Wdp) + gbar_transpose_jacobian(rot)
-        Jqd[P, P] = Gp.T @ drot_dw @ Gp
-        Jqdd[P, P] = Gp.T @ Ith @ Gp
-        if nf:
-            cPi = (np.einsum('kl,i->ikl', I3, wd) - np.einsum('ik,l->ikl', I3, wd)
-                   - np.einsum('l,ik->ikl', w, skew(w)))      # ∂Rot_i/∂Π_kl ; (ω×e_k)_i = ω̃_ik
-            cGam = 2.0 * (np.einsum('kl,i->ikl', I3, w) - np.einsum('ik,l->ikl', I3, w))
-            cT = np.transpose(EPS, (0, 2, 1))                  # ∂(ε:T)_i/∂T_kl = ε_ilk
-            Sqd_t = np.transpose(t.Sqd, (1, 0, 2))
-            Sqdd_t = np.transpose(t.Sqdd, (1, 0, 2))
-            drot_dq = (-skew(t.gb) @ inv.Sbar + _contract(cPi, G + np.transpose(G, (1, 0, 2)))
-                       + _contract(cGam, Sqd_t) + _contract(cT, Sqdd_t))
-            Jq[P, F] = Gp.T @ drot_dq
-            Jqd[P, F] = Gp.T @ (_contract(cGam, G) + skew(w) @ inv.J1)
-            Jqdd[P, F] = Gp.T @ (_contract(cT, G) + inv.J1)
-
-            # elastic rows
-            drf_dwd = -(EPS9 @ G.reshape(9, -1)).T + inv.J1.T
-            drf_dw = (np.einsum('mln,l->nm', G, w) + np.einsum('kmn,k->nm', G, w)
-                      - 2.0 * np.outer(G[0, 0] + G[1, 1] + G[2, 2], w)
-                      - 2.0 * (EPS9 @ t.Sqd.reshape(9, -1)).T)
-            Jqdd[F, R] = inv.Sbar.T @ A.T
-            Jq[F, P] = inv.Sbar.T @ dgb_dp + drf_dw @ Wp + drf_dwd @ Wdp
-            Jqd[F, P] = drf_dw @ Gp
-            Jqdd[F, P] = drf_dwd @ Gp
-            a, b = self.rayleigh
-            coef = np.zeros((3, 11))
-            coef[0, :9] = W.ravel()
-            coef[0, 9] = 1.0
-            coef[1, :9] = 2.0 * skew(w).ravel()
-            coef[1, 9], coef[1, 10] = b, a
-            coef[2, 10] = 1.0
-            ff = coef @ self._basis[2]
-            if self.geometric_stiffening:
-                _, N, g, _ = self._geometric(inv, qf)
-                ax = inv.axial
-                He = N[:, None, None] * inv.Kg + g[:, :, None] * ax[:, None, :]
-                ff[0] += np.bincount(self._geo_pos, He.ravel()[self._geo_ok], ff.shape[1])
-        else:
-            ff = None
-        return r, (Jq, Jqd, Jqdd), ff
+        state = self.motion(q, qd, qdd)
+        basis_data = self._basis[2] if self.nf else np.zeros((11, 0))
+        r, Jq, Jqd, Jqdd, ff = kernels.body_jacobian(*self._kernel_arguments(inv, state), basis_data)
+        self._add_geometric_force(inv, state, r)
+        if self.geometric_stiffening:
+            _, N, g, _ = self._geometric(inv, state[4])
+            He = N[:, None, None] * inv.Kg + g[:, :, None] * inv.axial[:, None, :]
+            ff[0] += np.bincount(self._geo_pos, He.ravel()[self._geo_ok], ff.shape[1])
+        return r, (Jq, Jqd, Jqdd), (ff if self.nf else None)
 
     # ----------------------------------------------------------------------------- outputs
     def _velocity_terms(self, q, qd):

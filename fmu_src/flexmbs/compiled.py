@@ -48,8 +48,12 @@ def float64_signatures():
     B = t.boolean[:, ::1]
     csr = (V, I, I)
     return {
-        'body_terms': [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64)],
+        **{fn: [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64)]
+           for fn in ('body_terms', 'body_residual')},
         'marker_jets': [(V, V, V, I2, I2, I2, V, M, T, B)],
+        'body_jacobian': [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64, M)],
+        'gbar_transpose_jacobian': [(V,)],
+        'levi_civita': [()],
         'marker_hessians': [(M, M, T, B, I, M)],
         'joint_phi': [(M, M, M, I, I, I, V, V, V, M)],
         'constraint_terms': [(M, M, M, T, T, T, M, M, T, B, I, I, I, V, V, V, M, M, M, M, V, t.float64, t.float64,

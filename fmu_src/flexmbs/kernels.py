@@ -7,11 +7,13 @@ import nothing from the package: numba validates a cached kernel by the contents
 own source file only, and `compiled.py` imports this file from a per-user copy named by
 its content digest (never import it directly: see `compiled.py`).
 
-* small dense algebra: `csr_times`, `mat_vec`, `mat_mat`, `mat_t_vec`, `cross`;
+* small dense algebra: `csr_times`, `mat_vec`, `mat_t_vec`, `cross`;
 * Euler-parameter kinematics (`kinematics.py` explains A(p), C(p, w) and Ḡ(p)): `skew`,
-  `rotation_homogeneous`, `bilinear`, `d_rot_times`, `d_rot_transpose_times`, `gbar`;
+  `rotation_homogeneous`, `bilinear_times_add`, `bilinear`, `d_rot_times_add`, `d_rot_times`,
+  `d_rot_transpose_times`, `gbar` (the `_add` forms accumulate into a given array: no allocation);
 * `body_terms`: the FFRF body residual [R_R, R_p, R_f] of `bodies.py` and the terms its
-  Jacobian reuses;
+  Jacobian reuses; `body_residual`: r alone; `body_jacobian`: the residual and its partials (with `contract`,
+  `levi_civita`, `gbar_transpose_jacobian`);
 * `marker_jets`: y, ẏ, ÿ and their partials of every marker (`markers.py`);
 * `marker_hessian`, `marker_hessians`: ∂²(f·y)/∂q² of a marker (`markers.py`);
 * `joint_phi`, `constraint_terms`: Φ, Φ̇, Φ̈ of the joint equations, the constraint rows
@@ -55,8 +57,8 @@ def mat_vec(M, x):
 
 @kernel
 def mat_mat(A, B):
-    """A B for small dense matrices of one dtype (explicit loops: numba's BLAS call costs more)."""
-    C = np.zeros((A.shape[0], B.shape[1]), dtype=A.dtype)
+    """A B for small dense matrices (any layout; explicit loops: numba's BLAS call costs more)."""
+    C = np.zeros((A.shape[0], B.shape[1]), dtype=(A[:1, :1] * B[:1, :1]).dtype)
     for i in range(A.shape[0]):
         for k in range(A.shape[1]):
             a = A[i, k]
@@ -99,44 +101,59 @@ def rotation_homogeneous(p):
 
 
 @kernel
+def bilinear_times_add(p, w, v, s, out):
+    """out += s C(p, w) v,  C(p, w) v = (p0 w0 − θ_p·θ_w) v + θ_p (θ_w·v) + θ_w (θ_p·v) + p0 θ_w×v + w0 θ_p×v:
+    the symmetric bilinear form with C(p, p) = A(p) (`kinematics.py`); ∂(A(p) v)/∂p_a = 2 C(p, e_a) v."""
+    c0 = p[0] * w[0] - p[1] * w[1] - p[2] * w[2] - p[3] * w[3]
+    tw_v = w[1] * v[0] + w[2] * v[1] + w[3] * v[2]
+    tp_v = p[1] * v[0] + p[2] * v[1] + p[3] * v[2]
+    out[0] += s * (c0 * v[0] + p[1] * tw_v + w[1] * tp_v + p[0] * (w[2] * v[2] - w[3] * v[1])
+                   + w[0] * (p[2] * v[2] - p[3] * v[1]))
+    out[1] += s * (c0 * v[1] + p[2] * tw_v + w[2] * tp_v + p[0] * (w[3] * v[0] - w[1] * v[2])
+                   + w[0] * (p[3] * v[0] - p[1] * v[2]))
+    out[2] += s * (c0 * v[2] + p[3] * tw_v + w[3] * tp_v + p[0] * (w[1] * v[1] - w[2] * v[0])
+                   + w[0] * (p[1] * v[1] - p[2] * v[0]))
+
+
+@kernel
 def bilinear(p, w):
-    """C(p, w) = (p0 w0 − θ_p·θ_w) I + θ_p θ_wᵀ + θ_w θ_pᵀ + p0 θ̃_w + w0 θ̃_p, the symmetric
-    bilinear form with C(p, p) = A(p); ∂(A(p) v)/∂p_a = 2 C(p, e_a) v."""
-    C = np.empty((3, 3), dtype=(p[:1] * w[:1]).dtype)
-    s = p[0] * w[0] - p[1] * w[1] - p[2] * w[2] - p[3] * w[3]
-    for i in range(3):
-        for j in range(3):
-            C[i, j] = p[1 + i] * w[1 + j] + w[1 + i] * p[1 + j]
-        C[i, i] += s
-    C[0, 1] -= p[0] * w[3] + w[0] * p[3]
-    C[1, 0] += p[0] * w[3] + w[0] * p[3]
-    C[0, 2] += p[0] * w[2] + w[0] * p[2]
-    C[2, 0] -= p[0] * w[2] + w[0] * p[2]
-    C[1, 2] -= p[0] * w[1] + w[0] * p[1]
-    C[2, 1] += p[0] * w[1] + w[0] * p[1]
+    """The matrix C(p, w) of `bilinear_times_add`, column j = C(p, w) e_j."""
+    C = np.zeros((3, 3), dtype=(p[:1] * w[:1]).dtype)
+    e = np.zeros(3)
+    for j in range(3):
+        e[:] = 0.0
+        e[j] = 1.0
+        bilinear_times_add(p, w, e, 1.0, C[:, j])
     return C
 
 
 @kernel
-def d_rot_times(p, v):
-    """∂(A(p) v)/∂p (3×4) = 2 [C(p, e_a) v]_a:  2(p0 v + θ×v) and, for a = k = 1..3,
-    2(−θ_k v + θ v_k + e_k (θ·v) + p0 e_k×v)."""
-    D = np.empty((3, 4), dtype=(p[:1] * v[:1]).dtype)
+def d_rot_times_add(p, v, s, D):
+    """D += s ∂(A(p) v)/∂p (3×4);  ∂(A v)/∂p = 2 [C(p, e_a) v]_a:  2(p0 v + θ×v) and, for
+    a = k = 1..3, 2(−θ_k v + θ v_k + e_k (θ·v) + p0 e_k×v).  Linear in p and in v."""
+    s2 = 2.0 * s
     th_v = p[1] * v[0] + p[2] * v[1] + p[3] * v[2]
-    D[0, 0] = 2.0 * (p[0] * v[0] + p[2] * v[2] - p[3] * v[1])
-    D[1, 0] = 2.0 * (p[0] * v[1] + p[3] * v[0] - p[1] * v[2])
-    D[2, 0] = 2.0 * (p[0] * v[2] + p[1] * v[1] - p[2] * v[0])
+    D[0, 0] += s2 * (p[0] * v[0] + p[2] * v[2] - p[3] * v[1])
+    D[1, 0] += s2 * (p[0] * v[1] + p[3] * v[0] - p[1] * v[2])
+    D[2, 0] += s2 * (p[0] * v[2] + p[1] * v[1] - p[2] * v[0])
     for k in range(3):
         for i in range(3):
-            D[i, 1 + k] = 2.0 * (p[1 + i] * v[k] - p[1 + k] * v[i])
-        D[k, 1 + k] += 2.0 * th_v
+            D[i, 1 + k] += s2 * (p[1 + i] * v[k] - p[1 + k] * v[i])
+        D[k, 1 + k] += s2 * th_v
     # p0 e_k × v: e_0×v = (0, −v2, v1), e_1×v = (v2, 0, −v0), e_2×v = (−v1, v0, 0)
-    D[1, 1] -= 2.0 * p[0] * v[2]
-    D[2, 1] += 2.0 * p[0] * v[1]
-    D[0, 2] += 2.0 * p[0] * v[2]
-    D[2, 2] -= 2.0 * p[0] * v[0]
-    D[0, 3] -= 2.0 * p[0] * v[1]
-    D[1, 3] += 2.0 * p[0] * v[0]
+    D[1, 1] -= s2 * p[0] * v[2]
+    D[2, 1] += s2 * p[0] * v[1]
+    D[0, 2] += s2 * p[0] * v[2]
+    D[2, 2] -= s2 * p[0] * v[0]
+    D[0, 3] -= s2 * p[0] * v[1]
+    D[1, 3] += s2 * p[0] * v[0]
+
+
+@kernel
+def d_rot_times(p, v):
+    """∂(A(p) v)/∂p (3×4) (`d_rot_times_add`)."""
+    D = np.zeros((3, 4), dtype=(p[:1] * v[:1]).dtype)
+    d_rot_times_add(p, v, 1.0, D)
     return D
 
 
@@ -158,6 +175,41 @@ def gbar(p):
     G[1, 0], G[1, 1], G[1, 2], G[1, 3] = -p[2], -p[3], p[0], p[1]
     G[2, 0], G[2, 1], G[2, 2], G[2, 3] = -p[3], p[2], -p[1], p[0]
     return 2.0 * G
+
+
+@kernel
+def gbar_transpose_jacobian(v):
+    """∂(Ḡ(p)ᵀ v)/∂p (4×4), constant in p: column a is Ḡ(e_a)ᵀ v (Ḡ is linear in p)."""
+    D = np.empty((4, 4), dtype=v.dtype)
+    e = np.zeros(4)
+    for a in range(4):
+        e[:] = 0.0
+        e[a] = 1.0
+        D[:, a] = mat_t_vec(gbar(e), v)
+    return D
+
+
+@kernel
+def levi_civita():
+    """ε_ijk (3×3×3)."""
+    eps = np.zeros((3, 3, 3))
+    for i in range(3):
+        eps[i, (i + 1) % 3, (i + 2) % 3] = 1.0
+        eps[i, (i + 2) % 3, (i + 1) % 3] = -1.0
+    return eps
+
+
+@kernel
+def contract(c, G):
+    """Σ_kl c[i, k, l] G[k, l, :] for c (3, 3, 3), G (3, 3, nf) -> (3, nf)."""
+    out = np.zeros((3, G.shape[2]), dtype=(c[:1, :1, :1] * G[:1, :1, :1]).dtype)
+    for i in range(3):
+        for k in range(3):
+            for l in range(3):
+                cikl = c[i, k, l]
+                for n in range(G.shape[2]):
+                    out[i, n] += cikl * G[k, l, n]
+    return out
 
 
 @kernel
@@ -216,60 +268,98 @@ def body_terms(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_da
 
 
 @kernel
+def body_residual(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_data, S_ind, S_ptr,
+                  M_data, M_ind, M_ptr, K_data, K_ind, K_ptr, J0, J1, ray_a, ray_b):
+    """The residual r of `body_terms` alone (the other terms stay in compiled code)."""
+    return body_terms(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_data, S_ind, S_ptr,
+                      M_data, M_ind, M_ptr, K_data, K_ind, K_ptr, J0, J1, ray_a, ray_b)[0]
+
+
+@kernel
 def marker_jets(q, qd, qdd, R_idx, p_idx, e_idx, delta, y0, L, valid):
-    """y, ẏ, ÿ, J, ∂ẏ/∂q, ∂ÿ/∂q, p, ū of every marker (the formulas of the module docstring) on
-    the extended coordinates; columns that are not `valid` carry zeros."""
+    """y, ẏ, ÿ, J, ∂ẏ/∂q, ∂ÿ/∂q, p, ū of every marker (the formulas of `markers.py`) on the
+    extended coordinates; columns that are not `valid` carry zeros.  With B = C(p, ṗ) etc.:
+    J = [δI | ∂(Aū)/∂p | A L], ∂ẏ/∂q = [0 | D(ṗ, ū) + D(p, u̇) | 2C(p, ṗ) L],
+    ∂ÿ/∂q = [0 | D(p̈, ū) + 2D(ṗ, u̇) + D(p, ü) | (2C(p, p̈) + 2C(ṗ, ṗ)) L], D = ∂(A v)/∂p."""
     M = len(delta)
-    zero = 0.0 * q[0]
-    y, yd, ydd, P, UB = (np.zeros((M, 3)) + zero, np.zeros((M, 3)) + zero, np.zeros((M, 3)) + zero,
-                         np.zeros((M, 4)) + zero, np.zeros((M, 3)) + zero)
-    J, yd_q, ydd_q = (np.zeros((M, 3, N_LOCAL)) + zero, np.zeros((M, 3, N_LOCAL)) + zero,
-                      np.zeros((M, 3, N_LOCAL)) + zero)
+    dt = q.dtype
+    y, yd, ydd, P, UB = (np.zeros((M, 3), dtype=dt), np.zeros((M, 3), dtype=dt), np.zeros((M, 3), dtype=dt),
+                         np.zeros((M, 4), dtype=dt), np.zeros((M, 3), dtype=dt))
+    J, yd_q, ydd_q = (np.zeros((M, 3, N_LOCAL), dtype=dt), np.zeros((M, 3, N_LOCAL), dtype=dt),
+                      np.zeros((M, 3, N_LOCAL), dtype=dt))
+    pd, pdd, ud, udd = np.empty(4, dtype=dt), np.empty(4, dtype=dt), np.empty(3, dtype=dt), np.empty(3, dtype=dt)
+    Lt = np.empty(3)
     for m in range(M):
-        p, pd, pdd = q[p_idx[m]], qd[p_idx[m]], qdd[p_idx[m]]
-        Lm = L[m] + zero
-        ub = y0[m] + mat_vec(Lm, q[e_idx[m]])
-        ud, udd = mat_vec(Lm, qd[e_idx[m]]), mat_vec(Lm, qdd[e_idx[m]])
-        A = rotation_homogeneous(p)
-        B_pd, B_pdd, A_pd = bilinear(p, pd), bilinear(p, pdd), bilinear(pd, pd)
+        p, ub = P[m], UB[m]
+        for k in range(4):
+            p[k], pd[k], pdd[k] = q[p_idx[m, k]], qd[p_idx[m, k]], qdd[p_idx[m, k]]
+        for i in range(3):
+            ub[i], ud[i], udd[i] = y0[m, i], 0.0, 0.0
+            for j in range(3):
+                ub[i] += L[m, i, j] * q[e_idx[m, j]]
+                ud[i] += L[m, i, j] * qd[e_idx[m, j]]
+                udd[i] += L[m, i, j] * qdd[e_idx[m, j]]
         d = delta[m]
-        y[m] = d * q[R_idx[m]] + mat_vec(A, ub)
-        yd[m] = d * qd[R_idx[m]] + 2.0 * mat_vec(B_pd, ub) + mat_vec(A, ud)
-        ydd[m] = (d * qdd[R_idx[m]] + 2.0 * mat_vec(B_pdd, ub) + 2.0 * mat_vec(A_pd, ub)
-                  + 4.0 * mat_vec(B_pd, ud) + mat_vec(A, udd))
-        P[m], UB[m] = p, ub
-        J[m, :, 0:3] = d * np.eye(3)
-        J[m, :, 3:7] = d_rot_times(p, ub)
-        J[m, :, 7:10] = mat_mat(A, Lm)
-        yd_q[m, :, 3:7] = d_rot_times(pd, ub) + d_rot_times(p, ud)
-        yd_q[m, :, 7:10] = 2.0 * mat_mat(B_pd, Lm)
-        ydd_q[m, :, 3:7] = d_rot_times(pdd, ub) + 2.0 * d_rot_times(pd, ud) + d_rot_times(p, udd)
-        ydd_q[m, :, 7:10] = mat_mat(2.0 * B_pdd + 2.0 * A_pd, Lm)
+        for i in range(3):
+            y[m, i], yd[m, i], ydd[m, i] = d * q[R_idx[m, i]], d * qd[R_idx[m, i]], d * qdd[R_idx[m, i]]
+            J[m, i, i] = d
+        bilinear_times_add(p, p, ub, 1.0, y[m])
+        bilinear_times_add(p, pd, ub, 2.0, yd[m])
+        bilinear_times_add(p, p, ud, 1.0, yd[m])
+        bilinear_times_add(p, pdd, ub, 2.0, ydd[m])
+        bilinear_times_add(pd, pd, ub, 2.0, ydd[m])
+        bilinear_times_add(p, pd, ud, 4.0, ydd[m])
+        bilinear_times_add(p, p, udd, 1.0, ydd[m])
+        d_rot_times_add(p, ub, 1.0, J[m, :, 3:7])
+        d_rot_times_add(pd, ub, 1.0, yd_q[m, :, 3:7])
+        d_rot_times_add(p, ud, 1.0, yd_q[m, :, 3:7])
+        d_rot_times_add(pdd, ub, 1.0, ydd_q[m, :, 3:7])
+        d_rot_times_add(pd, ud, 2.0, ydd_q[m, :, 3:7])
+        d_rot_times_add(p, udd, 1.0, ydd_q[m, :, 3:7])
+        for k in range(3):
+            for i in range(3):
+                Lt[i] = L[m, i, k]
+            bilinear_times_add(p, p, Lt, 1.0, J[m, :, 7 + k])
+            bilinear_times_add(p, pd, Lt, 2.0, yd_q[m, :, 7 + k])
+            bilinear_times_add(p, pdd, Lt, 2.0, ydd_q[m, :, 7 + k])
+            bilinear_times_add(pd, pd, Lt, 2.0, ydd_q[m, :, 7 + k])
         for c in range(N_LOCAL):
             if not valid[m, c]:
-                J[m, :, c] = zero
-                yd_q[m, :, c] = zero
-                ydd_q[m, :, c] = zero
+                for i in range(3):
+                    J[m, i, c], yd_q[m, i, c], ydd_q[m, i, c] = 0.0, 0.0, 0.0
     return y, yd, ydd, J, yd_q, ydd_q, P, UB
 
 
 @kernel
 def marker_hessian(p, ub, L, valid, f):
     """∂²(f·y)/∂q² (10×10) of one marker y = δR + A(p) ū, ū = y0 + L e, over its local columns.
-    ∂(A v)/∂p = D(p, v) (`d_rot_times`) is linear in p and in v, so
-    H_pp[a, b] = Σ_i f_i D(e_b, ū)[i, a] and H_pe[a, k] = Σ_i f_i D(p, L[:, k])[i, a];
-    the R rows and columns are zero, columns that are not `valid` carry zeros."""
+    From ∂(A v)/∂p = D(p, v) (`d_rot_times_add`), linear in p and in v, with θ = p[1:]:
+    H_p0p0 = 2 f·ū, H_p0pk = 2 (ū×f)_k, H_pkpl = 2(−δ_kl f·ū + f_k ū_l + f_l ū_k);
+    H_p0e_j = 2(p0 f·v + f·(θ×v)), H_pke_j = 2(−θ_k f·v + (f·θ) v_k + f_k (θ·v) + p0 (v×f)_k), v = L[:, j].
+    The R rows and columns are zero, columns that are not `valid` carry zeros."""
     H = np.zeros((N_LOCAL, N_LOCAL), dtype=(p[:1] * f[:1]).dtype)
-    e = np.zeros(4, dtype=p.dtype)
-    for b in range(4):
-        e[:] = 0.0
-        e[b] = 1.0
-        H[3:7, 3 + b] = mat_t_vec(d_rot_times(e, ub), f)
-    Lt = L.T.copy()
+    fu = f[0] * ub[0] + f[1] * ub[1] + f[2] * ub[2]
+    H[3, 3] = 2.0 * fu
+    uxf = cross(ub, f)
     for k in range(3):
-        Hpe = mat_t_vec(d_rot_times(p, Lt[k]), f)
-        H[3:7, 7 + k] = Hpe
-        H[7 + k, 3:7] = Hpe
+        H[3, 4 + k] = H[4 + k, 3] = 2.0 * uxf[k]
+        for l in range(3):
+            H[4 + k, 4 + l] = 2.0 * (f[k] * ub[l] + f[l] * ub[k])
+        H[4 + k, 4 + k] -= 2.0 * fu
+    f_th = f[0] * p[1] + f[1] * p[2] + f[2] * p[3]
+    for j in range(3):
+        v0, v1, v2 = L[0, j], L[1, j], L[2, j]
+        fv = f[0] * v0 + f[1] * v1 + f[2] * v2
+        th_v = p[1] * v0 + p[2] * v1 + p[3] * v2
+        # θ×v and v×f
+        c0, c1, c2 = p[2] * v2 - p[3] * v1, p[3] * v0 - p[1] * v2, p[1] * v1 - p[2] * v0
+        x0, x1, x2 = v1 * f[2] - v2 * f[1], v2 * f[0] - v0 * f[2], v0 * f[1] - v1 * f[0]
+        H[3, 7 + j] = 2.0 * (p[0] * fv + f[0] * c0 + f[1] * c1 + f[2] * c2)
+        H[4, 7 + j] = 2.0 * (-p[1] * fv + f_th * v0 + f[0] * th_v + p[0] * x0)
+        H[5, 7 + j] = 2.0 * (-p[2] * fv + f_th * v1 + f[1] * th_v + p[0] * x1)
+        H[6, 7 + j] = 2.0 * (-p[3] * fv + f_th * v2 + f[2] * th_v + p[0] * x2)
+        for a in range(4):
+            H[7 + j, 3 + a] = H[3 + a, 7 + j]
     for i in range(N_LOCAL):
         for j in range(N_LOCAL):
             if not (valid[i] and valid[j]):
@@ -391,3 +481,95 @@ def constraint_terms(y, yd, ydd, J, yd_q, ydd_q, P, UB, L, valid, eq, a, b, c, c
                 vz[zn + 4 * k + i] = 2.0 * p
                 vz[zn + 4 * nb + 4 * k + i] = 2.0 * p
     return g, forces, vq, vqd, vz
+
+
+@kernel
+def body_jacobian(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_data, S_ind, S_ptr,
+                  M_data, M_ind, M_ptr, K_data, K_ind, K_ptr, J0, J1, ray_a, ray_b, basis_data):
+    """The body residual r (`body_terms`) and its exact partials w.r.t. q, q̇, q̈ of the body's own
+    coordinates: Jq, Jqd, Jqdd (n × n, elastic–elastic block zero) and that block's data (3 × nnz),
+    coef @ basis_data with basis_data the rows S_kl (9), K, M_ff on the body's sparse pattern.
+    The formulas are the partials of the module docstring of `bodies.py`, term by term
+    (ω = Ḡ(p)ṗ: ∂ω/∂p = −Ḡ(ṗ), ∂ω̇/∂p = −Ḡ(p̈))."""
+    (r, A, Gp, w, wd, gb, G, Sqd, Sqdd, St, Std, Ith, Gam, J1qd, a_c, rot,
+     W) = body_terms(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_data, S_ind, S_ptr,
+                     M_data, M_ind, M_ptr, K_data, K_ind, K_ptr, J0, J1, ray_a, ray_b)
+    nf = len(qf)
+    n = 7 + nf
+    dt = r.dtype
+    I3 = np.eye(3)
+    Wp, Wdp = -gbar(pd), -gbar(pdd)
+    dgb_dp = d_rot_transpose_times(p, Rdd - gravity)
+    Jq, Jqd, Jqdd = np.zeros((n, n), dtype=dt), np.zeros((n, n), dtype=dt), np.zeros((n, n), dtype=dt)
+    GpT, AT = Gp.T, A.T
+
+    # translation
+    da_dw = ((w[0] * St[0] + w[1] * St[1] + w[2] * St[2]) * I3 + np.outer(w, St) - 2.0 * np.outer(St, w)
+             - 2.0 * skew(Std))
+    da_dwd = -skew(St)
+    Jqdd[0:3, 0:3] = m * I3
+    Jq[0:3, 3:7] = d_rot_times(p, a_c) + mat_mat(A, mat_mat(da_dw, Wp) + mat_mat(da_dwd, Wdp))
+    Jqd[0:3, 3:7] = mat_mat(mat_mat(A, da_dw), Gp)
+    Jqdd[0:3, 3:7] = mat_mat(mat_mat(A, da_dwd), Gp)
+
+    # rotation, projected by Ḡᵀ
+    drot_dw = (mat_mat(skew(w), Ith) - skew(mat_vec(Ith, w)) + 2.0 * ((Gam[0, 0] + Gam[1, 1] + Gam[2, 2]) * I3 - Gam)
+               - skew(J1qd))
+    StT = skew(St)
+    Jqdd[3:7, 0:3] = mat_mat(mat_mat(GpT, StT), AT)
+    Jq[3:7, 3:7] = (mat_mat(GpT, mat_mat(StT, dgb_dp) + mat_mat(drot_dw, Wp) + mat_mat(Ith, Wdp))
+                    + gbar_transpose_jacobian(rot))
+    Jqd[3:7, 3:7] = mat_mat(mat_mat(GpT, drot_dw), Gp)
+    Jqdd[3:7, 3:7] = mat_mat(mat_mat(GpT, Ith), Gp)
+    ff = np.zeros((3, basis_data.shape[1]), dtype=dt)
+    if nf == 0:
+        return r, Jq, Jqd, Jqdd, ff
+    Ws = skew(w)
+    Jq[0:3, 7:] = mat_mat(mat_mat(A, W), Sbar)
+    Jqd[0:3, 7:] = 2.0 * mat_mat(mat_mat(A, Ws), Sbar)
+    Jqdd[0:3, 7:] = mat_mat(A, Sbar)
+    eps = levi_civita()
+    cPi = np.zeros((3, 3, 3), dtype=dt)          # ∂Rot_i/∂Π_kl = δ_kl ω̇_i − δ_ik ω̇_l − ω_l ω̃_ik
+    cGam = np.zeros((3, 3, 3), dtype=dt)         # 2(δ_kl ω_i − δ_ik ω_l)
+    cT = np.zeros((3, 3, 3))                     # ∂(ε:T)_i/∂T_kl = ε_ilk
+    for i in range(3):
+        for k in range(3):
+            for l in range(3):
+                cPi[i, k, l] = I3[k, l] * wd[i] - I3[i, k] * wd[l] - w[l] * Ws[i, k]
+                cGam[i, k, l] = 2.0 * (I3[k, l] * w[i] - I3[i, k] * w[l])
+                cT[i, k, l] = eps[i, l, k]
+    G_sym, Sqd_t, Sqdd_t = np.empty_like(G), np.empty_like(Sqd), np.empty_like(Sqdd)
+    for k in range(3):
+        for l in range(3):
+            G_sym[k, l] = G[k, l] + G[l, k]
+            Sqd_t[k, l], Sqdd_t[k, l] = Sqd[l, k], Sqdd[l, k]
+    drot_dq = -mat_mat(skew(gb), Sbar) + contract(cPi, G_sym) + contract(cGam, Sqd_t) + contract(cT, Sqdd_t)
+    Jq[3:7, 7:] = mat_mat(GpT, drot_dq)
+    Jqd[3:7, 7:] = mat_mat(GpT, contract(cGam, G) + mat_mat(Ws, J1))
+    Jqdd[3:7, 7:] = mat_mat(GpT, contract(cT, G) + J1)
+
+    # elastic rows: ∂R_f/∂ω̇ = −ε:G + J1ᵀ, ∂R_f/∂ω = Σ_l G_ml w_l + Σ_k G_km w_k − 2 tr G ω − 2 ε:S q̇_f
+    drf_dwd = -contract(eps, G).T + J1.T
+    drf_dw = np.zeros((nf, 3), dtype=dt)
+    eSqd = contract(eps, Sqd)
+    for mm in range(3):
+        for nn in range(nf):
+            acc = -2.0 * (G[0, 0, nn] + G[1, 1, nn] + G[2, 2, nn]) * w[mm] - 2.0 * eSqd[mm, nn]
+            for l in range(3):
+                acc += G[mm, l, nn] * w[l] + G[l, mm, nn] * w[l]
+            drf_dw[nn, mm] = acc
+    SbarT = Sbar.T
+    Jqdd[7:, 0:3] = mat_mat(SbarT, AT)
+    Jq[7:, 3:7] = mat_mat(SbarT, dgb_dp) + mat_mat(drf_dw, Wp) + mat_mat(drf_dwd, Wdp)
+    Jqd[7:, 3:7] = mat_mat(drf_dw, Gp)
+    Jqdd[7:, 3:7] = mat_mat(drf_dwd, Gp)
+    # elastic–elastic: Σ W_kl S_kl + K, Σ 2ω̃_kl S_kl + b K + a M_ff, M_ff
+    for j in range(basis_data.shape[1]):
+        acc0 = basis_data[9, j] + 0.0 * W[0, 0]
+        acc1 = ray_b * basis_data[9, j] + ray_a * basis_data[10, j] + 0.0 * W[0, 0]
+        for k in range(3):
+            for l in range(3):
+                acc0 += W[k, l] * basis_data[3 * k + l, j]
+                acc1 += 2.0 * Ws[k, l] * basis_data[3 * k + l, j]
+        ff[0, j], ff[1, j], ff[2, j] = acc0, acc1, basis_data[10, j]
+    return r, Jq, Jqd, Jqdd, ff
