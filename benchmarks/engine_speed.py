@@ -2,15 +2,16 @@
 
 Scenes: the stand-alone Tyrolean weir cycle (servo drive of weir_mesh_convergence.py, 3.2 s),
 the flexible pendulum and the slider-crank (0.5 s each).  Every (engine, scene) runs in its own
-process: the reference engine is `git archive`d from the tag (default `engine-python-0a15627`,
-the last pure-numpy engine) into a temporary folder.  Reported per run: CPU time of the time loop
+process: each reference engine is `git archive`d from its tag or commit (default
+`engine-python-0a15627`, the last pure-numpy engine; `--reference` may be given several times)
+into a temporary folder.  Reported per run: CPU time of the time loop
 (process time, after one short warm-up run), CPU s per simulated s, ms per step, Newton
 iterations per step, the warm-up's time, and for this engine the time its import took to load
 the compiled kernels from the cache (`flexmbs.compiled.LOAD_CPU_SECONDS`).  The compile time
 proper is measured with an empty kernel cache: a first process compiles, a second fresh
 process must only load.
 
-    python benchmarks/engine_speed.py [--quick] [--reference TAG]
+    python benchmarks/engine_speed.py [--quick] [--reference TAG ...]
 
 Writes benchmarks/results/engine_speed.txt.
 """
@@ -66,21 +67,26 @@ def run(engine, name, end_time, env=None):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--quick', action='store_true', help='a tenth of the simulated time')
-    ap.add_argument('--reference', default='engine-python-0a15627', help='git tag or commit of the reference engine')
+    ap.add_argument('--reference', action='append', help='git tag or commit of a reference engine (repeatable; '
+                    'default engine-python-0a15627)')
     ap.add_argument('--worker', nargs=3, help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.worker:
         return worker(Path(a.worker[0]), a.worker[1], float(a.worker[2]))
     scale = 0.1 if a.quick else 1.0
+    references = a.reference or ['engine-python-0a15627']
     head = subprocess.run(['git', '-C', str(ROOT), 'rev-parse', '--short', 'HEAD'], capture_output=True,
                           text=True).stdout.strip()
-    lines = [f'this engine: {head} (+ working tree); reference: {a.reference}']
+    lines = [f'this engine: {head} (+ working tree); references: {", ".join(references)}']
     with tempfile.TemporaryDirectory() as tmp:
-        archive = Path(tmp) / 'ref.tar'
-        subprocess.run(['git', '-C', str(ROOT), 'archive', '-o', str(archive), a.reference, 'fmu_src'], check=True)
-        with tarfile.open(archive) as tf:
-            tf.extractall(tmp, filter='data')
-        engines = {a.reference: Path(tmp) / 'fmu_src', 'this engine': ROOT / 'fmu_src'}
+        engines = {}
+        for i, ref in enumerate(references):
+            archive, folder = Path(tmp) / f'ref{i}.tar', Path(tmp) / f'ref{i}'
+            subprocess.run(['git', '-C', str(ROOT), 'archive', '-o', str(archive), ref, 'fmu_src'], check=True)
+            with tarfile.open(archive) as tf:
+                tf.extractall(folder, filter='data')
+            engines[ref] = folder / 'fmu_src'
+        engines['this engine'] = ROOT / 'fmu_src'
         cold = dict(os.environ, FLEXMBS_CACHE_DIR=str(Path(tmp) / 'kernel-cache'))
         for label in ('compiling the kernels into an empty cache', 'a second fresh process, same cache'):
             first = run(ROOT / 'fmu_src', 'flexible_pendulum', 0.02, env=cold)
@@ -97,8 +103,9 @@ def main():
                 lines.append(f'{name:18s} {label:22s} {r["end_time"]:7.2f} {r["steps"]:6d} {r["cpu"]:8.2f} '
                              f'{r["cpu"] / r["end_time"]:11.2f} {1e3 * r["cpu"] / r["steps"]:8.2f} '
                              f'{r["newton"] / r["steps"]:11.2f} {r["warm_up"]:11.2f}')
-            ratios.append(f'{name}: {res[a.reference]["cpu"] / res["this engine"]["cpu"]:.2f}x')
-        lines += ['', 'CPU time of the reference / this engine: ' + ', '.join(ratios)]
+            ratios += [f'{ref} / this engine, {name}: {res[ref]["cpu"] / res["this engine"]["cpu"]:.2f}x'
+                       for ref in references]
+        lines += ['', 'CPU time of a reference / this engine:'] + ['  ' + r for r in sorted(ratios)]
     text = '\n'.join(lines)
     print(text)
     RESULTS.mkdir(parents=True, exist_ok=True)
