@@ -23,16 +23,18 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MixedPairs:
-    """Which derivative slots form the rows R and the columns C of the mixed block ``e``."""
+    """Which derivative slots form the rows R and the columns C of the mixed block ``e``
+    (slices or integer index arrays)."""
 
-    rows: slice
-    cols: slice
+    rows: slice | np.ndarray
+    cols: slice | np.ndarray
 
     def zeros(self, n: int) -> np.ndarray:
         """An empty block for derivative vectors of length n."""
-        return np.zeros((len(range(*self.rows.indices(n))), len(range(*self.cols.indices(n)))))
+        slots = np.arange(n)
+        return np.zeros((slots[self.rows].size, slots[self.cols].size))
 
     def outer(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """a_R ⊗ b_C + b_R ⊗ a_C (symmetrised product term)."""
@@ -134,11 +136,6 @@ def _sum_e(a: Dual, b: Dual, sign: float):
 def value(x) -> float:
     """Value part of a dual, or the float itself."""
     return x.v if isinstance(x, Dual) else float(x)
-
-
-def first_order(x):
-    """The dual without its mixed second derivatives (floats unchanged)."""
-    return Dual(x.v, x.d) if isinstance(x, Dual) and x.e is not None else x
 
 
 def tanh(x):

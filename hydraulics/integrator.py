@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from .dual import Dual, first_order
+from .dual import Dual, MixedPairs
 
 GAMMA = 2.0 - math.sqrt(2.0)
 N_UNKNOWNS = 3
@@ -37,6 +37,8 @@ _SEEDS = np.eye(N_UNKNOWNS)
 #: Newton accepts a stagnating update below STAGNATION * tolerance (EOS round-off, e.g. water
 #: pressures from density-temperature inputs are resolved to ~1e-4 Pa only).
 STAGNATION = 1e4
+#: Newton keeps a matrix from another point while each update is at most this fraction of the last.
+CHORD_CONTRACTION = 0.1
 
 
 class StepError(RuntimeError):
@@ -48,16 +50,38 @@ def padded(v: float, tangent: np.ndarray) -> Dual:
     return Dual(v, np.concatenate((np.zeros(N_UNKNOWNS), tangent)))
 
 
+class Linearisation:
+    """Partial derivatives of the balance w.r.t. the liquid densities at one point: M = dm/drho_l,
+    Mdot = dmdot/drho_l, and dp_i/drho_l,i; the stage residual's Jacobian is J = M - beta h Mdot."""
+
+    def __init__(self, mass: np.ndarray, inflow: np.ndarray, pressure: np.ndarray):
+        self.mass = mass
+        self.inflow = inflow
+        self.pressure = pressure
+
+    @classmethod
+    def of(cls, balance) -> "Linearisation":
+        """From a balance evaluated with the unknowns seeded in the leading slots."""
+        rows = lambda ys: np.array([y.d[:N_UNKNOWNS] for y in ys])
+        return cls(rows(balance.m), rows(balance.mdot), np.diag(rows(balance.p)).copy())
+
+    def matrix(self, beta_h: float) -> np.ndarray:
+        """J = M - beta h Mdot."""
+        return self.mass - beta_h * self.inflow
+
+
 class Stage:
     """Converged stage: liquid densities, the circuit balance (values), the node pressures and
-    net mass inflows with their total tangents (padded duals), and the new masses."""
+    net mass inflows with their total tangents (padded duals), the new masses and the
+    linearisation at the solution."""
 
-    def __init__(self, rho, balance, pressures, mdot, m_new):
+    def __init__(self, rho, balance, pressures, mdot, m_new, linearisation):
         self.rho = rho
         self.balance = balance
         self.p = pressures
         self.mdot = mdot
         self.m_new = m_new
+        self.linearisation = linearisation
 
 
 class StageSolver:
@@ -77,20 +101,36 @@ class StageSolver:
         b = self.circuit.balance(rho, x, u, c)
         return b, [mi - mk - beta_h * md for mi, mk, md in zip(b.m, m_known, b.mdot)]
 
-    def _newton(self, m_known, beta_h: float, x: float, u: float, rho) -> list:
+    def _linearise(self, rho, m_known, beta_h, x, u):
+        """Balance, residual values and the linearisation at rho (one evaluation seeded with the unknowns)."""
+        b, r = self._residual([Dual(ri, si) for ri, si in zip(rho, _SEEDS)], m_known, beta_h, x, u, self.c_float)
+        return [pi.v for pi in b.p], [ri.v for ri in r], Linearisation.of(b)
+
+    def _values(self, rho, m_known, beta_h, x, u):
+        """Pressures and residual values at rho (floats: no derivatives)."""
+        b, r = self._residual(rho, m_known, beta_h, x, u, self.c_float)
+        return b.p, r
+
+    def _newton(self, m_known, beta_h: float, x: float, u: float, rho, linearisation=None) -> list:
         """Converged liquid densities (damped Newton, pressures kept positive).
 
-        Stops when the largest relative pressure update e = max |dp_i| / max(p_i, p_T) is below
-        the tolerance, or when it stagnates at the equation of state's round-off level
-        (e < STAGNATION * tolerance and no longer halving).
+        The Newton matrix J = M - beta h Mdot is taken from ``linearisation`` (the previous stage's
+        converged point) while the pressure update contracts by at least CHORD_CONTRACTION per
+        iteration; from the first iteration that does not (or from the start, when none is given) it
+        is re-evaluated at every iterate (Newton's method).  Stops when the largest relative pressure
+        update e = max |dp_i| / max(p_i, p_T) is below the tolerance, or, in Newton's method, when it
+        stagnates at the equation of state's round-off level (e < STAGNATION * tolerance and no
+        longer halving).
         """
         rho = list(rho)
+        lin = linearisation
+        chord = lin is not None
         step = None
         e_prev = math.inf
         for _ in range(self.max_iterations):
             try:
-                b, r = self._residual([Dual(ri, si) for ri, si in zip(rho, _SEEDS)], m_known, beta_h, x, u,
-                                      self.c_float)
+                p, r, lin = ((*self._values(rho, m_known, beta_h, x, u), lin) if chord
+                             else self._linearise(rho, m_known, beta_h, x, u))
             except ValueError:
                 if step is None:
                     raise StepError("circuit equations not defined at the initial guess") from None
@@ -98,53 +138,92 @@ class StageSolver:
                 rho = [ri - si for ri, si in zip(rho, step)]
                 continue
             try:
-                step = np.linalg.solve(np.array([ri.d for ri in r]), [-ri.v for ri in r])
+                step = np.linalg.solve(lin.matrix(beta_h), [-ri for ri in r])
             except np.linalg.LinAlgError:
                 raise StepError("singular Newton matrix") from None
-            p = [pi.v for pi in b.p]
-            dp = [b.p[i].d[i] * step[i] for i in range(N_UNKNOWNS)]
+            dp = lin.pressure * step
             alpha = min([1.0] + [0.9 * pi / -dpi for pi, dpi in zip(p, dp) if pi + dpi < 0.1 * pi])
             step = alpha * step
             rho = [ri + si for ri, si in zip(rho, step)]
             e = max(abs(dpi) / max(pi, self.p_floor) for pi, dpi in zip(p, dp))
-            if alpha == 1.0 and (e <= self.tolerance or (e <= STAGNATION * self.tolerance and e > 0.5 * e_prev)):
+            if alpha == 1.0 and (e <= self.tolerance or
+                                 (not chord and e <= STAGNATION * self.tolerance and e > 0.5 * e_prev)):
                 return rho
+            chord = chord and e <= CHORD_CONTRACTION * e_prev
             e_prev = e
         raise StepError(f"Newton did not converge in {self.max_iterations} iterations "
-                        f"(pressures {[pi.v for pi in b.p] if step is not None else '?'} Pa)")
+                        f"(pressures {p if step is not None else '?'} Pa)")
 
-    def solve(self, m_known, beta_h: float, x: Dual, u: float, rho_guess) -> Stage:
-        """Solve one stage; m_known and x are padded duals (value + tangents, optionally ``e``)."""
-        rho = self._newton([mk.v for mk in m_known], beta_h, x.v, u, rho_guess)
-        b, r = self._residual([Dual(ri, si) for ri, si in zip(rho, self.tangent_seeds)],
-                              [first_order(mk) for mk in m_known], beta_h, first_order(x), u, self.c_dual)
-        d = np.array([ri.d for ri in r])
-        jac = d[:, :N_UNKNOWNS]
-        drho = -np.linalg.solve(jac, d[:, N_UNKNOWNS:])
-        p, mdot = (self._total(y, drho) for y in (b.p, b.mdot))
-        if x.e is not None:
-            p, mdot = self._second_order(rho, drho, jac, b, m_known, beta_h, x, u)
-        return Stage(rho, b, p, mdot, [mk + beta_h * md for mk, md in zip(m_known, mdot)])
+    def solve(self, m_known, beta_h: float, x: Dual, u: float, rho_guess, linearisation=None) -> Stage:
+        """Solve one stage; m_known and x are padded duals (value + tangents, optionally ``e``);
+        ``linearisation``: a nearby stage's, for the first Newton iterations."""
+        rho = self._newton([mk.v for mk in m_known], beta_h, x.v, u, rho_guess, linearisation)
+        if x.e is None:
+            b, r = self._residual([Dual(ri, si) for ri, si in zip(rho, self.tangent_seeds)], m_known, beta_h, x, u,
+                                  self.c_dual)
+            jac, drho = self._implicit_tangents(r)
+            p, mdot = ([padded(y.v, self._total_tangent(y, drho)) for y in ys] for ys in (b.p, b.mdot))
+        else:
+            b, p, mdot = self._second_order(rho, m_known, beta_h, x, u)
+        return Stage(rho, b, p, mdot, [mk + beta_h * md for mk, md in zip(m_known, mdot)], Linearisation.of(b))
 
     @staticmethod
-    def _total(ys, drho):
-        """Y with its total tangent dY = dY/dinputs + dY/drho_l drho_l (padded), for each Y of ys."""
-        return [padded(y.v, y.d[N_UNKNOWNS:] + y.d[:N_UNKNOWNS] @ drho) for y in ys]
+    def _implicit_tangents(r):
+        """J = dR/drho_l and drho_l = -J^-1 dR/dinputs . tangents from a residual seeded in the unknowns."""
+        d = np.array([ri.d for ri in r])
+        jac = d[:, :N_UNKNOWNS]
+        return jac, -np.linalg.solve(jac, d[:, N_UNKNOWNS:])
 
-    def _second_order(self, rho, drho, jac, b, m_known, beta_h, x, u):
-        """Pressures and mass inflows with total tangents and mixed second derivatives (see module doc)."""
+    @staticmethod
+    def _total_tangent(y, drho):
+        """dY = dY/dinputs + dY/drho_l drho_l (without the unknowns' slots)."""
+        return y.d[N_UNKNOWNS:] + y.d[:N_UNKNOWNS] @ drho
+
+    def _second_order(self, rho, m_known, beta_h, x, u):
+        """Balance, pressures and mass inflows with total tangents and mixed second derivatives.
+
+        One evaluation with the unknowns seeded and mixed second derivatives on the extended layout
+        rows (rho_l, R) x columns (rho_l, C) gives every partial; with rho_R, rho_C the unknowns'
+        total tangents, the total mixed derivative of Y (module doc) is
+
+            Y_RC + Y_Rrho rho_C + rho_R^T Y_rhoC + rho_R^T Y_rhorho rho_C + Y_rho e_rho,
+
+        and e_rho = -J^-1 (the same sum for R without its last term), since R = 0 along the solution.
+        """
         pairs = x.pairs
-        seeds = [padded(0.0, row).d for row in drho]
-        zero = pairs.zeros(len(seeds[0]))
-        b2, r2 = self._residual([Dual(ri, si, zero, pairs) for ri, si in zip(rho, seeds)], m_known, beta_h, x, u,
-                                self.c_dual)
-        e_rho = -np.linalg.solve(jac, np.array([ri.e for ri in r2]).reshape(N_UNKNOWNS, -1)).reshape(
-            (N_UNKNOWNS,) + zero.shape)
+        n = len(x.d)
+        slots = np.arange(n)
+        unknowns = slots[:N_UNKNOWNS]
+        rows, cols = slots[pairs.rows] - N_UNKNOWNS, slots[pairs.cols] - N_UNKNOWNS
+        extended = MixedPairs(np.concatenate((unknowns, slots[pairs.rows])),
+                              np.concatenate((unknowns, slots[pairs.cols])))
+        zero = extended.zeros(n)
 
-        def total(y2, y1):
-            return Dual(y2.v, y2.d, y2.e + np.tensordot(y1.d[:N_UNKNOWNS], e_rho, axes=1), pairs)
-        return ([total(y2, y1) for y2, y1 in zip(b2.p, b.p)],
-                [total(y2, y1) for y2, y1 in zip(b2.mdot, b.mdot)])
+        def lifted(y):
+            """y with its mixed block moved into the extended layout (the unknowns' rows and columns zero)."""
+            e = zero.copy()
+            if y.e is not None:
+                e[N_UNKNOWNS:, N_UNKNOWNS:] = y.e
+            return Dual(y.v, y.d, e, extended)
+
+        b, r = self._residual([Dual(ri, si, zero, extended) for ri, si in zip(rho, self.tangent_seeds)],
+                              [lifted(mk) for mk in m_known], beta_h, lifted(x), u, self.c_dual)
+        jac, drho = self._implicit_tangents(r)
+        rho_r, rho_c = drho[:, rows], drho[:, cols]
+        k = N_UNKNOWNS
+
+        def chained(y):
+            """Y's total mixed derivative without the term Y_rho e_rho."""
+            e = zero if y.e is None else y.e
+            return e[k:, k:] + e[k:, :k] @ rho_c + rho_r.T @ (e[:k, k:] + e[:k, :k] @ rho_c)
+
+        e_r = np.array([chained(ri) for ri in r])
+        e_rho = -np.linalg.solve(jac, e_r.reshape(k, -1)).reshape(e_r.shape)
+
+        def total(y):
+            return Dual(y.v, padded(0.0, self._total_tangent(y, drho)).d,
+                        chained(y) + np.tensordot(y.d[:k], e_rho, axes=1), pairs)
+        return b, [total(y) for y in b.p], [total(y) for y in b.mdot]
 
 
 class TRBDF2:
@@ -168,7 +247,7 @@ class TRBDF2:
         for j in range(substeps):
             m_n, mdot_n = stage.m_new, stage.mdot
             m_tr = [mi + (0.5 * GAMMA * h) * md for mi, md in zip(m_n, mdot_n)]
-            tr = solve(m_tr, 0.5 * GAMMA * h, x0 + v * ((j + GAMMA) * h), u, stage.rho)
+            tr = solve(m_tr, 0.5 * GAMMA * h, x0 + v * ((j + GAMMA) * h), u, stage.rho, stage.linearisation)
             m_bdf = [a * mg - b * mi for mg, mi in zip(tr.m_new, m_n)]
-            stage = solve(m_bdf, beta2 * h, x0 + v * ((j + 1) * h), u, tr.rho)
+            stage = solve(m_bdf, beta2 * h, x0 + v * ((j + 1) * h), u, tr.rho, tr.linearisation)
         return stage
