@@ -39,11 +39,11 @@ class MixedPairs:
     def outer(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """a_R ⊗ b_C + b_R ⊗ a_C (symmetrised product term)."""
         r, c = self.rows, self.cols
-        return np.outer(a[r], b[c]) + np.outer(b[r], a[c])
+        return a[r, None] * b[c] + b[r, None] * a[c]
 
     def square(self, a: np.ndarray) -> np.ndarray:
         """a_R ⊗ a_C."""
-        return np.outer(a[self.rows], a[self.cols])
+        return a[self.rows, None] * a[self.cols]
 
 
 class Dual:

@@ -38,7 +38,7 @@ _SEEDS = np.eye(N_UNKNOWNS)
 #: pressures from density-temperature inputs are resolved to ~1e-4 Pa only).
 STAGNATION = 1e4
 #: Newton keeps a matrix from another point while each update is at most this fraction of the last.
-CHORD_CONTRACTION = 0.1
+CHORD_CONTRACTION = 0.3
 
 
 class StepError(RuntimeError):
@@ -125,7 +125,7 @@ class StageSolver:
         rho = list(rho)
         lin = linearisation
         chord = lin is not None
-        step = None
+        inverse = step = None
         e_prev = math.inf
         for _ in range(self.max_iterations):
             try:
@@ -137,10 +137,12 @@ class StageSolver:
                 step *= 0.5
                 rho = [ri - si for ri, si in zip(rho, step)]
                 continue
-            try:
-                step = np.linalg.solve(lin.matrix(beta_h), [-ri for ri in r])
-            except np.linalg.LinAlgError:
-                raise StepError("singular Newton matrix") from None
+            if inverse is None or not chord:
+                try:
+                    inverse = np.linalg.inv(lin.matrix(beta_h))
+                except np.linalg.LinAlgError:
+                    raise StepError("singular Newton matrix") from None
+            step = -(inverse @ r)
             dp = lin.pressure * step
             alpha = min([1.0] + [0.9 * pi / -dpi for pi, dpi in zip(p, dp) if pi + dpi < 0.1 * pi])
             step = alpha * step
@@ -222,7 +224,7 @@ class StageSolver:
 
         def total(y):
             return Dual(y.v, padded(0.0, self._total_tangent(y, drho)).d,
-                        chained(y) + np.tensordot(y.d[:k], e_rho, axes=1), pairs)
+                        chained(y) + (y.d[:k] @ e_rho.reshape(k, -1)).reshape(e_rho.shape[1:]), pairs)
         return b, [total(y) for y in b.p], [total(y) for y in b.mdot]
 
 
