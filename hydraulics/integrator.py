@@ -1,4 +1,4 @@
-"""TR-BDF2 integration of the node mass balances, Newton with exact Jacobian, tangents.
+"""TR-BDF2 integration of the node mass balances, Newton iterations, exact tangents.
 
 Every implicit stage has the form (three nodes, unknowns the liquid densities rho_l)
 
@@ -13,15 +13,21 @@ L-stable, second order) is
 
 A stage with beta = 0 makes the pressures consistent with given masses and volumes.
 
+Newton: the iterations evaluate R in floats; the matrix J = M - beta h Mdot
+(M = dm/drho_l, Mdot = dmdot/drho_l) is the previous stage's, from its converged
+point, while the updates contract fast, and is re-evaluated at every iterate otherwise.
+
 Tangents: with tangent vectors carried by every input of a stage (dual numbers with
 three extra leading slots for the unknowns), one evaluation at the converged point
 gives J = dR/drho_l and B = dR/d(inputs) . tangents; drho_l = -J^-1 B, and the total
 tangent of any stage output Y is dY = Y_inputs + Y_rho drho_l.  This is the exact
 derivative of the discrete scheme (implicit function theorem on each stage).
 
-Mixed second derivatives (inputs carrying ``e``, see dual.py): a second evaluation
-with rho_l carrying its total tangent drho_l gives every stage quantity's ``e``
-except the term Y_rho e_rho; R = 0 along the solution gives e_rho = -J^-1 e_R.
+Mixed second derivatives (inputs carrying ``e``, see dual.py): the same evaluation
+carries ``e`` on rows (rho_l, R) and columns (rho_l, C), so it also gives the partial
+second derivatives in the unknowns; the chain rule through drho_l gives every stage
+quantity's total ``e`` except the term Y_rho e_rho, and R = 0 along the solution gives
+e_rho = -J^-1 e_R.
 """
 from __future__ import annotations
 
@@ -39,6 +45,9 @@ _SEEDS = np.eye(N_UNKNOWNS)
 STAGNATION = 1e4
 #: Newton keeps a matrix from another point while each update is at most this fraction of the last.
 CHORD_CONTRACTION = 0.3
+#: ... and stops when the update is below the tolerance and the next one, estimated as e^2/e_prev, below
+#: this fraction of it (Newton's method leaves a quadratically small remainder; the chord, a linear one).
+CHORD_REMAINDER = 1e-3
 
 
 class StepError(RuntimeError):
@@ -118,7 +127,8 @@ class StageSolver:
         converged point) while the pressure update contracts by at least CHORD_CONTRACTION per
         iteration; from the first iteration that does not (or from the start, when none is given) it
         is re-evaluated at every iterate (Newton's method).  Stops when the largest relative pressure
-        update e = max |dp_i| / max(p_i, p_T) is below the tolerance, or, in Newton's method, when it
+        update e = max |dp_i| / max(p_i, p_T) is below the tolerance (in the chord iteration also the
+        estimated next one, CHORD_REMAINDER), or, in Newton's method, when it
         stagnates at the equation of state's round-off level (e < STAGNATION * tolerance and no
         longer halving).
         """
@@ -148,8 +158,9 @@ class StageSolver:
             step = alpha * step
             rho = [ri + si for ri, si in zip(rho, step)]
             e = max(abs(dpi) / max(pi, self.p_floor) for pi, dpi in zip(p, dp))
-            if alpha == 1.0 and (e <= self.tolerance or
-                                 (not chord and e <= STAGNATION * self.tolerance and e > 0.5 * e_prev)):
+            if alpha == 1.0 and (
+                    (e <= self.tolerance and (not chord or e * e <= CHORD_REMAINDER * self.tolerance * e_prev < math.inf))
+                    or (not chord and e <= STAGNATION * self.tolerance and e > 0.5 * e_prev)):
                 return rho
             chord = chord and e <= CHORD_CONTRACTION * e_prev
             e_prev = e
