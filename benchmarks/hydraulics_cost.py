@@ -1,0 +1,229 @@
+"""Cost of one hydraulic communication step, today's code against a baseline git ref; tabular CoolProp backends.
+
+    python benchmarks/hydraulics_cost.py [--quick] [--repeats 3] [--baseline REF]
+
+1. The hydraulic cylinder's inputs (stroke, velocity, valve command and their tangents) and its
+   call sequence (steps, get/set state of the correction passes) are recorded from one coupled run
+   of each scene (driver.master.cosimulate, the scene's [cosimulation] settings, k = design
+   directions).  The recording is replayed into the cylinder of this checkout and of the baseline
+   ref (its hydraulics/ extracted by git archive), each in a fresh interpreter, alternately
+   `--repeats` times: CPU time per communication step (median over the steps, then over the
+   repeats) and CoolProp property calls per step; the two variants' outputs are compared.
+2. CoolProp's tabular backends (BICUBIC&HEOS, TTSE&HEOS) against HEOS for the default fluid over
+   the pressures and temperatures the cylinder sees: relative errors of p(rho, T) (the input pair
+   of the time loop), of rho(p, T) and of (dp/drho)_T; the cost of building the tables on first use
+   (in an empty table directory) and of one call; whether second partial derivatives (needed for
+   the tangents of the interface Jacobian) are available.
+
+Results: benchmarks/results/hydraulics_cost.{txt,json}.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pickle
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from _common import RESULTS, ROOT, load_scene  # noqa: E402  (puts fmu_src on sys.path)
+
+#: hydraulics/ before the chord Newton and the merged tangent pass (issue 13)
+BASELINE = '186e73a'
+SCENES = {'tyrolean_weir_coarse': 8, 'lever_cylinder': 3}      # scene -> design directions k
+FLUID = 'n-Dodecane'
+TEMPERATURES = (303.15, 313.15, 323.15)                         # K
+PRESSURES = (1.0e5, 1.0e6, 5.0e6, 1.0e7, 1.9e7)                 # Pa, tank to relief line
+
+
+# ------------------------------------------------------------------------------- recording and replay
+def record(scene_name: str, k: int, end_time: float | None) -> dict:
+    """The hydraulic calls of one coupled run: [('set', inputs) | ('get_state',) | ('set_state',) | ('step', t, h)]."""
+    sys.path.insert(0, str(ROOT))
+    from driver.master import communication_step, cosimulate, library_pair, valve_command
+    scene = load_scene(ROOT / 'models' / f'{scene_name}.toml')
+    mechanism, hydraulic = library_pair(scene, k=k)
+    calls = []
+    for name in ('set', 'step', 'get_state', 'set_state'):
+        method = getattr(hydraulic, name)
+
+        def recorded(*args, _name=name, _method=method):
+            calls.append((_name,) + tuple(np.array(a) if _name == 'set' else a for a in args
+                                          if _name in ('set', 'step')))
+            return _method(*args)
+        setattr(hydraulic, name, recorded)
+    cos = scene.cosimulation
+    cosimulate(mechanism, hydraulic, communication_step(scene), end_time or scene.solver['end_time'], k,
+               valve_command(scene), stabilise=cos['stabilise'], corrections=cos['corrections'])
+    return dict(calls=calls, k=k, hydraulics=dict(cos['hydraulics']), step=communication_step(scene))
+
+
+def replay(recording: dict) -> dict:
+    """Replay the calls into a HydraulicCylinder (the `hydraulics` first on sys.path): CPU [s] and CoolProp
+    calls per step, the outputs after every step [F, F_x, F_v, tangents]."""
+    from hydraulics.circuit import CircuitParameters
+    from hydraulics.cylinder import HydraulicCylinder
+    k = recording['k']
+    cyl = HydraulicCylinder(CircuitParameters(**recording['hydraulics']), k)
+    fluid = cyl.circuit.fluid
+    cpu, calls, outputs, saved, started = [], [], [], None, False
+    for call in recording['calls']:
+        if call[0] == 'set':
+            v = call[1]
+            cyl.set_inputs(v[0], v[1], v[2], v[3:3 + k], v[3 + k:3 + 2 * k])
+            if not started:
+                cyl.initialize()
+                started = True
+        elif call[0] == 'get_state':
+            saved = cyl.get_state()
+        elif call[0] == 'set_state':
+            cyl.set_state(saved)
+        else:
+            n0, c0 = fluid.property_calls, time.process_time()
+            o = cyl.do_step(call[1], call[2])
+            cpu.append(time.process_time() - c0)
+            calls.append(fluid.property_calls - n0)
+            outputs.append(np.concatenate([[o.force, o.dforce_dstroke, o.dforce_dvelocity], o.force_tangent,
+                                           o.dforce_dstroke_tangent, o.dforce_dvelocity_tangent]).tolist())
+    return dict(cpu=cpu, calls=calls, outputs=outputs, module=sys.modules['hydraulics.cylinder'].__file__)
+
+
+def baseline_tree(ref: str, into: Path) -> Path:
+    """hydraulics/ of git ref `ref`, extracted under `into`."""
+    archive = subprocess.run(['git', '-C', str(ROOT), 'archive', ref, 'hydraulics'], capture_output=True, check=True)
+    subprocess.run(['tar', '-x', '-C', str(into)], input=archive.stdout, check=True)
+    return into
+
+
+def replay_in(root: Path, recording_file: Path) -> dict:
+    """Replay in a fresh interpreter with `root`'s hydraulics first on sys.path."""
+    out = recording_file.with_suffix(f'.{root.name}.json')
+    subprocess.run([sys.executable, __file__, '--replay', str(recording_file), '--root', str(root),
+                    '--out', str(out)], check=True)
+    return json.loads(out.read_text())
+
+
+# ------------------------------------------------------------------------------- tabular backends
+def tabular_backends() -> dict:
+    """Errors of BICUBIC&HEOS and TTSE&HEOS against HEOS, first-use and per-call cost (fresh table directory)."""
+    import CoolProp.CoolProp as CP
+    heos = CP.AbstractState('HEOS', FLUID)
+    result = {}
+    with tempfile.TemporaryDirectory() as tables:
+        CP.set_config_string(CP.ALTERNATIVE_TABLES_DIRECTORY, tables)
+        for backend in ('BICUBIC&HEOS', 'TTSE&HEOS'):
+            w0 = time.perf_counter()
+            tab = CP.AbstractState(backend, FLUID)
+            tab.update(CP.PT_INPUTS, 1e6, 313.15)              # builds (or loads) the tables
+            first_use = time.perf_counter() - w0
+            rows = []
+            for T in TEMPERATURES:
+                for p in PRESSURES:
+                    heos.update(CP.PT_INPUTS, p, T)
+                    rho, dpdrho = heos.rhomass(), heos.first_partial_deriv(CP.iP, CP.iDmass, CP.iT)
+                    tab.update(CP.PT_INPUTS, p, T)
+                    rho_tab = tab.rhomass()
+                    tab.update(CP.DmassT_INPUTS, rho, T)
+                    p_tab, dpdrho_tab = tab.p(), tab.first_partial_deriv(CP.iP, CP.iDmass, CP.iT)
+                    rows.append(dict(T=T, p=p, p_error=p_tab / p - 1.0, rho_error=rho_tab / rho - 1.0,
+                                     dpdrho_error=dpdrho_tab / dpdrho - 1.0))
+            try:
+                tab.second_partial_deriv(CP.iP, CP.iDmass, CP.iT, CP.iDmass, CP.iT)
+                second = 'available'
+            except ValueError as exc:
+                second = f'not available ({exc})'
+            result[backend] = dict(first_use_s=first_use, rows=rows, second_partials=second,
+                                   call_us={name: call_cost(state, pair, x, 313.15) for name, state, pair, x in
+                                            (('p(rho,T) tabular', tab, CP.DmassT_INPUTS, 745.0),
+                                             ('rho(p,T) tabular', tab, CP.PT_INPUTS, 1e7),
+                                             ('p(rho,T) HEOS', heos, CP.DmassT_INPUTS, 745.0),
+                                             ('rho(p,T) HEOS', heos, CP.PT_INPUTS, 1e7))})
+        CP.set_config_string(CP.ALTERNATIVE_TABLES_DIRECTORY, '')
+    return result
+
+
+def call_cost(state, pair, x, T, n=20000) -> float:
+    """Median [us] of 3 x n updates (x varied by 1e-6 relative)."""
+    samples = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for i in range(n):
+            state.update(pair, x * (1.0 + 1e-6 * (i % 100)), T)
+        samples.append((time.perf_counter() - t0) / n * 1e6)
+    return statistics.median(samples)
+
+
+# ------------------------------------------------------------------------------- main
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--quick', action='store_true', help='coupled runs of 0.4 s, 1 repeat, no tabular tables')
+    ap.add_argument('--repeats', type=int, default=3)
+    ap.add_argument('--baseline', default=BASELINE, help=f'git ref of the old hydraulics (default {BASELINE})')
+    ap.add_argument('--replay', type=Path, help=argparse.SUPPRESS)
+    ap.add_argument('--root', type=Path, help=argparse.SUPPRESS)
+    ap.add_argument('--out', type=Path, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.replay:
+        sys.path.insert(0, str(args.root))
+        args.out.write_text(json.dumps(replay(pickle.loads(args.replay.read_bytes()))))
+        return
+    repeats = 1 if args.quick else args.repeats
+    head = subprocess.run(['git', '-C', str(ROOT), 'rev-parse', '--short', 'HEAD'], capture_output=True,
+                          text=True).stdout.strip()
+    lines = [f'hydraulics at {head} (this checkout) against {args.baseline}; CPU per communication step, '
+             f'median over steps, then over {repeats} alternating repeats', '']
+    header = (f"{'scene':<22} {'k':>2} {'H [s]':>6} {'steps':>6} {'old [ms]':>9} {'new [ms]':>9} {'speed-up':>8} "
+              f"{'old calls':>9} {'new calls':>9} {'max rel. diff':>13}")
+    lines += [header, '-' * len(header)]
+    report = dict(head=head, baseline=args.baseline, repeats=repeats, scenes={})
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        (tmp / 'baseline').mkdir()
+        old_root = baseline_tree(args.baseline, tmp / 'baseline')
+        for scene, k in SCENES.items():
+            rec_file = tmp / f'{scene}.pkl'
+            rec = record(scene, k, 0.4 if args.quick else None)
+            rec_file.write_bytes(pickle.dumps(rec))
+            runs = {'old': [], 'new': []}
+            for _ in range(repeats):
+                for name, root in (('old', old_root), ('new', ROOT)):
+                    runs[name].append(replay_in(root, rec_file))
+            med = {n: statistics.median(statistics.median(r['cpu']) for r in rs) * 1e3 for n, rs in runs.items()}
+            calls = {n: float(np.mean(rs[0]['calls'])) for n, rs in runs.items()}
+            old_out, new_out = (np.array(runs[n][0]['outputs']) for n in ('old', 'new'))
+            scale = np.abs(old_out).max(axis=0)
+            diff = float((np.abs(new_out - old_out).max(axis=0) / np.where(scale > 0, scale, 1.0)).max())
+            lines.append(f"{scene:<22} {k:>2} {rec['step']:>6g} {len(old_out):>6} {med['old']:>9.2f} "
+                         f"{med['new']:>9.2f} {med['old'] / med['new']:>7.2f}x {calls['old']:>9.1f} "
+                         f"{calls['new']:>9.1f} {diff:>13.1e}")
+            report['scenes'][scene] = dict(k=k, step=rec['step'], steps=len(old_out), cpu_ms=med,
+                                           coolprop_calls_per_step=calls, max_relative_output_difference=diff,
+                                           modules={n: rs[0]['module'] for n, rs in runs.items()})
+            print(lines[-1], flush=True)
+    lines += ['', "max rel. diff: largest |new - old| / max |old| over the steps of any output (F, F_x, F_v and "
+                  "their k tangents)", '']
+    if not args.quick:
+        tab = tabular_backends()
+        report['tabular'] = tab
+        for backend, r in tab.items():
+            lines.append(f"{backend} vs HEOS, {FLUID}: tables built in {r['first_use_s']:.1f} s (empty table "
+                         f"directory); second partial derivatives {r['second_partials']}")
+            lines.append('  ' + ', '.join(f"{n} {us:.2f} us" for n, us in r['call_us'].items()))
+            lines.append(f"  {'T [K]':>7} {'p [Pa]':>9} {'p(rho,T) rel.':>14} {'rho(p,T) rel.':>14} "
+                         f"{'dp/drho rel.':>13}")
+            lines += [f"  {row['T']:>7.2f} {row['p']:>9.3g} {row['p_error']:>14.2e} {row['rho_error']:>14.2e} "
+                      f"{row['dpdrho_error']:>13.2e}" for row in r['rows']]
+            lines.append('')
+    text = '\n'.join(lines)
+    print(text)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / 'hydraulics_cost.txt').write_text(text + '\n')
+    (RESULTS / 'hydraulics_cost.json').write_text(json.dumps(report, indent=1) + '\n')
+
+
+if __name__ == '__main__':
+    main()
