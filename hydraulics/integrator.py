@@ -44,10 +44,10 @@ _SEEDS = np.eye(N_UNKNOWNS)
 #: pressures from density-temperature inputs are resolved to ~1e-4 Pa only).
 STAGNATION = 1e4
 #: Newton keeps a matrix from another point while each update is at most this fraction of the last.
-CHORD_CONTRACTION = 0.3
+CHORD_CONTRACTION = 0.1
 #: ... and stops when the update is below the tolerance and the next one, estimated as e^2/e_prev, below
 #: this fraction of it (Newton's method leaves a quadratically small remainder; the chord, a linear one).
-CHORD_REMAINDER = 1e-3
+CHORD_REMAINDER = 1e-5
 
 
 class StepError(RuntimeError):
