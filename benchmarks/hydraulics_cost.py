@@ -1,14 +1,15 @@
-"""Cost of one hydraulic communication step, today's code against a baseline git ref; tabular CoolProp backends.
+"""Cost of one hydraulic communication step, today's code against earlier git refs; tabular CoolProp backends.
 
-    python benchmarks/hydraulics_cost.py [--quick] [--repeats 3] [--baseline REF]
+    python benchmarks/hydraulics_cost.py [--quick] [--repeats 3] [--refs REF ...]
 
 1. The hydraulic cylinder's inputs (stroke, velocity, valve command and their tangents) and its
    call sequence (steps, get/set state of the correction passes) are recorded from one coupled run
    of each scene (driver.master.cosimulate, the scene's [cosimulation] settings, k = design
-   directions).  The recording is replayed into the cylinder of this checkout and of the baseline
-   ref (its hydraulics/ extracted by git archive), each in a fresh interpreter, alternately
-   `--repeats` times: CPU time per communication step (median over the steps, then over the
-   repeats) and CoolProp property calls per step; the two variants' outputs are compared.
+   directions).  The recording is replayed into the cylinder of each ref (its hydraulics/ extracted
+   by git archive; the first ref is the baseline) and of this checkout, each in a fresh interpreter,
+   in turn, `--repeats` times: CPU time per communication step (median over the steps, then over
+   the repeats) and CoolProp property calls per step; every variant's outputs are compared with the
+   baseline's.
 2. CoolProp's tabular backends (BICUBIC&HEOS, TTSE&HEOS) against HEOS for the default fluid over
    the pressures and temperatures the cylinder sees: relative errors of p(rho, T) (the input pair
    of the time loop), of rho(p, T) and of (dp/drho)_T; the cost of building the tables on first use
@@ -32,8 +33,9 @@ from pathlib import Path
 import numpy as np
 from _common import RESULTS, ROOT, load_scene  # noqa: E402  (puts fmu_src on sys.path)
 
-#: hydraulics/ before the chord Newton and the merged tangent pass (issue 13)
-BASELINE = '186e73a'
+#: hydraulics/ as on main before issue 13 (186e73a), and after the chord Newton with the merged tangent
+#: pass (4b9f395, branch hyd-speed)
+REFS = ('186e73a', '4b9f395')
 SCENES = {'tyrolean_weir_coarse': 8, 'lever_cylinder': 3}      # scene -> design directions k
 FLUID = 'n-Dodecane'
 TEMPERATURES = (303.15, 313.15, 323.15)                         # K
@@ -92,7 +94,7 @@ def replay(recording: dict) -> dict:
     return dict(cpu=cpu, calls=calls, outputs=outputs, module=sys.modules['hydraulics.cylinder'].__file__)
 
 
-def baseline_tree(ref: str, into: Path) -> Path:
+def ref_tree(ref: str, into: Path) -> Path:
     """hydraulics/ of git ref `ref`, extracted under `into`."""
     archive = subprocess.run(['git', '-C', str(ROOT), 'archive', ref, 'hydraulics'], capture_output=True, check=True)
     subprocess.run(['tar', '-x', '-C', str(into)], input=archive.stdout, check=True)
@@ -162,7 +164,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--quick', action='store_true', help='coupled runs of 0.4 s, 1 repeat, no tabular tables')
     ap.add_argument('--repeats', type=int, default=3)
-    ap.add_argument('--baseline', default=BASELINE, help=f'git ref of the old hydraulics (default {BASELINE})')
+    ap.add_argument('--refs', nargs='+', default=list(REFS),
+                    help=f'git refs of earlier hydraulics, the first is the baseline (default {" ".join(REFS)})')
     ap.add_argument('--replay', type=Path, help=argparse.SUPPRESS)
     ap.add_argument('--root', type=Path, help=argparse.SUPPRESS)
     ap.add_argument('--out', type=Path, help=argparse.SUPPRESS)
@@ -174,38 +177,47 @@ def main():
     repeats = 1 if args.quick else args.repeats
     head = subprocess.run(['git', '-C', str(ROOT), 'rev-parse', '--short', 'HEAD'], capture_output=True,
                           text=True).stdout.strip()
-    lines = [f'hydraulics at {head} (this checkout) against {args.baseline}; CPU per communication step, '
-             f'median over steps, then over {repeats} alternating repeats', '']
-    header = (f"{'scene':<22} {'k':>2} {'H [s]':>6} {'steps':>6} {'old [ms]':>9} {'new [ms]':>9} {'speed-up':>8} "
-              f"{'old calls':>9} {'new calls':>9} {'max rel. diff':>13}")
+    status = subprocess.run(['git', '-C', str(ROOT), 'status', '--porcelain', 'hydraulics'], capture_output=True,
+                            text=True).stdout.strip()
+    this = f"{head}{'+changes' if status else ''} (this checkout)"
+    lines = [f"hydraulics of {', '.join(args.refs)} and {this}; CPU per communication step, median over steps, "
+             f"then over {repeats} repeats in turn; ratio = baseline ({args.refs[0]}) / variant", '']
+    header = (f"{'scene':<22} {'k':>2} {'H [s]':>6} {'steps':>6} {'variant':<32} {'CPU [ms]':>9} {'ratio':>7} "
+              f"{'CoolProp calls':>14} {'ratio':>6} {'max rel. diff':>13}")
     lines += [header, '-' * len(header)]
-    report = dict(head=head, baseline=args.baseline, repeats=repeats, scenes={})
+    report = dict(head=this, refs=args.refs, repeats=repeats, scenes={})
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        (tmp / 'baseline').mkdir()
-        old_root = baseline_tree(args.baseline, tmp / 'baseline')
+        variants = {}
+        for ref in args.refs:
+            (tmp / ref).mkdir()
+            variants[ref] = ref_tree(ref, tmp / ref)
+        variants[this] = ROOT
         for scene, k in SCENES.items():
             rec_file = tmp / f'{scene}.pkl'
             rec = record(scene, k, 0.4 if args.quick else None)
             rec_file.write_bytes(pickle.dumps(rec))
-            runs = {'old': [], 'new': []}
+            runs = {name: [] for name in variants}
             for _ in range(repeats):
-                for name, root in (('old', old_root), ('new', ROOT)):
+                for name, root in variants.items():
                     runs[name].append(replay_in(root, rec_file))
-            med = {n: statistics.median(statistics.median(r['cpu']) for r in rs) * 1e3 for n, rs in runs.items()}
+            cpu = {n: statistics.median(statistics.median(r['cpu']) for r in rs) * 1e3 for n, rs in runs.items()}
             calls = {n: float(np.mean(rs[0]['calls'])) for n, rs in runs.items()}
-            old_out, new_out = (np.array(runs[n][0]['outputs']) for n in ('old', 'new'))
-            scale = np.abs(old_out).max(axis=0)
-            diff = float((np.abs(new_out - old_out).max(axis=0) / np.where(scale > 0, scale, 1.0)).max())
-            lines.append(f"{scene:<22} {k:>2} {rec['step']:>6g} {len(old_out):>6} {med['old']:>9.2f} "
-                         f"{med['new']:>9.2f} {med['old'] / med['new']:>7.2f}x {calls['old']:>9.1f} "
-                         f"{calls['new']:>9.1f} {diff:>13.1e}")
-            report['scenes'][scene] = dict(k=k, step=rec['step'], steps=len(old_out), cpu_ms=med,
+            base = args.refs[0]
+            base_out = np.array(runs[base][0]['outputs'])
+            scale = np.abs(base_out).max(axis=0)
+            diff = {n: float((np.abs(np.array(rs[0]['outputs']) - base_out).max(axis=0)
+                              / np.where(scale > 0, scale, 1.0)).max()) for n, rs in runs.items()}
+            for n in variants:
+                lines.append(f"{scene:<22} {k:>2} {rec['step']:>6g} {len(base_out):>6} {n:<32} {cpu[n]:>9.2f} "
+                             f"{cpu[base] / cpu[n]:>6.2f}x {calls[n]:>14.1f} {calls[base] / calls[n]:>5.2f}x "
+                             f"{diff[n]:>13.1e}")
+                print(lines[-1], flush=True)
+            report['scenes'][scene] = dict(k=k, step=rec['step'], steps=len(base_out), cpu_ms=cpu,
                                            coolprop_calls_per_step=calls, max_relative_output_difference=diff,
                                            modules={n: rs[0]['module'] for n, rs in runs.items()})
-            print(lines[-1], flush=True)
-    lines += ['', "max rel. diff: largest |new - old| / max |old| over the steps of any output (F, F_x, F_v and "
-                  "their k tangents)", '']
+    lines += ['', "max rel. diff: largest |variant - baseline| / max |baseline| over the steps of any output "
+                  "(F, F_x, F_v and their k tangents)", '']
     if not args.quick:
         tab = tabular_backends()
         report['tabular'] = tab

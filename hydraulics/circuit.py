@@ -236,8 +236,8 @@ class Circuit:
         """Valve metering edge: Q = C_v a dp / (dp^2 + dp_reg^2)^(1/4) + G_v dp."""
         q = c.valve_leakage * dp
         if opening > 0.0:
-            q = q + (c.valve_flow_coefficient * opening) * dp / (
-                dp * dp + c.regularisation_pressure * c.regularisation_pressure) ** 0.25
+            q = q + (c.valve_flow_coefficient * opening) * dp * (
+                dp * dp + c.regularisation_pressure * c.regularisation_pressure) ** -0.25
         return q
 
     @staticmethod

@@ -22,7 +22,7 @@ import numpy as np
 
 from .circuit import DIFFERENTIABLE, Circuit, CircuitParameters, ParameterError
 from .dual import Dual, MixedPairs, value
-from .integrator import N_UNKNOWNS, StageSolver, StepError, TRBDF2, padded
+from .integrator import N_UNKNOWNS, Linearisation, StageSolver, StepError, TRBDF2, padded
 
 
 @dataclass
@@ -55,6 +55,7 @@ class CylinderState:
     mass: np.ndarray          #: node masses P, A, B [kg]
     mass_tangent: np.ndarray  #: (3, ndir) mass tangents [kg/design unit]
     rho_liquid: list          #: Newton guess: liquid densities P, A, B [kg/m^3]
+    linearisation: Optional[Linearisation] = None  #: Newton matrix parts at the last stage's solution
 
 
 class HydraulicCylinder:
@@ -113,6 +114,7 @@ class HydraulicCylinder:
         self.state = CylinderState(time, np.array([value(mi) for mi in m]),
                                    np.array([self._design_tangent(mi) for mi in m]), rho)
         stage = self._integrator.consistent(self._masses(), self._x, self._u, rho)
+        self.state.linearisation = stage.linearisation
         return self._outputs(stage, self._x)
 
     def _check_volumes(self, *strokes: float) -> None:
@@ -142,11 +144,12 @@ class HydraulicCylinder:
             raise StepError(f"communication step must be > 0, got {dt!r}")
         self._check_volumes(self._x.v, self._x.v + self._v.v * dt)
         integ = self._integrator
-        start = integ.consistent(self._masses(), self._x, self._u, self.state.rho_liquid)
+        start = integ.consistent(self._masses(), self._x, self._u, self.state.rho_liquid, self.state.linearisation)
         end = integ.advance(start, self._x, self._v, self._u, dt, self.params.substeps)
         out = self._outputs(end, self._x + self._v * dt)
         self.state = CylinderState(time + dt, np.array([m.v for m in end.m_new]),
-                                   np.array([self._design_tangent(m) for m in end.m_new]), list(end.rho))
+                                   np.array([self._design_tangent(m) for m in end.m_new]), list(end.rho),
+                                   end.linearisation)
         return out
 
     def _outputs(self, stage, x: Dual) -> CylinderOutputs:

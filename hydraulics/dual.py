@@ -62,9 +62,11 @@ class Dual:
 
     def _unary(self, f: float, df: float, d2f: float) -> "Dual":
         """f(self) from f, f' and f'' at self.v."""
-        if self.e is None:
-            return Dual(f, self.d * df)
-        return Dual(f, self.d * df, self.e * df + d2f * self.pairs.square(self.d), self.pairs)
+        d, e = self.d, self.e
+        if e is None:
+            return Dual(f, d * df)
+        pairs = self.pairs
+        return Dual(f, d * df, e * df + d[pairs.rows, None] * (d2f * d[pairs.cols]), pairs)
 
     def __add__(self, o):
         if isinstance(o, Dual):
@@ -86,15 +88,17 @@ class Dual:
 
     def __mul__(self, o):
         if isinstance(o, Dual):
+            a, b = self.d, o.d
             pairs = self.pairs or o.pairs
             if pairs is None:
-                return Dual(self.v * o.v, self.d * o.v + o.d * self.v)
-            e = pairs.outer(self.d, o.d)
+                return Dual(self.v * o.v, a * o.v + b * self.v)
+            r, c = pairs.rows, pairs.cols
+            e = a[r, None] * b[c] + b[r, None] * a[c]
             if self.e is not None:
                 e += o.v * self.e
             if o.e is not None:
                 e += self.v * o.e
-            return Dual(self.v * o.v, self.d * o.v + o.d * self.v, e, pairs)
+            return Dual(self.v * o.v, a * o.v + b * self.v, e, pairs)
         return Dual(self.v * o, self.d * o, None if self.e is None else self.e * o, self.pairs)
 
     __rmul__ = __mul__
@@ -113,10 +117,14 @@ class Dual:
         return self * (1.0 / o)
 
     def __rtruediv__(self, o):
-        return self.reciprocal() * o
+        """o/a for a constant o: f' = -o/a², f'' = 2 o/a³."""
+        r = o / self.v
+        return self._unary(r, -r / self.v, 2.0 * r / (self.v * self.v))
 
     def __pow__(self, a: float):
         """x**a for a constant exponent a: f' = a x**(a-1), f'' = a (a-1) x**(a-2)."""
+        if a == 1.0:
+            return self
         r = self.v ** a
         df = a * r / self.v
         return self._unary(r, df, (a - 1.0) * df / self.v)
@@ -124,13 +132,12 @@ class Dual:
 
 def _sum_e(a: Dual, b: Dual, sign: float):
     """(e, pairs) of a + sign b."""
-    if a.e is None and b.e is None:
-        return None, None
-    if b.e is None:
-        return a.e, a.pairs
-    if a.e is None:
-        return sign * b.e, b.pairs
-    return a.e + sign * b.e, a.pairs
+    ae, be = a.e, b.e
+    if be is None:
+        return ae, a.pairs
+    if ae is None:
+        return (be if sign > 0.0 else -be), b.pairs
+    return (ae + be if sign > 0.0 else ae - be), a.pairs
 
 
 def value(x) -> float:
