@@ -23,25 +23,27 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MixedPairs:
-    """Which derivative slots form the rows R and the columns C of the mixed block ``e``."""
+    """Which derivative slots form the rows R and the columns C of the mixed block ``e``
+    (slices or integer index arrays)."""
 
-    rows: slice
-    cols: slice
+    rows: slice | np.ndarray
+    cols: slice | np.ndarray
 
     def zeros(self, n: int) -> np.ndarray:
         """An empty block for derivative vectors of length n."""
-        return np.zeros((len(range(*self.rows.indices(n))), len(range(*self.cols.indices(n)))))
+        slots = np.arange(n)
+        return np.zeros((slots[self.rows].size, slots[self.cols].size))
 
     def outer(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """a_R ⊗ b_C + b_R ⊗ a_C (symmetrised product term)."""
         r, c = self.rows, self.cols
-        return np.outer(a[r], b[c]) + np.outer(b[r], a[c])
+        return a[r, None] * b[c] + b[r, None] * a[c]
 
     def square(self, a: np.ndarray) -> np.ndarray:
         """a_R ⊗ a_C."""
-        return np.outer(a[self.rows], a[self.cols])
+        return a[self.rows, None] * a[self.cols]
 
 
 class Dual:
@@ -60,9 +62,11 @@ class Dual:
 
     def _unary(self, f: float, df: float, d2f: float) -> "Dual":
         """f(self) from f, f' and f'' at self.v."""
-        if self.e is None:
-            return Dual(f, self.d * df)
-        return Dual(f, self.d * df, self.e * df + d2f * self.pairs.square(self.d), self.pairs)
+        d, e = self.d, self.e
+        if e is None:
+            return Dual(f, d * df)
+        pairs = self.pairs
+        return Dual(f, d * df, e * df + d[pairs.rows, None] * (d2f * d[pairs.cols]), pairs)
 
     def __add__(self, o):
         if isinstance(o, Dual):
@@ -84,15 +88,17 @@ class Dual:
 
     def __mul__(self, o):
         if isinstance(o, Dual):
+            a, b = self.d, o.d
             pairs = self.pairs or o.pairs
             if pairs is None:
-                return Dual(self.v * o.v, self.d * o.v + o.d * self.v)
-            e = pairs.outer(self.d, o.d)
+                return Dual(self.v * o.v, a * o.v + b * self.v)
+            r, c = pairs.rows, pairs.cols
+            e = a[r, None] * b[c] + b[r, None] * a[c]
             if self.e is not None:
                 e += o.v * self.e
             if o.e is not None:
                 e += self.v * o.e
-            return Dual(self.v * o.v, self.d * o.v + o.d * self.v, e, pairs)
+            return Dual(self.v * o.v, a * o.v + b * self.v, e, pairs)
         return Dual(self.v * o, self.d * o, None if self.e is None else self.e * o, self.pairs)
 
     __rmul__ = __mul__
@@ -111,10 +117,14 @@ class Dual:
         return self * (1.0 / o)
 
     def __rtruediv__(self, o):
-        return self.reciprocal() * o
+        """o/a for a constant o: f' = -o/a², f'' = 2 o/a³."""
+        r = o / self.v
+        return self._unary(r, -r / self.v, 2.0 * r / (self.v * self.v))
 
     def __pow__(self, a: float):
         """x**a for a constant exponent a: f' = a x**(a-1), f'' = a (a-1) x**(a-2)."""
+        if a == 1.0:
+            return self
         r = self.v ** a
         df = a * r / self.v
         return self._unary(r, df, (a - 1.0) * df / self.v)
@@ -122,23 +132,17 @@ class Dual:
 
 def _sum_e(a: Dual, b: Dual, sign: float):
     """(e, pairs) of a + sign b."""
-    if a.e is None and b.e is None:
-        return None, None
-    if b.e is None:
-        return a.e, a.pairs
-    if a.e is None:
-        return sign * b.e, b.pairs
-    return a.e + sign * b.e, a.pairs
+    ae, be = a.e, b.e
+    if be is None:
+        return ae, a.pairs
+    if ae is None:
+        return (be if sign > 0.0 else -be), b.pairs
+    return (ae + be if sign > 0.0 else ae - be), a.pairs
 
 
 def value(x) -> float:
     """Value part of a dual, or the float itself."""
     return x.v if isinstance(x, Dual) else float(x)
-
-
-def first_order(x):
-    """The dual without its mixed second derivatives (floats unchanged)."""
-    return Dual(x.v, x.d) if isinstance(x, Dual) and x.e is not None else x
 
 
 def tanh(x):
