@@ -187,6 +187,8 @@ class GeneralizedAlpha:
         h, am, af, gam, bet = self.h, self.am, self.af, self.gamma, self.beta
         n = self.sys.n
         t1 = self.t + h
+        if self._factor is None and self._jacobian_point is not None:
+            self._refresh_jacobian(*self._jacobian_point)    # after set_state: the matrix the saved run reuses
         a_base = (af * self.qdd - am * self.a) / (1.0 - am)           # a_{n+1} = c q̈ + a_base
         q_pred = self.q + h * self.qd + h * h * (0.5 - bet) * self.a + h * h * bet * a_base
         qd_pred = self.qd + h * (1.0 - gam) * self.a + h * gam * a_base
@@ -331,9 +333,7 @@ class GeneralizedAlpha:
             setattr(self, k, v)
         if tg is not None:
             self.tangents.set_state(tg)
-        self._factor = None
-        if self._jacobian_point is not None:             # the same matrix the saved run would reuse
-            self._refresh_jacobian(*self._jacobian_point)
+        self._factor = None             # rebuilt at _jacobian_point by the next step, unless invalidated before
 
 
 class DesignTangents:
