@@ -1,10 +1,9 @@
 """The Newton corrector of the generalized-α stepper (integrator.py).
 
-* the first Newton iterate is the predictor z⁰ = (1 − ρ∞) z_n + ρ∞ z_{n−1} (its effect on the
-  iteration counts is measured in benchmarks/step_cost_breakdown.py);
+* the first Newton iterate is the predictor z⁰ = z_n;
 * with design tangents no Jacobian is evaluated besides the Newton iterations, and every step
   ends on a fresh iteration at a point within tol of the result (the matrix of the tangent solve);
-* a restored state continues the run bit-identically, also the predictor's history and the tangents.
+* a restored state continues the run bit-identically, the tangents too.
 """
 import tomllib
 from pathlib import Path
@@ -60,16 +59,13 @@ def pendulum_stepper(with_tangents=True):
 
 def test_tangent_steps_start_from_the_predictor_and_need_no_jacobian_beyond_the_newton_iterations():
     st, rec = pendulum_stepper()
-    n, rho_inf = st.sys.n, st.rho_inf
-    z_previous = None
+    n = st.sys.n
     for _ in range(40):
         z_n = np.concatenate([st.qdd, st.lam])
         rec.calls.clear()
         iterations = st.newton_iterations
         st.step()
-        predictor = z_n if z_previous is None else (1.0 - rho_inf) * z_n + rho_inf * z_previous
-        np.testing.assert_array_equal(rec.calls[0][1], predictor)
-        z_previous = z_n
+        np.testing.assert_array_equal(rec.calls[0][1], z_n)
         assert len(rec.calls) == st.newton_iterations - iterations     # no extra evaluation
         kind, z_matrix = rec.calls[-1]
         assert kind == 'jacobian'                                      # the last iteration is fresh

@@ -9,14 +9,7 @@ spectral radius ρ∞:  α_m = (2ρ∞ − 1)/(ρ∞ + 1), α_f = ρ∞/(ρ∞ +
     q̇_{n+1}  = q̇_n + h(1 − γ) a_n + h γ a_{n+1}
 
 so ∂q/∂q̈ = β' = h²β(1 − α_f)/(1 − α_m), ∂q̇/∂q̈ = γ' = hγ(1 − α_f)/(1 − α_m), and the
-Newton iteration matrix is S = J_z + γ' J_q̇ + β' J_q.  Predictor
-
-    z⁰ = (1 − ρ∞) z_n + ρ∞ z_{n−1},   z = [q̈, λ]   (z⁰ = z_n on the first step),
-
-exact for constant z and for a sequence (−ρ∞)^n: for ωh → ∞ all eigenvalues of the scheme's
-amplification matrix tend to −ρ∞, so a mode the step does not resolve alternates in sign and
-shrinks by about ρ∞ per step (on the stand-alone weir at h = 20 ms, where such modes dominate
-the change of q̈ between steps, this predictor saves about one iteration per step).
+Newton iteration matrix is S = J_z + γ' J_q̇ + β' J_q.  Predictor: z⁰ = z_n = [q̈_n, λ_n].
 Corrector: Newton–Raphson; the factorised S is reused across iterations and steps
 (modified Newton) and refreshed when the contraction is slower than 0.2 per iteration
 (`jacobian_reuse=False` gives full Newton).
@@ -72,6 +65,13 @@ class _Factor:
         self.dense = isinstance(S, np.ndarray)
         self.lu = sla.lu_factor(S, check_finite=False) if self.dense else spla.splu(S, permc_spec='COLAMD')
 
+    def __deepcopy__(self, memo):
+        """Never changed once built: a copied stepper state shares it, so that a restored run reuses the
+        very matrix the saved run would.  (Rebuilding it at its point after a restore gave another
+        matrix once the next step's inputs were applied: a restored weir run with 8 directions then
+        differed by 5e-10 m after 3 steps.)"""
+        return self
+
     def solve(self, b):
         """Solve for one right-hand side (N,) or several (N, k); columns one by one in the
         dense case, since multi-RHS BLAS calls spin up threads that cost milliseconds
@@ -105,12 +105,11 @@ class GeneralizedAlpha:
         self.q, self.qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
         n = system.n
         self.qdd, self.a, self.lam = np.zeros(n), np.zeros(n), np.zeros(system.m)
-        self.z_previous = None            # z_{n−1} of the predictor, None before the first step
         self.tangents = tangents
         self.newton_iterations = 0
         self.tangent_time = 0.0           # wall time [s] of the sensitivity part of the steps
         self.jacobian_reuse = bool(jacobian_reuse)
-        self._factor, self._jacobian_point = None, None
+        self._factor = None
         self._warned = set()
 
     # ----------------------------------------------------------------------------- helpers
@@ -170,7 +169,6 @@ class GeneralizedAlpha:
                 break
         self.qdd, self.lam = z[:n].copy(), z[n:].copy()
         self.a = self.qdd.copy()
-        self.z_previous = None
         if self.tangents is not None:
             tg = self.tangents
             tg.reset(n, self.sys.m)
@@ -187,13 +185,10 @@ class GeneralizedAlpha:
         h, am, af, gam, bet = self.h, self.am, self.af, self.gamma, self.beta
         n = self.sys.n
         t1 = self.t + h
-        if self._factor is None and self._jacobian_point is not None:
-            self._refresh_jacobian(*self._jacobian_point)    # after set_state: the matrix the saved run reuses
         a_base = (af * self.qdd - am * self.a) / (1.0 - am)           # a_{n+1} = c q̈ + a_base
         q_pred = self.q + h * self.qd + h * h * (0.5 - bet) * self.a + h * h * bet * a_base
         qd_pred = self.qd + h * (1.0 - gam) * self.a + h * gam * a_base
-        z_n = np.concatenate([self.qdd, self.lam])
-        z0 = z_n if self.z_previous is None else (1.0 - self.rho_inf) * z_n + self.rho_inf * self.z_previous
+        z0 = np.concatenate([self.qdd, self.lam])
         if self.jacobian_reuse:
             try:
                 z, err_hist, exact = self._newton(t1, q_pred, qd_pred, z0, reuse=True)
@@ -214,7 +209,7 @@ class GeneralizedAlpha:
                 self._refresh_jacobian(t1, q, qd, z)
             self._step_tangents(self._factor, q, qd, qdd)
             self.tangent_time += time.perf_counter() - t_tan
-        self.q, self.qd, self.z_previous = q, qd, z_n
+        self.q, self.qd = q, qd
         self.qdd, self.a, self.lam = qdd.copy(), a_new, z[n:].copy()
         self.t, self.n_steps = t1, self.n_steps + 1
         self._check_deformation()
@@ -294,15 +289,13 @@ class GeneralizedAlpha:
     def invalidate_jacobian(self):
         """Force a fresh iteration matrix at the next step (call after changing the model,
         e.g. the stiffness of an actuator's force law)."""
-        self._factor, self._jacobian_point = None, None
+        self._factor = None
 
     def _refresh_jacobian(self, t, q, qd, z):
-        """Evaluate F and the Jacobian at (t, q, q̇, z), factorise S; the point is kept so that
-        a restored state rebuilds the very same factorisation."""
+        """Evaluate F and the Jacobian at (t, q, q̇, z), factorise S."""
         F = self.sys.evaluate(t, q, qd, z)
         self._check_finite(F, "residual", t)
         self._factor = self._factorize(self.sys.iteration_matrix(self.beta_p, self.gamma_p, self.dense), t)
-        self._jacobian_point = (t, q.copy(), qd.copy(), z.copy())
         return F
 
     def _step_tangents(self, f, q, qd, qdd):
@@ -321,9 +314,10 @@ class GeneralizedAlpha:
 
     # ----------------------------------------------------------------------------- state
     def get_state(self):
-        """A deep copy of everything that determines the continuation of the run."""
-        return copy.deepcopy({k: getattr(self, k) for k in ('t', 'n_steps', 'q', 'qd', 'qdd', 'a', 'lam', 'z_previous',
-                                                             'newton_iterations', '_jacobian_point')}
+        """A deep copy of everything that determines the continuation of the run (the factorised
+        iteration matrix shared, see `_Factor.__deepcopy__`)."""
+        return copy.deepcopy({k: getattr(self, k) for k in ('t', 'n_steps', 'q', 'qd', 'qdd', 'a', 'lam',
+                                                             'newton_iterations', '_factor')}
                              | {'tangents': None if self.tangents is None else self.tangents.state()})
 
     def set_state(self, state):
@@ -333,7 +327,6 @@ class GeneralizedAlpha:
             setattr(self, k, v)
         if tg is not None:
             self.tangents.set_state(tg)
-        self._factor = None             # rebuilt at _jacobian_point by the next step, unless invalidated before
 
 
 class DesignTangents:
