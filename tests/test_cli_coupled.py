@@ -85,8 +85,9 @@ def test_cosim_writes_histories_and_a_cross_check_that_reproduces_them(tmp_path,
 def assert_c_host_reproduces(c_host, folder, model, workdir):
     """A C host (tests/c_host/fmi2_host.c, no Python in the process, only PATH set) driving the cross-check
     FMU by `<model>_in.csv` gives `<model>_ref.csv` (fmpy's run) to 1e-9, the bound of the coupled histories
-    above.  (Bit for bit before the predictor of the Newton iteration changed; since then the mechanism's
-    velocity differs by 4e-12 relative after 10 steps, which is not explained yet.)"""
+    above.  (Bit for bit before this session's engine merges, compiled joints and the fresh last Newton
+    iteration; since then the mechanism's stroke differs by 1 ulp and its velocity by 3e-12 relative after
+    10 steps: the two host processes differ at round-off, which is not explained yet.)"""
     zipfile.ZipFile(folder / f'{model}.fmu').extractall(workdir)
     md = read_model_description(folder / f'{model}.fmu')
     vr = {v.name: v.valueReference for v in md.modelVariables}
