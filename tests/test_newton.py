@@ -1,6 +1,6 @@
 """The Newton corrector of the generalized-α stepper (integrator.py).
 
-* the first Newton iterate is the predictor z⁰ = z_n;
+* the first Newton iterate is the predictor z⁰ = (1 − ρ∞) z_n + ρ∞ z_{n−1} (z⁰ = z_0 on the first step);
 * with design tangents no Jacobian is evaluated besides the Newton iterations, and every step
   ends on a fresh iteration at a point within tol of the result (the matrix of the tangent solve);
 * a restored state continues the run bit-identically, the tangents too.
@@ -60,12 +60,15 @@ def pendulum_stepper(with_tangents=True):
 def test_tangent_steps_start_from_the_predictor_and_need_no_jacobian_beyond_the_newton_iterations():
     st, rec = pendulum_stepper()
     n = st.sys.n
+    z_previous = None
     for _ in range(40):
         z_n = np.concatenate([st.qdd, st.lam])
         rec.calls.clear()
         iterations = st.newton_iterations
         st.step()
-        np.testing.assert_array_equal(rec.calls[0][1], z_n)
+        predictor = z_n if z_previous is None else (1.0 - st.rho_inf) * z_n + st.rho_inf * z_previous
+        np.testing.assert_array_equal(rec.calls[0][1], predictor)
+        z_previous = z_n
         assert len(rec.calls) == st.newton_iterations - iterations     # no extra evaluation
         kind, z_matrix = rec.calls[-1]
         assert kind == 'jacobian'                                      # the last iteration is fresh

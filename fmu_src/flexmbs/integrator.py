@@ -9,10 +9,16 @@ spectral radius ρ∞:  α_m = (2ρ∞ − 1)/(ρ∞ + 1), α_f = ρ∞/(ρ∞ +
     q̇_{n+1}  = q̇_n + h(1 − γ) a_n + h γ a_{n+1}
 
 so ∂q/∂q̈ = β' = h²β(1 − α_f)/(1 − α_m), ∂q̇/∂q̈ = γ' = hγ(1 − α_f)/(1 − α_m), and the
-Newton iteration matrix is S = J_z + γ' J_q̇ + β' J_q.  Predictor: z⁰ = z_n = [q̈_n, λ_n].
-Corrector: Newton–Raphson; the factorised S is reused across iterations and steps
-(modified Newton) and refreshed when the contraction is slower than 0.2 per iteration
-(`jacobian_reuse=False` gives full Newton).
+Newton iteration matrix is S = J_z + γ' J_q̇ + β' J_q.  Predictor
+
+    z⁰ = (1 − ρ∞) z_n + ρ∞ z_{n−1},   z = [q̈, λ]   (z⁰ = z_n on the first step),
+
+exact for constant z and for a sequence (−ρ∞)^n: for ωh → ∞ all eigenvalues of the scheme's
+amplification matrix tend to −ρ∞, so a mode the step does not resolve alternates in sign and
+shrinks by about ρ∞ per step.  Corrector: Newton–Raphson; the factorised S is reused across
+iterations and steps (modified Newton) and refreshed at the current iterate when the
+contraction is slower than 0.2 per iteration or the correction grows (`jacobian_reuse=False`
+gives full Newton).
 
 Design sensitivities (eq. 2–3 of the method, continued through the discrete scheme):
 differentiating F(z_{n+1}(d); q_{n+1}(d), q̇_{n+1}(d), d) = 0 gives, per direction j,
@@ -105,6 +111,7 @@ class GeneralizedAlpha:
         self.q, self.qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
         n = system.n
         self.qdd, self.a, self.lam = np.zeros(n), np.zeros(n), np.zeros(system.m)
+        self.z_previous = None            # z_{n−1} of the predictor, None before the first step
         self.tangents = tangents
         self.newton_iterations = 0
         self.tangent_time = 0.0           # wall time [s] of the sensitivity part of the steps
@@ -169,6 +176,7 @@ class GeneralizedAlpha:
                 break
         self.qdd, self.lam = z[:n].copy(), z[n:].copy()
         self.a = self.qdd.copy()
+        self.z_previous = None
         if self.tangents is not None:
             tg = self.tangents
             tg.reset(n, self.sys.m)
@@ -188,7 +196,8 @@ class GeneralizedAlpha:
         a_base = (af * self.qdd - am * self.a) / (1.0 - am)           # a_{n+1} = c q̈ + a_base
         q_pred = self.q + h * self.qd + h * h * (0.5 - bet) * self.a + h * h * bet * a_base
         qd_pred = self.qd + h * (1.0 - gam) * self.a + h * gam * a_base
-        z0 = np.concatenate([self.qdd, self.lam])
+        z_n = np.concatenate([self.qdd, self.lam])
+        z0 = z_n if self.z_previous is None else (1.0 - self.rho_inf) * z_n + self.rho_inf * self.z_previous
         if self.jacobian_reuse:
             try:
                 z, err_hist, exact = self._newton(t1, q_pred, qd_pred, z0, reuse=True)
@@ -209,7 +218,7 @@ class GeneralizedAlpha:
                 self._refresh_jacobian(t1, q, qd, z)
             self._step_tangents(self._factor, q, qd, qdd)
             self.tangent_time += time.perf_counter() - t_tan
-        self.q, self.qd = q, qd
+        self.q, self.qd, self.z_previous = q, qd, z_n
         self.qdd, self.a, self.lam = qdd.copy(), a_new, z[n:].copy()
         self.t, self.n_steps = t1, self.n_steps + 1
         self._check_deformation()
@@ -221,19 +230,17 @@ class GeneralizedAlpha:
         its correction below tol).
 
         reuse: modified Newton — start from the factorised matrix of an earlier step, refresh it
-        when it contracts slower than 0.2 per iteration, restart once from the predictor with a
-        fresh matrix when an old one diverges.  Otherwise full Newton.  With tangents the step
+        at the current iterate when it contracts slower than 0.2 per iteration or makes the
+        correction grow.  Otherwise full Newton.  With tangents the step
         ends on an exact iteration (see the module doc)."""
         n = self.sys.n
         exact_wanted = self.tangents is not None
         z = z0.copy()
         err_hist, refresh = [], self._factor is None or not reuse
-        restarted = fresh_this_step = False
         for it in range(1, self.max_iter + 1):
             q = q_pred + self.beta_p * z[:n]
             qd = qd_pred + self.gamma_p * z[:n]
             fresh = refresh
-            fresh_this_step = fresh_this_step or fresh
             F = self._refresh_jacobian(t1, q, qd, z) if fresh else self.sys.residual(t1, q, qd, z)
             self._check_finite(F, "residual", t1)
             dz = -self._factor.solve(F)
@@ -252,12 +259,7 @@ class GeneralizedAlpha:
                 refresh = True
                 continue
             if not fresh and it > 1 and err > err_hist[-2]:
-                if not (restarted or fresh_this_step):
-                    # a matrix of an earlier step diverges (the model changed, e.g. new coupling
-                    # gains): start again from the predictor with a fresh Jacobian
-                    z, refresh, restarted = z0.copy(), True, True
-                    continue
-                refresh = True                     # strongly nonlinear: full Newton from here
+                refresh = True                     # the kept matrix diverges: a fresh one at this iterate
                 continue
             if it >= 4 and err > 1e3 * err_hist[0]:
                 break
@@ -317,7 +319,7 @@ class GeneralizedAlpha:
         """A deep copy of everything that determines the continuation of the run (the factorised
         iteration matrix shared, see `_Factor.__deepcopy__`)."""
         return copy.deepcopy({k: getattr(self, k) for k in ('t', 'n_steps', 'q', 'qd', 'qdd', 'a', 'lam',
-                                                             'newton_iterations', '_factor')}
+                                                             'z_previous', 'newton_iterations', '_factor')}
                              | {'tangents': None if self.tangents is None else self.tangents.state()})
 
     def set_state(self, state):
