@@ -1,6 +1,8 @@
 """The Newton corrector of the generalized-α stepper (integrator.py).
 
 * the first Newton iterate is the predictor z⁰ = (1 − ρ∞) z_n + ρ∞ z_{n−1} (z⁰ = z_0 on the first step);
+* a kept matrix that makes the correction grow is refreshed at the current iterate: the step
+  does not start again from the predictor;
 * with design tangents no Jacobian is evaluated besides the Newton iterations, and every step
   ends on a fresh iteration at a point within tol of the result (the matrix of the tangent solve);
 * a restored state continues the run bit-identically, the tangents too.
@@ -43,10 +45,13 @@ def scaled_distance(a, b, n):
                d[n:].max(initial=0.0) / (1.0 + np.abs(b[n:]).max(initial=0.0)))
 
 
-def pendulum_stepper(with_tangents=True):
-    """The shipped flexible pendulum, with design tangents in both directions."""
-    with (MODELS / 'flexible_pendulum.toml').open('rb') as fh:
-        scene = load_scene(tomllib.load(fh))
+def recorded_stepper(name, with_tangents=True, newton_tol=None):
+    """A shipped scene's stepper on a RecordingSystem, with design tangents in all directions."""
+    with (MODELS / f'{name}.toml').open('rb') as fh:
+        data = tomllib.load(fh)
+    if newton_tol is not None:
+        data['solver']['newton_tol'] = newton_tol
+    scene = load_scene(data)
     built = scene.build()
     rec = RecordingSystem(built.system)
     built.system = rec
@@ -58,7 +63,7 @@ def pendulum_stepper(with_tangents=True):
 
 
 def test_tangent_steps_start_from_the_predictor_and_need_no_jacobian_beyond_the_newton_iterations():
-    st, rec = pendulum_stepper()
+    st, rec = recorded_stepper('flexible_pendulum')
     n = st.sys.n
     z_previous = None
     for _ in range(40):
@@ -76,7 +81,7 @@ def test_tangent_steps_start_from_the_predictor_and_need_no_jacobian_beyond_the_
 
 
 def test_restored_state_continues_bit_identically_with_tangents():
-    st, _ = pendulum_stepper()
+    st, _ = recorded_stepper('flexible_pendulum')
     for _ in range(15):
         st.step()
     saved = st.get_state()
@@ -88,3 +93,17 @@ def test_restored_state_continues_bit_identically_with_tangents():
         st.step()
     for a, b in zip(first, (st.q, st.lam, st.tangents.dq, st.newton_iterations)):
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_growing_correction_refreshes_the_matrix_without_restarting_from_the_predictor():
+    """At newton_tol = 1e-14 the slider-crank's corrections grow at the round-off floor (1e-14 to
+    3e-14) under a kept matrix; the step goes on from its iterate with a fresh matrix."""
+    st, rec = recorded_stepper('slider_crank', with_tangents=False, newton_tol=1e-14)
+    grown = 0
+    for _ in range(20):
+        rec.calls.clear()
+        st.step()
+        first = rec.calls[0][1]
+        assert not any(np.array_equal(z, first) for _, z in rec.calls[1:])
+        grown += any(kind == 'jacobian' for kind, _ in rec.calls[1:])
+    assert grown > 0                       # the case occurred: fresh matrices within steps
