@@ -11,6 +11,7 @@ see docs/fmu_and_master.md for the full list.  Numerics live in MechanismStepper
 boundary (call order, value checks, transactional steps) in fmu_boundary.CheckedSlave.
 """
 import copy
+import hashlib
 import math
 from pathlib import Path
 
@@ -39,12 +40,40 @@ _SCENE_UNITS = {"N m": "N.m", "-": ""}        # scene output units -> FMI unit n
 MAX_SUBSTEPS = 1000
 
 
-def layout(scene, built=None):
+def layout(scene, built):
     """What fixes the variable list: design variables, flexible bodies with element counts, columns, inputs."""
-    built = built or scene.build()
     return ([(d.name, d.unit) for d in scene.design],
             [(b.name, len(b.mesh.elements)) for b in built.system.bodies if b.is_flexible],
             [c for o in built.outputs for c in o.columns], len(built.inputs))
+
+
+def initial_actuator_motion(built):
+    """Actuator stroke ℓ − ℓ0 [m] and velocity ℓ̇ [m/s] of the scene's initial state (0, 0 without an input)."""
+    if not built.inputs:
+        return 0.0, 0.0
+    a = built.inputs[0]
+    length, velocity = a.kinematics(built.system.jets(built.q0, built.qd0, np.zeros_like(built.q0)))[:2]
+    return float(length - a.l0), float(velocity)
+
+
+#: scene file content digest -> (scene, layout, initial stroke, initial velocity), per process; the oldest
+#: of more than INTERFACES_KEPT is dropped
+_INTERFACES = {}
+INTERFACES_KEPT = 8
+
+
+def scene_interface(path):
+    """(scene, layout, initial stroke [m], initial velocity [m/s]) of the scene file at `path`, built once per
+    process and file content: every instance of this FMU (and every unpacked copy of it) shares them, so an
+    instantiation does not rebuild the scene.  The scene is shared: read it, never change it."""
+    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    if digest not in _INTERFACES:
+        scene = load_scene(path)
+        built = scene.build()
+        if len(_INTERFACES) >= INTERFACES_KEPT:
+            _INTERFACES.pop(next(iter(_INTERFACES)))
+        _INTERFACES[digest] = (scene, layout(scene, built), *initial_actuator_motion(built))
+    return _INTERFACES[digest]
 
 
 class FlexibleMechanism(CheckedSlave):
@@ -61,9 +90,7 @@ class FlexibleMechanism(CheckedSlave):
         self.models = Path(self.resources) / "models"
         self.ndir = ndir
         self.scene_name = ""
-        base = load_scene(Path(self.resources) / BUNDLED_SCENE)
-        built = base.build()
-        self.layout = layout(base, built)
+        base, self.layout, stroke, velocity = scene_interface(Path(self.resources) / BUNDLED_SCENE)
         designs, bodies, columns, _ = self.layout
         self.p = dict(design={d.name: d.start for d in base.design}, ks_rho=100.0, stress_limit=100e6,
                       sensitivities=True, **{k: base.solver[k] for k in ("step_size", "rho_inf", "baumgarte_alpha",
@@ -77,7 +104,7 @@ class FlexibleMechanism(CheckedSlave):
         self.default_experiment = DefaultExperiment(0.0, base.solver["end_time"],
                                                     (base.cosimulation or {}).get("step") or base.solver["step_size"])
         self.stepper = None
-        self.out = self._initial_outputs(built, bodies, columns)
+        self.out = self._initial_outputs(stroke, velocity, bodies, columns)
         self._register_parameters(base)
         self._register_inputs()
         self._register_outputs(bodies, columns)
@@ -166,16 +193,11 @@ class FlexibleMechanism(CheckedSlave):
         for c, (name, unit) in enumerate(columns):
             self._output(name, _SCENE_UNITS.get(unit, unit), f"recorded output {name} [{unit}]", "recorded", (c,))
 
-    def _initial_outputs(self, built, bodies, columns):
+    def _initial_outputs(self, stroke, velocity, bodies, columns):
         """Outputs before initialisation: stroke and velocity of the initial state (a host may propagate
         them in initialisation mode), zeros otherwise."""
         z = np.zeros(self.ndir)
-        x = v = 0.0
-        if built.inputs:
-            a = built.inputs[0]
-            length, v = a.kinematics(built.system.jets(built.q0, built.qd0, np.zeros_like(built.q0)))[:2]
-            x = length - a.l0
-        out = dict(stroke=x, velocity=v, mass=0.0, stroke_tangent=z, velocity_tangent=z, mass_tangent=z,
+        out = dict(stroke=stroke, velocity=velocity, mass=0.0, stroke_tangent=z, velocity_tangent=z, mass_tangent=z,
                    recorded=np.zeros(len(columns)))
         for body, ne in bodies:
             out |= {f"ks_{body}": np.zeros(ne), f"stress_{body}": np.zeros(ne),
@@ -207,7 +229,7 @@ class FlexibleMechanism(CheckedSlave):
             raise SceneError(f"scene: {name!r} is neither a shipped scene (shipped: {', '.join(shipped)}) "
                              f"nor a scene file")
         scene = load_scene(path)
-        if layout(scene) != self.layout:
+        if scene_interface(path)[1] != self.layout:
             raise SceneError(f"scene: {self.scene_name!r} has another interface than this FMU's build scene; "
                              f"build the FMU for it (build scene's interface: {self.layout})")
         return scene

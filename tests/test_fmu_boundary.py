@@ -260,11 +260,11 @@ def test_discarded_step_then_free_then_good_runs_in_libcosimpy(fmus, which):
     assert r == [False, True] * 3
 
 
-#: instantiate/free cycles of the leak check: 300 for the hydraulics; 100 for the mechanism, whose instantiation
-#: builds the weir scene (about 0.2-0.5 s each); cycles of warm-up before them: the resident set of a fresh host
-#: grows once, by about 0.75 MiB over the first 250 cycles (HydraulicCylinder: 4.9 KiB per cycle over cycles
-#: 100-250, none over 250-400; Python heap +0.03 KiB per cycle; FlexibleMechanism: 8.0 KiB per cycle over cycles
-#: 50-150, below 5 KiB over 250-350), while the leak of the stock wrapper is linear, 35-44 KiB per cycle
+#: instantiate/free cycles of the leak check: 300 for the hydraulics, 100 for the mechanism; cycles of warm-up
+#: before them: the resident set of a fresh host grows once, by about 0.75 MiB over the first 250 cycles
+#: (HydraulicCylinder: 4.9 KiB per cycle over cycles 100-250, none over 250-400; Python heap +0.03 KiB per cycle;
+#: FlexibleMechanism, which builds its scene once per process (mechanism_fmu.scene_interface): 0.0 KiB per cycle
+#: over 250-350), while the leak of the stock wrapper is linear, 35-44 KiB per cycle
 CYCLES, WARMUP = (300, 100), (250, 250)
 
 
