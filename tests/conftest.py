@@ -1,12 +1,12 @@
 """Suite-wide settings: the longest tests are collected first, and run in that order.
 
 With `pytest -n 2 --dist loadgroup` (README, .ci/run) the workers take the work units (an
-xdist_group, or a single test) in collection order; the longest ones (the two groups of coupled
-central differences of the weir, at its default design and at the moved design, one per
-worker, then the coarse weir optimisation, the coupled weir against its reference coupling,
-the hydraulic tangent differences, the leak checks) start first, so that no worker is left with
-a long test when the other has finished.  pytest-xdist would sort the groups by their number of
-tests instead (`--loadscope-reorder`, its default): this order replaces it.  Each module's tests
+xdist_group, or a single test) in collection order; the longest ones (the coarse weir
+optimisation, the group of coupled central differences of the weir at its default design,
+the coupled weir against its reference coupling, the FMU boundary's sweeps and leak checks,
+the hydraulic tangent differences) start first, so that no worker is left with a long test
+when the other has finished.  pytest-xdist would sort the groups by their number of tests
+instead (`--loadscope-reorder`, its default): this order replaces it.  Each module's tests
 stay together and in their order, so module fixtures are set up once per worker.
 """
 import shutil
@@ -19,13 +19,14 @@ ROOT = Path(__file__).resolve().parent.parent
 
 #: node-id prefixes (relative to tests/), longest first (measured CPU times); the rest keeps the file order
 LONGEST_FIRST = (
+    'test_optimize.py::test_coarse_optimisation',
     'test_optimize.py::test_coupled_gradients_match_central_differences[default',
     'test_optimize.py::test_coupled_gradients_match_central_differences[moved',
-    'test_optimize.py::test_coarse_optimisation',
     'test_coupling_convergence.py::test_default_weir_coupling',
-    'test_hydraulics_tangents.py',
     'test_fmu_boundary.py',
+    'test_hydraulics_tangents.py',
     'test_master.py',
+    'test_cli_coupled.py',
     'test_weir_model.py',
 )
 

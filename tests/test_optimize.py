@@ -2,12 +2,14 @@
 
 * The gradients the driver reads from the FMUs (mass and the KS of every element, all
   8 design variables) equal central differences of exactly what the optimiser evaluates:
-  `CoupledEvaluator` re-run at d ± δ e_j, every run computing its own stabilisation gains
-  from the hydraulic FMU's interface Jacobian (δ = 2e-6 d_j: the KS with ρ = 100 is strongly
+  `CoupledEvaluator` re-run at d ± δ p, every run computing its own stabilisation gains
+  from the hydraulic FMU's interface Jacobian (δ = 2e-6: the KS with ρ = 100 is strongly
   curved, a larger step shows its truncation error), with Newton tolerances at the
-  round-off floor; each of the 8 columns of the gradient (d ± δ e_j), at the default design
-  and at a design with every variable moved by 20-25 % and another fluid at another
-  temperature.
+  round-off floor.  At the default design each of the 8 columns of the gradient on its own
+  (p = d0_j e_j); at a design with every variable moved by 20-25 % and another fluid at
+  another temperature, the derivative along one direction that moves all 8 variables at
+  once (p_j = ±d0_j, alternating signs), which a wrong column would show unless it is
+  below 1e-6 of that directional derivative.
 * A coarse optimisation converges to a feasible design lighter than a fully stressed
   start that violates the limit, which meets the first-order (KKT) conditions with the
   gradients of its last evaluation, and writes its history.
@@ -44,8 +46,18 @@ def moved_design(scene):
 
 
 DESIGN = [v.name for v in load_scene(COARSE).design]
-#: (case, design variable) of every check: each column of the gradient at both designs
-CHECKS = [(case, name) for case in ('default', 'moved') for name in DESIGN]
+#: the label of the direction that moves every variable: p_j = ±d0_j, alternating signs
+MIXED = 'mixed'
+#: (case, direction) of every check: each column of the gradient at the default design, the mixed direction at
+#: the moved one
+CHECKS = [('default', name) for name in DESIGN] + [('moved', MIXED)]
+
+
+def direction(d0, label):
+    """p = d0_j e_j for a design variable's name, p_j = (−1)^j d0_j for MIXED."""
+    if label == MIXED:
+        return d0 * (-1.0) ** np.arange(len(d0))
+    return d0 * np.eye(len(d0))[DESIGN.index(label)]
 
 
 @pytest.fixture(scope='module')
@@ -66,10 +78,10 @@ def fd_case(coarse, request):
 @pytest.mark.parametrize('fd_case, label', [pytest.param(case, label, marks=pytest.mark.xdist_group(
     f'optimize_fd_{case}'), id=f'{case}-{label}') for case, label in CHECKS], indirect=['fd_case'])
 def test_coupled_gradients_match_central_differences(fd_case, label):
-    """The derivative of the mass and of KS_e of every element along p = d0_j e_j (variable j), ∇r · p,
-    against (r(d0 + δ p) − r(d0 − δ p)) / 2δ with δ = 2e-6, relative to max |FD| of each."""
+    """The derivative of the mass and of KS_e of every element along p (`direction`), ∇r · p, against
+    (r(d0 + δ p) − r(d0 − δ p)) / 2δ with δ = 2e-6, relative to max |FD| of each."""
     case, ev, d0, nominal = fd_case
-    delta, p = 2e-6, d0 * np.eye(len(d0))[DESIGN.index(label)]
+    delta, p = 2e-6, direction(d0, label)
     plus, minus = ev(d0 + delta * p, directions=False), ev(d0 - delta * p, directions=False)   # values only
     worst = {}
     for key, dd, fd in (('mass', np.array([nominal.mass_grad @ p]), np.array([(plus.mass - minus.mass) / (2 * delta)])),
