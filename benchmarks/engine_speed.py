@@ -9,9 +9,10 @@ into a temporary folder.  Reported per run: CPU time of the time loop
 iterations per step, the warm-up's time, and for this engine the time its import took to load
 the compiled kernels from the cache (`flexmbs.compiled.LOAD_CPU_SECONDS`).  The compile time
 proper is measured with an empty kernel cache: a first process compiles, a second fresh
-process must only load.
+process must only load.  With ``--repeat N`` every (engine, scene) runs N times, the engines
+alternating, and the median CPU time is reported (with the least and the greatest).
 
-    python benchmarks/engine_speed.py [--quick] [--reference TAG ...]
+    python benchmarks/engine_speed.py [--quick] [--reference TAG ...] [--repeat N]
 
 Writes benchmarks/results/engine_speed.txt.
 """
@@ -24,6 +25,8 @@ import tarfile
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / 'benchmarks' / 'results'
@@ -69,6 +72,7 @@ def main():
     ap.add_argument('--quick', action='store_true', help='a tenth of the simulated time')
     ap.add_argument('--reference', action='append', help='git tag or commit of a reference engine (repeatable; '
                     'default engine-python-0a15627)')
+    ap.add_argument('--repeat', type=int, default=1, help='runs of each (engine, scene); the median is reported')
     ap.add_argument('--worker', nargs=3, help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.worker:
@@ -93,19 +97,25 @@ def main():
             lines.append(f'{label}: import {first["kernel_load"]:.1f} s CPU ({first["kernel_load_wall"]:.1f} s wall), '
                          f'then the first run {first["warm_up"]:.2f} s CPU')
         hdr = (f'{"scene":18s} {"engine":22s} {"sim [s]":>7s} {"steps":>6s} {"CPU [s]":>8s} {"CPU s/sim s":>11s} '
-               f'{"ms/step":>8s} {"Newton/step":>11s} {"warm-up [s]":>11s}')
+               f'{"ms/step":>8s} {"Newton/step":>11s} {"warm-up [s]":>11s} {"CPU range [s]":>14s}')
         lines += ['', hdr, '-' * len(hdr)]
         ratios = []
         for name, T in SCENES.items():
+            runs = {label: [] for label in engines}
+            for _ in range(a.repeat):
+                for label, eng in engines.items():
+                    runs[label].append(run(eng, name, T * scale))
             res = {}
-            for label, eng in engines.items():
-                r = res[label] = run(eng, name, T * scale)
+            for label, rs in runs.items():
+                cpus = sorted(r['cpu'] for r in rs)
+                r = res[label] = dict(rs[0], cpu=float(np.median(cpus)))
                 lines.append(f'{name:18s} {label:22s} {r["end_time"]:7.2f} {r["steps"]:6d} {r["cpu"]:8.2f} '
                              f'{r["cpu"] / r["end_time"]:11.2f} {1e3 * r["cpu"] / r["steps"]:8.2f} '
-                             f'{r["newton"] / r["steps"]:11.2f} {r["warm_up"]:11.2f}')
+                             f'{r["newton"] / r["steps"]:11.2f} {r["warm_up"]:11.2f} '
+                             f'{cpus[0]:6.2f}-{cpus[-1]:<6.2f}')
             ratios += [f'{ref} / this engine, {name}: {res[ref]["cpu"] / res["this engine"]["cpu"]:.2f}x'
                        for ref in references]
-        lines += ['', 'CPU time of a reference / this engine:'] + ['  ' + r for r in sorted(ratios)]
+        lines += ['', f'CPU time of a reference / this engine (medians of {a.repeat} runs each):'] + ['  ' + r for r in sorted(ratios)]
     text = '\n'.join(lines)
     print(text)
     RESULTS.mkdir(parents=True, exist_ok=True)

@@ -9,7 +9,8 @@ residual-only evaluations (`System.residual`), evaluations with the Jacobian (`S
 and iteration matrices (`System.iteration_matrix`, each one LU); for the sensitivity run also the
 CPU time of the invariant partials (once per run, measured by a separate `DesignPartials`) and
 the wall time of the tangent part of the steps.  Then the median CPU time of one call of each at
-a state of the run.
+a state of the run, and of the LU of the iteration matrix and one solve with it, both dense
+(LAPACK) and sparse (SuperLU, COLAMD), whichever the stepper uses at this N.
 
 ``--baseline DIR`` also runs the measurement on the engine in DIR (an fmu_src directory, e.g. of
 a `git worktree` of an older commit) in a subprocess, alternating with this engine ``--repeat``
@@ -31,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy.linalg as sla
+import scipy.sparse.linalg as spla
 
 ROOT = Path(__file__).resolve().parent.parent
 COUNTED = ('residual', 'evaluate', 'iteration_matrix')
@@ -92,12 +94,19 @@ def measure(scene_name, end_time):
         st.step()
     sysm, z = built.system, np.concatenate([st.qdd, st.lam])
     sysm.evaluate(st.t, st.q, st.qd, z)
-    matrix = sysm.iteration_matrix(st.beta_p, st.gamma_p, st.dense)
+    matrix = sysm.iteration_matrix(st.beta_p, st.gamma_p, True)
+    sparse_matrix = sysm.iteration_matrix(st.beta_p, st.gamma_p, False)
+    dense_lu = sla.lu_factor(matrix, check_finite=False)
+    sparse_lu = spla.splu(sparse_matrix, permc_spec='COLAMD')
+    rhs = np.ones(sysm.N)
     costs = dict(t=st.t, N=sysm.N, dense=st.dense,
                  residual=median_ms(lambda: sysm.residual(st.t, st.q, st.qd, z)),
                  evaluate=median_ms(lambda: sysm.evaluate(st.t, st.q, st.qd, z)),
                  matrix=median_ms(lambda: sysm.iteration_matrix(st.beta_p, st.gamma_p, st.dense)),
-                 lu=median_ms(lambda: sla.lu_factor(matrix, check_finite=False)) if st.dense else float('nan'))
+                 lu=median_ms(lambda: sla.lu_factor(matrix, check_finite=False)),
+                 lu_sparse=median_ms(lambda: spla.splu(sparse_matrix, permc_spec='COLAMD')),
+                 solve=median_ms(lambda: sla.lu_solve(dense_lu, rhs, check_finite=False)),
+                 solve_sparse=median_ms(lambda: sparse_lu.solve(rhs)))
     return dict(rows=rows, costs=costs)
 
 
@@ -107,7 +116,7 @@ def least(measurements):
     rows = {run: dict(row, cpu=min(m['rows'][run]['cpu'] for m in measurements)) for run, row in first['rows'].items()}
     run = f'{DIRECTIONS} directions'
     rows[run]['partials_cpu'] = min(m['rows'][run]['partials_cpu'] for m in measurements)
-    costs = {k: min(m['costs'][k] for m in measurements) if k in ('residual', 'evaluate', 'matrix', 'lu') else v
+    costs = {k: min(m['costs'][k] for m in measurements) if k in ('residual', 'evaluate', 'matrix', 'lu', 'lu_sparse', 'solve', 'solve_sparse') else v
              for k, v in first['costs'].items()}
     return dict(rows=rows, costs=costs)
 
@@ -131,7 +140,11 @@ def table(label, scene_name, end_time, m):
               f'  residual only                 {c["residual"]:7.2f}',
               f'  residual + Jacobian           {c["evaluate"]:7.2f}',
               f'  iteration matrix              {c["matrix"]:7.2f}',
-              f'  LU of it (dense)              {c["lu"]:7.2f}', '']
+              f'  LU of it, dense (LAPACK)      {c["lu"]:7.2f}',
+              f'  LU of it, sparse (SuperLU)    {c["lu_sparse"]:7.2f}',
+              f'  one solve, dense              {c["solve"]:7.2f}',
+              f'  one solve, sparse             {c["solve_sparse"]:7.2f}',
+              f'  (the stepper factors {"dense" if c["dense"] else "sparse"} at this N)', '']
     return lines
 
 

@@ -13,13 +13,29 @@
 
 `evaluate(t, jets, ms, q, qd, jacobian)` returns the residual part −Q over the force's
 columns `idx` and, with `jacobian`, its partials −∂Q/∂q, −∂Q/∂q̇ (None otherwise: the
-residual-only evaluations of Newton need no Hessians).
+residual-only evaluations of Newton need no Hessians; −∂Q/∂q̇ is None also where it is zero,
+for every state, as for `PointForce` and `BodyTorque`).  A force's time functions are
+evaluated once per time t (`_VectorOfTime`): Newton evaluates the residual several times
+at one t.
 """
 from dataclasses import dataclass
 
 import numpy as np
 
+from .compiled import kernels
 from .kinematics import d_rot_transpose_times, gbar, gbar_transpose_jacobian, rotation_homogeneous
+
+
+class _VectorOfTime:
+    """(f_x(t), f_y(t), f_z(t)) of three time functions, kept for the last t asked."""
+
+    def __init__(self, functions):
+        self.functions, self._t, self._value = functions, None, None
+
+    def __call__(self, t):
+        if t != self._t:
+            self._value, self._t = np.array([f(t)[0] for f in self.functions]), t
+        return self._value
 
 
 class PointForce:
@@ -27,18 +43,18 @@ class PointForce:
 
     def __init__(self, name, marker, function_xyz):
         self.name, self.marker, self.f = name, marker, function_xyz
+        self._value = _VectorOfTime(function_xyz)
 
     def bind(self, ms):
         self.i = ms.index[id(self.marker)]
         self.idx = ms.cols[self.i]
 
     def evaluate(self, t, jets, ms, q, qd, jacobian):
-        F = np.array([f(t)[0] for f in self.f])
+        F = self._value(t)
         r = -(jets.J[self.i].T @ F)
         if not jacobian:
             return r, None, None
-        H = ms.hessians(jets, [self.i], F[None, :])[0]
-        return r, -H, np.zeros_like(H)
+        return r, -ms.hessian(jets, self.i, F), None
 
 
 class BodyTorque:
@@ -47,13 +63,14 @@ class BodyTorque:
     def __init__(self, name, body, function_xyz, node_rot_idx=None):
         self.name, self.body, self.f = name, body, function_xyz
         self.node_rot_idx = node_rot_idx
+        self._value = _VectorOfTime(function_xyz)
         self.idx = np.concatenate([body.p_idx, [] if node_rot_idx is None else node_rot_idx]).astype(int)
 
     def bind(self, ms):
         pass
 
     def evaluate(self, t, jets, ms, q, qd, jacobian):
-        tau = np.array([f(t)[0] for f in self.f])
+        tau = self._value(t)
         p = q[self.body.p_idx]
         tb = rotation_homogeneous(p).T @ tau
         n = len(self.idx)
@@ -68,7 +85,7 @@ class BodyTorque:
         Jq[:4, :4] = -(gbar_transpose_jacobian(tb) + gbar(p).T @ dtb)
         if self.node_rot_idx is not None:
             Jq[4:, :4] = -dtb
-        return r, Jq, np.zeros((n, n))
+        return r, Jq, None
 
 
 class Actuator:
@@ -85,14 +102,8 @@ class Actuator:
         self.idx = np.concatenate([ms.cols[self.i1], ms.cols[self.i2]])
 
     def kinematics(self, jets):
-        """ℓ, ℓ̇, e, ḋ and the difference jet's partials J_d, ∂ḋ/∂q over `idx`."""
-        i1, i2 = self.i1, self.i2
-        Jd = np.concatenate([-jets.J[i1], jets.J[i2]], axis=1)
-        Jdd_q = np.concatenate([-jets.yd_q[i1], jets.yd_q[i2]], axis=1)
-        d, dd = jets.y[i2] - jets.y[i1], jets.yd[i2] - jets.yd[i1]
-        length = np.sqrt(d @ d)
-        e = d / length
-        return length, e @ dd, e, dd, Jd, Jdd_q
+        """ℓ, ℓ̇ and their partials ℓ_q (= ℓ̇_q̇), ℓ̇_q over `idx` (`kernels.actuator_kinematics`)."""
+        return kernels.actuator_kinematics(jets.y, jets.yd, jets.J, jets.yd_q, self.i1, self.i2)
 
     def external_force(self, t):
         u = self.input_force
@@ -105,28 +116,20 @@ class Actuator:
 
     def parameter_pseudo_load(self, jets, tangents):
         """−∇F ∂ℓ/∂q over `idx` (k × len(idx)) for the tangents of u, k, c at fixed motion."""
-        length, velocity, e, _, Jd, _ = self.kinematics(jets)
-        return -np.outer(tangents.force(self, length, velocity), e @ Jd)
+        length, velocity, l_q, _ = self.kinematics(jets)
+        return -np.outer(tangents.force(self, length, velocity), l_q)
 
     def length_tangents(self, jets, dq, dqd):
         """∇ℓ = ℓ_q ∇q and ∇ℓ̇ = ℓ̇_q ∇q + ℓ_q ∇q̇ for tangents dq, dqd (k × n)."""
-        length, _, e, dd, Jd, Jdd_q = self.kinematics(jets)
-        l_q = e @ Jd
-        ld_q = dd @ ((np.eye(3) - np.outer(e, e)) / length) @ Jd + e @ Jdd_q
+        _, _, l_q, ld_q = self.kinematics(jets)
         return dq[:, self.idx] @ l_q, dq[:, self.idx] @ ld_q + dqd[:, self.idx] @ l_q
 
     def evaluate(self, t, jets, ms, q, qd, jacobian):
-        length, vel, e, dd, Jd, Jdd_q = self.kinematics(jets)
+        length, vel, l_q, ld_q = self.kinematics(jets)
         F = self.force(t, length, vel)
-        l_q = e @ Jd
         if not jacobian:
             return -F * l_q, None, None
-        P = (np.eye(3) - np.outer(e, e)) / length
-        ld_q = dd @ P @ Jd + e @ Jdd_q
-        H = np.zeros((20, 20), dtype=l_q.dtype)
-        H[:10, :10] = -ms.hessians(jets, [self.i1], e[None, :])[0]
-        H[10:, 10:] = ms.hessians(jets, [self.i2], e[None, :])[0]
-        l_qq = Jd.T @ P @ Jd + H
+        l_qq = kernels.actuator_length_hessian(jets.y, jets.J, jets.p, jets.ub, ms.L, ms.valid, self.i1, self.i2)
         F_q = -self.k * l_q - self.c * ld_q
         F_qd = -self.c * l_q
         return -F * l_q, -(np.outer(l_q, F_q) + F * l_qq), -np.outer(l_q, F_qd)

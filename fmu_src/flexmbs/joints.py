@@ -71,8 +71,16 @@ class ConstraintSet:
                         'qd': (cat([rows, rows, norm_rows]), cat([ca, cb, pc])),
                         'z': (cat([rows, ca, rows, cb, norm_rows, pc]), cat([ca, rows, cb, rows, pc, norm_rows]))}
         self.force_rows = cat([ca, cb, pc])
+        self._coefficients_t = self._coefficients_value = None
 
     def _coefficients(self, t):
+        """c, ċ, c̈ of every term and c0, ċ0, c̈0 of every equation at t (kept for the last t asked:
+        Newton evaluates several times at one t; the kernels only read them)."""
+        if t != self._coefficients_t:
+            self._coefficients_t, self._coefficients_value = t, self._coefficients_at(t)
+        return self._coefficients_value
+
+    def _coefficients_at(self, t):
         T = len(self.eq)
         c, cd, cdd = self.c_const.copy(), np.zeros(T), np.zeros(T)
         for k, cf in self.c_timed:
@@ -91,10 +99,10 @@ class ConstraintSet:
         """g = Φ̈ + 2α Φ̇ + β² Φ (m,), the forces Φ_qᵀλ as (rows, values), and Jacobian data via `add`
         (`kernels.constraint_terms`)."""
         dt = np.result_type(jets.y, lam)
-        cast = lambda x: np.ascontiguousarray(x, dtype=dt)
+        cast = lambda x: x if x.dtype == dt and x.flags.c_contiguous else np.ascontiguousarray(x, dtype=dt)
         p, pd, pdd = (cast(x[self.p_idx]) for x in (q, qd, qdd))
         g, forces, vq, vqd, vz = kernels.constraint_terms(
-            *(cast(x) for x in (jets.y, jets.yd, jets.ydd, jets.J, jets.yd_q, jets.ydd_q, jets.p, jets.ub)),
+            *[cast(x) for x in (jets.y, jets.yd, jets.ydd, jets.J, jets.yd_q, jets.ydd_q, jets.p, jets.ub)],
             markerset.L, markerset.valid, self.eq, self.a, self.b, *self._coefficients(t), p, pd, pdd, cast(lam),
             float(alpha), float(beta), add is not None)
         if add is not None:

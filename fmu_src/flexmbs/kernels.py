@@ -15,9 +15,13 @@ its content digest (never import it directly: see `compiled.py`).
   Jacobian reuses; `body_residual`: r alone; `body_jacobian`: the residual and its partials (with `contract`,
   `levi_civita`, `gbar_transpose_jacobian`);
 * `marker_jets`: y, ẏ, ÿ and their partials of every marker (`markers.py`);
-* `marker_hessian`, `marker_hessians`: ∂²(f·y)/∂q² of a marker (`markers.py`);
+* `marker_hessian`: ∂²(f·y)/∂q² of a marker (`markers.py`);
 * `joint_phi`, `constraint_terms`: Φ, Φ̇, Φ̈ of the joint equations, the constraint rows
-  g, the forces Φ_qᵀλ and the Jacobian values of `joints.ConstraintSet`.
+  g, the forces Φ_qᵀλ and the Jacobian values of `joints.ConstraintSet`;
+* `actuator_kinematics`, `actuator_length_hessian`: ℓ, ℓ̇ and their partials of an actuator
+  between two markers (`forces.Actuator`);
+* `scatter_add`, `weighted_scatter`: sums into the residual and into the iteration matrix
+  (`system.System`).
 """
 import numba
 import numpy as np
@@ -368,16 +372,6 @@ def marker_hessian(p, ub, L, valid, f):
 
 
 @kernel
-def marker_hessians(P, UB, L, valid, which, F):
-    """`marker_hessian` of markers `which` (T,) with vectors F (T, 3): (T, 10, 10)."""
-    H = np.empty((len(which), N_LOCAL, N_LOCAL), dtype=(P[:1, :1] * F[:1, :1]).dtype)
-    for t in range(len(which)):
-        m = which[t]
-        H[t] = marker_hessian(P[m], UB[m], L[m], valid[m], F[t])
-    return H
-
-
-@kernel
 def joint_phi(y, yd, ydd, eq, a, b, c, cd, cdd, offset):
     """Φ, Φ̇, Φ̈ (3, mj) of the equations Φ_k = Σ_{t: eq_t = k} c_t D_t + c0_k with D_t = y_a·y_b
     (a, b: marker of each term t): Ḋ = ẏ_a·y_b + y_a·ẏ_b, D̈ = ÿ_a·y_b + 2 ẏ_a·ẏ_b + y_a·ÿ_b;
@@ -573,3 +567,69 @@ def body_jacobian(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S
                 acc1 += 2.0 * Ws[k, l] * basis_data[3 * k + l, j]
         ff[0, j], ff[1, j], ff[2, j] = acc0, acc1, basis_data[10, j]
     return r, Jq, Jqd, Jqdd, ff
+
+
+@kernel
+def actuator_kinematics(y, yd, J, yd_q, i1, i2):
+    """Length ℓ = |d|, rate ℓ̇ = e·ḋ and their partials over the local columns [marker i1 | marker i2]
+    (20,) of d = y2 − y1, e = d/ℓ, J_d = [−J1 | J2]:  ℓ_q = eᵀ J_d (= ℓ̇_q̇),
+    ℓ̇_q = ḋᵀ (I − e eᵀ)/ℓ J_d + eᵀ ∂ḋ/∂q."""
+    dt = y.dtype
+    d, dd = y[i2] - y[i1], yd[i2] - yd[i1]
+    length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    e = d / length
+    velocity = e[0] * dd[0] + e[1] * dd[1] + e[2] * dd[2]
+    pdd = (dd - velocity * e) / length              # (I − e eᵀ) ḋ / ℓ
+    l_q, ld_q = np.zeros(2 * N_LOCAL, dtype=dt), np.zeros(2 * N_LOCAL, dtype=dt)
+    zero = np.zeros(1, dtype=dt)[0]
+    for side in range(2):
+        m, s = (i1, -1.0) if side == 0 else (i2, 1.0)
+        for c in range(N_LOCAL):
+            acc, acc_d = zero, zero
+            for i in range(3):
+                acc += e[i] * J[m, i, c]
+                acc_d += pdd[i] * J[m, i, c] + e[i] * yd_q[m, i, c]
+            l_q[side * N_LOCAL + c], ld_q[side * N_LOCAL + c] = s * acc, s * acc_d
+    return length, velocity, l_q, ld_q
+
+
+@kernel
+def actuator_length_hessian(y, J, P, UB, L, valid, i1, i2):
+    """ℓ_qq = J_dᵀ (I − e eᵀ)/ℓ J_d + H_d(e) (20×20) over [marker i1 | marker i2]: H_d(e) holds
+    −H_1(e) and H_2(e) (`marker_hessian`) on the diagonal blocks."""
+    d = y[i2] - y[i1]
+    length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    e = d / length
+    n = 2 * N_LOCAL
+    Jd = np.empty((3, n), dtype=y.dtype)
+    Jd[:, :N_LOCAL], Jd[:, N_LOCAL:] = -J[i1], J[i2]
+    eJ = np.zeros(n, dtype=y.dtype)
+    for c in range(n):
+        eJ[c] = e[0] * Jd[0, c] + e[1] * Jd[1, c] + e[2] * Jd[2, c]
+    H = np.empty((n, n), dtype=y.dtype)
+    for a in range(n):
+        for b in range(n):
+            H[a, b] = (Jd[0, a] * Jd[0, b] + Jd[1, a] * Jd[1, b] + Jd[2, a] * Jd[2, b] - eJ[a] * eJ[b]) / length
+    H[:N_LOCAL, :N_LOCAL] -= marker_hessian(P[i1], UB[i1], L[i1], valid[i1], e)
+    H[N_LOCAL:, N_LOCAL:] += marker_hessian(P[i2], UB[i2], L[i2], valid[i2], e)
+    return H
+
+
+@kernel
+def scatter_add(out, rows, values):
+    """out[rows[k]] += values[k]; repeated rows accumulate (np.add.at without its per-call cost)."""
+    for k in range(len(rows)):
+        out[rows[k]] += values[k]
+
+
+@kernel
+def weighted_scatter(out, positions, data_q, data_qd, data_z, beta, gamma):
+    """out[positions[k]] += w_k for w = [β data_q, γ data_qd, data_z]: the COO data of J_q, J_q̇, J_z
+    summed into S = J_z + γ' J_q̇ + β' J_q, with `out` the flat dense matrix or the CSC data array."""
+    nq, nqd = len(data_q), len(data_qd)
+    for k in range(nq):
+        out[positions[k]] += beta * data_q[k]
+    for k in range(nqd):
+        out[positions[nq + k]] += gamma * data_qd[k]
+    for k in range(len(data_z)):
+        out[positions[nq + nqd + k]] += data_z[k]

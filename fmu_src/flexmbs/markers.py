@@ -73,6 +73,7 @@ class MarkerSet:
         self.index = {id(m): i for i, m in enumerate(self.markers)}
         M = len(self.markers)
         self.n = n
+        self._extended = {}
         self.R_idx = np.tile(np.arange(n + 4, n + 7), (M, 1))
         self.p_idx = np.tile(np.arange(n, n + 4), (M, 1))
         self.e_idx = np.tile(np.arange(n + 4, n + 7), (M, 1))
@@ -96,21 +97,21 @@ class MarkerSet:
                 self.cols[i, 7:10], self.valid[i, 7:10] = m.elastic_idx, True
 
     def _extend(self, q, qd, qdd):
-        pad_q = np.zeros(_EXT, dtype=np.result_type(q))
-        pad_q[0] = 1.0
-        pad = np.zeros(_EXT)
-        return np.concatenate([q, pad_q]), np.concatenate([qd, pad]), np.concatenate([qdd, pad])
+        """q, q̇, q̈ followed by the coordinates of ground markers: identity quaternion, zero translations.
+        One buffer per dtype, overwritten by every call (the jets kernel returns new arrays)."""
+        dt = np.result_type(q, qd, qdd)
+        ext = self._extended.get(dt)
+        if ext is None:
+            ext = self._extended[dt] = np.zeros((3, self.n + _EXT), dtype=dt)
+            ext[0, self.n] = 1.0
+        ext[0, :self.n], ext[1, :self.n], ext[2, :self.n] = q, qd, qdd
+        return ext[0], ext[1], ext[2]
 
     def jets(self, q, qd, qdd):
         """Jets of all markers at global q, q̇, q̈."""
-        dt = np.result_type(q, qd, qdd)
-        qe, qde, qdde = (x.astype(dt, copy=False) for x in self._extend(q, qd, qdd))
-        return Jets(*kernels.marker_jets(qe, qde, qdde, self.R_idx, self.p_idx, self.e_idx, self.delta, self.y0, self.L,
-                                  self.valid))
+        return Jets(*kernels.marker_jets(*self._extend(q, qd, qdd), self.R_idx, self.p_idx, self.e_idx, self.delta,
+                                         self.y0, self.L, self.valid))
 
-    def hessians(self, jets, which, f):
-        """∂²(f_t · y_m)/∂q² for markers `which` (T,) and vectors f (T, 3): (T, 10, 10)
-        (`kernels.marker_hessian`)."""
-        dt = np.result_type(jets.p, f)
-        return kernels.marker_hessians(jets.p.astype(dt, copy=False), jets.ub.astype(dt, copy=False), self.L,
-                                       self.valid, np.asarray(which, dtype=np.int64), np.ascontiguousarray(f, dtype=dt))
+    def hessian(self, jets, i, f):
+        """∂²(f · y_i)/∂q² (10, 10) of marker i for a vector f (3,) (`kernels.marker_hessian`)."""
+        return kernels.marker_hessian(jets.p[i], jets.ub[i], self.L[i], self.valid[i], f)

@@ -7,12 +7,15 @@ Unknowns of a time step are z = [q̈, λ].  The residual is
 and its partials are assembled as three sparse matrices with fixed patterns:
 J_q = ∂F/∂q, J_q̇ = ∂F/∂q̇ and J_z = ∂F/∂z.  The generalized-α iteration matrix is
 S = J_z + γ' J_q̇ + β' J_q (with the q̈-columns of J_q, J_q̇).  Patterns are recorded on
-the first evaluation; later evaluations only produce data arrays, which are
-scattered into a precomputed CSC structure (no Python loop over elements).
+the first evaluation; later evaluations only produce data arrays, which
+`kernels.weighted_scatter` sums into the data of a precomputed CSC structure (or a dense
+matrix) in one pass.  The force and constraint contributions to F enter through one
+`kernels.scatter_add` each.
 """
 import numpy as np
 import scipy.sparse as sp
 
+from .compiled import kernels
 from .joints import ConstraintSet
 from .markers import MarkerSet
 
@@ -35,12 +38,12 @@ class _Triplets:
 
     def add(self, kind, rows, cols, block):
         """Dense block on rows × cols, or (1-D block) entries at (rows[i], cols[i])."""
-        block = np.asarray(block)
         if self.frozen:
             c = self._cursor[kind]
             self._cursor[kind] = c + block.size
             self.data[kind][c:c + block.size] = block.ravel()
             return
+        block = np.asarray(block)
         if block.ndim == 2:
             r, c = np.meshgrid(rows, cols, indexing='ij')
             self.rows[kind].append(r.ravel())
@@ -71,11 +74,25 @@ class System:
         self.constraints = ConstraintSet([e for j in joints for e in j.equations], self.markerset, self.n, bodies)
         for f in forces:
             f.bind(self.markerset)
+        self._force_rows = np.concatenate([f.idx for f in forces] + [np.zeros(0)]).astype(np.int64)
         self.m = self.constraints.m
         self.N = self.n + self.m
         self.alpha_B, self.beta_B = (float(c) for c in baumgarte)
+        self._body_blocks = [self._body_pattern(b) for b in bodies]
         self._trip = _Triplets()
         self._structure = None
+
+    @staticmethod
+    def _body_pattern(body):
+        """The body's rows (a slice) and the (rows, cols) of its Jacobian blocks: reference rows × all
+        columns, elastic rows × reference columns, the elastic–elastic data on the body's sparse basis."""
+        idx = body.idx
+        ref, fl = idx[:7], idx[7:]
+        blocks = [(ref, idx)]
+        if body.nf:
+            rows, cols, _ = body._basis
+            blocks += [(fl, ref), (fl[rows], fl[cols])]
+        return slice(idx[0], idx[-1] + 1), blocks
 
     # ----------------------------------------------------------------------------- evaluation
     def jets(self, q, qd, qdd):
@@ -97,33 +114,31 @@ class System:
         trip = self._trip
         if jacobian:
             trip.start()
-        for b in self.bodies:
+        for b, (rows, blocks) in zip(self.bodies, self._body_blocks):
             if jacobian:
-                r, (Jq, Jqd, Jqdd), ff = b.residual_and_jacobian(q, qd, qdd)
-                ref, fl = b.idx[:7], b.idx[7:]
-                for kind, J in zip(KINDS, (Jq, Jqd, Jqdd)):
-                    trip.add(kind, ref, b.idx, J[:7])
+                r, Js, ff = b.residual_and_jacobian(q, qd, qdd)
+                for i, (kind, J) in enumerate(zip(KINDS, Js)):
+                    trip.add(kind, *blocks[0], J[:7])
                     if b.nf:
-                        trip.add(kind, fl, ref, J[7:, :7])
-                if b.nf:
-                    rows, cols, _ = b._basis
-                    for i, kind in enumerate(KINDS):
-                        trip.add(kind, fl[rows], fl[cols], ff[i])
+                        trip.add(kind, *blocks[1], J[7:, :7])
+                        trip.add(kind, *blocks[2], ff[i])
             else:
                 r = b.residual(b.inv, q, qd, qdd)
-            F[b.idx] += r
+            F[rows] += r
         jets = self.jets(q, qd, qdd)
         ms = self.markerset
-        for f in self.forces:
-            r, Jq, Jqd = f.evaluate(t, jets, ms, q, qd, jacobian)
-            np.add.at(F, f.idx, r)
+        if self.forces:
+            parts = [f.evaluate(t, jets, ms, q, qd, jacobian) for f in self.forces]
+            kernels.scatter_add(F, self._force_rows, np.concatenate([r for r, _, _ in parts]).astype(dt, copy=False))
             if jacobian:
-                trip.add('q', f.idx, f.idx, Jq)
-                trip.add('qd', f.idx, f.idx, Jqd)
+                for f, (_, Jq, Jqd) in zip(self.forces, parts):
+                    trip.add('q', f.idx, f.idx, Jq)
+                    if Jqd is not None:
+                        trip.add('qd', f.idx, f.idx, Jqd)
         g, f_rows, f_vals = self.constraints.evaluate(t, jets, ms, q, qd, qdd, lam, self.alpha_B, self.beta_B,
                                                       trip.add if jacobian else None)
         F[n:] = g
-        np.add.at(F, f_rows, f_vals)
+        kernels.scatter_add(F, f_rows, f_vals.astype(dt, copy=False))
         if jacobian and not trip.frozen:
             trip.freeze()
             self._build_structure()
@@ -145,10 +160,11 @@ class System:
     def iteration_matrix(self, beta_p, gamma_p, dense=False):
         """S = J_z + γ' J_q̇ + β' J_q from the last `evaluate`."""
         trip, st = self._trip, self._structure
-        w = np.concatenate([trip.values('q') * beta_p, trip.values('qd') * gamma_p, trip.values('z')])
+        data = np.zeros(self.N * self.N if dense else st['nnz'])
+        kernels.weighted_scatter(data, st['flat'] if dense else st['pos'], trip.values('q'), trip.values('qd'),
+                                 trip.values('z'), float(beta_p), float(gamma_p))
         if dense:
-            return np.bincount(st['flat'], weights=w, minlength=self.N * self.N).reshape(self.N, self.N)
-        data = np.bincount(st['pos'], weights=w, minlength=st['nnz'])
+            return data.reshape(self.N, self.N)
         return sp.csc_matrix((data, st['indices'], st['indptr']), shape=(self.N, self.N))
 
     def state_jacobian_times(self, dq, dqd):
@@ -162,7 +178,8 @@ class System:
             st['state'] = dict(pos=pos, indices=uniq % (2 * self.n), nnz=len(uniq),
                                indptr=np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.N))]))
         s = st['state']
-        data = np.bincount(s['pos'], np.concatenate([trip.values('q'), trip.values('qd')]), s['nnz'])
+        data = np.zeros(s['nnz'])
+        kernels.weighted_scatter(data, s['pos'], trip.values('q'), trip.values('qd'), np.zeros(0), 1.0, 1.0)
         J = sp.csr_matrix((data, s['indices'], s['indptr']), shape=(self.N, 2 * self.n))
         return (J @ np.hstack([dq, dqd]).T).T
 
@@ -170,6 +187,6 @@ class System:
         """Dense J_kind from the last `evaluate` (tests and diagnostics)."""
         trip = self._trip
         ncol = self.N if kind == 'z' else self.n
-        J = np.zeros((self.N, ncol))
-        np.add.at(J, (trip.rows[kind], trip.cols[kind]), trip.values(kind))
-        return J
+        J = np.zeros(self.N * ncol)
+        kernels.scatter_add(J, trip.rows[kind] * ncol + trip.cols[kind], trip.values(kind))
+        return J.reshape(self.N, ncol)

@@ -1,0 +1,100 @@
+"""The force and assembly kernels against independent references.
+
+* `kernels.actuator_kinematics`: ℓ and ℓ̇ against |y2 − y1| and e·(ẏ2 − ẏ1) of the marker jets
+  in numpy; ℓ_q, ℓ̇_q against complex-step derivatives of those values with respect to q
+  (and ℓ_q against ∂ℓ̇/∂q̇); `kernels.actuator_length_hessian` against the complex-step
+  derivative of ℓ_q.
+* `kernels.scatter_add` against np.add.at; the iteration matrix of `System` (dense and sparse,
+  `kernels.weighted_scatter`) against J_z + γ' J_q̇ + β' J_q from the dense Jacobians.
+"""
+import numpy as np
+import pytest
+
+from flexmbs.compiled import kernels
+from flexmbs.forces import Actuator
+from test_jacobian import state  # noqa: F401  (the fixture: the mixed model at a random state)
+
+H = 1e-30
+
+
+@pytest.fixture(scope='module')
+def actuator(state):
+    return next(f for f in state[0].forces if isinstance(f, Actuator))
+
+
+def _length_and_rate(system, actuator, q, qd):
+    """ℓ = |y2 − y1| and ℓ̇ = e·(ẏ2 − ẏ1) from the marker jets, in numpy."""
+    jets = system.jets(q, qd, np.zeros(system.n, dtype=q.dtype))
+    d = jets.y[actuator.i2] - jets.y[actuator.i1]
+    length = np.sqrt(d @ d)
+    return length, (d / length) @ (jets.yd[actuator.i2] - jets.yd[actuator.i1])
+
+
+def _complex_step(f, x, idx):
+    """∂f/∂x over the columns idx by complex step (idx may repeat: unused marker columns)."""
+    out = np.zeros(len(idx))
+    for k, i in enumerate(idx):
+        xc = x.astype(complex)
+        xc[i] += 1j * H
+        out[k] = np.imag(f(xc)) / H
+    return out
+
+
+def test_actuator_kinematics_match_the_marker_jets(state, actuator):
+    system, q, qd, _ = state
+    length, rate, l_q, ld_q = actuator.kinematics(system.jets(q, qd, np.zeros(system.n)))
+    ref_length, ref_rate = _length_and_rate(system, actuator, q, qd)
+    assert length == pytest.approx(ref_length, rel=1e-14)
+    assert rate == pytest.approx(ref_rate, rel=1e-13)
+    cols = actuator.idx
+    unique = np.array([k for k, c in enumerate(cols) if c not in cols[:k]])   # a column once, at its first place
+    ref_l_q = _complex_step(lambda x: _length_and_rate(system, actuator, x, qd)[0], q, cols[unique])
+    ref_ld_q = _complex_step(lambda x: _length_and_rate(system, actuator, x, qd)[1], q, cols[unique])
+    ref_ld_qd = _complex_step(lambda x: _length_and_rate(system, actuator, q, x)[1], qd, cols[unique])
+    summed = lambda v: np.array([v[cols == c].sum() for c in cols[unique]])    # local → global columns
+    np.testing.assert_allclose(summed(l_q), ref_l_q, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(summed(ld_q), ref_ld_q, rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(summed(l_q), ref_ld_qd, rtol=1e-12, atol=1e-14)
+
+
+def test_actuator_length_hessian_is_the_derivative_of_its_gradient(state, actuator):
+    system, q, qd, _ = state
+    ms, cols = system.markerset, actuator.idx
+    jets = system.jets(q, qd, np.zeros(system.n))
+    l_qq = kernels.actuator_length_hessian(jets.y, jets.J, jets.p, jets.ub, ms.L, ms.valid, actuator.i1, actuator.i2)
+    np.testing.assert_allclose(l_qq, l_qq.T, atol=1e-13)
+    unique = [k for k, c in enumerate(cols) if c not in cols[:k]]
+    for a in unique:
+        def gradient(x, a=a):
+            _, _, l_q, _ = actuator.kinematics(system.jets(x, qd.astype(complex), np.zeros(system.n, complex)))
+            return l_q[cols == cols[a]].sum()
+        ref = _complex_step(gradient, q, cols[unique])
+        got = np.array([l_qq[cols == cols[a]][:, cols == cols[b]].sum() for b in unique])
+        np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-12)
+
+
+def test_scatter_add_equals_add_at():
+    rng = np.random.default_rng(0)
+    rows = rng.integers(0, 7, 40)
+    values = rng.standard_normal(40)
+    out, ref = np.ones(7), np.ones(7)
+    kernels.scatter_add(out, rows, values)
+    np.add.at(ref, rows, values)
+    np.testing.assert_allclose(out, ref, rtol=1e-15)
+
+
+def test_iteration_matrix_sums_the_jacobians(state):
+    """S = J_z + γ' J_q̇ + β' J_q on the q̈ columns, and J_q ∇q + J_q̇ ∇q̇, from the dense Jacobians
+    (`System.jacobian_dense`: a plain scatter of each Jacobian's triplets)."""
+    system, q, qd, z = state                    # the fixture evaluated the Jacobians at (q, q̇, z)
+    N, n = system.N, system.n
+    beta_p, gamma_p = 123.0, 4.5
+    Jq, Jqd = system.jacobian_dense('q'), system.jacobian_dense('qd')
+    ref = system.jacobian_dense('z')
+    ref[:, :n] += beta_p * Jq + gamma_p * Jqd
+    dense = system.iteration_matrix(beta_p, gamma_p, dense=True)
+    sparse = system.iteration_matrix(beta_p, gamma_p, dense=False).toarray()
+    np.testing.assert_allclose(dense, ref, rtol=1e-14, atol=1e-12)
+    np.testing.assert_allclose(sparse, ref, rtol=1e-14, atol=1e-12)
+    dq, dqd = np.random.default_rng(1).standard_normal((2, 3, n))
+    np.testing.assert_allclose(system.state_jacobian_times(dq, dqd), dq @ Jq.T + dqd @ Jqd.T, rtol=1e-12, atol=1e-10)
