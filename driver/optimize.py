@@ -272,6 +272,47 @@ def write_history(out, scene, history):
     (out / 'history.csv').write_text('\n'.join(rows) + '\n')
 
 
+# ------------------------------------------------------------------------------------ reduced bodies
+def parse_reduction(text):
+    """`--reduction BODY=MODES[,BODY=MODES...]` as {body: modes} (modes an integer ≥ 0; an argparse type)."""
+    import argparse
+    reductions = {}
+    for item in text.split(','):
+        body, sep, modes = (part.strip() for part in item.partition('='))
+        if not sep or not body or not modes.isdigit():
+            raise argparse.ArgumentTypeError(f"{item.strip()!r} is not BODY=MODES (MODES an integer >= 0), "
+                                             f"e.g. trash_rack=11,cleaning_rack=10")
+        if body in reductions:
+            raise argparse.ArgumentTypeError(f"body {body!r} is given twice")
+        reductions[body] = int(modes)
+    return reductions
+
+
+def reduced_scene(scene, reductions, folder):
+    """The scene with `reduction = { method = "craig_bampton", modes = N }` set on the bodies of
+    `reductions` ({body: N}), written as `<folder>/<scene file stem>_reduced.toml` and loaded from
+    there (the mechanism FMU is built for that file).  A body that is not a flexible body of the
+    scene, or a mode count the body does not have or that cuts a cluster of equal frequencies, is
+    refused (SceneError naming the body and the counts it accepts)."""
+    import tomli_w
+    from driver.load_cases import scene_data
+    from flexmbs.scene import SceneError, load_scene
+    flexible = [n for n, b in scene.bodies.items() if b.flexible]
+    for body in reductions:
+        if body not in flexible:
+            raise SceneError(f"--reduction: {body!r} is not a flexible body of {scene.name!r} "
+                             f"(flexible: {', '.join(flexible)})")
+    data = scene_data(scene)
+    for body, modes in reductions.items():
+        data['bodies'][body]['reduction'] = dict(method='craig_bampton', modes=modes)
+    data.setdefault('scene', {})['name'] = (f"{scene.name} reduced "
+                                            + ' '.join(f'{b}={m}' for b, m in reductions.items()))
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f'{Path(scene.source).stem}_reduced.toml'
+    path.write_text(tomli_w.dumps(data))
+    return load_scene(path)
+
+
 # ------------------------------------------------------------------------------------ plots
 def plot_results(out, scene, result, stress_limit):
     """KS per element at the optimum (Fig. 2 of the study), convergence history."""
@@ -367,8 +408,11 @@ def plot_mechanism(out, scene, design, stress_limit):
     worst = 0.0
     for b in (b for b in system.bodies if b.is_flexible):
         A = rotation_homogeneous(q[b.p_idx])
-        u = np.zeros(b.mesh.n_dof)
-        u[b.elastic_map >= 0] = q[b.elastic_map[b.elastic_map >= 0]]
+        if b.basis is None:
+            u = np.zeros(b.mesh.n_dof)
+            u[b.elastic_map >= 0] = q[b.elastic_map[b.elastic_map >= 0]]
+        else:                                                 # reduced body: u = BΦ η
+            u = b.basis @ q[b.f_idx]
         xyz = q[b.R_idx] + (b.mesh.nodes + u.reshape(-1, 6)[:, :3]) @ A.T
         seq = equivalent_stress(*b.stresses(b.inv, q)).reshape(len(b.mesh.elements), -1).max(axis=1)
         worst = max(worst, seq.max())
@@ -407,6 +451,10 @@ def add_arguments(parser):
                                                                  '(default 0.005)')
     parser.add_argument('--out', type=Path, default=Path('out/optimize'), help='output folder (default out/optimize)')
     parser.add_argument('--no-plot', action='store_true', help='skip the plots')
+    parser.add_argument('--reduction', type=parse_reduction, metavar='BODY=MODES[,...]',
+                        help='run these flexible bodies Craig-Bampton reduced to MODES fixed-interface modes, '
+                             'e.g. trash_rack=11,cleaning_rack=10 (docs/reduction.md); the scene is written with '
+                             'these `reduction` keys to OUT/<scene>_reduced.toml and that file runs')
     add_cluster_arguments(parser)      # where the load cases of a scene with [[load_cases]] run
 
 
@@ -438,6 +486,10 @@ def run(args):
 
     try:
         scene = load_scene(resolve_scene(args.scene))
+        if args.reduction is not None:
+            scene = reduced_scene(scene, args.reduction, args.out)
+            print(f"reduced bodies ({', '.join(f'{b}: {m} modes' for b, m in args.reduction.items())}): "
+                  f"scene file {scene.source}")
         evaluator = make_evaluator(args.evaluator, scene, args)
     except SceneError as exc:
         print(f'error: {exc}', file=sys.stderr)

@@ -7,6 +7,8 @@ its frequencies lie above and converge), the nodal simulation (a basis spanning 
 elastic coordinate reproduces it), and central differences of the whole reduced
 simulation for the design sensitivities, with the machinery of test_sensitivity.py.
 """
+import re
+
 import numpy as np
 import pytest
 import scipy.linalg as sla
@@ -148,3 +150,55 @@ def test_tracking_to_an_orthogonal_reference_is_refused():
         craig_bampton(inv.K, inv.Mff, boundary, 4, reference=next_modes)
     same = craig_bampton(inv.K, inv.Mff, boundary, 4, reference=scene.reduction_basis('beam').modes)
     np.testing.assert_allclose(same.Phi, scene.reduction_basis('beam').Phi, atol=1e-12)
+
+
+# ------------------------------------------------------------------------------------ optimiser option
+#: counts the coarse weir accepts at its start and at test_optimize's moved design (no cluster cut at either)
+WEIR_MODES = {'trash_rack': 11, 'cleaning_rack': 14}
+
+
+@pytest.mark.parametrize('value, message', [
+    ('rod=3', r"--reduction: 'rod' is not a flexible body of 'tyrolean_weir_coarse' \(flexible: trash_rack, "
+              r"cleaning_rack\)"),
+    ('trash_rack=37', r"bodies\.trash_rack\.reduction\.modes: modes = 37: the body has 36 fixed-interface modes .*"
+                      r"choose 0 to 36"),
+])
+def test_the_optimiser_refuses_a_reduction_the_scene_does_not_have(value, message, tmp_path, capsys):
+    from driver.cli import main
+    assert main(['optimize', 'tyrolean_weir_coarse', '--reduction', value, '--out', str(tmp_path)]) == 2
+    assert re.search(message, capsys.readouterr().err)
+
+
+@pytest.mark.parametrize('value', ['trash_rack', 'trash_rack=-1', 'trash_rack=2.5', 'trash_rack=4,trash_rack=5'])
+def test_the_optimiser_refuses_a_malformed_reduction(value, capsys):
+    from driver.cli import main
+    with pytest.raises(SystemExit) as stop:
+        main(['optimize', 'tyrolean_weir_coarse', '--reduction', value])
+    assert stop.value.code == 2
+    assert 'argument --reduction' in capsys.readouterr().err
+
+
+def test_the_reduced_coupled_evaluation_has_the_derivatives_of_what_it_evaluates(tmp_path):
+    """`optimize --reduction`'s scene through the optimiser's coupled path (both FMUs and the master),
+    0.2 s: the scene file written carries the reductions, and the DDM gradients of the mass and of
+    the KS of every element equal central differences of the coupled evaluation (δ = 2e-6 d_j, as
+    tests/test_optimize.py) for a trash-rack and a cleaning-rack variable, at a design moved off
+    the start (the mode tracking is exercised)."""
+    from driver.optimize import CoupledEvaluator, reduced_scene
+    from test_optimize import COARSE, TIGHT_HYDRAULICS, TIGHT_MECHANISM, moved_design
+    scene = reduced_scene(load_scene(COARSE), WEIR_MODES, tmp_path)
+    assert scene.source == tmp_path / 'tyrolean_weir_coarse_reduced.toml'
+    assert {n: b.reduction.modes for n, b in scene.bodies.items() if b.reduction} == WEIR_MODES
+    ev = CoupledEvaluator(scene, 100e6, 100.0, TIGHT_MECHANISM, TIGHT_HYDRAULICS, end_time=0.2)
+    d0 = moved_design(scene)
+    nominal = ev(d0)
+    names = [v.name for v in scene.design]
+    worst = {}
+    for name in ('tr_cross_h', 'cr_tine_h'):
+        delta, p = 2e-6, d0 * np.eye(len(d0))[names.index(name)]
+        plus, minus = ev(d0 + delta * p, directions=False), ev(d0 - delta * p, directions=False)
+        for key, dd, fd in (('mass', nominal.mass_grad @ p, (plus.mass - minus.mass) / (2 * delta)),
+                            ('ks', nominal.ks_grad @ p, (plus.ks - minus.ks) / (2 * delta))):
+            assert np.abs(fd).max() > 0.0, (name, key)
+            worst[(name, key)] = np.abs(dd - fd).max() / np.abs(fd).max()
+    assert max(worst.values()) <= 1e-6, worst

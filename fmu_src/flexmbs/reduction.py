@@ -94,7 +94,7 @@ def craig_bampton(K, M, boundary, modes, reference=None):
     n_i = len(interior)
     if not 0 <= modes <= n_i:
         raise ReductionError(f"modes = {modes}: the body has {n_i} fixed-interface modes "
-                             f"({nf} elastic coordinates, {len(boundary)} at interface nodes)")
+                             f"({nf} elastic coordinates, {len(boundary)} at interface nodes); choose 0 to {n_i}")
     Kii, Kib, Mii = K[np.ix_(interior, interior)], K[np.ix_(interior, boundary)], M[np.ix_(interior, interior)]
     constraint = -sla.solve(Kii, Kib, assume_a='pos') if len(boundary) else np.zeros((n_i, 0))
     if modes:
