@@ -46,8 +46,6 @@ def test_scene_rejects_bad_reductions():
     rejected(lambda d: beam(d).update(nodes=3), r"bodies\.beam\.reduction\.nodes: unknown key")
     rejected(lambda d: d['bodies']['tipmass'].update(reduction={'method': 'craig_bampton', 'modes': 2}),
              r"bodies\.tipmass\.reduction: a reduction applies to flexible bodies only")
-    rejected(lambda d: d['bodies']['beam'].update(geometric_stiffening=True),
-             r"bodies\.beam\.geometric_stiffening: geometric stiffening is not available on a reduced body")
 
 
 def test_a_cut_inside_a_degenerate_cluster_is_refused_with_the_valid_counts():
@@ -150,6 +148,47 @@ def test_tracking_to_an_orthogonal_reference_is_refused():
         craig_bampton(inv.K, inv.Mff, boundary, 4, reference=next_modes)
     same = craig_bampton(inv.K, inv.Mff, boundary, 4, reference=scene.reduction_basis('beam').modes)
     np.testing.assert_allclose(same.Phi, scene.reduction_basis('beam').Phi, atol=1e-12)
+
+
+# ------------------------------------------------------------------------------------ geometric stiffening
+def spin_up_data(modes=None):
+    """The spin-up beam (geometric stiffening on) spun up faster (Ω = 4 rad/s in T = 4 s) so that 1 s
+    carries a tip deflection of 0.66 m and a centrifugal stiffening of about 1 % (Ω(1 s) = 0.36 rad/s);
+    with `modes` its beam Craig–Bampton reduced (interface: the tip)."""
+    d = scene_data('spin_up_beam')
+    d['joints'][0]['angle'] = {'type': 'spin_up', 'omega': 4.0, 'T': 4.0}
+    if modes is not None:
+        d['bodies']['beam']['reduction'] = {'method': 'craig_bampton', 'modes': modes}
+    return d
+
+
+SPIN_END, SPIN_H = 1.0, 5e-3
+
+
+def test_reduced_geometric_stiffening_with_every_mode_is_the_nodal_one():
+    """Φ_eᵀK_G,eΦ_e and ā_e = Φ_eᵀa_e with a basis spanning all 54 interior modes: the nodal run."""
+    nodal, full = (simulate_with_sensitivities(load_scene(spin_up_data(m)), seeds=np.zeros((0, 1)),
+                                               end_time=SPIN_END, step_size=SPIN_H) for m in (None, 54))
+    np.testing.assert_allclose(full.data, nodal.data, rtol=1e-7, atol=1e-10 * np.abs(nodal.data).max())
+
+
+def test_direct_differentiation_of_the_reduced_stiffened_beam_matches_central_differences():
+    """DDM of the reduced spin-up beam with geometric stiffening (10 modes) against central differences
+    of the whole run (δ = 1e-5 d): the pseudo-load carries both parts of the bilinear force
+    N_e(ā_e) K̄_G,e η, the basis moving K̄_G,e with the design (without dK̄_G the KS is 2e-3 off)."""
+    scene = load_scene(spin_up_data(10))
+    res = simulate_with_sensitivities(scene, end_time=SPIN_END, step_size=SPIN_H)
+    _, node_cols = response_groups(res, scene)
+    x0, delta = scene.start, 1e-5 * scene.start[0]
+    at = [response_groups(simulate_with_sensitivities(scene, x0 + s * delta, np.zeros((0, 1)), end_time=SPIN_END,
+                                                      step_size=SPIN_H), scene)[0] for s in (1, -1)]
+    dd = tangent_groups(res, node_cols, 0)
+    worst = {}
+    for g in at[0]:
+        fd = (at[0][g] - at[1][g]) / (2.0 * delta)
+        assert np.max(np.abs(fd)) > 0.0, g
+        worst[g] = np.max(np.abs(dd[g] - fd)) / np.max(np.abs(fd))
+    assert max(worst.values()) < 1e-6, worst
 
 
 # ------------------------------------------------------------------------------------ optimiser option

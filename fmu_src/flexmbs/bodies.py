@@ -22,7 +22,8 @@ spinning beam stiffens its bending (Southwell).  The term ½(q_eᵀK_G,e q_e) a_
 would make the force a potential is left out on purpose: with the linear axial
 interpolation it locks (spurious membrane tension under large deflection; the
 spin-up beam then fails to converge at t = 1.45 s), so the option is not exactly
-energy-conserving.  This is M q̈ − Q_v − Q_e + K q + D q̇ of eq. (1) written out; it is
+energy-conserving.  On a Craig–Bampton reduced body (q_f = η, u_e = Φ_e η) the same terms
+run with K̄_G,e = Φ_eᵀK_G,eΦ_e and ā_e = Φ_eᵀa_e over all of η (`reduction.reduce_invariants`).  This is M q̈ − Q_v − Q_e + K q + D q̇ of eq. (1) written out; it is
 linear in the invariants, so `residual(dI, ...)` with invariant tangents dI is the
 design pseudo-load of eq. (3).
 """
@@ -86,9 +87,11 @@ class Body:
         self.geometric_stiffening = bool(geometric_stiffening) and self.nf > 0
         self._edofs = None
         self._motion_n = None                   # `motion`'s gather indices are built for this len(q)
-        if self.geometric_stiffening:
+        if self.geometric_stiffening and basis is None:
             emap = elastic_map[mesh.element_dofs]
             self._edofs = np.where(emap >= 0, emap - (offset + 7), self.nf)     # slot nf: clamped DOF
+        elif self.geometric_stiffening:          # reduced: K̄_G,e = Φ_eᵀK_G,eΦ_e acts on every η
+            self._edofs = np.tile(np.arange(self.nf), (len(mesh.elements), 1))
         self._basis = self._sparse_basis(inv) if self.nf else None
         self.inv = inv.for_compute()
         if self.nf:
@@ -141,20 +144,27 @@ class Body:
 
     def _element_pairs(self):
         """Reduced row/column of every (element, i, j) DOF pair and whether both are elastic."""
-        e = self._edofs
-        r, c = np.repeat(e[:, :, None], 12, axis=2).ravel(), np.repeat(e[:, None, :], 12, axis=1).ravel()
+        e, width = self._edofs, self._edofs.shape[1]
+        r, c = np.repeat(e[:, :, None], width, axis=2).ravel(), np.repeat(e[:, None, :], width, axis=1).ravel()
         return r, c, (r < self.nf) & (c < self.nf)
 
     def _geometric(self, inv, qf):
-        """Element quantities of the second-order strain: q_e, N_e, g_e = K_G,e q_e, s_e = q_eᵀ g_e."""
+        """Element quantities of the second-order strain: q_e, N_e = a_e·q_e (a_e from `inv`),
+        g_e = K_G,e q_e, s_e = q_eᵀ g_e (K_G,e of the body's own invariants)."""
         Q = np.append(qf, 0.0)[self._edofs]
-        g = (self.inv.Kg @ Q[:, :, None])[:, :, 0]        # K_G is section-free: never a design tangent
+        g = (self.inv.Kg @ Q[:, :, None])[:, :, 0]
         return Q, np.sum(inv.axial * Q, axis=1), g, np.sum(Q * g, axis=1)
 
     def _geometric_force(self, inv, qf):
-        """Σ_e N_e K_G,e q_e scattered to the elastic coordinates."""
-        _, N, g, _ = self._geometric(inv, qf)
-        return sum_by(self._edofs.ravel(), (N[:, None] * g).ravel(), self.nf + 1)[:self.nf]
+        """Σ_e N_e K_G,e q_e scattered to the elastic coordinates.  With invariant tangents `inv`
+        (anything but the body's own invariants) the tangent of this force, which is bilinear in
+        (a_e, K_G,e): Σ_e (dN_e K_G,e + N_e dK_G,e) q_e.  dK_G,e = 0 on a nodal body (K_G is
+        section-free); on a reduced one K̄_G,e = Φ_eᵀK_G,eΦ_e moves with the basis."""
+        Q, N, g, _ = self._geometric(inv, qf)
+        force = N[:, None] * g
+        if inv is not self.inv and self.basis is not None:
+            force += np.sum(self.inv.axial * Q, axis=1)[:, None] * (inv.Kg @ Q[:, :, None])[:, :, 0]
+        return sum_by(self._edofs.ravel(), force.ravel(), self.nf + 1)[:self.nf]
 
     # ----------------------------------------------------------------------------- residual
     def motion(self, q, qd, qdd):

@@ -100,8 +100,6 @@ class Model:
             _, keep = reduction_matrix(mesh.n_dof, mesh.node_dofs(reference_node))
             emap[keep] = self._offset + 7 + np.arange(len(keep))
         else:
-            if geometric_stiffening:
-                raise ValueError(f"body '{name}': geometric stiffening is not available on a reduced body")
             if basis.shape != (mesh.n_dof, inv.nf):
                 raise ValueError(f"body '{name}': basis shape {basis.shape} does not match "
                                  f"({mesh.n_dof}, {inv.nf}) (FE DOFs, reduced coordinates)")

@@ -133,11 +133,12 @@ def _separated(lam, m):
     return np.sqrt(lam[m]) - np.sqrt(lam[m - 1]) >= MIN_GAP * np.sqrt(lam[m - 1])
 
 
-def reduce_invariants(inv, Phi):
+def reduce_invariants(inv, Phi, element_basis):
     """The invariants of the body with q_f = Φ η (the FFRF terms are linear in them):
     S̄Φ, hΦ, ΦᵀS_klΦ, ΦᵀM_ffΦ, ΦᵀKΦ, J1Φ, S_σΦ, S_τΦ; m, I1, P0, J0 and the mass unchanged.
-    The element geometric stiffness is not carried (geometric stiffening is refused with a
-    reduction: `scene.py`)."""
+    `element_basis` (n_el × 12 × n_η): Φ_e, the rows of BΦ at each element's DOFs, u_e = Φ_e η;
+    the second-order strain of element e in η: K̄_G,e = Φ_eᵀ K_G,e Φ_e and ā_e = Φ_eᵀ a_e
+    (axial force N_e = ā_e·η), which, unlike the nodal K_G,e, move with the design through Φ."""
     nf = inv.nf
 
     def project(A):
@@ -147,7 +148,8 @@ def reduce_invariants(inv, Phi):
         m=inv.m, I1=inv.I1, Sbar=np.asarray(inv.Sbar @ Phi), P0=inv.P0, h=np.asarray(inv.h @ Phi),
         S=S.tocsr(), Mff=project(inv.Mff), K=project(inv.K), J0=inv.J0, J1=np.asarray(inv.J1 @ Phi),
         S_sigma=sp.csr_matrix(inv.S_sigma @ Phi), S_tau=sp.csr_matrix(inv.S_tau @ Phi), mass=inv.mass,
-        Kg=np.zeros((0, 12, 12)), axial=np.zeros((0, 12)))
+        Kg=np.einsum('eki,ekl,elj->eij', element_basis, inv.Kg, element_basis, optimize=True),
+        axial=np.einsum('ek,ekj->ej', inv.axial, element_basis))
 
 
 def full_basis(Phi, keep, n_dof):

@@ -432,9 +432,6 @@ def _body(name, t, sections, materials):
         body.rayleigh = t.get('rayleigh', _rayleigh, (0.0, 0.0))
         body.geometric_stiffening = t.get('geometric_stiffening', boolean, False)
         body.reduction = t.get('reduction', _reduction, None)
-        if body.reduction is not None and body.geometric_stiffening:
-            _fail(t.at('geometric_stiffening'), "geometric stiffening is not available on a reduced body "
-                                                "(remove the reduction or set it false)", True)
         _members(body, t, sections, materials)
     body.placement = _placement(t)
     t.close()
@@ -807,7 +804,8 @@ class Scene:
         nodal = compute_invariants(mesh, body.reference_node)
         keep = self._kept_dofs(body, mesh)
         Phi = self._basis(body, nodal, keep).Phi
-        return reduce_invariants(nodal, Phi), full_basis(Phi, keep, mesh.n_dof)
+        full = full_basis(Phi, keep, mesh.n_dof)
+        return reduce_invariants(nodal, Phi, full[mesh.element_dofs]), full
 
     def structural_mass(self, design=None):
         """Mass of all beams [kg] (rigid bodies excluded) for a design vector."""
