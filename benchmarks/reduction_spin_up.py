@@ -14,12 +14,12 @@ import time
 
 import numpy as np
 
-from _common import RESULTS, ROOT, configuration, table
+from _common import RESULTS, ROOT, configuration, engine_state, table
 from flexmbs.scene import load_scene
 from flexmbs.simulation import simulate
 from reduction_convergence import reduced
 
-FULL = dict(modes=[0, 2, 4, 8, 16, 24, 54], end_time=20.0)
+FULL = dict(modes=[4, 8, 16, 24, 54], end_time=20.0)
 QUICK = dict(modes=[4, 16], end_time=2.0)
 
 
@@ -40,6 +40,7 @@ def main():
     (ux0, uy0), cpu0 = tip(data, cfg['end_time'])
     rows = [('nodal', 60, '-', '-', f'{np.abs(uy0).max():.4g}', f'{cpu0:.1f}')]
     for modes in cfg['modes']:
+        print(*rows[-1], flush=True)
         rdata, used = reduced(data, modes)
         (ux, uy), cpu = tip(rdata, cfg['end_time'])
         rows.append((used['beam'], 6 + used['beam'], f'{np.abs(uy - uy0).max() / np.abs(uy0).max():.2e}',
@@ -50,7 +51,7 @@ def main():
     text = table(['modes', 'elastic coordinates', 'tip u_y error / max', 'tip u_x error / max', 'max |u_y| [m]',
                   'CPU s'], rows)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / 'reduction_spin_up.txt').write_text(f'{title}\n{text}\n')
+    (RESULTS / 'reduction_spin_up.txt').write_text(f'{engine_state()}\n{title}\n{text}\n')
 
 
 if __name__ == '__main__':
