@@ -23,9 +23,10 @@ would make the force a potential is left out on purpose: with the linear axial
 interpolation it locks (spurious membrane tension under large deflection; the
 spin-up beam then fails to converge at t = 1.45 s), so the option is not exactly
 energy-conserving.  On a Craig–Bampton reduced body (q_f = η, u_e = Φ_e η) the same terms
-run with K̄_G,e = Φ_eᵀK_G,eΦ_e and ā_e = Φ_eᵀa_e over all of η (`reduction.reduce_invariants`).  This is M q̈ − Q_v − Q_e + K q + D q̇ of eq. (1) written out; it is
-linear in the invariants, so `residual(dI, ...)` with invariant tangents dI is the
-design pseudo-load of eq. (3).
+run with K̄_G,e = Φ_eᵀK_G,eΦ_e and ā_e = Φ_eᵀa_e over all of η (`reduction.reduce_invariants`).
+This is M q̈ − Q_v − Q_e + K q + D q̇ of eq. (1) written out; it is linear in the
+invariants, so `residual(dI, ...)` with invariant tangents dI is the design pseudo-load
+of eq. (3).
 """
 from typing import NamedTuple
 
@@ -121,6 +122,12 @@ class Body:
         return gi
 
     # ----------------------------------------------------------------------------- sparse block
+    @property
+    def elastic_pattern(self):
+        """(rows, cols) of the elastic–elastic Jacobian block's entries, in elastic coordinates."""
+        rows, cols, _ = self._basis
+        return rows, cols
+
     def _sparse_basis(self, inv):
         """Union pattern of S_kl, K, M_ff (and full element blocks with geometric stiffening) and
         each matrix's data on it (11 × nnz)."""

@@ -90,7 +90,7 @@ class System:
         ref, fl = idx[:7], idx[7:]
         blocks = [(ref, idx)]
         if body.nf:
-            rows, cols, _ = body._basis
+            rows, cols = body.elastic_pattern
             blocks += [(fl, ref), (fl[rows], fl[cols])]
         return slice(idx[0], idx[-1] + 1), blocks
 
