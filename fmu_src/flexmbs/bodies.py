@@ -38,6 +38,7 @@ from .kinematics import cross
 from .numerics import sum_by
 from .reduction import interface_columns
 
+PACKS_KEPT = 64          # `Body._packed`: invariants objects (own and tangents) kept packed per body
 EPS_T9 = np.transpose(kernels.levi_civita(), (0, 2, 1)).reshape(3, 9)   # ε_i,(kj)
 
 
@@ -88,6 +89,7 @@ class Body:
         self.geometric_stiffening = bool(geometric_stiffening) and self.nf > 0
         self._edofs = None
         self._motion_n = None                   # `motion`'s gather indices are built for this len(q)
+        self._packs = []                        # (invariants, `BodySet` of this body alone) (`_packed`)
         if self.geometric_stiffening and basis is None:
             emap = elastic_map[mesh.element_dofs]
             self._edofs = np.where(emap >= 0, emap - (offset + 7), self.nf)     # slot nf: clamped DOF
@@ -192,10 +194,31 @@ class Body:
         a, b = self.rayleigh
         return (*state, self.gravity, *inv.kernel_arrays(), a, b)
 
+    def packed_fields(self, inv):
+        """The body's fields with invariants `inv` as `kernels.body_arguments` reads them, by table column
+        (`BodySet`); the elastic block's data on its pattern are the body's own (the Jacobian is taken with
+        them only)."""
+        k = kernels
+        m, I1, Sbar, P0, h, S_data, S_ind, S_ptr, M_data, M_ind, M_ptr, K_data, K_ind, K_ptr, J0, J1 = \
+            inv.kernel_arrays()
+        basis_data = self._basis[2] if self.nf else np.zeros((11, 0))
+        floats = {k.GRAVITY: self.gravity, k.RAYLEIGH: self.rayleigh, k.MASS: m, k.I1: I1, k.P0: P0, k.J0: J0,
+                  k.SBAR: Sbar, k.H: h, k.J1: J1, k.S_DATA: S_data, k.M_DATA: M_data, k.K_DATA: K_data,
+                  k.BASIS_DATA: basis_data}
+        indices = {k.S_IND: S_ind, k.S_PTR: S_ptr, k.M_IND: M_ind, k.M_PTR: M_ptr, k.K_IND: K_ind, k.K_PTR: K_ptr}
+        return floats, indices
+
     def _add_geometric_force(self, inv, state, r):
         if self.geometric_stiffening:
             r[7:] += self._geometric_force(inv, state[4])
         return r
+
+    def geometric_stiffness_data(self, qf):
+        """∂(Σ_e N_e K_G,e q_e)/∂q_f = Σ_e [N_e K_G,e + K_G,e q_e a_eᵀ] on the elastic pattern (nnz,)."""
+        inv = self.inv
+        _, N, g, _ = self._geometric(inv, qf)
+        He = N[:, None, None] * inv.Kg + g[:, :, None] * inv.axial[:, None, :]
+        return np.bincount(self._geo_pos, He.ravel()[self._geo_ok], self._basis[2].shape[1])
 
     def terms(self, inv, q, qd, qdd, motion=None):
         """`BodyTerms` (residual and the terms the Jacobian reuses) from the compiled kernel."""
@@ -205,28 +228,40 @@ class Body:
         return out
 
     def residual(self, inv, q, qd, qdd, motion=None):
-        """Body residual [R_R, R_p, R_f] (linear in `inv`); `motion` reuses `motion(q, q̇, q̈)`."""
-        state = self.motion(q, qd, qdd) if motion is None else motion
-        return self._add_geometric_force(inv, state, kernels.body_residual(*self._kernel_arguments(inv, state)))
+        """Body residual [R_R, R_p, R_f] at the global (q, q̇, q̈), linear in `inv` (with invariant tangents:
+        the design pseudo-load), from the kernel of all bodies with this body alone (`BodySet`).  The kernel
+        reads the body's coordinates from q, q̇, q̈ itself: `motion` is not needed (callers may pass it)."""
+        q, qd, qdd = common_state(q, qd, qdd)
+        out = self._packed(inv).residual(q, qd, qdd, np.zeros(len(q), dtype=q.dtype))
+        return out[self.offset:self.offset + self.n]
+
+    def _packed(self, inv):
+        """`BodySet` of this body alone with invariants `inv`; the last PACKS_KEPT are kept (the pseudo-load
+        asks for the same invariant tangents in every step)."""
+        for known, packed in self._packs:
+            if known is inv:
+                return packed
+        packed = BodySet([self], [inv])
+        self._packs = [(inv, packed)] + self._packs[:PACKS_KEPT - 1]
+        return packed
 
     # ----------------------------------------------------------------------------- Jacobian
     def residual_and_jacobian(self, q, qd, qdd):
-        """Residual and its exact partials w.r.t. q, q̇, q̈ of the body's own coordinates
-        (`kernels.body_jacobian`).
+        """Residual and its exact partials w.r.t. q, q̇, q̈ of the body's own coordinates, from the kernel
+        of all bodies (`BodySet`, `kernels.body_jacobian`) with this body alone; q, q̇, q̈ are global.
 
         Returns r, (Jq, Jqd, Jqdd) as dense `n × n` arrays whose elastic–elastic
         block is zero, and that block's data (3 × nnz) on the pattern of `_sparse_basis`.
         """
-        inv = self.inv
-        state = self.motion(q, qd, qdd)
-        basis_data = self._basis[2] if self.nf else np.zeros((11, 0))
-        r, Jq, Jqd, Jqdd, ff = kernels.body_jacobian(*self._kernel_arguments(inv, state), basis_data)
-        self._add_geometric_force(inv, state, r)
-        if self.geometric_stiffening:
-            _, N, g, _ = self._geometric(inv, state[4])
-            He = N[:, None, None] * inv.Kg + g[:, :, None] * inv.axial[:, None, :]
-            ff[0] += np.bincount(self._geo_pos, He.ravel()[self._geo_ok], ff.shape[1])
-        return r, (Jq, Jqd, Jqdd), (ff if self.nf else None)
+        alone = self._packed(self.inv)
+        rows, cols = alone.pattern
+        q, qd, qdd = (np.ascontiguousarray(x, dtype=float) for x in (q, qd, qdd))
+        F, data = np.zeros(len(q)), np.zeros((3, len(rows)))
+        alone.jacobian(q, qd, qdd, F, *data)
+        dense = 7 * self.n + 7 * self.nf
+        Js = np.zeros((3, self.n, self.n))
+        Js[:, rows[:dense] - self.offset, cols[:dense] - self.offset] = data[:, :dense]
+        return F[self.idx], tuple(Js), (data[:, dense:] if self.nf else None)
 
     # ----------------------------------------------------------------------------- outputs
     def _velocity_terms(self, q, qd):
@@ -264,3 +299,79 @@ class Body:
         """Normal and torsional shear stress at every recovery point [Pa]."""
         qf = q[self.f_idx]
         return inv.S_sigma @ qf, inv.S_tau @ qf
+
+
+def common_state(q, qd, qdd):
+    """q, q̇, q̈ C-contiguous and of one dtype, as the kernels of `BodySet` take them."""
+    dt = np.result_type(q, qd, qdd)
+    return tuple(np.ascontiguousarray(x, dtype=dt) for x in (q, qd, qdd))
+
+
+def _pack(fields, first, end, row, parts, start):
+    """Append fields[first], …, fields[end − 1] (flattened) to `parts`, starting at `start`; row[c] = where field c
+    starts, row[end] = where the last one ends."""
+    for column in range(first, end):
+        part = np.ravel(fields[column])
+        row[column] = start
+        parts.append(part)
+        start += part.size
+    row[end] = start
+    return start
+
+
+class BodySet:
+    """All bodies of a system, evaluated by one kernel call per residual (`kernels.bodies_residual`,
+    `kernels.bodies_jacobian`: loops over the bodies; a `Body` alone is a `BodySet` of one).  Every body's
+    fields (`Body.packed_fields`) are packed into one float and one index array; row b of `table` says where
+    body b's fields start (the columns of `kernels.body_arguments`).  Geometric stiffening is added per body
+    afterwards, in numpy.
+
+    The Jacobian data of all bodies come as one array per kind (∂/∂q, ∂/∂q̇, ∂/∂q̈) on one pattern: per body
+    the reference rows × all its columns, the elastic rows × the reference columns, the elastic–elastic
+    entries (`Body.elastic_pattern`)."""
+
+    def __init__(self, bodies, invariants=None):
+        self.bodies = list(bodies)
+        self.invariants = [b.inv for b in self.bodies] if invariants is None else list(invariants)
+        k = kernels
+        self.table = np.zeros((len(self.bodies), k.BODY_COLUMNS), dtype=np.int64)
+        floats, indices, rows, cols = [], [], [], []
+        n_floats = n_indices = size = 0
+        self._geometric = []                    # (body, invariants, where its elastic–elastic data start)
+        for body, inv, row in zip(self.bodies, self.invariants, self.table):
+            row[k.BODY_OFFSET], row[k.BODY_NF], row[k.BODY_JACOBIAN] = body.offset, body.nf, size
+            fl, ix = body.packed_fields(inv)
+            n_floats = _pack(fl, k.GRAVITY, k.FLOATS_END, row, floats, n_floats)
+            n_indices = _pack(ix, k.S_IND, k.INDICES_END, row, indices, n_indices)
+            idx = body.idx
+            ref, el = idx[:7], idx[7:]
+            blocks = [np.meshgrid(ref, idx, indexing='ij'), np.meshgrid(el, ref, indexing='ij')]
+            if body.nf:
+                er, ec = body.elastic_pattern
+                blocks.append((el[er], el[ec]))
+            for r, c in blocks:
+                rows.append(r.ravel())
+                cols.append(c.ravel())
+            if body.geometric_stiffening:
+                self._geometric.append((body, inv, size + 7 * body.n + 7 * body.nf))
+            size += sum(len(r) for r in rows[-len(blocks):])
+        self.floats = np.concatenate(floats).astype(float)
+        self.indices = np.concatenate(indices).astype(np.int64)
+        self.pattern = np.concatenate(rows), np.concatenate(cols)
+
+    def residual(self, q, qd, qdd, out):
+        """out[:n] += the residual of every body at (q, q̇, q̈): C-contiguous, of one dtype (that of `out`)."""
+        kernels.bodies_residual(q, qd, qdd, self.floats, self.indices, self.table, out)
+        for body, inv, _ in self._geometric:
+            out[body.f_idx] += body._geometric_force(inv, q[body.f_idx])
+        return out
+
+    def jacobian(self, q, qd, qdd, out, data_q, data_qd, data_z):
+        """`residual` and the Jacobian data (float64) on `pattern` written into data_q, data_qd, data_z
+        (with each body's own invariants)."""
+        kernels.bodies_jacobian(q, qd, qdd, self.floats, self.indices, self.table, out, data_q, data_qd, data_z)
+        for body, inv, start in self._geometric:
+            qf = q[body.f_idx]
+            out[body.f_idx] += body._geometric_force(inv, qf)
+            data_q[start:start + body.elastic_pattern[0].size] += body.geometric_stiffness_data(qf)
+        return out

@@ -38,9 +38,9 @@ SOURCE = Path(__file__).resolve().parent / 'kernels.py'
 
 
 def float64_signatures():
-    """The float64 argument types of the kernels the engine calls from Python: state slices and
-    dense invariants and marker jets C-contiguous (`Body.motion`, `Invariants.kernel_arrays`,
-    `ConstraintSet.evaluate`), CSR and marker indices int64.
+    """The float64 argument types of the kernels the engine calls from Python: state, packed bodies, state
+    slices, dense invariants and marker jets C-contiguous (`bodies.BodySet`, `Body.motion`,
+    `Invariants.kernel_arrays`, `ConstraintSet.evaluate`), CSR, table and marker indices int64.
     (numba types, not strings: numba files a kernel compiled for a string signature under another
     cache key than the same kernel compiled as a callee.)"""
     from numba import types as t
@@ -48,10 +48,10 @@ def float64_signatures():
     B = t.boolean[:, ::1]
     csr = (V, I, I)
     return {
-        **{fn: [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64)]
-           for fn in ('body_terms', 'body_residual')},
+        'body_terms': [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64)],
+        'bodies_residual': [(V, V, V, V, I, I2, V)],
+        'bodies_jacobian': [(V, V, V, V, I, I2, V, V, V, V)],
         'marker_jets': [(V, V, V, I2, I2, I2, V, M, T, B)],
-        'body_jacobian': [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64, M)],
         'gbar_transpose_jacobian': [(V,)],
         'levi_civita': [()],
         'marker_hessian': [(V, V, M, t.boolean[::1], V)],

@@ -12,8 +12,10 @@ its content digest (never import it directly: see `compiled.py`).
   `rotation_homogeneous`, `bilinear_times_add`, `bilinear`, `d_rot_times_add`, `d_rot_times`,
   `d_rot_transpose_times`, `gbar` (the `_add` forms accumulate into a given array: no allocation);
 * `body_terms`: the FFRF body residual [R_R, R_p, R_f] of `bodies.py` and the terms its
-  Jacobian reuses; `body_residual`: r alone; `body_jacobian`: the residual and its partials (with `contract`,
-  `levi_civita`, `gbar_transpose_jacobian`);
+  Jacobian reuses; `bodies_residual`: r of every body of a system in one call, on invariants packed into
+  one float and one index array (`body_arguments`, `bodies.BodySet`); `bodies_jacobian`: the same with the
+  partials, written straight into the Jacobian data (with `contract`, `levi_civita`,
+  `gbar_transpose_jacobian`, `write_body_blocks`);
 * `marker_jets`: y, ẏ, ÿ and their partials of every marker (`markers.py`);
 * `marker_hessian`: ∂²(f·y)/∂q² of a marker (`markers.py`);
 * `joint_phi`, `constraint_terms`: Φ, Φ̇, Φ̈ of the joint equations, the constraint rows
@@ -271,12 +273,62 @@ def body_terms(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_da
     return r, A, Gp, w, wd, gb, G, Sqd, Sqdd, St, Std, Ith, Gam, J1qd, a_c, rot, W
 
 
+# Columns of the table of packed bodies (`bodies.BodySet`): row b holds body b's first coordinate, its nf, where
+# its Jacobian data start, then where each of its packed fields starts in `floats` (float fields) or in `indices`
+# (index fields); the next column is where the field ends.
+BODY_OFFSET, BODY_NF, BODY_JACOBIAN = 0, 1, 2
+(GRAVITY, RAYLEIGH, MASS, I1, P0, J0, SBAR, H, J1, S_DATA, M_DATA, K_DATA, BASIS_DATA,
+ FLOATS_END) = range(3, 17)
+S_IND, S_PTR, M_IND, M_PTR, K_IND, K_PTR, INDICES_END = range(17, 24)
+BODY_COLUMNS = 24
+
+
 @kernel
-def body_residual(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_data, S_ind, S_ptr,
-                  M_data, M_ind, M_ptr, K_data, K_ind, K_ptr, J0, J1, ray_a, ray_b):
-    """The residual r of `body_terms` alone (the other terms stay in compiled code)."""
-    return body_terms(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_data, S_ind, S_ptr,
-                      M_data, M_ind, M_ptr, K_data, K_ind, K_ptr, J0, J1, ray_a, ray_b)[0]
+def body_arguments(q, qd, qdd, floats, indices, table, b):
+    """The arguments of `body_terms` for body b of packed bodies: its slices of (q, q̇, q̈) and views of its
+    fields in `floats`, `indices` (`table`, above)."""
+    row = table[b]
+    o, nf = row[BODY_OFFSET], row[BODY_NF]
+    f = o + 7
+    e = f + nf
+    return (qdd[o:o + 3], q[o + 3:f], qd[o + 3:f], qdd[o + 3:f], q[f:e], qd[f:e], qdd[f:e],
+            floats[row[GRAVITY]:row[RAYLEIGH]], floats[row[MASS]], floats[row[I1]:row[P0]],
+            floats[row[SBAR]:row[H]].reshape((3, nf)), floats[row[P0]:row[J0]].reshape((3, 3)),
+            floats[row[H]:row[J1]].reshape((3, 3, nf)),
+            floats[row[S_DATA]:row[M_DATA]], indices[row[S_IND]:row[S_PTR]], indices[row[S_PTR]:row[M_IND]],
+            floats[row[M_DATA]:row[K_DATA]], indices[row[M_IND]:row[M_PTR]], indices[row[M_PTR]:row[K_IND]],
+            floats[row[K_DATA]:row[BASIS_DATA]], indices[row[K_IND]:row[K_PTR]], indices[row[K_PTR]:row[INDICES_END]],
+            floats[row[J0]:row[SBAR]].reshape((3, 3)), floats[row[J1]:row[S_DATA]].reshape((3, nf)),
+            floats[row[RAYLEIGH]], floats[row[RAYLEIGH] + 1])
+
+
+@kernel
+def bodies_residual(q, qd, qdd, floats, indices, table, out):
+    """out[body coordinates] += r (`body_terms`) for every body of packed bodies (`body_arguments`)."""
+    for b in range(table.shape[0]):
+        (Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1_, Sbar, P0_, h, S_data, S_ind, S_ptr, M_data, M_ind, M_ptr,
+         K_data, K_ind, K_ptr, J0_, J1_, ray_a, ray_b) = body_arguments(q, qd, qdd, floats, indices, table, b)
+        r = body_terms(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1_, Sbar, P0_, h, S_data, S_ind, S_ptr,
+                       M_data, M_ind, M_ptr, K_data, K_ind, K_ptr, J0_, J1_, ray_a, ray_b)[0]
+        o = table[b, BODY_OFFSET]
+        for i in range(len(r)):
+            out[o + i] += r[i]
+
+
+@kernel
+def write_body_blocks(J, elastic, data, c):
+    """data[c:] = [J[:7, :], J[7:, :7], elastic] (row by row), the order of `bodies.BodySet.pattern`."""
+    n = J.shape[0]
+    for i in range(7):
+        for j in range(n):
+            data[c] = J[i, j]
+            c += 1
+    for i in range(7, n):
+        for j in range(7):
+            data[c] = J[i, j]
+            c += 1
+    for j in range(len(elastic)):
+        data[c + j] = elastic[j]
 
 
 @kernel
@@ -478,95 +530,104 @@ def constraint_terms(y, yd, ydd, J, yd_q, ydd_q, P, UB, L, valid, eq, a, b, c, c
 
 
 @kernel
-def body_jacobian(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_data, S_ind, S_ptr,
-                  M_data, M_ind, M_ptr, K_data, K_ind, K_ptr, J0, J1, ray_a, ray_b, basis_data):
-    """The body residual r (`body_terms`) and its exact partials w.r.t. q, q̇, q̈ of the body's own
-    coordinates: Jq, Jqd, Jqdd (n × n, elastic–elastic block zero) and that block's data (3 × nnz),
-    coef @ basis_data with basis_data the rows S_kl (9), K, M_ff on the body's sparse pattern.
+def bodies_jacobian(q, qd, qdd, floats, indices, table, out, data_q, data_qd, data_z):
+    """`bodies_residual` and the exact partials of every body's residual w.r.t. q, q̇, q̈ of its own coordinates,
+    written into data_q, data_qd, data_z from the body's BODY_JACOBIAN entry on (`write_body_blocks`): the
+    reference rows × all the body's columns, the elastic rows × the reference columns, and the elastic–elastic
+    block as data on the body's sparse pattern, coef @ basis_data with basis_data the rows S_kl (9), K, M_ff.
     The formulas are the partials of the module docstring of `bodies.py`, term by term
     (ω = Ḡ(p)ṗ: ∂ω/∂p = −Ḡ(ṗ), ∂ω̇/∂p = −Ḡ(p̈))."""
-    (r, A, Gp, w, wd, gb, G, Sqd, Sqdd, St, Std, Ith, Gam, J1qd, a_c, rot,
-     W) = body_terms(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_data, S_ind, S_ptr,
-                     M_data, M_ind, M_ptr, K_data, K_ind, K_ptr, J0, J1, ray_a, ray_b)
-    nf = len(qf)
-    n = 7 + nf
-    dt = r.dtype
-    I3 = np.eye(3)
-    Wp, Wdp = -gbar(pd), -gbar(pdd)
-    dgb_dp = d_rot_transpose_times(p, Rdd - gravity)
-    Jq, Jqd, Jqdd = np.zeros((n, n), dtype=dt), np.zeros((n, n), dtype=dt), np.zeros((n, n), dtype=dt)
-    GpT, AT = Gp.T, A.T
+    for b in range(table.shape[0]):
+        row = table[b]
+        (Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_data, S_ind, S_ptr, M_data, M_ind, M_ptr,
+         K_data, K_ind, K_ptr, J0, J1, ray_a, ray_b) = body_arguments(q, qd, qdd, floats, indices, table, b)
+        basis_data = floats[row[BASIS_DATA]:row[FLOATS_END]].reshape((11, (row[FLOATS_END] - row[BASIS_DATA]) // 11))
+        (r, A, Gp, w, wd, gb, G, Sqd, Sqdd, St, Std, Ith, Gam, J1qd, a_c, rot,
+         W) = body_terms(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_data, S_ind, S_ptr,
+                         M_data, M_ind, M_ptr, K_data, K_ind, K_ptr, J0, J1, ray_a, ray_b)
+        nf = len(qf)
+        n = 7 + nf
+        dt = r.dtype
+        I3 = np.eye(3)
+        Wp, Wdp = -gbar(pd), -gbar(pdd)
+        dgb_dp = d_rot_transpose_times(p, Rdd - gravity)
+        Jq, Jqd, Jqdd = np.zeros((n, n), dtype=dt), np.zeros((n, n), dtype=dt), np.zeros((n, n), dtype=dt)
+        GpT, AT = Gp.T, A.T
 
-    # translation
-    da_dw = ((w[0] * St[0] + w[1] * St[1] + w[2] * St[2]) * I3 + np.outer(w, St) - 2.0 * np.outer(St, w)
-             - 2.0 * skew(Std))
-    da_dwd = -skew(St)
-    Jqdd[0:3, 0:3] = m * I3
-    Jq[0:3, 3:7] = d_rot_times(p, a_c) + mat_mat(A, mat_mat(da_dw, Wp) + mat_mat(da_dwd, Wdp))
-    Jqd[0:3, 3:7] = mat_mat(mat_mat(A, da_dw), Gp)
-    Jqdd[0:3, 3:7] = mat_mat(mat_mat(A, da_dwd), Gp)
+        # translation
+        da_dw = ((w[0] * St[0] + w[1] * St[1] + w[2] * St[2]) * I3 + np.outer(w, St) - 2.0 * np.outer(St, w)
+                 - 2.0 * skew(Std))
+        da_dwd = -skew(St)
+        Jqdd[0:3, 0:3] = m * I3
+        Jq[0:3, 3:7] = d_rot_times(p, a_c) + mat_mat(A, mat_mat(da_dw, Wp) + mat_mat(da_dwd, Wdp))
+        Jqd[0:3, 3:7] = mat_mat(mat_mat(A, da_dw), Gp)
+        Jqdd[0:3, 3:7] = mat_mat(mat_mat(A, da_dwd), Gp)
 
-    # rotation, projected by Ḡᵀ
-    drot_dw = (mat_mat(skew(w), Ith) - skew(mat_vec(Ith, w)) + 2.0 * ((Gam[0, 0] + Gam[1, 1] + Gam[2, 2]) * I3 - Gam)
-               - skew(J1qd))
-    StT = skew(St)
-    Jqdd[3:7, 0:3] = mat_mat(mat_mat(GpT, StT), AT)
-    Jq[3:7, 3:7] = (mat_mat(GpT, mat_mat(StT, dgb_dp) + mat_mat(drot_dw, Wp) + mat_mat(Ith, Wdp))
-                    + gbar_transpose_jacobian(rot))
-    Jqd[3:7, 3:7] = mat_mat(mat_mat(GpT, drot_dw), Gp)
-    Jqdd[3:7, 3:7] = mat_mat(mat_mat(GpT, Ith), Gp)
-    ff = np.zeros((3, basis_data.shape[1]), dtype=dt)
-    if nf == 0:
-        return r, Jq, Jqd, Jqdd, ff
-    Ws = skew(w)
-    Jq[0:3, 7:] = mat_mat(mat_mat(A, W), Sbar)
-    Jqd[0:3, 7:] = 2.0 * mat_mat(mat_mat(A, Ws), Sbar)
-    Jqdd[0:3, 7:] = mat_mat(A, Sbar)
-    eps = levi_civita()
-    cPi = np.zeros((3, 3, 3), dtype=dt)          # ∂Rot_i/∂Π_kl = δ_kl ω̇_i − δ_ik ω̇_l − ω_l ω̃_ik
-    cGam = np.zeros((3, 3, 3), dtype=dt)         # 2(δ_kl ω_i − δ_ik ω_l)
-    cT = np.zeros((3, 3, 3))                     # ∂(ε:T)_i/∂T_kl = ε_ilk
-    for i in range(3):
-        for k in range(3):
-            for l in range(3):
-                cPi[i, k, l] = I3[k, l] * wd[i] - I3[i, k] * wd[l] - w[l] * Ws[i, k]
-                cGam[i, k, l] = 2.0 * (I3[k, l] * w[i] - I3[i, k] * w[l])
-                cT[i, k, l] = eps[i, l, k]
-    G_sym, Sqd_t, Sqdd_t = np.empty_like(G), np.empty_like(Sqd), np.empty_like(Sqdd)
-    for k in range(3):
-        for l in range(3):
-            G_sym[k, l] = G[k, l] + G[l, k]
-            Sqd_t[k, l], Sqdd_t[k, l] = Sqd[l, k], Sqdd[l, k]
-    drot_dq = -mat_mat(skew(gb), Sbar) + contract(cPi, G_sym) + contract(cGam, Sqd_t) + contract(cT, Sqdd_t)
-    Jq[3:7, 7:] = mat_mat(GpT, drot_dq)
-    Jqd[3:7, 7:] = mat_mat(GpT, contract(cGam, G) + mat_mat(Ws, J1))
-    Jqdd[3:7, 7:] = mat_mat(GpT, contract(cT, G) + J1)
+        # rotation, projected by Ḡᵀ
+        drot_dw = (mat_mat(skew(w), Ith) - skew(mat_vec(Ith, w)) + 2.0 * ((Gam[0, 0] + Gam[1, 1] + Gam[2, 2]) * I3 - Gam)
+                   - skew(J1qd))
+        StT = skew(St)
+        Jqdd[3:7, 0:3] = mat_mat(mat_mat(GpT, StT), AT)
+        Jq[3:7, 3:7] = (mat_mat(GpT, mat_mat(StT, dgb_dp) + mat_mat(drot_dw, Wp) + mat_mat(Ith, Wdp))
+                        + gbar_transpose_jacobian(rot))
+        Jqd[3:7, 3:7] = mat_mat(mat_mat(GpT, drot_dw), Gp)
+        Jqdd[3:7, 3:7] = mat_mat(mat_mat(GpT, Ith), Gp)
+        ff = np.zeros((3, basis_data.shape[1]), dtype=dt)
+        if nf:
+            Ws = skew(w)
+            Jq[0:3, 7:] = mat_mat(mat_mat(A, W), Sbar)
+            Jqd[0:3, 7:] = 2.0 * mat_mat(mat_mat(A, Ws), Sbar)
+            Jqdd[0:3, 7:] = mat_mat(A, Sbar)
+            eps = levi_civita()
+            cPi = np.zeros((3, 3, 3), dtype=dt)          # ∂Rot_i/∂Π_kl = δ_kl ω̇_i − δ_ik ω̇_l − ω_l ω̃_ik
+            cGam = np.zeros((3, 3, 3), dtype=dt)         # 2(δ_kl ω_i − δ_ik ω_l)
+            cT = np.zeros((3, 3, 3))                     # ∂(ε:T)_i/∂T_kl = ε_ilk
+            for i in range(3):
+                for k in range(3):
+                    for l in range(3):
+                        cPi[i, k, l] = I3[k, l] * wd[i] - I3[i, k] * wd[l] - w[l] * Ws[i, k]
+                        cGam[i, k, l] = 2.0 * (I3[k, l] * w[i] - I3[i, k] * w[l])
+                        cT[i, k, l] = eps[i, l, k]
+            G_sym, Sqd_t, Sqdd_t = np.empty_like(G), np.empty_like(Sqd), np.empty_like(Sqdd)
+            for k in range(3):
+                for l in range(3):
+                    G_sym[k, l] = G[k, l] + G[l, k]
+                    Sqd_t[k, l], Sqdd_t[k, l] = Sqd[l, k], Sqdd[l, k]
+            drot_dq = -mat_mat(skew(gb), Sbar) + contract(cPi, G_sym) + contract(cGam, Sqd_t) + contract(cT, Sqdd_t)
+            Jq[3:7, 7:] = mat_mat(GpT, drot_dq)
+            Jqd[3:7, 7:] = mat_mat(GpT, contract(cGam, G) + mat_mat(Ws, J1))
+            Jqdd[3:7, 7:] = mat_mat(GpT, contract(cT, G) + J1)
 
-    # elastic rows: ∂R_f/∂ω̇ = −ε:G + J1ᵀ, ∂R_f/∂ω = Σ_l G_ml w_l + Σ_k G_km w_k − 2 tr G ω − 2 ε:S q̇_f
-    drf_dwd = -contract(eps, G).T + J1.T
-    drf_dw = np.zeros((nf, 3), dtype=dt)
-    eSqd = contract(eps, Sqd)
-    for mm in range(3):
-        for nn in range(nf):
-            acc = -2.0 * (G[0, 0, nn] + G[1, 1, nn] + G[2, 2, nn]) * w[mm] - 2.0 * eSqd[mm, nn]
-            for l in range(3):
-                acc += G[mm, l, nn] * w[l] + G[l, mm, nn] * w[l]
-            drf_dw[nn, mm] = acc
-    SbarT = Sbar.T
-    Jqdd[7:, 0:3] = mat_mat(SbarT, AT)
-    Jq[7:, 3:7] = mat_mat(SbarT, dgb_dp) + mat_mat(drf_dw, Wp) + mat_mat(drf_dwd, Wdp)
-    Jqd[7:, 3:7] = mat_mat(drf_dw, Gp)
-    Jqdd[7:, 3:7] = mat_mat(drf_dwd, Gp)
-    # elastic–elastic: Σ W_kl S_kl + K, Σ 2ω̃_kl S_kl + b K + a M_ff, M_ff
-    for j in range(basis_data.shape[1]):
-        acc0 = basis_data[9, j] + 0.0 * W[0, 0]
-        acc1 = ray_b * basis_data[9, j] + ray_a * basis_data[10, j] + 0.0 * W[0, 0]
-        for k in range(3):
-            for l in range(3):
-                acc0 += W[k, l] * basis_data[3 * k + l, j]
-                acc1 += 2.0 * Ws[k, l] * basis_data[3 * k + l, j]
-        ff[0, j], ff[1, j], ff[2, j] = acc0, acc1, basis_data[10, j]
-    return r, Jq, Jqd, Jqdd, ff
+            # elastic rows: ∂R_f/∂ω̇ = −ε:G + J1ᵀ, ∂R_f/∂ω = Σ_l G_ml w_l + Σ_k G_km w_k − 2 tr G ω − 2 ε:S q̇_f
+            drf_dwd = -contract(eps, G).T + J1.T
+            drf_dw = np.zeros((nf, 3), dtype=dt)
+            eSqd = contract(eps, Sqd)
+            for mm in range(3):
+                for nn in range(nf):
+                    acc = -2.0 * (G[0, 0, nn] + G[1, 1, nn] + G[2, 2, nn]) * w[mm] - 2.0 * eSqd[mm, nn]
+                    for l in range(3):
+                        acc += G[mm, l, nn] * w[l] + G[l, mm, nn] * w[l]
+                    drf_dw[nn, mm] = acc
+            SbarT = Sbar.T
+            Jqdd[7:, 0:3] = mat_mat(SbarT, AT)
+            Jq[7:, 3:7] = mat_mat(SbarT, dgb_dp) + mat_mat(drf_dw, Wp) + mat_mat(drf_dwd, Wdp)
+            Jqd[7:, 3:7] = mat_mat(drf_dw, Gp)
+            Jqdd[7:, 3:7] = mat_mat(drf_dwd, Gp)
+            # elastic–elastic: Σ W_kl S_kl + K, Σ 2ω̃_kl S_kl + b K + a M_ff, M_ff
+            for j in range(basis_data.shape[1]):
+                acc0 = basis_data[9, j] + 0.0 * W[0, 0]
+                acc1 = ray_b * basis_data[9, j] + ray_a * basis_data[10, j] + 0.0 * W[0, 0]
+                for k in range(3):
+                    for l in range(3):
+                        acc0 += W[k, l] * basis_data[3 * k + l, j]
+                        acc1 += 2.0 * Ws[k, l] * basis_data[3 * k + l, j]
+                ff[0, j], ff[1, j], ff[2, j] = acc0, acc1, basis_data[10, j]
+        o, c = row[BODY_OFFSET], row[BODY_JACOBIAN]
+        for i in range(n):
+            out[o + i] += r[i]
+        write_body_blocks(Jq, ff[0], data_q, c)
+        write_body_blocks(Jqd, ff[1], data_qd, c)
+        write_body_blocks(Jqdd, ff[2], data_z, c)
 
 
 @kernel

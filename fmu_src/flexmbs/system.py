@@ -16,6 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .compiled import kernels
+from .bodies import BodySet, common_state
 from .joints import ConstraintSet
 from .markers import MarkerSet
 
@@ -35,6 +36,18 @@ class _Triplets:
 
     def start(self):
         self._cursor = dict.fromkeys(KINDS, 0)
+
+    def slot(self, kind, rows, cols):
+        """The data array this pass of the entries (rows[i], cols[i]), to be filled by the caller:
+        a view into the frozen data, or a new array recorded with its indices."""
+        if self.frozen:
+            c = self._cursor[kind]
+            self._cursor[kind] = c + len(rows)
+            return self.data[kind][c:c + len(rows)]
+        self.rows[kind].append(np.asarray(rows))
+        self.cols[kind].append(np.asarray(cols))
+        self.data[kind].append(np.zeros(len(rows)))
+        return self.data[kind][-1]
 
     def add(self, kind, rows, cols, block):
         """Dense block on rows × cols, or (1-D block) entries at (rows[i], cols[i])."""
@@ -78,21 +91,9 @@ class System:
         self.m = self.constraints.m
         self.N = self.n + self.m
         self.alpha_B, self.beta_B = (float(c) for c in baumgarte)
-        self._body_blocks = [self._body_pattern(b) for b in bodies]
+        self.bodyset = BodySet(bodies)
         self._trip = _Triplets()
         self._structure = None
-
-    @staticmethod
-    def _body_pattern(body):
-        """The body's rows (a slice) and the (rows, cols) of its Jacobian blocks: reference rows × all
-        columns, elastic rows × reference columns, the elastic–elastic data on the body's sparse basis."""
-        idx = body.idx
-        ref, fl = idx[:7], idx[7:]
-        blocks = [(ref, idx)]
-        if body.nf:
-            rows, cols = body.elastic_pattern
-            blocks += [(fl, ref), (fl[rows], fl[cols])]
-        return slice(idx[0], idx[-1] + 1), blocks
 
     # ----------------------------------------------------------------------------- evaluation
     def jets(self, q, qd, qdd):
@@ -108,23 +109,15 @@ class System:
 
     def _evaluate(self, t, q, qd, z, jacobian):
         n = self.n
-        qdd, lam = z[:n], z[n:]
-        dt = np.result_type(q, qd, z)
+        q, qd, qdd = common_state(q, qd, z[:n])
+        lam, dt = z[n:], q.dtype
         F = np.zeros(self.N, dtype=dt)
         trip = self._trip
         if jacobian:
             trip.start()
-        for b, (rows, blocks) in zip(self.bodies, self._body_blocks):
-            if jacobian:
-                r, Js, ff = b.residual_and_jacobian(q, qd, qdd)
-                for i, (kind, J) in enumerate(zip(KINDS, Js)):
-                    trip.add(kind, *blocks[0], J[:7])
-                    if b.nf:
-                        trip.add(kind, *blocks[1], J[7:, :7])
-                        trip.add(kind, *blocks[2], ff[i])
-            else:
-                r = b.residual(b.inv, q, qd, qdd)
-            F[rows] += r
+            self.bodyset.jacobian(q, qd, qdd, F, *(trip.slot(kind, *self.bodyset.pattern) for kind in KINDS))
+        else:
+            self.bodyset.residual(q, qd, qdd, F)
         jets = self.jets(q, qd, qdd)
         ms = self.markerset
         if self.forces:
