@@ -14,6 +14,7 @@ import copy
 import hashlib
 import math
 from pathlib import Path
+from typing import NamedTuple
 
 from fmu_boundary import CheckedSlave, check_runtime
 
@@ -26,7 +27,8 @@ from pythonfmu.default_experiment import DefaultExperiment  # noqa: E402
 from fmi_xml import add_initial_unknowns, add_units, set_bounds, tangent_unit  # noqa: E402
 from flexmbs.cosim import MechanismStepper  # noqa: E402
 from flexmbs.integrator import SolverError  # noqa: E402
-from flexmbs.scene import SceneError, load_scene  # noqa: E402
+from flexmbs.scene import Scene, SceneError, load_scene  # noqa: E402
+from flexmbs.sensitivity import DesignPartials  # noqa: E402
 
 #: the scene file this FMU is built for, in its resources (build.py)
 BUNDLED_SCENE = "scene.toml"
@@ -56,24 +58,48 @@ def initial_actuator_motion(built):
     return float(length - a.l0), float(velocity)
 
 
-#: scene file content digest -> (scene, layout, initial stroke, initial velocity), per process; the oldest
-#: of more than INTERFACES_KEPT is dropped
+class SceneInterface(NamedTuple):
+    """What every instance of this FMU for one scene file shares within a process (read it, never change it)."""
+    scene: Scene
+    layout: tuple
+    stroke: float                      # initial actuator stroke ℓ − ℓ0 [m]
+    velocity: float                    # initial actuator velocity ℓ̇ [m/s]
+    partials: dict                     # design (tuple) -> DesignPartials, filled by `design_partials`
+
+
+#: scene file content digest -> SceneInterface, per process; the oldest of more than INTERFACES_KEPT is dropped
 _INTERFACES = {}
 INTERFACES_KEPT = 8
+#: designs whose invariant partials one SceneInterface keeps (the oldest dropped)
+PARTIALS_KEPT = 4
 
 
 def scene_interface(path):
-    """(scene, layout, initial stroke [m], initial velocity [m/s]) of the scene file at `path`, built once per
-    process and file content: every instance of this FMU (and every unpacked copy of it) shares them, so an
-    instantiation does not rebuild the scene.  The scene is shared: read it, never change it."""
+    """The SceneInterface of the scene file at `path`, built once per process and file content: every
+    instance of this FMU (and every unpacked copy of it) shares it, so an instantiation does not rebuild
+    the scene."""
     digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
     if digest not in _INTERFACES:
         scene = load_scene(path)
         built = scene.build()
         if len(_INTERFACES) >= INTERFACES_KEPT:
             _INTERFACES.pop(next(iter(_INTERFACES)))
-        _INTERFACES[digest] = (scene, layout(scene, built), *initial_actuator_motion(built))
+        _INTERFACES[digest] = SceneInterface(scene, layout(scene, built), *initial_actuator_motion(built), {})
     return _INTERFACES[digest]
+
+
+def design_partials(interface, design):
+    """The invariant partials ∂I/∂d of the interface's scene at `design` (flexmbs.sensitivity.DesignPartials),
+    computed once per process, scene content and design: instances that initialise at one design (a host
+    that re-instantiates, a parameter sweep) share them.  They are a pure function of the scene and the
+    design, so a shared copy is the same numbers as a new one."""
+    key = tuple(interface.scene.check_design(design).tolist())
+    memo = interface.partials
+    if key not in memo:
+        if len(memo) >= PARTIALS_KEPT:
+            memo.pop(next(iter(memo)))
+        memo[key] = DesignPartials(interface.scene, key)
+    return memo[key]
 
 
 class FlexibleMechanism(CheckedSlave):
@@ -90,7 +116,7 @@ class FlexibleMechanism(CheckedSlave):
         self.models = Path(self.resources) / "models"
         self.ndir = ndir
         self.scene_name = ""
-        base, self.layout, stroke, velocity = scene_interface(Path(self.resources) / BUNDLED_SCENE)
+        base, self.layout, stroke, velocity, _ = scene_interface(Path(self.resources) / BUNDLED_SCENE)
         designs, bodies, columns, _ = self.layout
         self.p = dict(design={d.name: d.start for d in base.design}, ks_rho=100.0, stress_limit=100e6,
                       sensitivities=True, **{k: base.solver[k] for k in ("step_size", "rho_inf", "baumgarte_alpha",
@@ -219,7 +245,7 @@ class FlexibleMechanism(CheckedSlave):
 
     # ----------------------------------------------------------------------------- FMI calls
     def _scene(self):
-        """The scene named by the `scene` parameter, checked against this FMU's interface."""
+        """The SceneInterface of the scene named by the `scene` parameter, checked against this FMU's."""
         name = self.scene_name
         path = Path(self.resources) / BUNDLED_SCENE if not name else self.models / f"{name}.toml"
         if name and not path.is_file():
@@ -228,11 +254,11 @@ class FlexibleMechanism(CheckedSlave):
             shipped = sorted(p.stem for p in self.models.glob("*.toml"))
             raise SceneError(f"scene: {name!r} is neither a shipped scene (shipped: {', '.join(shipped)}) "
                              f"nor a scene file")
-        scene = load_scene(path)
-        if scene_interface(path)[1] != self.layout:
+        interface = scene_interface(path)
+        if interface.layout != self.layout:
             raise SceneError(f"scene: {self.scene_name!r} has another interface than this FMU's build scene; "
                              f"build the FMU for it (build scene's interface: {self.layout})")
-        return scene
+        return interface
 
     def _check(self):
         """The open ranges (closed ones are min/max in `bounds`, checked by CheckedSlave)."""
@@ -248,13 +274,16 @@ class FlexibleMechanism(CheckedSlave):
     def initialize(self):
         """Check the parameters, build the scene for the design, compute the initial outputs."""
         self._check()
-        scene = self._scene()
+        interface = self._scene()
+        scene = interface.scene
         design = [self.p["design"][d.name] for d in scene.design]
         seeds = self.seed if self.p["sensitivities"] else np.zeros((0, len(design)))
+        partials = design_partials(interface, design) if len(seeds) else None
         solver = {k: self.p[k] for k in ("step_size", "rho_inf", "baumgarte_alpha", "baumgarte_beta",
                                          "newton_tol")}
         try:
-            self.stepper = MechanismStepper(scene, design, seeds, self.p["ks_rho"], self.p["stress_limit"], solver)
+            self.stepper = MechanismStepper(scene, design, seeds, self.p["ks_rho"], self.p["stress_limit"], solver,
+                                            partials=partials)
         except SolverError as exc:
             raise ValueError(f"(initial state) {exc}") from None
         self._set_inputs()

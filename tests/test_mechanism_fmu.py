@@ -14,8 +14,10 @@ from fmpy.validation import validate_fmu
 
 from driver.fmus import ROOT, build_mechanism, build_pair
 from driver.master import FmuSlave
+from flexmbs.cosim import MechanismStepper
 from flexmbs.scene import load_scene
-from flexmbs.sensitivity import simulate_with_sensitivities
+from flexmbs.sensitivity import DesignPartials, simulate_with_sensitivities
+from mechanism_fmu import design_partials, scene_interface
 
 H, T = 4e-3, 0.02
 
@@ -134,3 +136,26 @@ def test_bad_parameter_gives_an_error_naming_it(pair, name, value):
     # pythonfmu turns the raised exception into Fatal after our Error log line
     assert 'fmi2ExitInitializationMode returned' in result['message']
     assert f'[Error] invalid parameter {name}' in result['message'] and result['finite']
+
+
+def test_instances_share_the_invariant_partials_of_one_design_and_only_of_that_design():
+    """mechanism_fmu keeps ∂I/∂d per scene content and design: the same design gives the same object, another
+    design its own partials, equal to a fresh DesignPartials; a stepper refuses partials of another design."""
+    interface = scene_interface(ROOT / 'models' / 'slider_crank.toml')
+    start = interface.scene.check_design()
+    first = design_partials(interface, start)
+    assert design_partials(interface, list(start)) is first
+    moved = start * np.linspace(0.9, 1.1, len(start))
+    shared, fresh = design_partials(interface, moved), DesignPartials(interface.scene, moved)
+    assert shared is not first
+    np.testing.assert_array_equal(shared.mass_gradient, fresh.mass_gradient)
+    for name, parts in fresh.bodies.items():
+        for mine, theirs in zip(shared.bodies[name], parts):
+            assert (mine is None) == (theirs is None)
+            if theirs is not None:
+                for field in ('Sbar', 'h', 'J1', 'Kg', 'axial'):
+                    np.testing.assert_array_equal(getattr(mine, field), getattr(theirs, field))
+                for field in ('S', 'Mff', 'K', 'S_sigma'):
+                    assert (getattr(mine, field) != getattr(theirs, field)).nnz == 0, field
+    with pytest.raises(ValueError, match='design partials are for the design'):
+        MechanismStepper(interface.scene, moved, partials=first)

@@ -51,10 +51,12 @@ class MechanismStepper:
     """One mechanism slave: scene + design + seed directions; state in plain attributes.
 
     `seeds` is a (k × n_design) matrix (None: identity, k = 0 rows: no tangents at all);
-    `solver` overrides entries of the scene's solver settings (SOLVER_KEYS).
+    `solver` overrides entries of the scene's solver settings (SOLVER_KEYS); `partials` are the
+    scene's `DesignPartials` at this design if the caller keeps them (computed here otherwise).
     """
 
-    def __init__(self, scene, design=None, seeds=None, ks_rho=100.0, stress_limit=100e6, solver=None, t0=0.0):
+    def __init__(self, scene, design=None, seeds=None, ks_rho=100.0, stress_limit=100e6, solver=None, t0=0.0,
+                 partials=None):
         if not stress_limit > 0.0:
             raise ValueError(f"stress_limit must be > 0, got {float(stress_limit)!r}")
         unknown = set(solver or {}) - set(SOLVER_KEYS)
@@ -71,7 +73,11 @@ class MechanismStepper:
         if len(built.inputs) > 1:
             raise ValueError(f"scene {scene.name!r} has {len(built.inputs)} input actuators; the stepper couples one")
         self.actuator = built.inputs[0] if built.inputs else None
-        partials = DesignPartials(scene, built.design_values) if k else None
+        if k and partials is None:
+            partials = DesignPartials(scene, built.design_values)
+        elif k and not np.array_equal(partials.design, built.design_values):
+            raise ValueError(f"design partials are for the design {partials.design.tolist()}, "
+                             f"not for {built.design_values.tolist()}")
         self.tangents = DesignTangents(partials.seeded(built, self.seeds), built.inputs) if k else None
         self.mass = scene.structural_mass(built.design_values)
         self.mass_tangent = self.seeds @ partials.mass_gradient if k else np.zeros(0)
