@@ -121,8 +121,16 @@ class CheckedSlave(Fmi2Slave):
             self.refuse(f"{var.name} (value reference {vr}) is not of type {kind.capitalize()}")
         return var
 
+    def outputs_finite(self):
+        """True if every Real output is known to be finite without reading the outputs one by one; False if
+        that is not known (this default: `non_finite_outputs` then reads each).  Adapters whose outputs
+        all read one set of arrays override it."""
+        return False
+
     def non_finite_outputs(self):
         """Names and values of the Real outputs that are NaN or infinite."""
+        if self.outputs_finite():
+            return []
         bad = []
         for var in self.vars.values():
             if var.causality == Fmi2Causality.output and isinstance(var, Real):

@@ -306,6 +306,10 @@ class FlexibleMechanism(CheckedSlave):
             out |= {f"ks_{body}": ks, f"stress_{body}": stress[body], f"ks_{body}_tangent": pad(dks.T)}
         self.out = out
 
+    def outputs_finite(self):
+        """Every Real output reads `self.out` (`_output`): all finite if its arrays are."""
+        return all(np.isfinite(value).all() for value in self.out.values())
+
     def step_limit(self, step_size):
         n = math.ceil(step_size / self.stepper.h - 1e-9)
         if n > MAX_SUBSTEPS:

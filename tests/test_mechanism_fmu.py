@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
+from pythonfmu import Fmi2Causality, Real
 
 from driver.fmus import ROOT, build_mechanism, build_pair
 from driver.master import FmuSlave
 from flexmbs.cosim import MechanismStepper
 from flexmbs.scene import load_scene
 from flexmbs.sensitivity import DesignPartials, simulate_with_sensitivities
-from mechanism_fmu import design_partials, scene_interface
+from mechanism_fmu import FlexibleMechanism, design_partials, scene_interface
 
 H, T = 4e-3, 0.02
 
@@ -159,3 +160,17 @@ def test_instances_share_the_invariant_partials_of_one_design_and_only_of_that_d
                     assert (getattr(mine, field) != getattr(theirs, field)).nnz == 0, field
     with pytest.raises(ValueError, match='design partials are for the design'):
         MechanismStepper(interface.scene, moved, partials=first)
+
+
+def test_the_array_finiteness_check_covers_every_real_output(tmp_path):
+    """CheckedSlave.do_step answers OK only with finite outputs; the mechanism checks its output arrays at once
+    (`outputs_finite`) instead of reading each output.  With every array NaN, every Real output reads NaN
+    and is named: no output escapes the array check."""
+    (tmp_path / 'scene.toml').write_text((ROOT / 'models' / 'slider_crank.toml').read_text())
+    (tmp_path / 'models').symlink_to(ROOT / 'models')
+    fmu = FlexibleMechanism(instance_name='probe', resources=str(tmp_path))
+    assert fmu.outputs_finite() and fmu.non_finite_outputs() == []
+    fmu.out = {key: np.full_like(np.asarray(value, dtype=float), np.nan) for key, value in fmu.out.items()}
+    outputs = [v for v in fmu.vars.values() if v.causality == Fmi2Causality.output and isinstance(v, Real)]
+    assert not fmu.outputs_finite()
+    assert len(outputs) > 10 and len(fmu.non_finite_outputs()) == len(outputs)

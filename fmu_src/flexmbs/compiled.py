@@ -18,8 +18,9 @@ its cache in that folder's `__pycache__` (or under `NUMBA_CACHE_DIR` if the user
 again keyed by this stable path).
 
 The float64 variants of the kernels the engine calls (`float64_signatures`) are compiled
-or loaded from the cache on import, under a file lock in the folder, so that processes
-starting together on an empty cache compile once, not once each; the time this took
+or loaded from the cache on import, under one file lock per kernel in the folder, so that
+processes starting together on an empty cache (the two pytest-xdist workers) share the
+compile: each kernel is compiled once, by whichever process takes it first; the time this took
 is `LOAD_SECONDS` (wall; `LOAD_CPU_SECONDS` CPU: compile time is reported apart from run time).  Other argument types
 (complex128 in the complex-step checks) compile on first use and are cached as well.
 """
@@ -47,11 +48,11 @@ def float64_signatures():
     V, M, T, I, I2 = t.float64[::1], t.float64[:, ::1], t.float64[:, :, ::1], t.int64[::1], t.int64[:, ::1]
     B = t.boolean[:, ::1]
     csr = (V, I, I)
-    return {
+    return {                 # the most expensive first (body_jacobian: about half of the compile)
+        'body_jacobian': [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64, M)],
         **{fn: [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64)]
            for fn in ('body_terms', 'body_residual')},
         'marker_jets': [(V, V, V, I2, I2, I2, V, M, T, B)],
-        'body_jacobian': [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64, M)],
         'gbar_transpose_jacobian': [(V,)],
         'levi_civita': [()],
         'marker_hessian': [(V, V, M, t.boolean[::1], V)],
@@ -102,6 +103,26 @@ def _import(path, name):
     return module
 
 
+def _compile_shared(module, folder, signatures):
+    """Compile (or load from the cache) every kernel's `signatures`, one file lock per kernel in `folder`:
+    a kernel another process is compiling is left for last and then waited for (and loaded from the cache
+    it wrote), so that processes starting together on an empty cache share the work instead of compiling
+    everything once each or one after the other.  numba writes its cache files atomically."""
+    pending = list(signatures.items())
+    for blocking in (False, True):
+        waiting = []
+        for fn, sigs in pending:
+            with open(folder / f'{fn}.lock', 'w') as lock:      # released when the file closes
+                try:
+                    fcntl.flock(lock, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+                except BlockingIOError:
+                    waiting.append((fn, sigs))
+                    continue
+                for sig in sigs:
+                    getattr(module, fn).compile(sig)
+        pending = waiting
+
+
 def load():
     """The kernel module from its stable copy, float64 kernels compiled or loaded from the cache."""
     digest = kernel_digest()
@@ -115,12 +136,8 @@ def load():
         folder = Path(tempfile.gettempdir()) / f'flexdesign-{os.getuid()}' / f'kernels-{digest}'
         warnings.warn(f'flexmbs: kernel cache {cache_base()} not writable ({err}); using {folder}')
         path = _stable_copy(folder)
-    with open(folder / 'compile.lock', 'w') as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)        # released when the file closes
-        module = _import(path, name)
-        for fn, signatures in float64_signatures().items():
-            for sig in signatures:
-                getattr(module, fn).compile(sig)
+    module = _import(path, name)
+    _compile_shared(module, folder, float64_signatures())
     return module
 
 
