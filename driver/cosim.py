@@ -19,7 +19,6 @@ from driver.cli import print_progress, resolve_scene
 from driver.fmus import ROOT, build_pair
 from driver.master import (CoSimulationError, FmuSlave, communication_step, constant_command, cosimulate,
                            hydraulic_ports, mechanism_ports, valve_command)
-from flexmbs.simulation import Progress
 
 #: the small coupled scene (1000 mechanism steps per second of motion); the weir's coupled cycle is
 #: what `python -m driver optimize` runs
@@ -64,21 +63,23 @@ def constant_valve_command(text):
     return u
 
 
-def coupling_corrections(args, scene):
-    """Correction passes per step: --corrections, else the scene's for stabilised Gauss–Seidel, else 0;
-    None (after a message) when --corrections cannot apply."""
+def corrections_refusal(args):
+    """Why --corrections cannot apply, '' if it can (checked before the scene is loaded)."""
     from flexmbs.scene import MAX_COUPLING_CORRECTIONS
-    repeatable = args.scheme == 'gauss-seidel' and not args.plain
     if args.corrections is None:
-        return scene.cosimulation['corrections'] if repeatable else 0
+        return ''
     if not 0 <= args.corrections <= MAX_COUPLING_CORRECTIONS:
-        print(f"error: --corrections must be in 0..{MAX_COUPLING_CORRECTIONS}, got {args.corrections}", file=sys.stderr)
-        return None
-    if args.corrections and not repeatable:
-        print("error: --corrections repeats stabilised Gauss–Seidel steps; not with --plain or --scheme jacobi",
-              file=sys.stderr)
-        return None
-    return args.corrections
+        return f"--corrections must be in 0..{MAX_COUPLING_CORRECTIONS}, got {args.corrections}"
+    if args.corrections and not (args.scheme == 'gauss-seidel' and not args.plain):
+        return "--corrections repeats stabilised Gauss–Seidel steps; not with --plain or --scheme jacobi"
+    return ''
+
+
+def coupling_corrections(args, scene):
+    """Correction passes per step: --corrections, else the scene's for stabilised Gauss–Seidel, else 0."""
+    if args.corrections is not None:
+        return args.corrections
+    return scene.cosimulation['corrections'] if args.scheme == 'gauss-seidel' and not args.plain else 0
 
 
 def open_pair(hydraulic_fmu, mechanism_fmu, k, mechanism_start=None, hydraulic_start=None, monitors=()):
@@ -140,8 +141,13 @@ def plot(result, k, path, title):
 
 def run(args):
     from flexmbs.scene import SceneError, load_scene
+    from flexmbs.simulation import Progress
     from driver.ssp import export_cross_check, write_ssp
 
+    refusal = corrections_refusal(args)
+    if refusal:
+        print(f'error: {refusal}', file=sys.stderr)
+        return 2
     try:
         scene = load_scene(resolve_scene(args.scene))
     except SceneError as exc:
@@ -150,8 +156,6 @@ def run(args):
     k = len(scene.design) if args.directions is None else args.directions
     step = communication_step(scene) if args.step is None else args.step
     corrections = coupling_corrections(args, scene)
-    if corrections is None:
-        return 2
     command = valve_command(scene) if args.valve is None else constant_command(args.valve)
     hydraulic_fmu, mechanism_fmu = build_pair(scene.source, ndir=max(k, 8))
     if args.valve is not None:
