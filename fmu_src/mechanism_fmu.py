@@ -80,7 +80,7 @@ def scene_interface(path):
     the scene."""
     digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
     if digest not in _INTERFACES:
-        scene = load_scene(path)
+        scene = load_scene(path, check_hydraulics=False)      # the hydraulic FMU checks its own parameters
         built = scene.build()
         if len(_INTERFACES) >= INTERFACES_KEPT:
             _INTERFACES.pop(next(iter(_INTERFACES)))

@@ -275,3 +275,19 @@ def test_cosimulation_table_is_checked_at_load(change, message):
     with pytest.raises(SceneError) as err:
         load_scene(d)
     assert str(err.value).startswith(message), str(err.value)
+
+
+def test_the_mechanism_fmus_load_keeps_hydraulic_values_unchecked_and_never_loads_coolprop():
+    """load_scene(..., check_hydraulics=False) (what the mechanism FMU calls: it never uses the hydraulics table)
+    keeps the table's values as written, misspelt names included, and does not import CoolProp, whose fluid
+    library costs seconds per process; the default load refuses the misspelt name (test above)."""
+    import os
+    import subprocess
+    import sys
+    code = ("import sys, tomllib; from flexmbs.scene import load_scene\n"
+            f"d = tomllib.load(open({str(MODELS / 'tyrolean_weir_coarse.toml')!r}, 'rb'))\n"
+            "d['cosimulation']['hydraulics']['initial_presure_a'] = 1.0\n"
+            "print(load_scene(d, check_hydraulics=False).cosimulation['hydraulics'], 'CoolProp' in sys.modules)")
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True,
+                         cwd=MODELS.parent, env=dict(os.environ, PYTHONPATH=f'{MODELS.parent}:{MODELS.parent / "fmu_src"}'))
+    assert out.stdout.split() == ["{'initial_pressure_a':", "710000.0,", "'initial_presure_a':", "1.0}", 'False']

@@ -524,14 +524,15 @@ def correction_count(v, path):
     return v
 
 
-def _cosimulation(t, solver):
+def _cosimulation(t, solver, check_hydraulics):
     """Coupling with the hydraulic cylinder FMU: communication step [s] (default: the solver step),
     valve command u(t) ∈ [-1, 1], stabilised or plain, correction passes per step, start values of hydraulic FMU parameters (names, SI units and
-    ranges of the cylinder's CircuitParameters)."""
+    ranges of the cylinder's CircuitParameters if `check_hydraulics`)."""
     c = dict(step=t.get('step', positive, None), valve_command=t.get('valve_command', time_function, None),
              stabilise=t.get('stabilise', boolean, True),
              corrections=t.get('corrections', correction_count, COUPLING_CORRECTIONS),
-             hydraulics=_hydraulic_parameters(t.get('hydraulics', Table, Table({}, t.at('hydraulics')))))
+             hydraulics=_hydraulic_parameters(t.get('hydraulics', Table, Table({}, t.at('hydraulics'))),
+                                              check_hydraulics))
     t.close()
     if c['corrections'] and not c['stabilise']:
         _fail(t.at('corrections'), "needs stabilise = true (a correction pass runs the stabilised force law)",
@@ -551,19 +552,16 @@ def _check_valve_command(u, end_time, path, samples=4001):
             raise SceneError(f"{path}: the valve command must stay in [-1, 1], got {value:g} at t = {t:g} s")
 
 
-def _hydraulic_parameters(t):
-    """Start values of the hydraulic cylinder FMU's parameters, checked as that FMU checks them
-    (hydraulics.circuit: known names, types, SI ranges, a liquid fluid state).  The mechanism
-    FMU does not carry the hydraulics package and never uses this table: there the names and
-    types are kept unchecked."""
+def _hydraulic_parameters(t, check):
+    """Start values of the hydraulic cylinder FMU's parameters: numbers or strings; with `check`, checked as
+    that FMU checks them (hydraulics.circuit: known names, types, SI ranges, a liquid fluid state)."""
     for key, v in t.d.items():
         if isinstance(v, bool) or not isinstance(v, (int, float, str)):
             _fail(t.at(key), "must be a number or a string (a hydraulic FMU parameter)", v)
     params = dict(t.d)
-    try:
-        from hydraulics.circuit import Circuit, CircuitParameters, ParameterError
-    except ImportError:
+    if not check:
         return params
+    from hydraulics.circuit import Circuit, CircuitParameters, ParameterError
     known = [f.name for f in fields(CircuitParameters)]
     for key in params:
         if key not in known:
@@ -596,7 +594,7 @@ def _time_function_as_written(v, path):
     return v
 
 
-def _load_case(t, name, scene):
+def _load_case(t, name, scene, check_hydraulics):
     """A `[[load_cases]]` table, checked against the scene's forces, end time and hydraulic parameters."""
     scalable = [f.name for f in scene.forces if f.kind in ('point', 'torque')]
     scales = t.get('force_scale', Table, Table({}, t.at('force_scale')))
@@ -609,7 +607,8 @@ def _load_case(t, name, scene):
         _check_valve_command(time_function(command, t.at('valve_command')), scene.solver['end_time'],
                              t.at('valve_command'))
     own = t.get('hydraulics', Table, Table({}, t.at('hydraulics')))
-    hydraulics = _hydraulic_parameters(Table(dict(scene.cosimulation['hydraulics'], **own.d), own.path))
+    hydraulics = _hydraulic_parameters(Table(dict(scene.cosimulation['hydraulics'], **own.d), own.path),
+                                       check_hydraulics)
     case = LoadCase(name, t.get('description', text, ''), {k: float(v) for k, v in scales.d.items()}, command,
                     hydraulics)
     t.close()
@@ -636,7 +635,7 @@ class BuiltScene:
 class Scene:
     """A validated scene; `build(design)` assembles it for a design vector."""
 
-    def __init__(self, data, default_name='scene'):
+    def __init__(self, data, default_name='scene', check_hydraulics=True):
         self.source = None                   # the file it was read from (load_scene)
         root = Table(data, '')
         head = root.table('scene', None)
@@ -645,7 +644,7 @@ class Scene:
         self.gravity = head.get('gravity', vector, np.array([0.0, 0.0, -9.81]))
         head.close()
         self.solver = _solver(root.table('solver'))
-        self.cosimulation = _cosimulation(root.table('cosimulation', None), self.solver)
+        self.cosimulation = _cosimulation(root.table('cosimulation', None), self.solver, check_hydraulics)
         self.materials = {n: _material(n, t) for n, t in root.named('materials').items()}
         self.section_specs = {n: _section(t) for n, t in root.named('sections').items()}
         taken, tables = {}, root.tables('design')
@@ -687,7 +686,8 @@ class Scene:
                 b.interface_nodes = self._interface_nodes(b)
                 self.reduction_basis(name)            # the reference modes, and the checks of `modes`
         cases = root.tables('load_cases')
-        self.load_cases = [_load_case(t, n, self) for t, n in zip(cases, _unique_names(cases, 'load case'))]
+        self.load_cases = [_load_case(t, n, self, check_hydraulics)
+                           for t, n in zip(cases, _unique_names(cases, 'load case'))]
         root.close()
 
     # ----------------------------------------------------------------------------- design
@@ -840,10 +840,13 @@ class Scene:
         return BuiltScene(self, system, q0, qd0, model, outputs, dict(s), list(self.design), d, meshes, inputs)
 
 
-def load_scene(source):
-    """Read and validate a scene from a TOML file path or an already parsed dict."""
+def load_scene(source, check_hydraulics=True):
+    """Read and validate a scene from a TOML file path or an already parsed dict.  `check_hydraulics`: check
+    the [cosimulation] hydraulics table against the hydraulic FMU's parameters (needs the hydraulics package,
+    and its fluid state loads CoolProp's fluid library, about 3-6 s CPU per process); the mechanism FMU, which
+    does not carry that package and never uses that table, passes False."""
     if isinstance(source, dict):
-        return Scene(source)
+        return Scene(source, check_hydraulics=check_hydraulics)
     path = Path(source)
     try:
         with path.open('rb') as fh:
@@ -852,6 +855,6 @@ def load_scene(source):
         raise SceneError(f"{path}: cannot read the scene file ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{path}: invalid TOML: {exc}") from None
-    scene = Scene(data, default_name=path.stem)
+    scene = Scene(data, default_name=path.stem, check_hydraulics=check_hydraulics)
     scene.source = path.resolve()
     return scene
