@@ -248,7 +248,7 @@ class Body:
     # ----------------------------------------------------------------------------- Jacobian
     def residual_and_jacobian(self, q, qd, qdd):
         """Residual and its exact partials w.r.t. q, q̇, q̈ of the body's own coordinates, from the kernel
-        of all bodies (`BodySet`, `kernels.body_jacobian`) with this body alone; q, q̇, q̈ are global.
+        of all bodies (`BodySet`, `kernels.bodies_jacobian`) with this body alone; q, q̇, q̈ are global.
 
         Returns r, (Jq, Jqd, Jqdd) as dense `n × n` arrays whose elastic–elastic
         block is zero, and that block's data (3 × nnz) on the pattern of `_sparse_basis`.
