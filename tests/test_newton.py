@@ -107,3 +107,19 @@ def test_a_growing_correction_refreshes_the_matrix_without_restarting_from_the_p
         assert not any(np.array_equal(z, first) for _, z in rec.calls[1:])
         grown += any(kind == 'jacobian' for kind, _ in rec.calls[1:])
     assert grown > 0                       # the case occurred: fresh matrices within steps
+
+
+def test_dense_and_sparse_factorisations_give_the_same_steps_and_tangents():
+    """The dense path calls LAPACK getrf/getrs itself and solves all directions in one call; SuperLU
+    (dense_limit = 0) is the independent reference."""
+    runs = []
+    for dense_limit in (250, 0):
+        st, _ = recorded_stepper('slider_crank')
+        st.dense = st.sys.N <= dense_limit
+        st.initialize()
+        for _ in range(20):
+            st.step()
+        runs.append((st.q.copy(), st.lam.copy(), st.tangents.dq.copy(), st.tangents.dlam.copy()))
+    assert runs[0][0].shape == runs[1][0].shape
+    for dense, sparse in zip(*runs):
+        assert np.max(np.abs(dense - sparse)) <= 1e-9 * np.max(np.abs(sparse))

@@ -64,12 +64,28 @@ def alpha_parameters(rho_inf):
     return am, af, gamma, 0.25 * (gamma + 0.5) ** 2
 
 
+def scaled_correction(dz, z, n):
+    """The Newton convergence measure: max(max|Δq̈|/(1 + max|q̈|), max|Δλ|/(1 + max|λ|)) for a
+    correction dz of z = [q̈, λ] (n accelerations)."""
+    return max(np.max(np.abs(dz[:n])) / (1.0 + np.max(np.abs(z[:n]))),
+               np.max(np.abs(dz[n:]), initial=0.0) / (1.0 + np.max(np.abs(z[n:]), initial=0.0)))
+
+
 class _Factor:
-    """LU of the iteration matrix, dense below `dense_limit` unknowns, SuperLU above."""
+    """LU of the iteration matrix, dense below `dense_limit` unknowns (LAPACK getrf/getrs), SuperLU above."""
 
     def __init__(self, S):
         self.dense = isinstance(S, np.ndarray)
-        self.lu = sla.lu_factor(S, check_finite=False) if self.dense else spla.splu(S, permc_spec='COLAMD')
+        if self.dense:
+            # the LAPACK routines themselves: scipy.linalg.lu_factor/lu_solve wrap them with array
+            # checks that cost about as much as a solve at N ≈ 100 (docs/benchmarks.md, issue 13)
+            getrf, self._getrs = sla.get_lapack_funcs(('getrf', 'getrs'), (S,))
+            lu, piv, info = getrf(S, overwrite_a=True)     # S is the stepper's own fresh matrix
+            if info < 0:
+                raise ValueError(f"getrf: illegal argument {-info}")
+            self.lu = (lu, piv)                            # info > 0 (a zero pivot): the pivot check decides
+        else:
+            self.lu = spla.splu(S, permc_spec='COLAMD')
 
     def __deepcopy__(self, memo):
         """Never changed once built: a copied stepper state shares it, so that a restored run reuses the
@@ -79,14 +95,14 @@ class _Factor:
         return self
 
     def solve(self, b):
-        """Solve for one right-hand side (N,) or several (N, k); columns one by one in the
-        dense case, since multi-RHS BLAS calls spin up threads that cost milliseconds
-        on a loaded machine."""
+        """Solve for one right-hand side (N,) or several (N, k) at once (BLAS runs single-threaded,
+        `numerics.limit_blas_threads`)."""
         if not self.dense:
             return self.lu.solve(b)
-        if b.ndim == 1:
-            return sla.lu_solve(self.lu, b, check_finite=False)
-        return np.column_stack([sla.lu_solve(self.lu, b[:, j], check_finite=False) for j in range(b.shape[1])])
+        x, info = self._getrs(*self.lu, b)
+        if info < 0:
+            raise ValueError(f"getrs: illegal argument {-info}")
+        return x
 
 
 class GeneralizedAlpha:
@@ -247,8 +263,7 @@ class GeneralizedAlpha:
             self._check_finite(dz, "Newton correction", t1)
             z += dz
             self.newton_iterations += 1
-            err = max(np.max(np.abs(dz[:n])) / (1.0 + np.max(np.abs(z[:n]))),
-                      np.max(np.abs(dz[n:]), initial=0.0) / (1.0 + np.max(np.abs(z[n:]), initial=0.0)))
+            err = scaled_correction(dz, z, n)
             err_hist.append(err)
             # converged, or (exact Newton) stagnating at the round-off floor below √tol
             converged = err <= self.tol
