@@ -106,8 +106,6 @@ class MechanismStepper:
         K = self.gains[0]
         D = self.gains[1] - dt * K
         length, velocity = self.kinematics()
-        if (a.k, a.c) != (self._scene_kc[0] - K, self._scene_kc[1] - D):
-            self.stepper.invalidate_jacobian()             # the force law enters the iteration matrix
         a.k, a.c = self._scene_kc[0] - K, self._scene_kc[1] - D
         a.input_force = self.force + K * (a.l0 - length) - D * velocity
         if self.k:

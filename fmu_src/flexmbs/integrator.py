@@ -303,11 +303,6 @@ class GeneralizedAlpha:
                               f"{100 * u / b.extent:.0f} % of its size; linear FFRF assumes small deformation",
                               RuntimeWarning, stacklevel=3)
 
-    def invalidate_jacobian(self):
-        """Force a fresh iteration matrix at the next step (call after changing the model,
-        e.g. the stiffness of an actuator's force law)."""
-        self._factor = None
-
     def _refresh_jacobian(self, t, q, qd, z):
         """Evaluate F and the Jacobian at (t, q, q̇, z), factorise S."""
         F = self.sys.evaluate(t, q, qd, z)
