@@ -196,15 +196,14 @@ class MechanismStepper:
 
     # ----------------------------------------------------------------------------- state
     def get_state(self):
-        """Deep copy of the stepper (incl. tangents), KS sums and inputs."""
-        return copy.deepcopy(dict(stepper=self.stepper.get_state(), h=self.stepper.h, ks=self.ks,
-                                  inputs=(self.force, self.gains, self.input_tangents)))
+        """Deep copy of the stepper (incl. tangents; `GeneralizedAlpha.get_state` copies), KS sums and inputs."""
+        return dict(stepper=self.stepper.get_state(), h=self.stepper.h,
+                    **copy.deepcopy(dict(ks=self.ks, inputs=(self.force, self.gains, self.input_tangents))))
 
     def set_state(self, state):
-        s = copy.deepcopy(state)
-        if not math.isclose(self.stepper.h, s['h'], rel_tol=1e-12):
-            self.stepper = self._new_stepper(s['h'], 0.0)
-        self.stepper.set_state(s['stepper'])
-        self.ks = s['ks']
-        force, gains, (dF, dK, dFv) = s['inputs']
+        if not math.isclose(self.stepper.h, state['h'], rel_tol=1e-12):
+            self.stepper = self._new_stepper(state['h'], 0.0)
+        self.stepper.set_state(state['stepper'])                 # copies
+        self.ks = copy.deepcopy(state['ks'])
+        force, gains, (dF, dK, dFv) = copy.deepcopy(state['inputs'])
         self.set_inputs(force, dF, *gains, dK, dFv)
