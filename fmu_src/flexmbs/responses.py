@@ -28,16 +28,16 @@ def equivalent_stress_with_tangents(body, inv, dinvs, q, dq):
     sig, tau = inv.S_sigma @ qf, inv.S_tau @ qf
     seq = np.sqrt(sig * sig + 3.0 * tau * tau)
     k = len(dinvs)
-    dseq = np.zeros((k, len(seq)))
+    if not k:
+        return seq, np.zeros((0, len(seq)))
+    dqf = np.ascontiguousarray(dq[:, body.f_idx].T)            # (nf, k): all directions in one product
+    dsig, dtau = (inv.S_sigma @ dqf).T, (inv.S_tau @ dqf).T
+    for j, dinv in enumerate(dinvs):
+        if dinv is not None:
+            dsig[j] += dinv.S_sigma @ qf
+            dtau[j] += dinv.S_tau @ qf
     safe = np.where(seq > 0.0, seq, 1.0)
-    for j in range(k):
-        dqf = dq[j, body.f_idx]
-        dsig, dtau = inv.S_sigma @ dqf, inv.S_tau @ dqf
-        if dinvs[j] is not None:
-            dsig = dsig + dinvs[j].S_sigma @ qf
-            dtau = dtau + dinvs[j].S_tau @ qf
-        dseq[j] = np.where(seq > 0.0, (sig * dsig + 3.0 * tau * dtau) / safe, 0.0)
-    return seq, dseq
+    return seq, np.where(seq > 0.0, (sig * dsig + 3.0 * tau * dtau) / safe, 0.0)
 
 
 def element_groups(body):
@@ -61,6 +61,8 @@ class KSAggregate:
         self.s = np.zeros(self.n_groups)
         self.ds = np.zeros((k, self.n_groups))
         self.total_weight = 0.0
+        self._indicator = np.zeros((len(self.groups), self.n_groups))      # point p -> its group: Σ_p in one product
+        self._indicator[np.arange(len(self.groups)), self.groups] = 1.0
 
     def add(self, g, dg=None, weight=1.0):
         """Add one time sample: g (P,) normalised stresses, dg (k, P) their tangents."""
@@ -76,8 +78,7 @@ class KSAggregate:
         e = weight * np.exp(self.rho * (g - m_new[self.groups]))
         self.s += np.bincount(self.groups, e, self.n_groups)
         if dg is not None and len(dg):
-            for j in range(len(dg)):
-                self.ds[j] += np.bincount(self.groups, e * dg[j], self.n_groups)
+            self.ds += (e * dg) @ self._indicator
         self.m = m_new
 
     def value(self):
