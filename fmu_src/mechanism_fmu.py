@@ -64,7 +64,7 @@ class SceneInterface(NamedTuple):
     layout: tuple
     stroke: float                      # initial actuator stroke ℓ − ℓ0 [m]
     velocity: float                    # initial actuator velocity ℓ̇ [m/s]
-    partials: dict                     # design (tuple) -> DesignPartials, filled by `design_partials`
+    partials: dict                     # design (tuple) -> DesignPartials, filled by `shared_design_partials`
 
 
 #: scene file content digest -> SceneInterface, per process; the oldest of more than INTERFACES_KEPT is dropped
@@ -88,7 +88,7 @@ def scene_interface(path):
     return _INTERFACES[digest]
 
 
-def design_partials(interface, design):
+def shared_design_partials(interface, design):
     """The invariant partials ∂I/∂d of the interface's scene at `design` (flexmbs.sensitivity.DesignPartials),
     computed once per process, scene content and design: instances that initialise at one design (a host
     that re-instantiates, a parameter sweep) share them.  They are a pure function of the scene and the
@@ -278,7 +278,7 @@ class FlexibleMechanism(CheckedSlave):
         scene = interface.scene
         design = [self.p["design"][d.name] for d in scene.design]
         seeds = self.seed if self.p["sensitivities"] else np.zeros((0, len(design)))
-        partials = design_partials(interface, design) if len(seeds) else None
+        partials = shared_design_partials(interface, design) if len(seeds) else None
         solver = {k: self.p[k] for k in ("step_size", "rho_inf", "baumgarte_alpha", "baumgarte_beta",
                                          "newton_tol")}
         try:

@@ -18,7 +18,7 @@ from driver.master import FmuSlave
 from flexmbs.cosim import MechanismStepper
 from flexmbs.scene import load_scene
 from flexmbs.sensitivity import DesignPartials, simulate_with_sensitivities
-from mechanism_fmu import FlexibleMechanism, design_partials, scene_interface
+from mechanism_fmu import FlexibleMechanism, scene_interface, shared_design_partials
 
 H, T = 4e-3, 0.02
 
@@ -144,10 +144,10 @@ def test_instances_share_the_invariant_partials_of_one_design_and_only_of_that_d
     design its own partials, equal to a fresh DesignPartials; a stepper refuses partials of another design."""
     interface = scene_interface(ROOT / 'models' / 'slider_crank.toml')
     start = interface.scene.check_design()
-    first = design_partials(interface, start)
-    assert design_partials(interface, list(start)) is first
+    first = shared_design_partials(interface, start)
+    assert shared_design_partials(interface, list(start)) is first
     moved = start * np.linspace(0.9, 1.1, len(start))
-    shared, fresh = design_partials(interface, moved), DesignPartials(interface.scene, moved)
+    shared, fresh = shared_design_partials(interface, moved), DesignPartials(interface.scene, moved)
     assert shared is not first
     np.testing.assert_array_equal(shared.mass_gradient, fresh.mass_gradient)
     for name, parts in fresh.bodies.items():

@@ -129,6 +129,21 @@ def test_invariant_partials_step_error_is_small():
             assert diff <= 1e-8 * abs(getattr(inv, field)).max(), (j, field)
 
 
+def test_invariant_partials_skip_exactly_the_variables_that_leave_a_body_unchanged():
+    """DesignPartials differentiates body b only in scene.body_variables(b): every other variable leaves
+    b's invariants bit for bit unchanged, and every one of them changes them."""
+    scene = load_scene(scene_data('slider_crank'))
+    d = scene.start
+    for body in ('crank', 'rod'):
+        base = scene.body_invariants(body, d)
+        for j in range(len(d)):
+            moved = scene.body_invariants(body, d * np.where(np.arange(len(d)) == j, 1.1, 1.0))
+            unchanged = all((getattr(moved, f) != getattr(base, f)).nnz == 0 for f in ('K', 'Mff', 'S_sigma'))
+            assert unchanged == (j not in scene.body_variables(body)), (body, j)
+        assert [p is None for p in DesignPartials(scene, d).bodies[body]] == \
+            [j not in scene.body_variables(body) for j in range(len(d))]
+
+
 def test_ks_integral_and_discrete_forms_match_closed_forms():
     rng = np.random.default_rng(3)
     g = rng.uniform(0.2, 1.1, size=(50, 6))            # 50 samples, 6 points in 2 groups

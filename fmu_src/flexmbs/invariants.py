@@ -119,8 +119,9 @@ def rigid_invariants(mass, com, inertia_com):
                       S_sigma=z, S_tau=z, mass=0.0, Kg=np.zeros((0, 12, 12)), axial=np.zeros((0, 12)))
 
 
-def design_partials(build_invariants, design, rel_step=1e-5):
-    """∂I/∂d_j for every design variable by central differences of the pure invariant step.
+def design_partials(build_invariants, design, rel_step=1e-5, variables=None):
+    """∂I/∂d_j for the design variables `variables` (default: all; None for the others, which the caller
+    knows do not change I) by central differences of the pure invariant step.
 
     `build_invariants(design) -> Invariants`.  Step δ_j = rel_step·|d_j|: the
     truncation error is O(δ²) (~1e-10 relative), round-off O(ε/δ) (~1e-11); the
@@ -129,6 +130,9 @@ def design_partials(build_invariants, design, rel_step=1e-5):
     design = np.asarray(design, dtype=float)
     partials = []
     for j in range(len(design)):
+        if variables is not None and j not in variables:
+            partials.append(None)
+            continue
         step = rel_step * max(abs(design[j]), 1e-12)
         up, dn = design.copy(), design.copy()
         up[j] += step

@@ -749,6 +749,11 @@ class Scene:
                              f"(flexible: {[n for n, x in self.bodies.items() if x.flexible]})")
         return b
 
+    def body_variables(self, body_name):
+        """Indices of the design variables that drive a section of the flexible body's members."""
+        used = {m.section for m in self._flexible(body_name).members}
+        return [j for j, v in enumerate(self.design) if v.section in used]
+
     def body_invariants(self, body_name, design=None):
         """Invariants of a flexible body for a design vector (pure; for finite differences); of a
         reduced body its reduced invariants (`reduction.reduce_invariants`)."""

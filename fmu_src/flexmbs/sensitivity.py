@@ -29,8 +29,9 @@ class DesignPartials:
         self.bodies = {}
         for name, spec in scene.bodies.items():
             if spec.flexible:
-                parts = design_partials(lambda d, nm=name: scene.body_invariants(nm, d), self.design, rel_step)
-                self.bodies[name] = [p if _nonzero(p) else None for p in parts]
+                parts = design_partials(lambda d, nm=name: scene.body_invariants(nm, d), self.design, rel_step,
+                                        scene.body_variables(name))
+                self.bodies[name] = [p if p is not None and _nonzero(p) else None for p in parts]
         self.mass_gradient = np.array([sum(p[i].mass for p in self.bodies.values() if p[i] is not None)
                                        for i in range(self.n)])
 
