@@ -34,7 +34,6 @@ converges on a fresh iteration whose correction is below tol, so that S is the m
 the result up to tol; all directions reuse its LU (and so does the next step's Newton).
 The tangents are then advanced by the same update formulas as the values.
 """
-import copy
 import time
 import warnings
 
@@ -86,13 +85,6 @@ class _Factor:
             self.lu = (lu, piv)                            # info > 0 (a zero pivot): the pivot check decides
         else:
             self.lu = spla.splu(S, permc_spec='COLAMD')
-
-    def __deepcopy__(self, memo):
-        """Never changed once built: a copied stepper state shares it, so that a restored run reuses the
-        very matrix the saved run would.  (Rebuilding it at its point after a restore gave another
-        matrix once the next step's inputs were applied: a restored weir run with 8 directions then
-        differed by 5e-10 m after 3 steps.)"""
-        return self
 
     def solve(self, b):
         """Solve for one right-hand side (N,) or several (N, k) at once (BLAS runs single-threaded,
@@ -325,20 +317,31 @@ class GeneralizedAlpha:
         tg.dqdd, tg.dlam = dqdd.copy(), dz[:, n:].copy()
 
     # ----------------------------------------------------------------------------- state
+    #: what determines the continuation of a run: numbers, arrays (copied) and the factorised matrix
+    STATE_VALUES = ('t', 'n_steps', 'newton_iterations', '_factor')
+    STATE_ARRAYS = ('q', 'qd', 'qdd', 'a', 'lam', 'z_previous')
+
     def get_state(self):
-        """A deep copy of everything that determines the continuation of the run (the factorised
-        iteration matrix shared, see `_Factor.__deepcopy__`)."""
-        return copy.deepcopy({k: getattr(self, k) for k in ('t', 'n_steps', 'q', 'qd', 'qdd', 'a', 'lam',
-                                                             'z_previous', 'newton_iterations', '_factor')}
-                             | {'tangents': None if self.tangents is None else self.tangents.state()})
+        """A copy of everything that determines the continuation of the run.  The factorised iteration
+        matrix is shared, never copied (it does not change once built): a restored run reuses the very
+        matrix the saved run would.  (Rebuilding it at its point after a restore gave another matrix once
+        the next step's inputs were applied: a restored weir run with 8 directions then differed by
+        5e-10 m after 3 steps.)"""
+        return ({k: getattr(self, k) for k in self.STATE_VALUES}
+                | {k: _copy(getattr(self, k)) for k in self.STATE_ARRAYS}
+                | {'tangents': None if self.tangents is None else self.tangents.state()})
 
     def set_state(self, state):
-        s = copy.deepcopy(state)
-        tg = s.pop('tangents')
-        for k, v in s.items():
-            setattr(self, k, v)
-        if tg is not None:
-            self.tangents.set_state(tg)
+        for k in self.STATE_VALUES:
+            setattr(self, k, state[k])
+        for k in self.STATE_ARRAYS:
+            setattr(self, k, _copy(state[k]))
+        if state['tangents'] is not None:
+            self.tangents.set_state(state['tangents'])
+
+
+def _copy(array):
+    return None if array is None else array.copy()
 
 
 class DesignTangents:
