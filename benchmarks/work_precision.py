@@ -20,7 +20,7 @@ Writes benchmarks/results/work_precision.{csv,png} and work_precision_profile.tx
 import numpy as np
 
 import _common as C
-from flexmbs.bodies import Body
+from flexmbs.bodies import BodySet
 from flexmbs.integrator import GeneralizedAlpha, SolverError, _Factor
 from flexmbs.joints import ConstraintSet
 from flexmbs.markers import MarkerSet
@@ -101,12 +101,12 @@ def step_profile(n_steps):
     built = C.scene('slider_crank').build()
     stats = C.profile(lambda: simulate(built, end_time=n_steps * 1e-3, step_size=1e-3))
     parts = [
-        ('body residuals + Jacobians (bodies.py)', [Body.residual_and_jacobian], []),
-        ('body residuals only, modified-Newton iterations', [Body.residual], []),
-        ('markers: jets + Hessians (markers.py)', [MarkerSet.jets, MarkerSet.hessians], []),
-        ('joints: constraint equations (joints.py)', [ConstraintSet.evaluate], [MarkerSet.hessians]),
+        ('body residuals + Jacobians (bodies.py)', [BodySet.jacobian], []),
+        ('body residuals only, modified-Newton iterations', [BodySet.residual], []),
+        ('markers: jets (markers.py)', [MarkerSet.jets], []),
+        ('joints: constraint equations and marker Hessians (joints.py)', [ConstraintSet.evaluate], []),
         ('assembly of F, J triplets and S (system.py)', [System._evaluate, System.iteration_matrix],
-         [Body.residual_and_jacobian, Body.residual, MarkerSet.jets, ConstraintSet.evaluate]),
+         [BodySet.jacobian, BodySet.residual, MarkerSet.jets, ConstraintSet.evaluate]),
         ('factorisation (LU)', [_Factor.__init__], []),
         ('solve (LU back-substitution)', [_Factor.solve], []),
     ]

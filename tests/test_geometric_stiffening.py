@@ -27,7 +27,7 @@ from scipy.optimize import brentq
 from flexmbs.fe.mesh import BeamMesh, Material
 from flexmbs.fe.sections import make_section
 from flexmbs.invariants import compute_invariants
-from flexmbs.bodies import Body
+from flexmbs.bodies import Body, BodySet
 from flexmbs.scene import load_scene
 from flexmbs.simulation import simulate
 
@@ -48,15 +48,18 @@ def cantilever(n_el=16, stiffening=True):
 
 
 def elastic_blocks(body, q, qd, qdd):
-    """Elastic residual and dense ∂/∂q, ∂/∂q̈ of the elastic–elastic block."""
-    r, (Jq, _, Jqdd), ff = body.residual_and_jacobian(q, qd, qdd)
-    rows, cols, _ = body._basis
+    """Elastic residual and dense ∂/∂q, ∂/∂q̈ of the elastic–elastic block (the system's body kernel with this
+    body alone; the body's coordinates start at 0)."""
+    alone = BodySet([body])
+    rows, cols = alone.pattern
+    F, data = np.zeros(body.n), np.zeros((3, len(rows)))
+    alone.jacobian(q, qd, qdd, F, *data)
     blocks = []
     for i in (0, 2):
-        B = np.zeros((body.nf, body.nf))
-        np.add.at(B, (rows, cols), ff[i])
-        blocks.append(B)
-    return r[7:], blocks[0], blocks[1]
+        J = np.zeros((body.n, body.n))
+        np.add.at(J, (rows, cols), data[i])
+        blocks.append(J[7:, 7:])
+    return F[7:], blocks[0], blocks[1]
 
 
 def steady_state(body, omega, tip_force=0.0):

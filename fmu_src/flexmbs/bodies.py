@@ -38,7 +38,6 @@ from .kinematics import cross
 from .numerics import sum_by
 from .reduction import interface_columns
 
-PACKS_KEPT = 64          # `Body._packed`: invariants objects (own and tangents) kept packed per body
 EPS_T9 = np.transpose(kernels.levi_civita(), (0, 2, 1)).reshape(3, 9)   # ε_i,(kj)
 
 
@@ -89,7 +88,6 @@ class Body:
         self.geometric_stiffening = bool(geometric_stiffening) and self.nf > 0
         self._edofs = None
         self._motion_n = None                   # `motion`'s gather indices are built for this len(q)
-        self._packs = []                        # (invariants, `BodySet` of this body alone) (`_packed`)
         if self.geometric_stiffening and basis is None:
             emap = elastic_map[mesh.element_dofs]
             self._edofs = np.where(emap >= 0, emap - (offset + 7), self.nf)     # slot nf: clamped DOF
@@ -220,48 +218,12 @@ class Body:
         He = N[:, None, None] * inv.Kg + g[:, :, None] * inv.axial[:, None, :]
         return np.bincount(self._geo_pos, He.ravel()[self._geo_ok], self._basis[2].shape[1])
 
-    def terms(self, inv, q, qd, qdd, motion=None):
+    def terms(self, inv, q, qd, qdd):
         """`BodyTerms` (residual and the terms the Jacobian reuses) from the compiled kernel."""
-        state = self.motion(q, qd, qdd) if motion is None else motion
+        state = self.motion(q, qd, qdd)
         out = BodyTerms(*kernels.body_terms(*self._kernel_arguments(inv, state)))
         self._add_geometric_force(inv, state, out.r)
         return out
-
-    def residual(self, inv, q, qd, qdd, motion=None):
-        """Body residual [R_R, R_p, R_f] at the global (q, q̇, q̈), linear in `inv` (with invariant tangents:
-        the design pseudo-load), from the kernel of all bodies with this body alone (`BodySet`).  The kernel
-        reads the body's coordinates from q, q̇, q̈ itself: `motion` is not needed (callers may pass it)."""
-        q, qd, qdd = common_state(q, qd, qdd)
-        out = self._packed(inv).residual(q, qd, qdd, np.zeros(len(q), dtype=q.dtype))
-        return out[self.offset:self.offset + self.n]
-
-    def _packed(self, inv):
-        """`BodySet` of this body alone with invariants `inv`; the last PACKS_KEPT are kept (the pseudo-load
-        asks for the same invariant tangents in every step)."""
-        for known, packed in self._packs:
-            if known is inv:
-                return packed
-        packed = BodySet([self], [inv])
-        self._packs = [(inv, packed)] + self._packs[:PACKS_KEPT - 1]
-        return packed
-
-    # ----------------------------------------------------------------------------- Jacobian
-    def residual_and_jacobian(self, q, qd, qdd):
-        """Residual and its exact partials w.r.t. q, q̇, q̈ of the body's own coordinates, from the kernel
-        of all bodies (`BodySet`, `kernels.bodies_jacobian`) with this body alone; q, q̇, q̈ are global.
-
-        Returns r, (Jq, Jqd, Jqdd) as dense `n × n` arrays whose elastic–elastic
-        block is zero, and that block's data (3 × nnz) on the pattern of `_sparse_basis`.
-        """
-        alone = self._packed(self.inv)
-        rows, cols = alone.pattern
-        q, qd, qdd = (np.ascontiguousarray(x, dtype=float) for x in (q, qd, qdd))
-        F, data = np.zeros(len(q)), np.zeros((3, len(rows)))
-        alone.jacobian(q, qd, qdd, F, *data)
-        dense = 7 * self.n + 7 * self.nf
-        Js = np.zeros((3, self.n, self.n))
-        Js[:, rows[:dense] - self.offset, cols[:dense] - self.offset] = data[:, :dense]
-        return F[self.idx], tuple(Js), (data[:, dense:] if self.nf else None)
 
     # ----------------------------------------------------------------------------- outputs
     def _velocity_terms(self, q, qd):

@@ -41,6 +41,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
+from .bodies import BodySet, common_state
 from .forces import ActuatorTangents
 from .numerics import limit_blas_threads
 
@@ -152,17 +153,15 @@ class GeneralizedAlpha:
             raise self._failure(t, f"NaN/Inf in the {what} (equation {bad})")
 
     def _pseudo_load(self, q, qd, qdd):
-        """∇_d F for every direction (k × N)."""
+        """∇_d F for every direction (k × N): per direction one residual call of the bodies it affects with
+        their invariant tangents (`DesignTangents.body_sets`)."""
         tg = self.tangents
         P = np.zeros((tg.k, self.sys.N))
+        state = common_state(q, qd, qdd)
+        for j, bodies in enumerate(tg.body_sets(self.sys.bodies)):
+            if bodies is not None:
+                bodies.residual(*state, P[j])
         jets = None
-        for bi, b in enumerate(self.sys.bodies):
-            motion = None
-            for j in range(tg.k):
-                dinv = tg.dinv[j][bi]
-                if dinv is not None:
-                    motion = motion or b.motion(q, qd, qdd)
-                    P[j, b.idx] += b.residual(dinv, q, qd, qdd, motion)
         for act, at in tg.actuator_tangents.items():
             if at.nonzero():
                 jets = jets or self.sys.jets(q, qd, qdd)
@@ -356,6 +355,18 @@ class DesignTangents:
         self.dinv = dinv
         self.k = len(dinv)
         self.actuator_tangents = {a: ActuatorTangents.zeros(self.k) for a in actuators}
+        self._body_sets = None
+
+    def body_sets(self, bodies):
+        """Per direction j the `BodySet` of the bodies j affects, with their invariant tangents dinv[j][b]
+        (None if it affects none): the residual, linear in the invariants, is then the pseudo-load of the
+        bodies in one kernel call.  Built on first use; the tangents are fixed for the run."""
+        if self._body_sets is None:
+            self._body_sets = []
+            for row in self.dinv:
+                affected = [(b, d) for b, d in zip(bodies, row) if d is not None]
+                self._body_sets.append(BodySet(*zip(*affected)) if affected else None)
+        return self._body_sets
 
     def reset(self, n, m):
         z = np.zeros((self.k, n))
