@@ -28,24 +28,8 @@ import math
 from dataclasses import dataclass, fields
 from types import SimpleNamespace
 
-import numpy as np
-
-from .dual import logistic, softplus, stack, tanh, value
+from .dual import logistic, softplus, tanh, value
 from .fluid import AirMixture, Fluid, FluidError
-
-#: Circuit edges (flow from the first node to the second): the four metering edges of the valve, the
-#: relief valve and the piston leakage.
-EDGES = ("P->A", "B->T", "P->B", "A->T", "P->T", "A->B")
-#: Node-edge incidence N (nodes P, A, B x EDGES): +1 where an edge leaves the node, -1 where it enters.
-EDGE_NODES = np.array([[1, 0, 1, 0, 1, 0],
-                       [-1, 0, 0, 1, 0, 1],
-                       [0, 1, -1, 0, 0, -1]], dtype=float)
-#: The tank's column n_T of the incidence (the tank is at constant pressure: not a node).
-EDGE_TANK = np.array([0, -1, 0, -1, -1, 0], dtype=float)
-#: Valve edges opened by u > 0 (+1) and by u < 0 (-1); 0: not a valve edge.
-EDGE_OPENS = np.array([1, 1, -1, -1, 0, 0], dtype=float)
-#: |N|^T / 2: an edge's mixture density is the mean of its two nodes' (the tank's from EDGE_TANK).
-EDGE_MEAN = 0.5 * abs(EDGE_NODES).T
 
 def _param(default, unit: str, doc: str):
     """Dataclass field with its FMI unit name ('' if none) and description (with the SI unit)."""
@@ -184,8 +168,7 @@ class Circuit:
                                               f"{getattr(params, name)!r} Pa, temperature = {temperature!r} K)") from None
 
     def constants(self, values: dict) -> SimpleNamespace:
-        """Derived constants from parameter values (floats or duals): areas, mixture, pump mass flow, and the
-        node and edge arrays of the balance.
+        """Derived constants from parameter values (floats or duals): areas, mixture, pump mass flow.
 
         A_A = pi/4 D^2, A_B = pi/4 (D^2 - d^2), mdot_p = rho_mix(p_T) Q_p, G_r = Q_p / dp_override.
         """
@@ -199,56 +182,63 @@ class Circuit:
         c.rho_tank = c.mixture.density_at_pressure(c.tank_pressure)
         c.mdot_pump = c.rho_tank * c.pump_flow
         c.relief_conductance = c.pump_flow / c.relief_override
-        c.volume_at_zero = stack([c.pump_line_volume, c.v0_a, c.v0_b])
-        c.volume_per_stroke = stack([0.0, c.area_a, -c.area_b])
-        c.pump_inflow = stack([c.mdot_pump, 0.0, 0.0])
-        c.edge_conductance = stack([c.valve_leakage] * 4 + [0.0, c.piston_leakage])
-        c.edge_relief = stack([0.0] * 4 + [c.relief_conductance, 0.0])
-        c.edge_tank_terms = EDGE_TANK * c.tank_pressure, 0.5 * abs(EDGE_TANK) * c.rho_tank
         return c
 
     @staticmethod
     def volumes(x, c):
-        """Node volumes [V_P, V_A, V_B] = V(0) + dV/dx x: V_A = V0_A + A_A x, V_B = V0_B - A_B x."""
-        return c.volume_at_zero + c.volume_per_stroke * x
+        """Node volumes [V_P, V_A, V_B]: V_A = V0_A + A_A x, V_B = V0_B - A_B x."""
+        return [c.pump_line_volume, c.v0_a + c.area_a * x, c.v0_b - c.area_b * x]
 
     def initial_masses(self, x, c):
         """m_i = V_i(x) rho_mix(p_i,0) from the initial pressures (p-T flash)."""
-        p0 = stack([c.initial_pressure_p, c.initial_pressure_a, c.initial_pressure_b])
-        return self.volumes(x, c) * c.mixture.density_at_pressure(p0)
+        p0 = (c.initial_pressure_p, c.initial_pressure_a, c.initial_pressure_b)
+        return [v * c.mixture.density_at_pressure(p) for v, p in zip(self.volumes(x, c), p0)]
 
     def liquid_densities(self, pressures, c):
         """Liquid densities at given node pressures (initial Newton guess, floats)."""
-        return self.fluid.liquid_density(np.asarray(pressures, dtype=float), c.temperature)
+        return [self.fluid.liquid_density(p, c.temperature) for p in pressures]
 
     def balance(self, rho_l, x, u: float, c) -> SimpleNamespace:
-        """Pressures, masses m_i = V_i rho_mix,i and net mass inflows of the nodes; the volumetric flows.
+        """Pressures, masses m_i = V_i rho_mix,i, net mass inflows and volumetric flows of the nodes.
 
-        rho_l: liquid densities of P, A, B (an array, float or dual); x: stroke [m]; u: valve command,
-        clipped to [-1, 1].  Over the edges (EDGES), with N the node-edge incidence (EDGE_NODES):
-
-            dp = N^T p + n_T p_T,    q = G dp + C_v a(u) dp (dp^2 + dp_reg^2)^(-1/4) + G_r s(dp - p_cr),
-            mdot = mdot_p e_P - N (rho_edge q),  rho_edge = (|N|^T rho + |n_T| rho_T) / 2,
-
-        G the edges' laminar conductances (valve leakage, piston leakage), a(u) = max(o u, 0) the openings (o = EDGE_OPENS), G_r the relief
-        conductance (on the relief edge only) and s the softplus ramp of width relief_smoothing.
+        rho_l: liquid densities of P, A, B; x: stroke [m]; u: valve command, clipped to [-1, 1].
         """
-        p = self.fluid.pressure(rho_l, c.temperature)
-        if value(p).min() <= 0.0:
-            raise ValueError(f"non-positive node pressure {value(p)} Pa")
-        rho = c.mixture.density(rho_l, p)
-        m = self.volumes(x, c) * rho
+        mix = c.mixture
+        p = [self.fluid.pressure(r, c.temperature) for r in rho_l]
+        if min(value(pi) for pi in p) <= 0.0:
+            raise ValueError(f"non-positive node pressure {[value(pi) for pi in p]} Pa")
+        rho = [mix.density(r, pi) for r, pi in zip(rho_l, p)]
+        m = [v * r for v, r in zip(self.volumes(x, c), rho)]
+        p_p, p_a, p_b = p
+        p_t = c.tank_pressure
         u = min(max(u, -1.0), 1.0)
-        tank_dp, tank_rho = c.edge_tank_terms
-        dp = EDGE_NODES.T @ p + tank_dp
-        reg = c.regularisation_pressure
-        opening = np.maximum(EDGE_OPENS * u, 0.0)
-        q = (c.edge_conductance * dp + (c.valve_flow_coefficient * opening) * dp * (dp * dp + reg * reg) ** -0.25
-             + c.edge_relief * softplus(dp - c.relief_pressure, c.relief_smoothing))
-        mdot = c.pump_inflow - EDGE_NODES @ ((EDGE_MEAN @ rho + tank_rho) * q)
-        flows = value(q)
-        return SimpleNamespace(p=p, m=m, mdot=mdot, flow_a=flows[0] - flows[3], flow_b=flows[2] - flows[1],
-                               flow_relief=flows[4], flow_leakage=flows[5])
+        q_pa = self._edge(max(u, 0.0), p_p - p_a, c)
+        q_bt = self._edge(max(u, 0.0), p_b - p_t, c)
+        q_pb = self._edge(max(-u, 0.0), p_p - p_b, c)
+        q_at = self._edge(max(-u, 0.0), p_a - p_t, c)
+        q_r = c.relief_conductance * softplus(p_p - p_t - c.relief_pressure, c.relief_smoothing)
+        q_l = c.piston_leakage * (p_a - p_b)
+        rho_p, rho_a, rho_b = rho
+        rho_t = c.rho_tank
+        mdot_pa = 0.5 * (rho_p + rho_a) * q_pa
+        mdot_pb = 0.5 * (rho_p + rho_b) * q_pb
+        mdot_at = 0.5 * (rho_a + rho_t) * q_at
+        mdot_bt = 0.5 * (rho_b + rho_t) * q_bt
+        mdot_l = 0.5 * (rho_a + rho_b) * q_l
+        mdot = [c.mdot_pump - 0.5 * (rho_p + rho_t) * q_r - mdot_pa - mdot_pb,
+                mdot_pa - mdot_at - mdot_l,
+                mdot_pb - mdot_bt + mdot_l]
+        return SimpleNamespace(p=p, m=m, mdot=mdot, flow_a=q_pa - q_at, flow_b=q_pb - q_bt,
+                               flow_relief=q_r, flow_leakage=q_l)
+
+    @staticmethod
+    def _edge(opening: float, dp, c):
+        """Valve metering edge: Q = C_v a dp / (dp^2 + dp_reg^2)^(1/4) + G_v dp."""
+        q = c.valve_leakage * dp
+        if opening > 0.0:
+            q = q + (c.valve_flow_coefficient * opening) * dp * (
+                dp * dp + c.regularisation_pressure * c.regularisation_pressure) ** -0.25
+        return q
 
     @staticmethod
     def force(p_a, p_b, x, v, c):

@@ -54,7 +54,7 @@ class CylinderState:
     time: float
     mass: np.ndarray          #: node masses P, A, B [kg]
     mass_tangent: np.ndarray  #: (3, ndir) mass tangents [kg/design unit]
-    rho_liquid: np.ndarray    #: Newton guess: liquid densities P, A, B [kg/m^3]
+    rho_liquid: list          #: Newton guess: liquid densities P, A, B [kg/m^3]
     linearisation: Optional[Linearisation] = None  #: Newton matrix parts at the last stage's solution
 
 
@@ -111,7 +111,8 @@ class HydraulicCylinder:
         rho = self.circuit.liquid_densities(
             [self.params.initial_pressure_p, self.params.initial_pressure_a, self.params.initial_pressure_b],
             self._c_float)
-        self.state = CylinderState(time, np.array(value(m)), self._design_tangent(m), rho)
+        self.state = CylinderState(time, np.array([value(mi) for mi in m]),
+                                   np.array([self._design_tangent(mi) for mi in m]), rho)
         stage = self._integrator.consistent(self._masses(), self._x, self._u, rho)
         self.state.linearisation = stage.linearisation
         return self._outputs(stage, self._x)
@@ -124,15 +125,16 @@ class HydraulicCylinder:
                 raise StepError(f"stroke {x!r} m empties a chamber (volumes P, A, B = {v} m^3)")
 
     def _design_tangent(self, y) -> np.ndarray:
-        """Design-direction part of a padded (array) dual's tangent (zeros for floats), one row per value."""
+        """Design-direction part of a padded dual's tangent (zeros for a float)."""
         if isinstance(y, Dual):
-            return y.d[..., N_UNKNOWNS:N_UNKNOWNS + self.ndir].copy()
-        return np.zeros(np.shape(y) + (self.ndir,))
+            return y.d[N_UNKNOWNS:N_UNKNOWNS + self.ndir].copy()
+        return np.zeros(self.ndir)
 
-    def _masses(self) -> Dual:
-        """State masses as a padded array dual; the interface slots start at zero each step."""
+    def _masses(self) -> list:
+        """State masses as padded duals; the interface slots start at zero each step."""
         s = self.state
-        return padded(s.mass, np.concatenate((s.mass_tangent, np.zeros((len(s.mass), 2))), axis=1))
+        pad = np.zeros(2)
+        return [padded(m, np.concatenate((dm, pad))) for m, dm in zip(s.mass, s.mass_tangent)]
 
     def do_step(self, time: float, dt: float) -> CylinderOutputs:
         """Advance the state from time to time + dt; state unchanged if StepError is raised."""
@@ -145,7 +147,8 @@ class HydraulicCylinder:
         start = integ.consistent(self._masses(), self._x, self._u, self.state.rho_liquid, self.state.linearisation)
         end = integ.advance(start, self._x, self._v, self._u, dt, self.params.substeps)
         out = self._outputs(end, self._x + self._v * dt)
-        self.state = CylinderState(time + dt, end.m_new.v.copy(), self._design_tangent(end.m_new), end.rho,
+        self.state = CylinderState(time + dt, np.array([m.v for m in end.m_new]),
+                                   np.array([self._design_tangent(m) for m in end.m_new]), list(end.rho),
                                    end.linearisation)
         return out
 
@@ -153,18 +156,17 @@ class HydraulicCylinder:
         b, p = stage.balance, stage.p
         f = self.circuit.force(p[1], p[2], x, self._v, self._c)
         nd = slice(N_UNKNOWNS, N_UNKNOWNS + self.ndir)
-        pv = [float(pi) for pi in p.v]
-        values = [f.v, *pv, b.flow_a, b.flow_b, b.flow_relief, b.flow_leakage, f.d[self._ix], f.d[self._iv]]
-        if not (np.isfinite(values).all() and np.isfinite(f.d).all() and np.isfinite(p.d).all()
+        values = [f.v, p[0].v, p[1].v, p[2].v, b.flow_a.v, b.flow_b.v, b.flow_relief.v,
+                  b.flow_leakage.v, f.d[self._ix], f.d[self._iv]]
+        if not (np.isfinite(values).all() and np.isfinite(f.d).all() and all(np.isfinite(pi.d).all() for pi in p)
                 and (f.e is None or np.isfinite(f.e).all())):
             raise StepError(f"non-finite outputs at t={self.state.time:g} s")
         return CylinderOutputs(
-            force=float(f.v), force_tangent=f.d[nd].copy(),
-            pressure_p=pv[0], pressure_a=pv[1], pressure_b=pv[2],
-            pressure_p_tangent=p.d[0, nd].copy(), pressure_a_tangent=p.d[1, nd].copy(),
-            pressure_b_tangent=p.d[2, nd].copy(),
-            flow_a=float(b.flow_a), flow_b=float(b.flow_b), flow_relief=float(b.flow_relief),
-            flow_leakage=float(b.flow_leakage),
+            force=f.v, force_tangent=f.d[nd].copy(),
+            pressure_p=p[0].v, pressure_a=p[1].v, pressure_b=p[2].v,
+            pressure_p_tangent=p[0].d[nd].copy(), pressure_a_tangent=p[1].d[nd].copy(),
+            pressure_b_tangent=p[2].d[nd].copy(),
+            flow_a=b.flow_a.v, flow_b=b.flow_b.v, flow_relief=b.flow_relief.v, flow_leakage=b.flow_leakage.v,
             dforce_dstroke=f.d[self._ix], dforce_dvelocity=f.d[self._iv],
             dforce_dstroke_tangent=f.e[0].copy() if f.e is not None else np.zeros(self.ndir),
             dforce_dvelocity_tangent=f.e[1].copy() if f.e is not None else np.zeros(self.ndir))

@@ -6,16 +6,14 @@ property call costs about a microsecond.  Pressure-temperature flashes are
 used only at initialisation.  Entrained air is a fixed mass fraction of the
 mixture, a polytropic ideal gas.
 
-All arguments may be floats, float arrays (one CoolProp update per entry) or
-:class:`~hydraulics.dual.Dual` numbers; the derivatives use the equation of state's
-analytic partial derivatives.
+All arguments may be floats or :class:`~hydraulics.dual.Dual` numbers; the
+derivatives use the equation of state's analytic partial derivatives.
 """
 from __future__ import annotations
 
 import CoolProp.CoolProp as CP
-import numpy as np
 
-from .dual import Dual, per_block, per_slot, value
+from .dual import Dual, value
 
 #: Specific gas constant of dry air [J/(kg K)].
 R_AIR = 287.05
@@ -66,37 +64,34 @@ class Fluid:
             raise FluidError(f"fluid: '{self.name}' is not a liquid at p={p:g} Pa, T={temperature:g} K")
 
     def _property(self, inputs: int, x, y, out: int, ix: int, iy: int):
-        """out(x, y) for the input pair (x, y), elementwise over arrays: d out = out_x dx + out_y dy and,
-        for duals with mixed second derivatives, e out = out_x e_x + out_y e_y + out_xx x_R⊗x_C
+        """out(x, y) for the input pair (x, y): d out = out_x dx + out_y dy and, for duals with
+        mixed second derivatives, e out = out_x e_x + out_y e_y + out_xx x_R⊗x_C
         + out_xy (x_R⊗y_C + y_R⊗x_C) + out_yy y_R⊗y_C (the equation of state's analytic partials)."""
         s = self._state
+        s.update(inputs, value(x), value(y))
+        self.property_calls += 1
+        r = s.keyed_output(out)
         xd, yd = isinstance(x, Dual), isinstance(y, Dual)
-        pairs = (x.pairs if xd else None) or (y.pairs if yd else None)
-        xs, ys = np.broadcast_arrays(np.asarray(value(x), dtype=float), np.asarray(value(y), dtype=float))
-        partials = [(out, ix, iy), (out, iy, ix)] if xd or yd else []
-        seconds = [(out, ix, iy, ix, iy), (out, ix, iy, iy, ix), (out, iy, ix, iy, ix)] if pairs else []
-        rows = []
-        for xv, yv in zip(xs.flat, ys.flat):
-            s.update(inputs, xv, yv)
-            rows.append([s.keyed_output(out)] + [s.first_partial_deriv(*a) for a in partials]
-                        + [s.second_partial_deriv(*a) for a in seconds])
-        self.property_calls += len(rows)
-        table = np.array(rows).T.reshape((-1,) + xs.shape)
-        r = table[0] if xs.ndim else float(table[0])
         if not xd and not yd:
             return r
-        fx, fy = table[1], table[2]
-        d = (x.d * per_slot(fx) if xd else 0.0) + (y.d * per_slot(fy) if yd else 0.0)
+        d = 0.0
+        if xd:
+            fx = s.first_partial_deriv(out, ix, iy)
+            d = x.d * fx
+        if yd:
+            fy = s.first_partial_deriv(out, iy, ix)
+            d = d + y.d * fy
+        pairs = (x.pairs if xd else None) or (y.pairs if yd else None)
         if pairs is None:
             return Dual(r, d)
-        fxx, fxy, fyy = table[3], table[4], table[5]
+        second = s.second_partial_deriv
         e = 0.0
         if xd:
-            e = pairs.square(x.d, fxx) + (0.0 if x.e is None else per_block(fx) * x.e)
+            e = pairs.square(x.d) * second(out, ix, iy, ix, iy) + (0.0 if x.e is None else fx * x.e)
         if yd:
-            e = e + pairs.square(y.d, fyy) + (0.0 if y.e is None else per_block(fy) * y.e)
+            e = e + pairs.square(y.d) * second(out, iy, ix, iy, ix) + (0.0 if y.e is None else fy * y.e)
         if xd and yd:
-            e = e + pairs.outer(x.d, y.d) * per_block(fxy)
+            e = e + pairs.outer(x.d, y.d) * second(out, ix, iy, iy, ix)
         return Dual(r, d, e, pairs)
 
     def pressure(self, rho, temperature):

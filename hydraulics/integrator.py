@@ -1,7 +1,6 @@
 """TR-BDF2 integration of the node mass balances, Newton iterations, exact tangents.
 
-Every implicit stage has the form (three nodes, unknowns the liquid densities rho_l, arrays
-over the nodes)
+Every implicit stage has the form (three nodes, unknowns the liquid densities rho_l)
 
     R(rho_l) = m(rho_l, x) - m_known - beta h mdot(rho_l, x) = 0,
 
@@ -17,8 +16,8 @@ A stage with beta = 0 makes the pressures consistent with given masses and volum
 Newton: the iterations evaluate R in floats, from a guess extrapolated linearly in time
 through the last two stages; the matrix J = M - beta h Mdot (M = dm/drho_l,
 Mdot = dmdot/drho_l) starts as the previous stage's, from its converged point, is kept
-while the updates contract fast, and is re-evaluated at the iterate (the float balance with
-the three unknowns seeded) after an update that does not.  The matrix only steers the
+while the updates contract fast, and is re-evaluated at the iterate (forward differences
+of the float balance) after an update that does not.  The matrix only steers the
 iteration: the tangents are taken at the converged point.
 
 Tangents: with tangent vectors carried by every input of a stage (dual numbers with
@@ -51,15 +50,17 @@ CHORD_CONTRACTION = 0.1
 #: ... and stops when the update is below the tolerance and the next one, estimated as e^2/e_prev, below
 #: this fraction of it (Newton's method leaves a quadratically small remainder; the chord, a linear one).
 CHORD_REMAINDER = 1e-5
+#: Relative density step of the forward differences that give the Newton matrix at an iterate.
+DIFFERENCE_STEP = 1e-9
 
 
 class StepError(RuntimeError):
     """An implicit stage did not converge; the step must be rejected."""
 
 
-def padded(v, tangent: np.ndarray) -> Dual:
-    """Dual with free leading slots for the unknowns' seeds, then the tangent (per value of an array v)."""
-    return Dual(v, np.concatenate((np.zeros(np.shape(v) + (N_UNKNOWNS,)), tangent), axis=-1))
+def padded(v: float, tangent: np.ndarray) -> Dual:
+    """Dual with free leading slots for the unknowns' seeds, then the tangent."""
+    return Dual(v, np.concatenate((np.zeros(N_UNKNOWNS), tangent)))
 
 
 class Linearisation:
@@ -74,8 +75,8 @@ class Linearisation:
     @classmethod
     def of(cls, balance) -> "Linearisation":
         """From a balance evaluated with the unknowns seeded in the leading slots."""
-        k = N_UNKNOWNS
-        return cls(balance.m.d[:, :k], balance.mdot.d[:, :k], np.diag(balance.p.d[:, :k]).copy())
+        rows = lambda ys: np.array([y.d[:N_UNKNOWNS] for y in ys])
+        return cls(rows(balance.m), rows(balance.mdot), np.diag(rows(balance.p)).copy())
 
     def matrix(self, beta_h: float) -> np.ndarray:
         """J = M - beta h Mdot."""
@@ -84,7 +85,7 @@ class Linearisation:
 
 class Stage:
     """Converged stage: liquid densities, the circuit balance (values), the node pressures and
-    net mass inflows with their total tangents (padded array duals), the new masses and the
+    net mass inflows with their total tangents (padded duals), the new masses and the
     linearisation at the solution."""
 
     def __init__(self, rho, balance, pressures, mdot, m_new, linearisation):
@@ -104,29 +105,38 @@ class StageSolver:
         self.c_float = c_float
         self.c_dual = c_dual
         self.tangent_seeds = np.eye(N_UNKNOWNS, N_UNKNOWNS + n_tangents)
-        self.newton_seeds = np.eye(N_UNKNOWNS)
         self.tolerance = tolerance
         self.max_iterations = max_iterations
         self.p_floor = c_float.tank_pressure
 
     def _residual(self, rho, m_known, beta_h, x, u, c):
-        """Balance and R = m - m_known - beta h mdot at liquid densities rho (an array, float or dual)."""
+        """Balance and R = m - m_known - beta h mdot at liquid densities rho (duals)."""
         b = self.circuit.balance(rho, x, u, c)
-        return b, b.m - m_known - beta_h * b.mdot
+        return b, [mi - mk - beta_h * md for mi, mk, md in zip(b.m, m_known, b.mdot)]
 
     def _linearise(self, rho, m_known, beta_h, x, u):
-        """Pressures, residual values and the linearisation at rho, from one evaluation of the float
-        balance with the three unknowns seeded (duals of three slots)."""
-        b, r = self._residual(Dual(rho, self.newton_seeds), m_known, beta_h, x, u, self.c_float)
-        return b.p.v, r.v, Linearisation.of(b)
+        """Pressures, residual values and the linearisation at rho by forward differences of the float
+        balance, column j from rho_j + delta_j with delta_j = DIFFERENCE_STEP rho_j.  This matrix only
+        steers the Newton iteration: the converged point, and so its tangents, do not depend on it."""
+        base = self.circuit.balance(rho, x, u, self.c_float)
+        columns = []
+        for j in range(N_UNKNOWNS):
+            shifted = list(rho)
+            shifted[j] = rho[j] * (1.0 + DIFFERENCE_STEP)
+            b = self.circuit.balance(shifted, x, u, self.c_float)
+            delta = shifted[j] - rho[j]
+            columns.append([[(yj - y0) / delta for yj, y0 in zip(getattr(b, name), getattr(base, name))]
+                            for name in ("m", "mdot", "p")])
+        mass, inflow, pressure = (np.array([col[k] for col in columns]).T for k in range(3))
+        r = [mi - mk - beta_h * md for mi, mk, md in zip(base.m, m_known, base.mdot)]
+        return base.p, r, Linearisation(mass, inflow, np.diag(pressure).copy())
 
     def _values(self, rho, m_known, beta_h, x, u):
         """Pressures and residual values at rho (floats: no derivatives)."""
         b, r = self._residual(rho, m_known, beta_h, x, u, self.c_float)
         return b.p, r
 
-    def _newton(self, m_known, beta_h: float, x: float, u: float, rho, linearisation=None,
-                fallback=None) -> np.ndarray:
+    def _newton(self, m_known, beta_h: float, x: float, u: float, rho, linearisation=None, fallback=None) -> list:
         """Converged liquid densities (damped Newton, pressures kept positive).
 
         The Newton matrix J = M - beta h Mdot is kept from one iterate to the next (a chord iteration)
@@ -142,7 +152,7 @@ class StageSolver:
         stagnates below STAGNATION * tolerance (water pressures from density-temperature inputs are
         resolved only to ~1e-4 Pa).
         """
-        rho = np.array(rho, dtype=float)
+        rho = list(rho)
         lin = linearisation
         newton = lin is None
         inverse = step = None
@@ -155,26 +165,25 @@ class StageSolver:
                     p, r = self._values(rho, m_known, beta_h, x, u)
             except ValueError:
                 if step is None and fallback is not None:
-                    rho, fallback = np.array(fallback, dtype=float), None
+                    rho, fallback = list(fallback), None
                     continue
                 if step is None:
                     raise StepError("circuit equations not defined at the initial guess") from None
-                step = 0.5 * step
-                rho = rho - step
+                step = [0.5 * si for si in step]
+                rho = [ri - si for ri, si in zip(rho, step)]
                 continue
             if newton or inverse is None:
                 try:
                     inverse = np.linalg.inv(lin.matrix(beta_h))
                 except np.linalg.LinAlgError:
                     raise StepError("singular Newton matrix") from None
-            step = -(inverse @ r)
-            dp = lin.pressure * step
-            falling = p + dp < 0.1 * p
-            alpha = min(1.0, (0.9 * p[falling] / -dp[falling]).min()) if falling.any() else 1.0
+            step = (-(inverse @ r)).tolist()
+            dp = [dpdrho * si for dpdrho, si in zip(lin.pressure, step)]
+            alpha = min([1.0] + [0.9 * pi / -dpi for pi, dpi in zip(p, dp) if pi + dpi < 0.1 * pi])
             if alpha < 1.0:
-                step = alpha * step
-            rho = rho + step
-            e = (np.abs(dp) / np.maximum(p, self.p_floor)).max()
+                step = [alpha * si for si in step]
+            rho = [ri + si for ri, si in zip(rho, step)]
+            e = max(abs(dpi) / max(pi, self.p_floor) for pi, dpi in zip(p, dp))
             stagnating = e > 0.5 * e_prev
             if alpha == 1.0 and (
                     (e <= self.tolerance and (newton or stagnating
@@ -186,29 +195,32 @@ class StageSolver:
         raise StepError(f"Newton did not converge in {self.max_iterations} iterations "
                         f"(pressures {p if step is not None else '?'} Pa)")
 
-    def solve(self, m_known: Dual, beta_h: float, x: Dual, u: float, rho_guess, linearisation=None,
+    def solve(self, m_known, beta_h: float, x: Dual, u: float, rho_guess, linearisation=None,
               fallback=None) -> Stage:
-        """Solve one stage; m_known (array) and x are padded duals (value + tangents, optionally ``e``);
+        """Solve one stage; m_known and x are padded duals (value + tangents, optionally ``e``);
         ``linearisation``: a nearby stage's, for the first Newton iterations; ``fallback``: the guess
         if the equations are not defined at ``rho_guess``."""
-        rho = self._newton(m_known.v, beta_h, x.v, u, rho_guess, linearisation, fallback)
+        rho = self._newton([mk.v for mk in m_known], beta_h, x.v, u, rho_guess, linearisation, fallback)
         if x.e is None:
-            b, r = self._residual(Dual(rho, self.tangent_seeds), m_known, beta_h, x, u, self.c_dual)
-            drho = self._implicit_tangents(r)
-            p, mdot = (padded(y.v, self._total_tangent(y, drho)) for y in (b.p, b.mdot))
+            b, r = self._residual([Dual(ri, si) for ri, si in zip(rho, self.tangent_seeds)], m_known, beta_h, x, u,
+                                  self.c_dual)
+            jac, drho = self._implicit_tangents(r)
+            p, mdot = ([padded(y.v, self._total_tangent(y, drho)) for y in ys] for ys in (b.p, b.mdot))
         else:
             b, p, mdot = self._second_order(rho, m_known, beta_h, x, u)
-        return Stage(rho, b, p, mdot, m_known + beta_h * mdot, Linearisation.of(b))
+        return Stage(rho, b, p, mdot, [mk + beta_h * md for mk, md in zip(m_known, mdot)], Linearisation.of(b))
 
     @staticmethod
     def _implicit_tangents(r):
-        """drho_l = -J^-1 dR/dinputs . tangents from a residual seeded in the unknowns (J = dR/drho_l)."""
-        return -np.linalg.solve(r.d[:, :N_UNKNOWNS], r.d[:, N_UNKNOWNS:])
+        """J = dR/drho_l and drho_l = -J^-1 dR/dinputs . tangents from a residual seeded in the unknowns."""
+        d = np.array([ri.d for ri in r])
+        jac = d[:, :N_UNKNOWNS]
+        return jac, -np.linalg.solve(jac, d[:, N_UNKNOWNS:])
 
     @staticmethod
     def _total_tangent(y, drho):
         """dY = dY/dinputs + dY/drho_l drho_l (without the unknowns' slots)."""
-        return y.d[:, N_UNKNOWNS:] + y.d[:, :N_UNKNOWNS] @ drho
+        return y.d[N_UNKNOWNS:] + y.d[:N_UNKNOWNS] @ drho
 
     def _second_order(self, rho, m_known, beta_h, x, u):
         """Balance, pressures and mass inflows with total tangents and mixed second derivatives.
@@ -227,19 +239,21 @@ class StageSolver:
         # every slot as a row: slices index by views, and a row of a product depends only on that row of
         # its factors, so the unused rows (the design directions') do not touch the used ones
         extended = MixedPairs(slice(None), slice(0, design.stop))
+        zero = extended.zeros(len(x.d))
 
         def lifted(y):
             """y with its mixed block moved into the extended layout (the unknowns' rows and columns zero)."""
-            e = extended.zeros(y.d.shape[-1], np.shape(y.v))
+            e = zero.copy()
             if y.e is not None:
-                e[..., interface, design] = y.e
+                e[interface, design] = y.e
             return Dual(y.v, y.d, e, extended)
 
-        seeded = Dual(rho, self.tangent_seeds, extended.zeros(self.tangent_seeds.shape[1], rho.shape), extended)
-        b, r = self._residual(seeded, lifted(m_known), beta_h, lifted(x), u, self.c_dual)
+        b, r = self._residual([Dual(ri, si, zero, extended) for ri, si in zip(rho, self.tangent_seeds)],
+                              [lifted(mk) for mk in m_known], beta_h, lifted(x), u, self.c_dual)
         # all at once for the residuals R and the outputs Y = (p, mdot): rows of d and stacked blocks e
-        d = np.concatenate((r.d, b.p.d, b.mdot.d))
-        e = np.concatenate((r.e, b.p.e, b.mdot.e))
+        ys = r + b.p + b.mdot
+        d = np.array([y.d for y in ys])
+        e = np.array([zero if y.e is None else y.e for y in ys])
         jac = d[:k, :k]
         drho = -np.linalg.solve(jac, d[:k, k:])
         rho_r, rho_c = drho[:, interface.start - k:interface.stop - k], drho[:, design.start - k:design.stop - k]
@@ -249,9 +263,8 @@ class StageSolver:
         outputs = d[k:]
         tangents = outputs[:, k:] + outputs[:, :k] @ drho
         second = chained[k:] + np.tensordot(outputs[:, :k], e_rho, axes=1)
-        p, mdot = (Dual(y.v, padded(y.v, t).d, s, pairs)
-                   for y, t, s in zip((b.p, b.mdot), np.split(tangents, 2), np.split(second, 2)))
-        return b, p, mdot
+        total = [Dual(y.v, padded(0.0, dy).d, ey, pairs) for y, dy, ey in zip(ys[k:], tangents, second)]
+        return b, total[:k], total[k:]
 
 
 class TRBDF2:
@@ -276,10 +289,10 @@ class TRBDF2:
         guess = start.rho
         for j in range(substeps):
             m_n, mdot_n = stage.m_new, stage.mdot
-            m_tr = m_n + (0.5 * GAMMA * h) * mdot_n
+            m_tr = [mi + (0.5 * GAMMA * h) * md for mi, md in zip(m_n, mdot_n)]
             tr = solve(m_tr, 0.5 * GAMMA * h, x0 + v * ((j + GAMMA) * h), u, guess, stage.linearisation,
                        stage.rho)
-            m_bdf = a * tr.m_new - b * m_n
+            m_bdf = [a * mg - b * mi for mg, mi in zip(tr.m_new, m_n)]
             rho_n = stage.rho
             stage = solve(m_bdf, beta2 * h, x0 + v * ((j + 1) * h), u,
                           _extrapolated(tr.rho, rho_n, (1.0 - GAMMA) / GAMMA), tr.linearisation, tr.rho)
@@ -287,6 +300,6 @@ class TRBDF2:
         return stage
 
 
-def _extrapolated(rho, rho_before, ratio: float) -> np.ndarray:
+def _extrapolated(rho, rho_before, ratio: float) -> list:
     """Newton's initial guess rho + ratio (rho - rho_before): linear in time through the last two stages."""
-    return rho + ratio * (rho - rho_before)
+    return [r + ratio * (r - rb) for r, rb in zip(rho, rho_before)]
