@@ -170,8 +170,7 @@ class Circuit:
     def constants(self, values: dict) -> SimpleNamespace:
         """Derived constants from parameter values (floats or duals): areas, mixture, pump mass flow.
 
-        A_A = pi/4 D^2, A_B = pi/4 (D^2 - d^2), mdot_p = rho_mix(p_T) Q_p, G_r = Q_p / dp_override,
-        the absolute relief cracking pressure p_T + p_cr, rho_mix(p_T)/2 and dp_reg^2.
+        A_A = pi/4 D^2, A_B = pi/4 (D^2 - d^2), mdot_p = rho_mix(p_T) Q_p, G_r = Q_p / dp_override.
         """
         c = SimpleNamespace(**values)
         c.area_a = math.pi / 4.0 * c.bore * c.bore
@@ -183,9 +182,6 @@ class Circuit:
         c.rho_tank = c.mixture.density_at_pressure(c.tank_pressure)
         c.mdot_pump = c.rho_tank * c.pump_flow
         c.relief_conductance = c.pump_flow / c.relief_override
-        c.relief_cracking = c.tank_pressure + c.relief_pressure
-        c.half_rho_tank = 0.5 * c.rho_tank
-        c.regularisation_pressure_squared = c.regularisation_pressure * c.regularisation_pressure
         return c
 
     @staticmethod
@@ -220,30 +216,29 @@ class Circuit:
         q_bt = self._edge(max(u, 0.0), p_b - p_t, c)
         q_pb = self._edge(max(-u, 0.0), p_p - p_b, c)
         q_at = self._edge(max(-u, 0.0), p_a - p_t, c)
-        q_r = c.relief_conductance * softplus(p_p - c.relief_cracking, c.relief_smoothing)
+        q_r = c.relief_conductance * softplus(p_p - p_t - c.relief_pressure, c.relief_smoothing)
         q_l = c.piston_leakage * (p_a - p_b)
-        # an edge's mass flow is its volumetric flow times the mean of its two nodes' densities
-        h_p, h_a, h_b = (0.5 * r for r in rho)
-        h_t = c.half_rho_tank
-        mdot_pa = (h_p + h_a) * q_pa
-        mdot_pb = (h_p + h_b) * q_pb
-        mdot_at = (h_a + h_t) * q_at
-        mdot_bt = (h_b + h_t) * q_bt
-        mdot_l = (h_a + h_b) * q_l
-        mdot = [c.mdot_pump - (h_p + h_t) * q_r - mdot_pa - mdot_pb,
+        rho_p, rho_a, rho_b = rho
+        rho_t = c.rho_tank
+        mdot_pa = 0.5 * (rho_p + rho_a) * q_pa
+        mdot_pb = 0.5 * (rho_p + rho_b) * q_pb
+        mdot_at = 0.5 * (rho_a + rho_t) * q_at
+        mdot_bt = 0.5 * (rho_b + rho_t) * q_bt
+        mdot_l = 0.5 * (rho_a + rho_b) * q_l
+        mdot = [c.mdot_pump - 0.5 * (rho_p + rho_t) * q_r - mdot_pa - mdot_pb,
                 mdot_pa - mdot_at - mdot_l,
                 mdot_pb - mdot_bt + mdot_l]
-        return SimpleNamespace(p=p, m=m, mdot=mdot, flow_a=value(q_pa) - value(q_at),
-                               flow_b=value(q_pb) - value(q_bt), flow_relief=value(q_r),
-                               flow_leakage=value(q_l))
+        return SimpleNamespace(p=p, m=m, mdot=mdot, flow_a=q_pa - q_at, flow_b=q_pb - q_bt,
+                               flow_relief=q_r, flow_leakage=q_l)
 
     @staticmethod
     def _edge(opening: float, dp, c):
-        """Valve metering edge: Q = (G_v + C_v a (dp^2 + dp_reg^2)^(-1/4)) dp."""
+        """Valve metering edge: Q = C_v a dp / (dp^2 + dp_reg^2)^(1/4) + G_v dp."""
+        q = c.valve_leakage * dp
         if opening > 0.0:
-            return (c.valve_leakage + (c.valve_flow_coefficient * opening)
-                    * (dp * dp + c.regularisation_pressure_squared) ** -0.25) * dp
-        return c.valve_leakage * dp
+            q = q + (c.valve_flow_coefficient * opening) * dp * (
+                dp * dp + c.regularisation_pressure * c.regularisation_pressure) ** -0.25
+        return q
 
     @staticmethod
     def force(p_a, p_b, x, v, c):

@@ -156,8 +156,8 @@ class HydraulicCylinder:
         b, p = stage.balance, stage.p
         f = self.circuit.force(p[1], p[2], x, self._v, self._c)
         nd = slice(N_UNKNOWNS, N_UNKNOWNS + self.ndir)
-        values = [f.v, p[0].v, p[1].v, p[2].v, b.flow_a, b.flow_b, b.flow_relief, b.flow_leakage,
-                  f.d[self._ix], f.d[self._iv]]
+        values = [f.v, p[0].v, p[1].v, p[2].v, b.flow_a.v, b.flow_b.v, b.flow_relief.v,
+                  b.flow_leakage.v, f.d[self._ix], f.d[self._iv]]
         if not (np.isfinite(values).all() and np.isfinite(f.d).all() and all(np.isfinite(pi.d).all() for pi in p)
                 and (f.e is None or np.isfinite(f.e).all())):
             raise StepError(f"non-finite outputs at t={self.state.time:g} s")
@@ -166,7 +166,7 @@ class HydraulicCylinder:
             pressure_p=p[0].v, pressure_a=p[1].v, pressure_b=p[2].v,
             pressure_p_tangent=p[0].d[nd].copy(), pressure_a_tangent=p[1].d[nd].copy(),
             pressure_b_tangent=p[2].d[nd].copy(),
-            flow_a=b.flow_a, flow_b=b.flow_b, flow_relief=b.flow_relief, flow_leakage=b.flow_leakage,
+            flow_a=b.flow_a.v, flow_b=b.flow_b.v, flow_relief=b.flow_relief.v, flow_leakage=b.flow_leakage.v,
             dforce_dstroke=f.d[self._ix], dforce_dvelocity=f.d[self._iv],
             dforce_dstroke_tangent=f.e[0].copy() if f.e is not None else np.zeros(self.ndir),
             dforce_dvelocity_tangent=f.e[1].copy() if f.e is not None else np.zeros(self.ndir))

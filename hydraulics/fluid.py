@@ -114,17 +114,16 @@ class AirMixture:
         rho_l0 = fluid.liquid_density(p0, temperature)
         air = alpha0 * self.rho_a0
         #: air mass fraction x_a = alpha0 rho_a0 / (alpha0 rho_a0 + (1 - alpha0) rho_l0)
-        self.air_mass_fraction = xa = air / (air + (1.0 - alpha0) * rho_l0)
-        #: the constants of density(): (1 - x_a), x_a / rho_a0, 1/p0
-        self._liquid_part, self._air_part, self._inverse_p0 = 1.0 - xa, xa / self.rho_a0, 1.0 / p0
+        self.air_mass_fraction = air / (air + (1.0 - alpha0) * rho_l0)
 
     def air_density(self, p):
         """rho_a = rho_a0 (p/p0)^(1/n)."""
         return self.rho_a0 * (p / self.p0) ** (1.0 / self.n)
 
     def density(self, rho_l, p):
-        """Mixture density 1/v, v = (1 - x_a)/rho_l + x_a/rho_a(p) = (1 - x_a)/rho_l + (x_a/rho_a0) (p/p0)^(-1/n)."""
-        return 1.0 / (self._liquid_part / rho_l + self._air_part * (p * self._inverse_p0) ** (-1.0 / self.n))
+        """Mixture density 1/v, v = (1 - x_a)/rho_l + x_a/rho_a(p)."""
+        xa = self.air_mass_fraction
+        return 1.0 / ((1.0 - xa) / rho_l + xa / self.air_density(p))
 
     def density_at_pressure(self, p):
         """Mixture density at pressure p, liquid density by p-T flash (initialisation only)."""
