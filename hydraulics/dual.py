@@ -13,8 +13,7 @@ Newton Jacobian, their tangents and (with ``e``) the tangents of that Jacobian:
     f(a).e   = f'(a) e_a + f''(a) a_R ⊗ a_C
 
 Plain floats mix freely with duals (constants), and first-order duals with
-second-order ones (their ``e`` is zero).  ``d`` and ``e`` are stored as one vector, so that
-the linear part of an operation (a sum, a product's f' terms) is one numpy call.
+second-order ones (their ``e`` is zero).
 """
 from __future__ import annotations
 
@@ -27,15 +26,10 @@ import numpy as np
 @dataclass(frozen=True, eq=False)
 class MixedPairs:
     """Which derivative slots form the rows R and the columns C of the mixed block ``e``
-    (slices with an explicit stop, or integer index arrays)."""
+    (slices or integer index arrays)."""
 
     rows: slice | np.ndarray
     cols: slice | np.ndarray
-
-    def __post_init__(self):
-        cols = self.cols
-        width = len(range(*cols.indices(cols.stop))) if isinstance(cols, slice) else len(cols)
-        object.__setattr__(self, "width", width)     # |C|, the row length of a block
 
     def zeros(self, n: int) -> np.ndarray:
         """An empty block for derivative vectors of length n."""
@@ -47,79 +41,65 @@ class MixedPairs:
         r, c = self.rows, self.cols
         return a[r, None] * b[c] + b[r, None] * a[c]
 
+    def square(self, a: np.ndarray) -> np.ndarray:
+        """a_R ⊗ a_C."""
+        return a[self.rows, None] * a[self.cols]
+
 
 class Dual:
-    """Value ``v`` with directional derivatives ``d`` (and mixed second derivatives ``e`` on ``pairs``).
+    """Value ``v`` with directional derivatives ``d`` (and mixed second derivatives ``e`` on ``pairs``)."""
 
-    Both are stored in one vector ``g = [d, e.ravel()]`` (just ``d`` without a mixed block), so that the
-    linear part of every operation is one numpy call for d and e together.
-    """
-
-    __slots__ = ("v", "g", "n", "pairs")
+    __slots__ = ("v", "d", "e", "pairs")
 
     def __init__(self, v: float, d: np.ndarray, e: np.ndarray | None = None, pairs: MixedPairs | None = None):
         self.v = v
-        self.n = len(d)
-        self.g = d if e is None else np.concatenate((d, e.ravel()))
-        self.pairs = pairs if e is not None else None
-
-    @property
-    def d(self) -> np.ndarray:
-        """First derivatives, one per slot."""
-        return self.g[:self.n]
-
-    @property
-    def e(self) -> np.ndarray | None:
-        """Mixed block e[r, c] (rows ``pairs.rows``, columns ``pairs.cols``), None for a first-order dual."""
-        return None if self.pairs is None else self.g[self.n:].reshape(-1, self.pairs.width)
+        self.d = d
+        self.e = e
+        self.pairs = pairs
 
     def __repr__(self) -> str:
         return f"Dual({self.v!r}, {self.d!r}{'' if self.e is None else f', e={self.e!r}'})"
 
     def _unary(self, f: float, df: float, d2f: float) -> "Dual":
-        """f(self) from f, f' and f'' at self.v: g = f' g_a, then e += f'' a_R ⊗ a_C."""
-        g = self.g * df
+        """f(self) from f, f' and f'' at self.v."""
+        d, e = self.d, self.e
+        if e is None:
+            return Dual(f, d * df)
         pairs = self.pairs
-        if pairs is not None:
-            n = self.n
-            d = self.g[:n]
-            e = g[n:].reshape(-1, pairs.width)
-            e += d[pairs.rows, None] * (d2f * d[pairs.cols])
-        return _dual(f, g, self.n, pairs)
+        return Dual(f, d * df, e * df + d[pairs.rows, None] * (d2f * d[pairs.cols]), pairs)
 
     def __add__(self, o):
         if isinstance(o, Dual):
-            if len(self.g) == len(o.g):
-                return _dual(self.v + o.v, self.g + o.g, self.n, self.pairs or o.pairs)
-            return _dual(self.v + o.v, *_linear(self, 1.0, o, 1.0))
-        return _dual(self.v + o, self.g, self.n, self.pairs)
+            return Dual(self.v + o.v, self.d + o.d, *_sum_e(self, o, 1.0))
+        return Dual(self.v + o, self.d, self.e, self.pairs)
 
     __radd__ = __add__
 
     def __sub__(self, o):
         if isinstance(o, Dual):
-            if len(self.g) == len(o.g):
-                return _dual(self.v - o.v, self.g - o.g, self.n, self.pairs or o.pairs)
-            return _dual(self.v - o.v, *_linear(self, 1.0, o, -1.0))
-        return _dual(self.v - o, self.g, self.n, self.pairs)
+            return Dual(self.v - o.v, self.d - o.d, *_sum_e(self, o, -1.0))
+        return Dual(self.v - o, self.d, self.e, self.pairs)
 
     def __rsub__(self, o):
-        return _dual(o - self.v, -self.g, self.n, self.pairs)
+        return Dual(o - self.v, -self.d, None if self.e is None else -self.e, self.pairs)
 
     def __neg__(self):
-        return _dual(-self.v, -self.g, self.n, self.pairs)
+        return Dual(-self.v, -self.d, None if self.e is None else -self.e, self.pairs)
 
     def __mul__(self, o):
         if isinstance(o, Dual):
-            g, n, pairs = _linear(self, o.v, o, self.v)
-            if pairs is not None:
-                a, b = self.g[:n], o.g[:n]
-                r, c = pairs.rows, pairs.cols
-                e = g[n:].reshape(-1, pairs.width)
-                e += a[r, None] * b[c]
-                e += b[r, None] * a[c]
-            return _dual(self.v * o.v, g, n, pairs)
-        return _dual(self.v * o, self.g * o, self.n, self.pairs)
+            a, b = self.d, o.d
+            pairs = self.pairs or o.pairs
+            if pairs is None:
+                return Dual(self.v * o.v, a * o.v + b * self.v)
+            r, c = pairs.rows, pairs.cols
+            e = a[r, None] * b[c] + b[r, None] * a[c]
+            if self.e is not None:
+                e += o.v * self.e
+            if o.e is not None:
+                e += self.v * o.e
+            return Dual(self.v * o.v, a * o.v + b * self.v, e, pairs)
+        return Dual(self.v * o, self.d * o, None if self.e is None else self.e * o, self.pairs)
 
     __rmul__ = __mul__
 
@@ -132,7 +112,7 @@ class Dual:
         if isinstance(o, Dual):
             if self.pairs is None and o.pairs is None:
                 q = self.v / o.v
-                return _dual(q, (self.g - o.g * q) / o.v, self.n, None)
+                return Dual(q, (self.d - o.d * q) / o.v)
             return self * o.reciprocal()
         return self * (1.0 / o)
 
@@ -150,23 +130,14 @@ class Dual:
         return self._unary(r, df, (a - 1.0) * df / self.v)
 
 
-def _dual(v, g: np.ndarray, n: int, pairs: MixedPairs | None) -> Dual:
-    """Dual from its stored parts (no copy)."""
-    y = Dual.__new__(Dual)
-    y.v, y.g, y.n, y.pairs = v, g, n, pairs
-    return y
-
-
-def _linear(a: Dual, wa: float, b: Dual, wb: float):
-    """(g, n, pairs) of the stored vector wa g_a + wb g_b (a first-order operand adds to d only)."""
-    ga, gb, n = a.g, b.g, a.n
-    if len(ga) == len(gb):
-        return ga * wa + gb * wb, n, a.pairs or b.pairs
-    if len(ga) < len(gb):
-        ga, wa, gb, wb = gb, wb, ga, wa
-    g = ga * wa
-    g[:n] += gb * wb
-    return g, n, a.pairs or b.pairs
+def _sum_e(a: Dual, b: Dual, sign: float):
+    """(e, pairs) of a + sign b."""
+    ae, be = a.e, b.e
+    if be is None:
+        return ae, a.pairs
+    if ae is None:
+        return (be if sign > 0.0 else -be), b.pairs
+    return (ae + be if sign > 0.0 else ae - be), a.pairs
 
 
 def value(x) -> float:

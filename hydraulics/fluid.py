@@ -74,14 +74,25 @@ class Fluid:
         xd, yd = isinstance(x, Dual), isinstance(y, Dual)
         if not xd and not yd:
             return r
-        pairs = (x.pairs if xd else None) or (y.pairs if yd else None)
-        second = s.second_partial_deriv if pairs is not None else lambda *_: 0.0
-        result = x._unary(r, s.first_partial_deriv(out, ix, iy), second(out, ix, iy, ix, iy)) if xd else r
+        d = 0.0
+        if xd:
+            fx = s.first_partial_deriv(out, ix, iy)
+            d = x.d * fx
         if yd:
-            result = result + y._unary(0.0, s.first_partial_deriv(out, iy, ix), second(out, iy, ix, iy, ix))
-        if xd and yd and pairs is not None:
-            result.e[...] += pairs.outer(x.d, y.d) * second(out, ix, iy, iy, ix)
-        return result
+            fy = s.first_partial_deriv(out, iy, ix)
+            d = d + y.d * fy
+        pairs = (x.pairs if xd else None) or (y.pairs if yd else None)
+        if pairs is None:
+            return Dual(r, d)
+        second = s.second_partial_deriv
+        e = 0.0
+        if xd:
+            e = pairs.square(x.d) * second(out, ix, iy, ix, iy) + (0.0 if x.e is None else fx * x.e)
+        if yd:
+            e = e + pairs.square(y.d) * second(out, iy, ix, iy, ix) + (0.0 if y.e is None else fy * y.e)
+        if xd and yd:
+            e = e + pairs.outer(x.d, y.d) * second(out, ix, iy, iy, ix)
+        return Dual(r, d, e, pairs)
 
     def pressure(self, rho, temperature):
         """Liquid pressure p(rho, T) from the EOS (density-temperature inputs, no flash)."""
