@@ -11,11 +11,14 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
+from pythonfmu import Fmi2Causality, Real
 
 from driver.fmus import ROOT, build_mechanism, build_pair
 from driver.master import FmuSlave
+from flexmbs.cosim import MechanismStepper
 from flexmbs.scene import load_scene
-from flexmbs.sensitivity import simulate_with_sensitivities
+from flexmbs.sensitivity import DesignPartials, simulate_with_sensitivities
+from mechanism_fmu import FlexibleMechanism, design_partials, scene_interface
 
 H, T = 4e-3, 0.02
 
@@ -134,3 +137,40 @@ def test_bad_parameter_gives_an_error_naming_it(pair, name, value):
     # pythonfmu turns the raised exception into Fatal after our Error log line
     assert 'fmi2ExitInitializationMode returned' in result['message']
     assert f'[Error] invalid parameter {name}' in result['message'] and result['finite']
+
+
+def test_instances_share_the_invariant_partials_of_one_design_and_only_of_that_design():
+    """mechanism_fmu keeps ∂I/∂d per scene content and design: the same design gives the same object, another
+    design its own partials, equal to a fresh DesignPartials; a stepper refuses partials of another design."""
+    interface = scene_interface(ROOT / 'models' / 'slider_crank.toml')
+    start = interface.scene.check_design()
+    first = design_partials(interface, start)
+    assert design_partials(interface, list(start)) is first
+    moved = start * np.linspace(0.9, 1.1, len(start))
+    shared, fresh = design_partials(interface, moved), DesignPartials(interface.scene, moved)
+    assert shared is not first
+    np.testing.assert_array_equal(shared.mass_gradient, fresh.mass_gradient)
+    for name, parts in fresh.bodies.items():
+        for mine, theirs in zip(shared.bodies[name], parts):
+            assert (mine is None) == (theirs is None)
+            if theirs is not None:
+                for field in ('Sbar', 'h', 'J1', 'Kg', 'axial'):
+                    np.testing.assert_array_equal(getattr(mine, field), getattr(theirs, field))
+                for field in ('S', 'Mff', 'K', 'S_sigma'):
+                    assert (getattr(mine, field) != getattr(theirs, field)).nnz == 0, field
+    with pytest.raises(ValueError, match='design partials are for the design'):
+        MechanismStepper(interface.scene, moved, partials=first)
+
+
+def test_the_array_finiteness_check_covers_every_real_output(tmp_path):
+    """CheckedSlave.do_step answers OK only with finite outputs; the mechanism checks its output arrays at once
+    (`outputs_finite`) instead of reading each output.  With every array NaN, every Real output reads NaN
+    and is named: no output escapes the array check."""
+    (tmp_path / 'scene.toml').write_text((ROOT / 'models' / 'slider_crank.toml').read_text())
+    (tmp_path / 'models').symlink_to(ROOT / 'models')
+    fmu = FlexibleMechanism(instance_name='probe', resources=str(tmp_path))
+    assert fmu.outputs_finite() and fmu.non_finite_outputs() == []
+    fmu.out = {key: np.full_like(np.asarray(value, dtype=float), np.nan) for key, value in fmu.out.items()}
+    outputs = [v for v in fmu.vars.values() if v.causality == Fmi2Causality.output and isinstance(v, Real)]
+    assert not fmu.outputs_finite()
+    assert len(outputs) > 10 and len(fmu.non_finite_outputs()) == len(outputs)
