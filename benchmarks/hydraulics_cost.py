@@ -33,9 +33,10 @@ from pathlib import Path
 import numpy as np
 from _common import RESULTS, ROOT, load_scene  # noqa: E402  (puts fmu_src on sys.path)
 
-#: hydraulics/ as on main before issue 13 (186e73a), and after the chord Newton with the merged tangent
-#: pass (4b9f395, branch hyd-speed)
-REFS = ('186e73a', '4b9f395')
+#: hydraulics/ as on main before issue 13 (186e73a), after the chord Newton with the merged tangent
+#: pass (4b9f395, branch hyd-speed), and on main after the difference matrix and the extrapolated guess
+#: (94efeca).  The balance over node arrays, measured and reverted, is 32d001c (pass it with --refs).
+REFS = ('186e73a', '4b9f395', '94efeca')
 SCENES = {'tyrolean_weir_coarse': 8, 'lever_cylinder': 3}      # scene -> design directions k
 FLUID = 'n-Dodecane'
 TEMPERATURES = (303.15, 313.15, 323.15)                         # K
