@@ -39,19 +39,19 @@ SOURCE = Path(__file__).resolve().parent / 'kernels.py'
 
 
 def float64_signatures():
-    """The float64 argument types of the kernels the engine calls from Python: state slices and
-    dense invariants and marker jets C-contiguous (`Body.motion`, `Invariants.kernel_arrays`,
-    `ConstraintSet.evaluate`), CSR and marker indices int64.
+    """The float64 argument types of the kernels the engine calls from Python: state, packed bodies, state
+    slices, dense invariants and marker jets C-contiguous (`bodies.BodySet`, `Body.motion`,
+    `Invariants.kernel_arrays`, `ConstraintSet.evaluate`), CSR, table and marker indices int64.
     (numba types, not strings: numba files a kernel compiled for a string signature under another
     cache key than the same kernel compiled as a callee.)"""
     from numba import types as t
     V, M, T, I, I2 = t.float64[::1], t.float64[:, ::1], t.float64[:, :, ::1], t.int64[::1], t.int64[:, ::1]
     B = t.boolean[:, ::1]
     csr = (V, I, I)
-    return {                 # the most expensive first (body_jacobian: about half of the compile)
-        'body_jacobian': [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64, M)],
-        **{fn: [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64)]
-           for fn in ('body_terms', 'body_residual')},
+    return {                 # the most expensive first (bodies_jacobian: about half of the compile)
+        'bodies_jacobian': [(V, V, V, V, I, I2, V, V, V, V)],
+        'body_terms': [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64)],
+        'bodies_residual': [(V, V, V, V, I, I2, V)],
         'marker_jets': [(V, V, V, I2, I2, I2, V, M, T, B)],
         'gbar_transpose_jacobian': [(V,)],
         'levi_civita': [()],
