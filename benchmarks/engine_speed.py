@@ -8,8 +8,8 @@ into a temporary folder.  Reported per run: CPU time of the time loop
 (process time, after one short warm-up run), CPU s per simulated s, ms per step, Newton
 iterations per step, the warm-up's time, and for this engine the time its import took to load
 the compiled kernels from the cache (`flexmbs.compiled.LOAD_CPU_SECONDS`).  The compile time
-proper is measured with an empty kernel cache: a first process compiles, a second fresh
-process must only load.  With ``--repeat N`` every (engine, scene) runs N times, the engines
+proper is measured with an empty kernel cache, for every compiled engine (this one and each compiled
+reference, one after the other): a first process compiles, a second fresh process must only load.  With ``--repeat N`` every (engine, scene) runs N times, the engines
 alternating, and the median CPU time is reported (with the least and the greatest).
 
     python benchmarks/engine_speed.py [--quick] [--reference TAG ...] [--repeat N]
@@ -91,11 +91,14 @@ def main():
                 tf.extractall(folder, filter='data')
             engines[ref] = folder / 'fmu_src'
         engines['this engine'] = ROOT / 'fmu_src'
-        cold = dict(os.environ, FLEXMBS_CACHE_DIR=str(Path(tmp) / 'kernel-cache'))
-        for label in ('compiling the kernels into an empty cache', 'a second fresh process, same cache'):
-            first = run(ROOT / 'fmu_src', 'flexible_pendulum', 0.02, env=cold)
-            lines.append(f'{label}: import {first["kernel_load"]:.1f} s CPU ({first["kernel_load_wall"]:.1f} s wall), '
-                         f'then the first run {first["warm_up"]:.2f} s CPU')
+        for i, (engine_label, eng) in enumerate(engines.items()):
+            if not (eng / 'flexmbs' / 'compiled.py').exists():
+                continue                                   # the numpy engine compiles nothing
+            cold = dict(os.environ, FLEXMBS_CACHE_DIR=str(Path(tmp) / f'kernel-cache-{i}'))
+            for label in ('compiling the kernels into an empty cache', 'a second fresh process, same cache'):
+                first = run(eng, 'flexible_pendulum', 0.02, env=cold)
+                lines.append(f'{engine_label}, {label}: import {first["kernel_load"]:.1f} s CPU '
+                             f'({first["kernel_load_wall"]:.1f} s wall), then the first run {first["warm_up"]:.2f} s CPU')
         hdr = (f'{"scene":18s} {"engine":22s} {"sim [s]":>7s} {"steps":>6s} {"CPU [s]":>8s} {"CPU s/sim s":>11s} '
                f'{"ms/step":>8s} {"Newton/step":>11s} {"warm-up [s]":>11s} {"CPU range [s]":>14s}')
         lines += ['', hdr, '-' * len(hdr)]

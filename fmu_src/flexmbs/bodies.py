@@ -324,6 +324,11 @@ class BodySet:
     def residual(self, q, qd, qdd, out):
         """out[:n] += the residual of every body at (q, q̇, q̈): C-contiguous, of one dtype (that of `out`)."""
         kernels.bodies_residual(q, qd, qdd, self.floats, self.indices, self.table, out)
+        return self.add_geometric_forces(q, out)
+
+    def add_geometric_forces(self, q, out):
+        """out[elastic coordinates] += Σ_e N_e K_G,e q_e of every body with geometric stiffening (numpy), the part
+        of the residual the kernels leave out."""
         for body, inv, _ in self._geometric:
             out[body.f_idx] += body._geometric_force(inv, q[body.f_idx])
         return out

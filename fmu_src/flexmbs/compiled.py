@@ -40,8 +40,8 @@ SOURCE = Path(__file__).resolve().parent / 'kernels.py'
 
 def float64_signatures():
     """The float64 argument types of the kernels the engine calls from Python: state, packed bodies, state
-    slices, dense invariants and marker jets C-contiguous (`bodies.BodySet`, `Body.motion`,
-    `Invariants.kernel_arrays`, `ConstraintSet.evaluate`), CSR, table and marker indices int64.
+    slices, dense invariants, marker jets and the tables of `System` C-contiguous (`bodies.BodySet`, `Body.motion`,
+    `Invariants.kernel_arrays`, `ConstraintSet`, `forces.ForceTables`), CSR, table and marker indices int64.
     (numba types, not strings: numba files a kernel compiled for a string signature under another
     cache key than the same kernel compiled as a callee.)"""
     from numba import types as t
@@ -61,6 +61,11 @@ def float64_signatures():
                               t.boolean)],
         'actuator_kinematics': [(M, M, T, T, t.int64, t.int64)],
         'actuator_length_hessian': [(M, T, M, M, T, B, t.int64, t.int64)],
+        'system_residual': [(V, V, V, V, V, I, I2, I2, I2, I2, V, M, T, B, I2, I, I, I, V, V, V, M, I2, I,
+                             t.float64, t.float64, I, M, I2, I2, M, I2, M, V)],
+        'actuator_force': [(t.float64,) * 6],
+        'newton_update': [(V, V, V, t.int64)],
+        'scaled_correction': [(V, V, t.int64)],
         'scatter_add': [(V, I, V)],
         'weighted_scatter': [(V, I, V, V, V, t.float64, t.float64)],
         **{fn: [(V,)] for fn in ('skew', 'gbar', 'rotation_homogeneous')},

@@ -11,12 +11,13 @@
   (`ActuatorTangents`, e.g. a co-simulation force law whose gains depend on the design)
   enter the pseudo-load as −∇F ∂ℓ/∂q, ∇F = ∇u − ∇k (ℓ − ℓ0) − ∇c ℓ̇.
 
-`evaluate(t, jets, ms, q, qd, jacobian)` returns the residual part −Q over the force's
-columns `idx` and, with `jacobian`, its partials −∂Q/∂q, −∂Q/∂q̇ (None otherwise: the
-residual-only evaluations of Newton need no Hessians; −∂Q/∂q̇ is None also where it is zero,
-for every state, as for `PointForce` and `BodyTorque`).  A force's time functions are
-evaluated once per time t (`_VectorOfTime`): Newton evaluates the residual several times
-at one t.
+The residual part −Q of every force is computed by `kernels.applied_forces_add`, inside the one kernel
+call of a residual (`kernels.system_residual`), from the tables `ForceTables` packs once at System build:
+the markers, bodies and parameters of each force, with the time-dependent values (F(t), τ(t), u) filled in
+per call.  `jacobian(t, jets, ms, q, qd)` of a force returns its partials −∂Q/∂q, −∂Q/∂q̇ over the force's
+columns `idx` (−∂Q/∂q̇ None where it is zero for every state, as for `PointForce` and `BodyTorque`).  A
+force's time functions are evaluated once per time t (`_VectorOfTime`): Newton evaluates the residual
+several times at one t.
 """
 from dataclasses import dataclass
 
@@ -49,12 +50,12 @@ class PointForce:
         self.i = ms.index[id(self.marker)]
         self.idx = ms.cols[self.i]
 
-    def evaluate(self, t, jets, ms, q, qd, jacobian):
-        F = self._value(t)
-        r = -(jets.J[self.i].T @ F)
-        if not jacobian:
-            return r, None, None
-        return r, -ms.hessian(jets, self.i, F), None
+    def value(self, t):
+        """F(t) (3,)."""
+        return self._value(t)
+
+    def jacobian(self, t, jets, ms, q, qd):
+        return -ms.hessian(jets, self.i, self._value(t)), None
 
 
 class BodyTorque:
@@ -69,23 +70,22 @@ class BodyTorque:
     def bind(self, ms):
         pass
 
-    def evaluate(self, t, jets, ms, q, qd, jacobian):
+    def value(self, t):
+        """τ(t) (3,)."""
+        return self._value(t)
+
+    def jacobian(self, t, jets, ms, q, qd):
+        """−∂Q/∂q of Q_p = Ḡᵀ Aᵀ τ, Q_ψ = Aᵀ τ (the residual part is `kernels.applied_forces_add`)."""
         tau = self._value(t)
         p = q[self.body.p_idx]
         tb = rotation_homogeneous(p).T @ tau
         n = len(self.idx)
-        r = np.zeros(n, dtype=q.dtype)
-        r[:4] = -(gbar(p).T @ tb)
-        if self.node_rot_idx is not None:
-            r[4:] = -tb
-        if not jacobian:
-            return r, None, None
         Jq = np.zeros((n, n), dtype=q.dtype)
         dtb = d_rot_transpose_times(p, tau)
         Jq[:4, :4] = -(gbar_transpose_jacobian(tb) + gbar(p).T @ dtb)
         if self.node_rot_idx is not None:
             Jq[4:, :4] = -dtb
-        return r, Jq, None
+        return Jq, None
 
 
 class Actuator:
@@ -112,7 +112,8 @@ class Actuator:
         return u
 
     def force(self, t, length, velocity):
-        return -self.k * (length - self.l0) - self.c * velocity + self.external_force(t)
+        """F = −k(ℓ − ℓ0) − c ℓ̇ + u(t) (`kernels.actuator_force`)."""
+        return kernels.actuator_force(self.k, self.c, self.l0, self.external_force(t), length, velocity)
 
     def parameter_pseudo_load(self, jets, tangents):
         """−∇F ∂ℓ/∂q over `idx` (k × len(idx)) for the tangents of u, k, c at fixed motion."""
@@ -124,15 +125,59 @@ class Actuator:
         _, _, l_q, ld_q = self.kinematics(jets)
         return dq[:, self.idx] @ l_q, dq[:, self.idx] @ ld_q + dqd[:, self.idx] @ l_q
 
-    def evaluate(self, t, jets, ms, q, qd, jacobian):
+    def jacobian(self, t, jets, ms, q, qd):
+        """−∂Q/∂q = −(ℓ_q F_qᵀ + F ℓ_qq), −∂Q/∂q̇ = −ℓ_q F_q̇ᵀ of Q = F ℓ_q (F_q = −k ℓ_q − c ℓ̇_q, F_q̇ = −c ℓ_q)."""
         length, vel, l_q, ld_q = self.kinematics(jets)
         F = self.force(t, length, vel)
-        if not jacobian:
-            return -F * l_q, None, None
         l_qq = kernels.actuator_length_hessian(jets.y, jets.J, jets.p, jets.ub, ms.L, ms.valid, self.i1, self.i2)
         F_q = -self.k * l_q - self.c * ld_q
         F_qd = -self.c * l_q
-        return -F * l_q, -(np.outer(l_q, F_q) + F * l_qq), -np.outer(l_q, F_qd)
+        return -(np.outer(l_q, F_q) + F * l_qq), -np.outer(l_q, F_qd)
+
+
+class ForceTables:
+    """The applied forces of a system as the tables of `kernels.applied_forces_add`: point forces (marker,
+    F(t)), torques (Euler-parameter columns, node-rotation columns or −1, τ(t)), actuators (markers, a row of
+    k, c, ℓ0, u).  Indices are fixed at build; `at(t)` fills in the time-dependent values."""
+
+    def __init__(self, forces, markerset):
+        ms, k = markerset, kernels
+        self.points = [f for f in forces if isinstance(f, PointForce)]
+        self.torques = [f for f in forces if isinstance(f, BodyTorque)]
+        self.actuators = [f for f in forces if isinstance(f, Actuator)]
+        unknown = [f for f in forces if not isinstance(f, (PointForce, BodyTorque, Actuator))]
+        if unknown:
+            raise TypeError(f"unknown force type {type(unknown[0]).__name__} of force '{unknown[0].name}'")
+        self.point_marker = np.array([ms.index[id(f.marker)] for f in self.points], dtype=np.int64)
+        self.torque_p = np.array([f.body.p_idx for f in self.torques], dtype=np.int64).reshape(-1, 4)
+        self.torque_node = np.array([-np.ones(3) if f.node_rot_idx is None else f.node_rot_idx
+                                     for f in self.torques], dtype=np.int64).reshape(-1, 3)
+        self.act_markers = np.array([[ms.index[id(f.m1)], ms.index[id(f.m2)]] for f in self.actuators],
+                                    dtype=np.int64).reshape(-1, 2)
+        self.act_table = np.zeros((len(self.actuators), k.ACT_COLUMNS))
+        for row, f in zip(self.act_table, self.actuators):
+            row[k.ACT_STIFFNESS], row[k.ACT_DAMPING], row[k.ACT_FREE_LENGTH] = f.k, f.c, f.l0
+        self._t, self._arguments = None, None
+
+    def at(self, t):
+        """(point_marker, F(t) (P, 3), torque_p, torque_node, τ(t) (K, 3), act_markers, act_table): the force
+        arguments of `kernels.system_residual`; F(t) and τ(t) are kept for the last t asked, the actuators'
+        u (which a co-simulation master may set at any time) is read every call."""
+        if t != self._t:
+            self._t = t
+            self._arguments = (self.point_marker, _values_at(self.points, t), self.torque_p, self.torque_node,
+                               _values_at(self.torques, t), self.act_markers, self.act_table)
+        for row, f in zip(self.act_table, self.actuators):
+            row[kernels.ACT_EXTERNAL] = f.external_force(t)
+        return self._arguments
+
+
+def _values_at(forces, t):
+    """The vectors value(t) of `forces` as rows (len(forces), 3)."""
+    values = np.zeros((len(forces), 3))
+    for row, f in zip(values, forces):
+        row[:] = f.value(t)
+    return values
 
 
 @dataclass

@@ -42,8 +42,11 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 from .bodies import BodySet, common_state
+from .compiled import kernels
 from .forces import ActuatorTangents
 from .numerics import limit_blas_threads
+
+GETRF, GETRS = sla.get_lapack_funcs(('getrf', 'getrs'), dtype=np.float64)
 
 
 class SolverError(RuntimeError):
@@ -66,9 +69,8 @@ def alpha_parameters(rho_inf):
 
 def scaled_correction(dz, z, n):
     """The Newton convergence measure: max(max|Δq̈|/(1 + max|q̈|), max|Δλ|/(1 + max|λ|)) for a
-    correction dz of z = [q̈, λ] (n accelerations)."""
-    return max(np.max(np.abs(dz[:n])) / (1.0 + np.max(np.abs(z[:n]))),
-               np.max(np.abs(dz[n:]), initial=0.0) / (1.0 + np.max(np.abs(z[n:]), initial=0.0)))
+    correction dz of z = [q̈, λ] (n accelerations; `kernels.scaled_correction`)."""
+    return kernels.scaled_correction(np.ascontiguousarray(dz, dtype=float), np.ascontiguousarray(z, dtype=float), n)
 
 
 class _Factor:
@@ -79,8 +81,7 @@ class _Factor:
         if self.dense:
             # the LAPACK routines themselves: scipy.linalg.lu_factor/lu_solve wrap them with array
             # checks that cost about as much as a solve at N ≈ 100 (docs/benchmarks.md, issue 13)
-            getrf, self._getrs = sla.get_lapack_funcs(('getrf', 'getrs'), (S,))
-            lu, piv, info = getrf(S, overwrite_a=True)     # S is the stepper's own fresh matrix
+            lu, piv, info = GETRF(S, overwrite_a=True)     # S is the stepper's own fresh matrix
             if info < 0:
                 raise ValueError(f"getrf: illegal argument {-info}")
             self.lu = (lu, piv)                            # info > 0 (a zero pivot): the pivot check decides
@@ -92,10 +93,17 @@ class _Factor:
         `numerics.limit_blas_threads`)."""
         if not self.dense:
             return self.lu.solve(b)
-        x, info = self._getrs(*self.lu, b)
+        x, info = GETRS(*self.lu, b)
         if info < 0:
             raise ValueError(f"getrs: illegal argument {-info}")
         return x
+
+    def correct(self, F, z, n):
+        """z += dz, the Newton correction dz = −S⁻¹F, in place; returns the scaled correction
+        (`scaled_correction`), or NaN (z untouched) if F or dz is not finite (`kernels.newton_update`)."""
+        dz = self.solve(F)
+        np.negative(dz, out=dz)
+        return kernels.newton_update(F, dz, z, n)
 
 
 class GeneralizedAlpha:
@@ -249,12 +257,11 @@ class GeneralizedAlpha:
             qd = qd_pred + self.gamma_p * z[:n]
             fresh = refresh
             F = self._refresh_jacobian(t1, q, qd, z) if fresh else self.sys.residual(t1, q, qd, z)
-            self._check_finite(F, "residual", t1)
-            dz = -self._factor.solve(F)
-            self._check_finite(dz, "Newton correction", t1)
-            z += dz
+            err = self._factor.correct(F, z, n)
+            if not err == err:                     # NaN: F or the correction not finite
+                self._check_finite(F, "residual", t1)
+                self._check_finite(-self._factor.solve(F), "Newton correction", t1)
             self.newton_iterations += 1
-            err = scaled_correction(dz, z, n)
             err_hist.append(err)
             # converged, or (exact Newton) stagnating at the round-off floor below √tol
             converged = err <= self.tol

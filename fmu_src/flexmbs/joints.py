@@ -29,12 +29,13 @@ class Equation:
 
 
 class ConstraintSet:
-    """All joint equations and the Euler-parameter normalisations, evaluated together by
-    `kernels.constraint_terms` (one call per residual).
+    """All joint equations and the Euler-parameter normalisations, as the tables of
+    `kernels.constraint_terms_into`: the constraint rows and the forces Φ_qᵀλ are computed inside the one
+    kernel call of a residual (`kernels.system_residual`), the Jacobian values by `jacobian_values`.
 
     Terms of all equations are stacked (T terms); marker jets come from the
-    `MarkerSet`; contributions are returned as COO data on fixed index arrays, in the
-    kernel's order: ∂g/∂q = [side a, side b (T×10 each), the Hessian blocks λc (J_aᵀJ_b,
+    `MarkerSet`; the forces Φ_qᵀλ enter the rows `force_rows`, the Jacobian values are COO data on fixed
+    index arrays, in the kernel's order: ∂g/∂q = [side a, side b (T×10 each), the Hessian blocks λc (J_aᵀJ_b,
     J_bᵀJ_a, H_a(y_b), H_b(y_a)) (T×10×10 each), normalisation rows, 2λ_n I];
     ∂g/∂q̇ = [side a, side b, normalisation rows]; ∂F/∂z = [Φ_q and Φ_qᵀ of side a, of
     side b, then 2p and 2pᵀ of the normalisations].
@@ -73,7 +74,7 @@ class ConstraintSet:
         self.force_rows = cat([ca, cb, pc])
         self._coefficients_t = self._coefficients_value = None
 
-    def _coefficients(self, t):
+    def coefficients(self, t):
         """c, ċ, c̈ of every term and c0, ċ0, c̈0 of every equation at t (kept for the last t asked:
         Newton evaluates several times at one t; the kernels only read them)."""
         if t != self._coefficients_t:
@@ -93,22 +94,18 @@ class ConstraintSet:
 
     def phi(self, t, jets):
         """Φ, Φ̇, Φ̈ of the joint equations (3, mj) (`kernels.joint_phi`)."""
-        return kernels.joint_phi(jets.y, jets.yd, jets.ydd, self.eq, self.a, self.b, *self._coefficients(t))
+        return kernels.joint_phi(jets.y, jets.yd, jets.ydd, self.eq, self.a, self.b, *self.coefficients(t))
 
-    def evaluate(self, t, jets, markerset, q, qd, qdd, lam, alpha, beta, add=None):
-        """g = Φ̈ + 2α Φ̇ + β² Φ (m,), the forces Φ_qᵀλ as (rows, values), and Jacobian data via `add`
-        (`kernels.constraint_terms`)."""
-        dt = np.result_type(jets.y, lam)
-        cast = lambda x: x if x.dtype == dt and x.flags.c_contiguous else np.ascontiguousarray(x, dtype=dt)
-        p, pd, pdd = (cast(x[self.p_idx]) for x in (q, qd, qdd))
-        g, forces, vq, vqd, vz = kernels.constraint_terms(
-            *[cast(x) for x in (jets.y, jets.yd, jets.ydd, jets.J, jets.yd_q, jets.ydd_q, jets.p, jets.ub)],
-            markerset.L, markerset.valid, self.eq, self.a, self.b, *self._coefficients(t), p, pd, pdd, cast(lam),
-            float(alpha), float(beta), add is not None)
-        if add is not None:
-            for kind, values in zip(('q', 'qd', 'z'), (vq, vqd, vz)):
-                add(kind, *self.pattern[kind], values)
-        return g, self.force_rows, forces
+    def jacobian_values(self, t, jets, markerset, q, qd, qdd, lam, alpha, beta, add):
+        """The Jacobian data of the constraint rows and of Φ_qᵀλ, handed to `add(kind, rows, cols, values)`
+        (`kernels.constraint_terms` with the partials; float64)."""
+        p, pd, pdd = (np.ascontiguousarray(x[self.p_idx]) for x in (q, qd, qdd))
+        _, _, vq, vqd, vz = kernels.constraint_terms(
+            jets.y, jets.yd, jets.ydd, jets.J, jets.yd_q, jets.ydd_q, jets.p, jets.ub, markerset.L, markerset.valid,
+            self.eq, self.a, self.b, *self.coefficients(t), p, pd, pdd, np.ascontiguousarray(lam), float(alpha),
+            float(beta), True)
+        for kind, values in zip(('q', 'qd', 'z'), (vq, vqd, vz)):
+            add(kind, *self.pattern[kind], values)
 
 
 def _const(v):

@@ -16,14 +16,19 @@ its content digest (never import it directly: see `compiled.py`).
   one float and one index array (`body_arguments`, `bodies.BodySet`); `bodies_jacobian`: the same with the
   partials, written straight into the Jacobian data (with `contract`, `levi_civita`,
   `gbar_transpose_jacobian`, `write_body_blocks`);
-* `marker_jets`: y, ẏ, ÿ and their partials of every marker (`markers.py`);
+* `marker_jets` (`marker_jets_into`, `marker_partials_add`): y, ẏ, ÿ and their partials of every
+  marker (`markers.py`);
 * `marker_hessian`: ∂²(f·y)/∂q² of a marker (`markers.py`);
-* `joint_phi`, `constraint_terms`: Φ, Φ̇, Φ̈ of the joint equations, the constraint rows
-  g, the forces Φ_qᵀλ and the Jacobian values of `joints.ConstraintSet`;
-* `actuator_kinematics`, `actuator_length_hessian`: ℓ, ℓ̇ and their partials of an actuator
-  between two markers (`forces.Actuator`);
-* `scatter_add`, `weighted_scatter`: sums into the residual and into the iteration matrix
-  (`system.System`).
+* `joint_phi`, `constraint_terms` (`constraint_terms_into`): Φ, Φ̇, Φ̈ of the joint equations, the
+  constraint rows g, the forces Φ_qᵀλ and the Jacobian values of `joints.ConstraintSet`;
+* `actuator_length`, `actuator_kinematics`, `actuator_length_hessian`: ℓ, ℓ̇ and their partials of an
+  actuator between two markers; `actuator_force`: its force law; `applied_forces_add`: −Q of all point
+  forces, torques and actuators (`forces.py`);
+* `system_residual`: the whole residual F of `system.System` in one call (bodies, marker jets, applied
+  forces, constraint rows and forces), on the tables the Python classes pack once;
+* `scatter_add`, `weighted_scatter`: sums into a vector and into the iteration matrix
+  (`system.System`);
+* `scaled_correction`, `newton_update`: the Newton update and its convergence measure (`integrator.py`).
 """
 import numba
 import numpy as np
@@ -333,16 +338,30 @@ def write_body_blocks(J, elastic, data, c):
 
 @kernel
 def marker_jets(q, qd, qdd, R_idx, p_idx, e_idx, delta, y0, L, valid):
-    """y, ẏ, ÿ, J, ∂ẏ/∂q, ∂ÿ/∂q, p, ū of every marker (the formulas of `markers.py`) on the
-    extended coordinates; columns that are not `valid` carry zeros.  With B = C(p, ṗ) etc.:
-    J = [δI | ∂(Aū)/∂p | A L], ∂ẏ/∂q = [0 | D(ṗ, ū) + D(p, u̇) | 2C(p, ṗ) L],
-    ∂ÿ/∂q = [0 | D(p̈, ū) + 2D(ṗ, u̇) + D(p, ü) | (2C(p, p̈) + 2C(ṗ, ṗ)) L], D = ∂(A v)/∂p."""
+    """y, ẏ, ÿ, J, ∂ẏ/∂q, ∂ÿ/∂q, p, ū of every marker (`marker_jets_into`, with the partials) as new arrays."""
     M = len(delta)
     dt = q.dtype
     y, yd, ydd, P, UB = (np.zeros((M, 3), dtype=dt), np.zeros((M, 3), dtype=dt), np.zeros((M, 3), dtype=dt),
                          np.zeros((M, 4), dtype=dt), np.zeros((M, 3), dtype=dt))
     J, yd_q, ydd_q = (np.zeros((M, 3, N_LOCAL), dtype=dt), np.zeros((M, 3, N_LOCAL), dtype=dt),
                       np.zeros((M, 3, N_LOCAL), dtype=dt))
+    marker_jets_into(q, qd, qdd, R_idx, p_idx, e_idx, delta, y0, L, valid, y, yd, ydd, J, yd_q, ydd_q, P, UB, True)
+    return y, yd, ydd, J, yd_q, ydd_q, P, UB
+
+
+@kernel
+def marker_jets_into(q, qd, qdd, R_idx, p_idx, e_idx, delta, y0, L, valid, y, yd, ydd, J, yd_q, ydd_q, P, UB,
+                     partials):
+    """y, ẏ, ÿ, J, ∂ẏ/∂q, ∂ÿ/∂q, p, ū of every marker (the formulas of `markers.py`) on the
+    extended coordinates, written into the given arrays (J, ∂ẏ/∂q, ∂ÿ/∂q zero on entry); columns that are not
+    `valid` carry zeros.
+    With B = C(p, ṗ) etc.:
+    J = [δI | ∂(Aū)/∂p | A L], ∂ẏ/∂q = [0 | D(ṗ, ū) + D(p, u̇) | 2C(p, ṗ) L],
+    ∂ÿ/∂q = [0 | D(p̈, ū) + 2D(ṗ, u̇) + D(p, ü) | (2C(p, p̈) + 2C(ṗ, ṗ)) L], D = ∂(A v)/∂p.
+    Without `partials` ∂ẏ/∂q and ∂ÿ/∂q are not touched (the residual needs y, ẏ, ÿ and J only; they may then
+    be empty)."""
+    M = len(delta)
+    dt = q.dtype
     pd, pdd, ud, udd = np.empty(4, dtype=dt), np.empty(4, dtype=dt), np.empty(3, dtype=dt), np.empty(3, dtype=dt)
     Lt = np.empty(3)
     for m in range(M):
@@ -367,23 +386,35 @@ def marker_jets(q, qd, qdd, R_idx, p_idx, e_idx, delta, y0, L, valid):
         bilinear_times_add(p, pd, ud, 4.0, ydd[m])
         bilinear_times_add(p, p, udd, 1.0, ydd[m])
         d_rot_times_add(p, ub, 1.0, J[m, :, 3:7])
-        d_rot_times_add(pd, ub, 1.0, yd_q[m, :, 3:7])
-        d_rot_times_add(p, ud, 1.0, yd_q[m, :, 3:7])
-        d_rot_times_add(pdd, ub, 1.0, ydd_q[m, :, 3:7])
-        d_rot_times_add(pd, ud, 2.0, ydd_q[m, :, 3:7])
-        d_rot_times_add(p, udd, 1.0, ydd_q[m, :, 3:7])
         for k in range(3):
             for i in range(3):
                 Lt[i] = L[m, i, k]
             bilinear_times_add(p, p, Lt, 1.0, J[m, :, 7 + k])
-            bilinear_times_add(p, pd, Lt, 2.0, yd_q[m, :, 7 + k])
-            bilinear_times_add(p, pdd, Lt, 2.0, ydd_q[m, :, 7 + k])
-            bilinear_times_add(pd, pd, Lt, 2.0, ydd_q[m, :, 7 + k])
+        if partials:
+            marker_partials_add(p, pd, pdd, ub, ud, udd, L[m], yd_q[m], ydd_q[m])
         for c in range(N_LOCAL):
             if not valid[m, c]:
                 for i in range(3):
-                    J[m, i, c], yd_q[m, i, c], ydd_q[m, i, c] = 0.0, 0.0, 0.0
-    return y, yd, ydd, J, yd_q, ydd_q, P, UB
+                    J[m, i, c] = 0.0
+                    if partials:
+                        yd_q[m, i, c], ydd_q[m, i, c] = 0.0, 0.0
+
+
+@kernel
+def marker_partials_add(p, pd, pdd, ub, ud, udd, L, yd_q, ydd_q):
+    """∂ẏ/∂q and ∂ÿ/∂q of one marker (`marker_jets_into`) added into yd_q, ydd_q (3, 10)."""
+    Lt = np.empty(3)
+    d_rot_times_add(pd, ub, 1.0, yd_q[:, 3:7])
+    d_rot_times_add(p, ud, 1.0, yd_q[:, 3:7])
+    d_rot_times_add(pdd, ub, 1.0, ydd_q[:, 3:7])
+    d_rot_times_add(pd, ud, 2.0, ydd_q[:, 3:7])
+    d_rot_times_add(p, udd, 1.0, ydd_q[:, 3:7])
+    for k in range(3):
+        for i in range(3):
+            Lt[i] = L[i, k]
+        bilinear_times_add(p, pd, Lt, 2.0, yd_q[:, 7 + k])
+        bilinear_times_add(p, pdd, Lt, 2.0, ydd_q[:, 7 + k])
+        bilinear_times_add(pd, pd, Lt, 2.0, ydd_q[:, 7 + k])
 
 
 @kernel
@@ -446,9 +477,27 @@ def joint_phi(y, yd, ydd, eq, a, b, c, cd, cdd, offset):
 @kernel
 def constraint_terms(y, yd, ydd, J, yd_q, ydd_q, P, UB, L, valid, eq, a, b, c, cd, cdd, offset,
                      p_norm, pd_norm, pdd_norm, lam, alpha, beta, jacobian):
+    """g, Φ_qᵀλ and (with `jacobian`) the Jacobian values of `constraint_terms_into`, as new arrays."""
+    T, mj, nb = len(eq), offset.shape[1], p_norm.shape[0]
+    dt = y.dtype
+    n_q, n_qd, n_z = (2 * T * N_LOCAL + 4 * T * N_LOCAL * N_LOCAL + 8 * nb, 2 * T * N_LOCAL + 4 * nb,
+                      4 * T * N_LOCAL + 8 * nb)
+    if not jacobian:
+        n_q, n_qd, n_z = 0, 0, 0
+    g, forces = np.empty(mj + nb, dtype=dt), np.empty(2 * T * N_LOCAL + 4 * nb, dtype=dt)
+    vq, vqd, vz = np.empty(n_q, dtype=dt), np.empty(n_qd, dtype=dt), np.empty(n_z, dtype=dt)
+    constraint_terms_into(y, yd, ydd, J, yd_q, ydd_q, P, UB, L, valid, eq, a, b, c, cd, cdd, offset,
+                          p_norm, pd_norm, pdd_norm, lam, alpha, beta, jacobian, g, forces, vq, vqd, vz)
+    return g, forces, vq, vqd, vz
+
+
+@kernel
+def constraint_terms_into(y, yd, ydd, J, yd_q, ydd_q, P, UB, L, valid, eq, a, b, c, cd, cdd, offset,
+                          p_norm, pd_norm, pdd_norm, lam, alpha, beta, jacobian, g, forces, vq, vqd, vz):
     """The constraint rows g = Φ̈ + 2αΦ̇ + β²Φ (joint equations of `joint_phi`, then the
     normalisations Φ = p·p − 1 of every body), the forces Φ_qᵀλ and, with `jacobian`, the values
-    of ∂g/∂q, ∂g/∂q̇, ∂g/∂z, ∂(Φ_qᵀλ)/∂q in the order of `joints.ConstraintSet` (its docstring).
+    of ∂g/∂q, ∂g/∂q̇, ∂g/∂z, ∂(Φ_qᵀλ)/∂q in the order of `joints.ConstraintSet` (its docstring),
+    written into g, forces, vq, vqd, vz (without `jacobian` yd_q, ydd_q, vq, vqd, vz are not touched).
 
     Per term t and side s (o the other marker): D_q = y_oᵀ J_s, Ḋ_q = y_oᵀ ẏ_q,s + ẏ_oᵀ J_s,
     D̈_q = y_oᵀ ÿ_q,s + ÿ_oᵀ J_s + 2 ẏ_oᵀ ẏ_q,s, ∂D̈/∂q̇ = 2 Ḋ_q; Φ_q = c D_q;
@@ -457,30 +506,25 @@ def constraint_terms(y, yd, ydd, J, yd_q, ydd_q, P, UB, L, valid, eq, a, b, c, c
     dt = y.dtype
     zero = np.zeros(1, dtype=dt)[0]
     phi = joint_phi(y, yd, ydd, eq, a, b, c, cd, cdd, offset)
-    g = np.empty(mj + nb, dtype=dt)
     bb = beta * beta
     for k in range(mj):
         g[k] = phi[2, k] + 2.0 * alpha * phi[1, k] + bb * phi[0, k]
-    forces = np.empty(2 * T * N_LOCAL + 4 * nb, dtype=dt)
-    n_q, n_qd, n_z = (2 * T * N_LOCAL + 4 * T * N_LOCAL * N_LOCAL + 8 * nb, 2 * T * N_LOCAL + 4 * nb,
-                      4 * T * N_LOCAL + 8 * nb)
-    if not jacobian:
-        n_q, n_qd, n_z = 0, 0, 0
-    vq, vqd, vz = np.empty(n_q, dtype=dt), np.empty(n_qd, dtype=dt), np.empty(n_z, dtype=dt)
     for side in range(2):
         for t in range(T):
             s, o = (a[t], b[t]) if side == 0 else (b[t], a[t])
             lt = lam[eq[t]]
             base = (side * T + t) * N_LOCAL
             for j in range(N_LOCAL):
-                D_q, Dd_q, Ddd_q = zero, zero, zero
+                D_q = zero
                 for i in range(3):
                     D_q += y[o, i] * J[s, i, j]
-                    Dd_q += y[o, i] * yd_q[s, i, j] + yd[o, i] * J[s, i, j]
-                    Ddd_q += y[o, i] * ydd_q[s, i, j] + ydd[o, i] * J[s, i, j] + 2.0 * yd[o, i] * yd_q[s, i, j]
                 phi_q = c[t] * D_q
                 forces[base + j] = lt * phi_q
                 if jacobian:
+                    Dd_q, Ddd_q = zero, zero
+                    for i in range(3):
+                        Dd_q += y[o, i] * yd_q[s, i, j] + yd[o, i] * J[s, i, j]
+                        Ddd_q += y[o, i] * ydd_q[s, i, j] + ydd[o, i] * J[s, i, j] + 2.0 * yd[o, i] * yd_q[s, i, j]
                     vq[base + j] = (cdd[t] * D_q + 2.0 * cd[t] * Dd_q + c[t] * Ddd_q
                                     + 2.0 * alpha * (cd[t] * D_q + c[t] * Dd_q) + bb * c[t] * D_q)
                     vqd[base + j] = 2.0 * cd[t] * D_q + 2.0 * c[t] * Dd_q + 2.0 * alpha * c[t] * D_q
@@ -526,7 +570,6 @@ def constraint_terms(y, yd, ydd, J, yd_q, ydd_q, P, UB, L, valid, eq, a, b, c, c
                 vqd[fn + 4 * k + i] = 4.0 * pd + 4.0 * alpha * p
                 vz[zn + 4 * k + i] = 2.0 * p
                 vz[zn + 4 * nb + 4 * k + i] = 2.0 * p
-    return g, forces, vq, vqd, vz
 
 
 @kernel
@@ -631,26 +674,37 @@ def bodies_jacobian(q, qd, qdd, floats, indices, table, out, data_q, data_qd, da
 
 
 @kernel
-def actuator_kinematics(y, yd, J, yd_q, i1, i2):
-    """Length ℓ = |d|, rate ℓ̇ = e·ḋ and their partials over the local columns [marker i1 | marker i2]
-    (20,) of d = y2 − y1, e = d/ℓ, J_d = [−J1 | J2]:  ℓ_q = eᵀ J_d (= ℓ̇_q̇),
-    ℓ̇_q = ḋᵀ (I − e eᵀ)/ℓ J_d + eᵀ ∂ḋ/∂q."""
+def actuator_length(y, yd, J, i1, i2):
+    """Length ℓ = |d|, rate ℓ̇ = e·ḋ, direction e and ℓ_q = eᵀ J_d (= ℓ̇_q̇) over the local columns
+    [marker i1 | marker i2] (20,) of d = y2 − y1, e = d/ℓ, J_d = [−J1 | J2]."""
     dt = y.dtype
     d, dd = y[i2] - y[i1], yd[i2] - yd[i1]
     length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     e = d / length
     velocity = e[0] * dd[0] + e[1] * dd[1] + e[2] * dd[2]
-    pdd = (dd - velocity * e) / length              # (I − e eᵀ) ḋ / ℓ
-    l_q, ld_q = np.zeros(2 * N_LOCAL, dtype=dt), np.zeros(2 * N_LOCAL, dtype=dt)
+    l_q = np.zeros(2 * N_LOCAL, dtype=dt)
+    for side in range(2):
+        m, s = (i1, -1.0) if side == 0 else (i2, 1.0)
+        for c in range(N_LOCAL):
+            l_q[side * N_LOCAL + c] = s * (e[0] * J[m, 0, c] + e[1] * J[m, 1, c] + e[2] * J[m, 2, c])
+    return length, velocity, e, l_q
+
+
+@kernel
+def actuator_kinematics(y, yd, J, yd_q, i1, i2):
+    """ℓ, ℓ̇, ℓ_q of `actuator_length` and ℓ̇_q = ḋᵀ (I − e eᵀ)/ℓ J_d + eᵀ ∂ḋ/∂q (20,)."""
+    dt = y.dtype
+    length, velocity, e, l_q = actuator_length(y, yd, J, i1, i2)
+    pdd = (yd[i2] - yd[i1] - velocity * e) / length      # (I − e eᵀ) ḋ / ℓ
+    ld_q = np.zeros(2 * N_LOCAL, dtype=dt)
     zero = np.zeros(1, dtype=dt)[0]
     for side in range(2):
         m, s = (i1, -1.0) if side == 0 else (i2, 1.0)
         for c in range(N_LOCAL):
-            acc, acc_d = zero, zero
+            acc_d = zero
             for i in range(3):
-                acc += e[i] * J[m, i, c]
                 acc_d += pdd[i] * J[m, i, c] + e[i] * yd_q[m, i, c]
-            l_q[side * N_LOCAL + c], ld_q[side * N_LOCAL + c] = s * acc, s * acc_d
+            ld_q[side * N_LOCAL + c] = s * acc_d
     return length, velocity, l_q, ld_q
 
 
@@ -677,6 +731,97 @@ def actuator_length_hessian(y, J, P, UB, L, valid, i1, i2):
 
 
 @kernel
+def actuator_force(stiffness, damping, free_length, external, length, velocity):
+    """Axial force of a spring–damper–actuator, positive pushing its points apart:
+    F = −k(ℓ − ℓ0) − c ℓ̇ + u."""
+    return -stiffness * (length - free_length) - damping * velocity + external
+
+
+# Columns of the actuator table (`forces.ForceTables`): stiffness, damping, free length, external force u
+ACT_STIFFNESS, ACT_DAMPING, ACT_FREE_LENGTH, ACT_EXTERNAL, ACT_COLUMNS = range(5)
+
+
+@kernel
+def applied_forces_add(q, y, yd, J, cols, point_marker, point_value, torque_p, torque_node, torque_value,
+                       act_markers, act_table, out):
+    """out += −Q of every applied force (`forces.py`), scattered to the global columns `cols` of the markers:
+    point forces Q = J_iᵀ F (marker point_marker[k], force point_value[k]); torques Q_p = Ḡ(p)ᵀ A(p)ᵀ τ on
+    the body's Euler parameters torque_p[k] and Q_ψ = A(p)ᵀ τ on the node rotations torque_node[k] (−1: none);
+    actuators Q = F ℓ_q (`actuator_force`, `actuator_length` between act_markers[k])."""
+    for k in range(len(point_marker)):
+        i = point_marker[k]
+        for c in range(N_LOCAL):
+            acc = out[cols[i, c]]
+            for d in range(3):
+                acc -= J[i, d, c] * point_value[k, d]
+            out[cols[i, c]] = acc
+    p = np.empty(4, dtype=q.dtype)
+    for k in range(torque_p.shape[0]):
+        for a in range(4):
+            p[a] = q[torque_p[k, a]]
+        tb = mat_t_vec(rotation_homogeneous(p), torque_value[k] + 0.0 * p[0])
+        Qp = mat_t_vec(gbar(p), tb)
+        for a in range(4):
+            out[torque_p[k, a]] -= Qp[a]
+        if torque_node[k, 0] >= 0:
+            for d in range(3):
+                out[torque_node[k, d]] -= tb[d]
+    for k in range(act_markers.shape[0]):
+        i1, i2 = act_markers[k, 0], act_markers[k, 1]
+        length, velocity, _, l_q = actuator_length(y, yd, J, i1, i2)
+        row = act_table[k]
+        F = actuator_force(row[ACT_STIFFNESS], row[ACT_DAMPING], row[ACT_FREE_LENGTH], row[ACT_EXTERNAL], length,
+                           velocity)
+        for c in range(N_LOCAL):
+            out[cols[i1, c]] -= F * l_q[c]
+            out[cols[i2, c]] -= F * l_q[N_LOCAL + c]
+
+
+@kernel
+def extended(x, first):
+    """x followed by the 7 coordinates of ground markers: [first, 0, 0, 0] (a quaternion) and 3 zeros."""
+    n = len(x)
+    out = np.zeros(n + 7, dtype=x.dtype)
+    out[:n] = x
+    out[n] = first
+    return out
+
+
+@kernel
+def system_residual(q, qd, qdd, lam, body_floats, body_indices, body_table,
+                    R_idx, p_idx, e_idx, delta, y0, L, valid, cols,
+                    eq, a, b, c, cd, cdd, offset, norm_p, constraint_rows, alpha, beta,
+                    point_marker, point_value, torque_p, torque_node, torque_value, act_markers, act_table, out):
+    """out += F(z; q, q̇, t) of `system.System` without geometric stiffening: every body's residual
+    (`bodies_residual`), −Q of the applied forces (`applied_forces_add`) on the marker jets (`marker_jets_into`,
+    without their partials) and the constraint rows with the forces Φ_qᵀλ (`constraint_terms_into`); out has
+    n + m entries, the time functions are evaluated by the caller (c, ċ, c̈, offset, point and torque values,
+    the actuators' external forces)."""
+    n = len(q)
+    dt = out.dtype
+    bodies_residual(q, qd, qdd, body_floats, body_indices, body_table, out)
+    M = len(delta)
+    y, yd, ydd, P, UB = (np.zeros((M, 3), dtype=dt), np.zeros((M, 3), dtype=dt), np.zeros((M, 3), dtype=dt),
+                         np.zeros((M, 4), dtype=dt), np.zeros((M, 3), dtype=dt))
+    J, none = np.zeros((M, 3, N_LOCAL), dtype=dt), np.zeros((0, 3, N_LOCAL), dtype=dt)
+    marker_jets_into(extended(q, 1.0), extended(qd, 0.0), extended(qdd, 0.0), R_idx, p_idx, e_idx, delta, y0, L,
+                     valid, y, yd, ydd, J, none, none, P, UB, False)
+    applied_forces_add(q, y, yd, J, cols, point_marker, point_value, torque_p, torque_node, torque_value,
+                       act_markers, act_table, out)
+    nb = norm_p.shape[0]
+    p_norm, pd_norm, pdd_norm = np.empty((nb, 4), dtype=dt), np.empty((nb, 4), dtype=dt), np.empty((nb, 4), dtype=dt)
+    for k in range(nb):
+        for i in range(4):
+            p_norm[k, i], pd_norm[k, i], pdd_norm[k, i] = q[norm_p[k, i]], qd[norm_p[k, i]], qdd[norm_p[k, i]]
+    forces = np.empty(len(constraint_rows), dtype=dt)
+    nothing = np.empty(0, dtype=dt)
+    constraint_terms_into(y, yd, ydd, J, none, none, P, UB, L, valid, eq, a, b, c, cd, cdd, offset, p_norm, pd_norm,
+                          pdd_norm, lam, alpha, beta, False, out[n:], forces, nothing, nothing, nothing)
+    for k in range(len(forces)):
+        out[constraint_rows[k]] += forces[k]
+
+
+@kernel
 def scatter_add(out, rows, values):
     """out[rows[k]] += values[k]; repeated rows accumulate (np.add.at without its per-call cost)."""
     for k in range(len(rows)):
@@ -694,3 +839,36 @@ def weighted_scatter(out, positions, data_q, data_qd, data_z, beta, gamma):
         out[positions[nq + k]] += gamma * data_qd[k]
     for k in range(len(data_z)):
         out[positions[nq + nqd + k]] += data_z[k]
+
+
+@kernel
+def scaled_correction(dz, z, n):
+    """The Newton convergence measure max(max|Δq̈|/(1 + max|q̈|), max|Δλ|/(1 + max|λ|)) of a correction dz of
+    z = [q̈, λ] (n accelerations)."""
+    d_acc = acc = d_lam = lam = 0.0
+    for i in range(n):
+        d_acc, acc = max(d_acc, abs(dz[i])), max(acc, abs(z[i]))
+    for i in range(n, len(z)):
+        d_lam, lam = max(d_lam, abs(dz[i])), max(lam, abs(z[i]))
+    return max(d_acc / (1.0 + acc), d_lam / (1.0 + lam))
+
+
+@kernel
+def all_finite(x):
+    """Whether every entry of x is finite."""
+    for v in x:
+        if not np.isfinite(v):
+            return False
+    return True
+
+
+@kernel
+def newton_update(F, dz, z, n):
+    """z += dz for the Newton correction dz = −S⁻¹F of z = [q̈, λ] at the residual F; returns the scaled
+    correction (`scaled_correction`), or NaN (z untouched) if F or dz is not finite."""
+    if not (all_finite(F) and all_finite(dz)):
+        return np.nan
+    for i in range(len(z)):
+        z[i] += dz[i]
+    return scaled_correction(dz, z, n)
+

@@ -9,14 +9,19 @@ J_q = ∂F/∂q, J_q̇ = ∂F/∂q̇ and J_z = ∂F/∂z.  The generalized-α it
 S = J_z + γ' J_q̇ + β' J_q (with the q̈-columns of J_q, J_q̇).  Patterns are recorded on
 the first evaluation; later evaluations only produce data arrays, which
 `kernels.weighted_scatter` sums into the data of a precomputed CSC structure (or a dense
-matrix) in one pass.  The force and constraint contributions to F enter through one
-`kernels.scatter_add` each.
+matrix) in one pass.
+
+F itself is one kernel call, `kernels.system_residual`, on tables packed once at build: the bodies
+(`bodies.BodySet`), the markers (`markers.MarkerSet`), the joint equations (`joints.ConstraintSet`) and the
+applied forces (`forces.ForceTables`); the time functions are evaluated in Python, once per t.  An
+evaluation with the Jacobian computes F the same way and then the partials of every part.
 """
 import numpy as np
 import scipy.sparse as sp
 
 from .compiled import kernels
 from .bodies import BodySet, common_state
+from .forces import ForceTables
 from .joints import ConstraintSet
 from .markers import MarkerSet
 
@@ -87,11 +92,15 @@ class System:
         self.constraints = ConstraintSet([e for j in joints for e in j.equations], self.markerset, self.n, bodies)
         for f in forces:
             f.bind(self.markerset)
-        self._force_rows = np.concatenate([f.idx for f in forces] + [np.zeros(0)]).astype(np.int64)
+        self.force_tables = ForceTables(forces, self.markerset)
         self.m = self.constraints.m
         self.N = self.n + self.m
         self.alpha_B, self.beta_B = (float(c) for c in baumgarte)
         self.bodyset = BodySet(bodies)
+        bs, ms, cs = self.bodyset, self.markerset, self.constraints
+        self._residual_tables = ((bs.floats, bs.indices, bs.table, ms.R_idx, ms.p_idx, ms.e_idx, ms.delta, ms.y0,
+                                  ms.L, ms.valid, ms.cols, cs.eq, cs.a, cs.b),
+                                 (cs.p_idx, cs.force_rows))
         self._trip = _Triplets()
         self._structure = None
 
@@ -110,32 +119,33 @@ class System:
     def _evaluate(self, t, q, qd, z, jacobian):
         n = self.n
         q, qd, qdd = common_state(q, qd, z[:n])
-        lam, dt = z[n:], q.dtype
+        dt = q.dtype
+        lam = np.ascontiguousarray(z[n:], dtype=dt)
         F = np.zeros(self.N, dtype=dt)
-        trip = self._trip
+        bodies_markers_terms, constraint_rows = self._residual_tables
+        kernels.system_residual(q, qd, qdd, lam, *bodies_markers_terms, *self.constraints.coefficients(t),
+                                *constraint_rows, self.alpha_B, self.beta_B, *self.force_tables.at(t), F)
+        self.bodyset.add_geometric_forces(q, F)
         if jacobian:
-            trip.start()
-            self.bodyset.jacobian(q, qd, qdd, F, *(trip.slot(kind, *self.bodyset.pattern) for kind in KINDS))
-        else:
-            self.bodyset.residual(q, qd, qdd, F)
+            self._jacobian(t, q, qd, qdd, lam)
+        return F
+
+    def _jacobian(self, t, q, qd, qdd, lam):
+        """The Jacobian data of every part at (t, q, q̇, q̈, λ) into the triplets (patterns recorded on the first call)."""
+        trip = self._trip
+        trip.start()
+        self.bodyset.jacobian(q, qd, qdd, np.zeros(self.n), *(trip.slot(kind, *self.bodyset.pattern) for kind in KINDS))
         jets = self.jets(q, qd, qdd)
         ms = self.markerset
-        if self.forces:
-            parts = [f.evaluate(t, jets, ms, q, qd, jacobian) for f in self.forces]
-            kernels.scatter_add(F, self._force_rows, np.concatenate([r for r, _, _ in parts]).astype(dt, copy=False))
-            if jacobian:
-                for f, (_, Jq, Jqd) in zip(self.forces, parts):
-                    trip.add('q', f.idx, f.idx, Jq)
-                    if Jqd is not None:
-                        trip.add('qd', f.idx, f.idx, Jqd)
-        g, f_rows, f_vals = self.constraints.evaluate(t, jets, ms, q, qd, qdd, lam, self.alpha_B, self.beta_B,
-                                                      trip.add if jacobian else None)
-        F[n:] = g
-        kernels.scatter_add(F, f_rows, f_vals.astype(dt, copy=False))
-        if jacobian and not trip.frozen:
+        for f in self.forces:
+            Jq, Jqd = f.jacobian(t, jets, ms, q, qd)
+            trip.add('q', f.idx, f.idx, Jq)
+            if Jqd is not None:
+                trip.add('qd', f.idx, f.idx, Jqd)
+        self.constraints.jacobian_values(t, jets, ms, q, qd, qdd, lam, self.alpha_B, self.beta_B, trip.add)
+        if not trip.frozen:
             trip.freeze()
             self._build_structure()
-        return F
 
     # ----------------------------------------------------------------------------- matrices
     def _build_structure(self):
