@@ -37,6 +37,7 @@ def worker(engine, name, end_time):
     """Run one scene on the engine at `engine` (an fmu_src folder); print a JSON line."""
     sys.path.insert(0, str(engine))
     sys.path.insert(0, str(ROOT / 'benchmarks'))
+    sys.path.append(str(ROOT))                           # hydraulics (scene checks of the co-simulation table)
     import tomllib
     from flexmbs.scene import load_scene
     from flexmbs.simulation import simulate

@@ -27,7 +27,8 @@ Run (exudyn is a benchmark-only dependency, not in pyproject.toml):
     PYTHONPATH=fmu_src python benchmarks/exudyn_comparison.py
 
 Writes benchmarks/results/exudyn_comparison.{png,json,txt} and a cProfile of a
-flexmbs step (benchmarks/results/exudyn_comparison_profile.txt).
+flexmbs step (benchmarks/results/exudyn_comparison_profile.txt); with another number of elements
+than 8 the names end in _<N>el (exudyn_comparison_16el.txt, ...).
 """
 import argparse
 import cProfile
@@ -350,6 +351,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     hs = [float(x) for x in a.steps.split(',')]
     RESULTS.mkdir(parents=True, exist_ok=True)
+    stem = 'exudyn_comparison' + ('' if a.elements == 8 else f'_{a.elements}el')
 
     mesh = beam_mesh(a.elements)
     inv = compute_invariants(mesh, 0)
@@ -406,7 +408,7 @@ def main(argv=None):
     lines.append('(the error is not monotone in h: the tip error is a phase error of the elastic vibration and '
                  'changes sign near h = 1e-3 in both codes, so equal h is equal accuracy here)')
     prof, step_s, nit = profile_ours(ours, 1e-3, a.profile_steps)
-    (RESULTS / 'exudyn_comparison_profile.txt').write_text(prof)
+    (RESULTS / f'{stem}_profile.txt').write_text(prof)
     lines.append(f'\nflexmbs cProfile, h = 1e-3, {a.profile_steps} steps: {step_s * 1e6:.0f} us/step under the '
                  f'profiler, {nit:.2f} Newton iterations/step; top functions by own time:')
     body = prof.split('\n')
@@ -414,8 +416,8 @@ def main(argv=None):
     lines += ['  ' + s for s in body[start:start + 16] if s.strip()]
     text = '\n'.join(lines)
     print('\n' + text)
-    (RESULTS / 'exudyn_comparison.txt').write_text(text + '\n')
-    (RESULTS / 'exudyn_comparison.json').write_text(json.dumps(
+    (RESULTS / f'{stem}.txt').write_text(text + '\n')
+    (RESULTS / f'{stem}.json').write_text(json.dumps(
         dict(rows=rows, refs={k: v.tolist() for k, v in refs.items()}, args=vars(a),
              exudyn=exu.GetVersionString()), indent=1))
 
@@ -436,8 +438,8 @@ def main(argv=None):
     ax.grid(True, which='both', alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(RESULTS / 'exudyn_comparison.png', dpi=130)
-    print(f'\nwrote {RESULTS / "exudyn_comparison.png"}, .txt, .json, _profile.txt')
+    fig.savefig(RESULTS / f'{stem}.png', dpi=130)
+    print(f'\nwrote {RESULTS / stem}.png, .txt, .json, _profile.txt')
 
 
 if __name__ == '__main__':

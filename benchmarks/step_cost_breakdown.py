@@ -160,6 +160,7 @@ def main():
         ap.error(f'--end-time needs one value per scene ({len(a.scene)}), got {len(a.end_time)}')
     engine = Path(a.engine or ROOT / 'fmu_src').resolve()
     sys.path[:0] = [str(engine), str(ROOT / 'benchmarks')]
+    sys.path.append(str(ROOT))                           # hydraulics (scene checks of the co-simulation table)
     if a.engine:
         json.dump([measure(s, T) for s, T in zip(a.scene, a.end_time)], sys.stdout)
         return

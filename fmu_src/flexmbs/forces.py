@@ -138,7 +138,7 @@ class Actuator:
 class ForceTables:
     """The applied forces of a system as the tables of `kernels.applied_forces_add`: point forces (marker,
     F(t)), torques (Euler-parameter columns, node-rotation columns or −1, τ(t)), actuators (markers, a row of
-    k, c, ℓ0, u).  Indices are fixed at build; `at(t)` fills in the time-dependent values."""
+    k, c, ℓ0, u).  Indices are fixed at build; `at(t)` fills in the values that may change."""
 
     def __init__(self, forces, markerset):
         ms, k = markerset, kernels
@@ -155,20 +155,21 @@ class ForceTables:
         self.act_markers = np.array([[ms.index[id(f.m1)], ms.index[id(f.m2)]] for f in self.actuators],
                                     dtype=np.int64).reshape(-1, 2)
         self.act_table = np.zeros((len(self.actuators), k.ACT_COLUMNS))
-        for row, f in zip(self.act_table, self.actuators):
-            row[k.ACT_STIFFNESS], row[k.ACT_DAMPING], row[k.ACT_FREE_LENGTH] = f.k, f.c, f.l0
         self._t, self._arguments = None, None
 
     def at(self, t):
         """(point_marker, F(t) (P, 3), torque_p, torque_node, τ(t) (K, 3), act_markers, act_table): the force
         arguments of `kernels.system_residual`; F(t) and τ(t) are kept for the last t asked, the actuators'
-        u (which a co-simulation master may set at any time) is read every call."""
+        k, c, ℓ0 and u are read on every call (a co-simulation slave sets u and, with its interface gains,
+        k and c before every step: `cosim.py`)."""
         if t != self._t:
             self._t = t
             self._arguments = (self.point_marker, _values_at(self.points, t), self.torque_p, self.torque_node,
                                _values_at(self.torques, t), self.act_markers, self.act_table)
+        k = kernels
         for row, f in zip(self.act_table, self.actuators):
-            row[kernels.ACT_EXTERNAL] = f.external_force(t)
+            row[k.ACT_STIFFNESS], row[k.ACT_DAMPING], row[k.ACT_FREE_LENGTH] = f.k, f.c, f.l0
+            row[k.ACT_EXTERNAL] = f.external_force(t)
         return self._arguments
 
 
