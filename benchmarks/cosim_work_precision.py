@@ -34,10 +34,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / 'fmu_src')]
 
-from driver.cosim import open_pair  # noqa: E402
+from driver.fmu_slave import open_pair  # noqa: E402
 from driver.fmus import build_pair  # noqa: E402
-from driver.master import (LibraryHydraulic, LibraryMechanism, cosimulate, library_pair, monolithic,  # noqa: E402
-                           valve_command)
+from driver.library_slaves import LibraryHydraulic, LibraryMechanism, library_pair  # noqa: E402
+from driver.master import cosimulate, valve_command  # noqa: E402
+from driver.monolithic import monolithic  # noqa: E402
 from flexmbs.cosim import MechanismStepper  # noqa: E402
 from flexmbs.scene import load_scene  # noqa: E402
 from flexmbs.simulation import simulate  # noqa: E402

@@ -47,7 +47,8 @@ PRESSURES = (1.0e5, 1.0e6, 5.0e6, 1.0e7, 1.9e7)                 # Pa, tank to re
 def record(scene_name: str, k: int, end_time: float | None) -> dict:
     """The hydraulic calls of one coupled run: [('set', inputs) | ('get_state',) | ('set_state',) | ('step', t, h)]."""
     sys.path.insert(0, str(ROOT))
-    from driver.master import communication_step, cosimulate, library_pair, valve_command
+    from driver.library_slaves import library_pair
+    from driver.master import communication_step, cosimulate, valve_command
     scene = load_scene(ROOT / 'models' / f'{scene_name}.toml')
     mechanism, hydraulic = library_pair(scene, k=k)
     calls = []

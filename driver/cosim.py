@@ -17,8 +17,8 @@ import numpy as np
 
 from driver.cli import print_progress, resolve_scene
 from driver.fmus import ROOT, build_pair
-from driver.master import (CoSimulationError, FmuSlave, communication_step, constant_command, cosimulate,
-                           hydraulic_ports, mechanism_ports, valve_command)
+from driver.fmu_slave import CoSimulationError, close_all, open_pair
+from driver.master import communication_step, constant_command, cosimulate, valve_command
 
 #: the small coupled scene (1000 mechanism steps per second of motion); the weir's coupled cycle is
 #: what `python -m driver optimize` runs
@@ -31,7 +31,8 @@ def add_arguments(parser):
     parser.add_argument('--step', type=positive_step, default=None,
                         help="communication step H [s] (default: the scene's [cosimulation] step, else its "
                              "solver step)")
-    parser.add_argument('--end-time', type=float, default=1.0, help='end time [s] (default 1.0)')
+    parser.add_argument('--end-time', type=positive_step, default=None,
+                        help="end time [s] (default: the scene's solver end_time)")
     parser.add_argument('--valve', type=constant_valve_command, default=None,
                         help="constant valve command u, -1..1 (default: the scene's [cosimulation] valve_command "
                              "u(t), else 0)")
@@ -43,7 +44,9 @@ def add_arguments(parser):
     parser.add_argument('--directions', type=int, default=None,
                         help='directional derivatives to propagate (default: number of design variables)')
     parser.add_argument('--out', type=Path, default=Path('out'), help='output directory (default out/)')
-    parser.add_argument('--cross-check', type=Path, help='also export the FMI cross-check layout below this folder')
+    parser.add_argument('--cross-check', type=Path,
+                        help='also export the FMI cross-check layout below this folder (the FMUs at their default '
+                             'parameters: not for a scene whose [cosimulation] hydraulics table sets any)')
     parser.add_argument('--no-plot', action='store_true', help='skip the PNG plot')
 
 
@@ -80,24 +83,6 @@ def coupling_corrections(args, scene):
     if args.corrections is not None:
         return args.corrections
     return scene.cosimulation['corrections'] if args.scheme == 'gauss-seidel' and not args.plain else 0
-
-
-def open_pair(hydraulic_fmu, mechanism_fmu, k, mechanism_start=None, hydraulic_start=None, monitors=()):
-    """Both FMUs as FmuSlaves wired for k directions (the mechanism's sensitivities off if k = 0)."""
-    mi, mo = mechanism_ports(k)
-    hi, ho = hydraulic_ports(k)
-    start = dict({'sensitivities': k > 0}, **(mechanism_start or {}))
-    mechanism = FmuSlave(mechanism_fmu, 'mechanism', mi, mo, start)
-    return mechanism, FmuSlave(hydraulic_fmu, 'hydraulics', hi, ho, hydraulic_start, monitors)
-
-
-def close_all(slaves):
-    """Terminate and free every slave; one that cannot terminate (it failed) is freed all the same."""
-    for slave in slaves:
-        try:
-            slave.close()
-        except CoSimulationError:
-            slave.close(terminate=False)
 
 
 def recorded_inputs(result, command):
@@ -141,7 +126,6 @@ def plot(result, k, path, title):
 
 def run(args):
     from flexmbs.scene import SceneError, load_scene
-    from flexmbs.simulation import Progress
     from driver.ssp import export_cross_check, write_ssp
 
     refusal = corrections_refusal(args)
@@ -153,7 +137,14 @@ def run(args):
     except SceneError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2
+    hydraulic_start = scene.cosimulation['hydraulics']
+    if args.cross_check and hydraulic_start:
+        print(f"error: --cross-check: the cross-check runs each FMU with its default parameters and the recorded "
+              f"inputs only, but {scene.name!r} sets hydraulic parameters in [cosimulation] hydraulics "
+              f"({', '.join(sorted(hydraulic_start))}); its reference would not be this run", file=sys.stderr)
+        return 2
     k = len(scene.design) if args.directions is None else args.directions
+    end_time = scene.solver['end_time'] if args.end_time is None else args.end_time
     step = communication_step(scene) if args.step is None else args.step
     corrections = coupling_corrections(args, scene)
     command = valve_command(scene) if args.valve is None else constant_command(args.valve)
@@ -167,19 +158,13 @@ def run(args):
     print(f"{scene.name}: {len(scene.design)} design variables, {k} directions, H = {step:g} s, "
           f"{args.scheme}{'' if args.plain else ' stabilised'}, {corrections} corrections per step, {valve}")
     t0 = time.perf_counter()
-
-    def progress(n, total, last=[t0]):
-        now = time.perf_counter()
-        if now - last[0] >= 1.0 or n == total:
-            print_progress(Progress(n * step, total * step, n, total, now - t0))
-            last[0] = now
-
     slaves = []
     try:
-        slaves += open_pair(hydraulic_fmu, mechanism_fmu, k, monitors=HYDRAULIC_MONITORS)
+        slaves += open_pair(hydraulic_fmu, mechanism_fmu, k, hydraulic_start=hydraulic_start,
+                            monitors=HYDRAULIC_MONITORS)
         mechanism, hydraulics = slaves
-        result = cosimulate(mechanism, hydraulics, step, args.end_time, k, command,
-                            args.scheme, not args.plain, corrections, progress=progress)
+        result = cosimulate(mechanism, hydraulics, step, end_time, k, command,
+                            args.scheme, not args.plain, corrections, progress=print_progress)
         responses = {n: mechanism.read([n])[0] for n in ('mass',)}
     except CoSimulationError as exc:
         print(f"error: the co-simulation failed: {exc}", file=sys.stderr)
@@ -207,7 +192,9 @@ def run(args):
     commands = {command(t) for t in result.times}
     if len(commands) == 1:
         written.append(write_ssp(ROOT / 'build' / f'{scene.name}.ssp', scene.name, mechanism_fmu, hydraulic_fmu,
-                                 {'hydraulics.valve_command': commands.pop()}, step, args.end_time))
+                                 {'hydraulics.valve_command': commands.pop(),
+                                  **{f'hydraulics.{name}': v for name, v in hydraulic_start.items()}},
+                                 step, end_time))
     else:
         print("no SSP file: the valve command varies in time, and an SSP start value is a constant")
     if args.cross_check:
@@ -216,7 +203,7 @@ def run(args):
                                       recorded_inputs(result, command),
                                       {'HydraulicCylinder': ['force', 'pressure_a', 'pressure_b'],
                                        'FlexibleMechanism': ['stroke', 'velocity', 'mass']},
-                                      step, args.end_time)
+                                      step, end_time)
     print(f"{len(result.times) - 1} communication steps in {wall:.2f} s; final stroke {result.stroke[-1]:.5g} m, "
           f"force {result.force[-1]:.5g} N, structural mass {responses['mass']:.5g} kg")
     print('wrote ' + ', '.join(str(p) for p in written))

@@ -32,214 +32,17 @@ hydraulics see the stroke only through the secant, so ΔF_n+1 = F_v Δx_n+1/H: a
 the end-force mismatch F_law(t_n+1) − F_n+1).  The count is fixed, so the scheme is a smooth
 function of the design and the tangents, corrected alike, stay exact.  The first step holds F_0
 (zero gains, no corrections): the mechanism's consistent initial accelerations use F(t_0) = F_0.
-`monolithic()` is the reference: corrections until the mismatch is below a tolerance (secant
-passes after the first Newton pass).
+`driver.monolithic.monolithic()` is the reference: corrections until the mismatch is below a
+tolerance (secant passes after the first Newton pass).
 
-The algorithm runs on two slaves with the same vector interface, FMUs (`FmuSlave`,
-fmpy, value references resolved once, ctypes buffers reused) or the libraries in
-process (`LibraryMechanism`, `LibraryHydraulic`).
+The algorithm runs on two slaves with the same vector interface: FMUs (`driver.fmu_slave.FmuSlave`)
+or the libraries in process (`driver.library_slaves`).
 """
-import ctypes
-import math
-import shutil
 from dataclasses import dataclass, field
 
 import numpy as np
-from fmpy import extract, read_model_description
-from fmpy import calloc, free
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2FMUstate, fmi2Real, fmi2ValueReference)
 
-STATUS = ('OK', 'Warning', 'Discard', 'Error', 'Fatal', 'Pending')
-
-
-class CoSimulationError(RuntimeError):
-    """An FMU returned Discard, Error or Fatal: names the FMU, the call, the time and its log."""
-
-
-def mechanism_ports(k):
-    """Coupling inputs and outputs of the mechanism FMU for k directions."""
-    return (['actuator_force'] + [f'actuator_force_tangent[{i}]' for i in range(k)]
-            + ['actuator_force_dstroke', 'actuator_force_dvelocity']
-            + [f'actuator_force_dstroke_tangent[{i}]' for i in range(k)]
-            + [f'actuator_force_dvelocity_tangent[{i}]' for i in range(k)],
-            ['stroke', 'velocity'] + [f'stroke_tangent[{i}]' for i in range(k)]
-            + [f'velocity_tangent[{i}]' for i in range(k)])
-
-
-def hydraulic_ports(k):
-    """Coupling inputs and outputs of the hydraulic FMU for k directions."""
-    return (['stroke', 'velocity', 'valve_command'] + [f'stroke_tangent[{i}]' for i in range(k)]
-            + [f'velocity_tangent[{i}]' for i in range(k)],
-            ['force'] + [f'force_tangent[{i}]' for i in range(k)] + ['dforce_dstroke', 'dforce_dvelocity']
-            + [f'dforce_dstroke_tangent[{i}]' for i in range(k)] + [f'dforce_dvelocity_tangent[{i}]' for i in range(k)])
-
-
-# ------------------------------------------------------------------------------------ slaves
-class FmuSlave:
-    """An FMI 2.0 CS FMU in fmpy: start values, then `set(inputs)`, `step(t, H)`, `get()` as arrays."""
-
-    def __init__(self, path, name, inputs, outputs, start=None, monitors=()):
-        self.name, self.unzip = name, extract(path)
-        md = read_model_description(self.unzip)
-        self.variables = {v.name: v for v in md.modelVariables}
-        missing = [n for n in [*inputs, *outputs, *monitors, *(start or {})] if n not in self.variables]
-        if missing:
-            raise KeyError(f"{name}: no variable {missing[0]!r} in {path}")
-        self.log = []
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._logger)
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzip,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
-        self._raw = self.fmu._functions                      # unchecked ctypes functions: we check the status
-        self.component = self.fmu.component
-        self.t = 0.0
-        self.n_in, self.n_out = len(inputs), len(outputs) + len(monitors)
-        self._vr_in = self._refs(inputs)
-        self._vr_out = self._refs([*outputs, *monitors])
-        self._buf_in, self._buf_out = (fmi2Real * self.n_in)(), (fmi2Real * self.n_out)()
-        self.n_coupling, self.monitors = len(outputs), list(monitors)
-        self._call('fmi2SetupExperiment', False, 0.0, 0.0, False, 0.0)
-        self._call('fmi2EnterInitializationMode')
-        self.set_start(start or {})
-
-    def _refs(self, names):
-        return (fmi2ValueReference * len(names))(*[self.variables[n].valueReference for n in names])
-
-    def _logger(self, env, instance, status, category, message):
-        self.log.append(f"[{STATUS[status] if status < len(STATUS) else status}] {message.decode(errors='replace')}")
-
-    def _call(self, function, *args):
-        status = self._raw[function](self.component, *args)
-        if status > 1:
-            log = '\n  '.join(self.log[-10:]) or '(empty)'
-            raise CoSimulationError(f"FMU {self.name!r}: {function} returned {STATUS[status]} at t = {self.t:.6g} s; "
-                                    f"FMU log:\n  {log}")
-        return status
-
-    def set_start(self, values):
-        """Start values by variable type (Real, Integer, Boolean, String)."""
-        for name, value in values.items():
-            kind = self.variables[name].type
-            vr = (fmi2ValueReference * 1)(self.variables[name].valueReference)
-            if kind == 'Real':
-                self._call('fmi2SetReal', vr, 1, (fmi2Real * 1)(value))
-            elif kind in ('Integer', 'Boolean'):
-                self._call(f'fmi2Set{kind}', vr, 1, (ctypes.c_int * 1)(int(value)))
-            else:
-                self._call('fmi2SetString', vr, 1, (ctypes.c_char_p * 1)(str(value).encode()))
-
-    def exit_init(self):
-        self._call('fmi2ExitInitializationMode')
-        return self.get()
-
-    def set(self, values):
-        self._buf_in[:] = values
-        self._call('fmi2SetReal', self._vr_in, self.n_in, self._buf_in)
-
-    def step(self, t, h):
-        self.t = t
-        self._call('fmi2DoStep', t, h, True)
-        self.t = t + h
-
-    def get(self):
-        """Coupling outputs followed by the monitored ones."""
-        self._call('fmi2GetReal', self._vr_out, self.n_out, self._buf_out)
-        return np.frombuffer(self._buf_out, dtype=np.float64).copy()
-
-    def get_state(self):
-        """A copy of the FMU's state (fmi2GetFMUstate); release it with `free_state`."""
-        state = fmi2FMUstate()
-        self._call('fmi2GetFMUstate', ctypes.byref(state))
-        return state
-
-    def set_state(self, state):
-        self._call('fmi2SetFMUstate', state)
-
-    def free_state(self, state):
-        self._call('fmi2FreeFMUstate', ctypes.byref(state))
-
-    def read(self, names):
-        """Any real variables by name (after the run: responses)."""
-        vr = self._refs(names)
-        buf = (fmi2Real * len(names))()
-        self._call('fmi2GetReal', vr, len(names), buf)
-        return np.array(buf[:])
-
-    def close(self, terminate=True):
-        """Terminate (unless it failed) and free the instance.  The shared library stays loaded: pythonfmu's
-        objects may outlive the instance in this interpreter, and unloading it under them crashes."""
-        if terminate:
-            self._call('fmi2Terminate')
-        self._raw['fmi2FreeInstance'](self.component)
-        shutil.rmtree(self.unzip, ignore_errors=True)
-
-
-class LibraryMechanism:
-    """MechanismStepper behind the mechanism FMU's vector interface."""
-
-    def __init__(self, stepper):
-        self.m, self.k, self.n_coupling, self.monitors = stepper, stepper.k, 2 + 2 * stepper.k, []
-
-    def exit_init(self):
-        return self.get()
-
-    def set(self, v):
-        k = self.k
-        self.m.set_inputs(v[0], v[1:1 + k], v[1 + k], v[2 + k], v[3 + k:3 + 2 * k], v[3 + 2 * k:3 + 3 * k])
-
-    def step(self, t, h):
-        self.m.do_step(t, h)
-
-    def get(self):
-        (x, v), (dx, dv) = self.m.stroke, self.m.kinematics_tangents()
-        return np.concatenate([[x, v], dx, dv])
-
-    def get_state(self):
-        return self.m.get_state()
-
-    def set_state(self, state):
-        self.m.set_state(state)
-
-    def free_state(self, state):
-        pass
-
-
-class LibraryHydraulic:
-    """HydraulicCylinder behind the hydraulic FMU's vector interface."""
-
-    def __init__(self, cylinder):
-        self.c, self.k, self.n_coupling, self.monitors = cylinder, cylinder.ndir, 3 + 3 * cylinder.ndir, []
-        self.out = None
-
-    def exit_init(self):
-        self.out = self.c.initialize()
-        return self.get()
-
-    def set(self, v):
-        k = self.k
-        self.c.set_inputs(v[0], v[1], v[2], v[3:3 + k], v[3 + k:3 + 2 * k])
-
-    def step(self, t, h):
-        self.out = self.c.do_step(t, h)
-
-    def get(self):
-        o = self.out
-        return np.concatenate([[o.force], o.force_tangent, [o.dforce_dstroke, o.dforce_dvelocity],
-                               o.dforce_dstroke_tangent, o.dforce_dvelocity_tangent])
-
-    def get_state(self):
-        return self.c.get_state(), self.out
-
-    def set_state(self, state):
-        self.c.set_state(state[0])
-        self.out = state[1]
-
-    def free_state(self, state):
-        pass
+from flexmbs.simulation import ProgressReporter, step_count
 
 
 def communication_step(scene):
@@ -251,18 +54,6 @@ def valve_command(scene):
     """The scene's `[cosimulation] valve_command` u(t) [-] (0 without one)."""
     u = scene.cosimulation['valve_command']
     return (lambda t: 0.0) if u is None else (lambda t: u(t)[0])
-
-
-def library_pair(scene, design=None, k=0, mechanism_solver=None, hydraulic_parameters=None):
-    """The scene's mechanism and its `[cosimulation]` hydraulic cylinder as in-process slaves with
-    k design directions (the cylinder's start values from the scene, then `hydraulic_parameters`)."""
-    from flexmbs.cosim import MechanismStepper
-    from hydraulics.circuit import CircuitParameters
-    from hydraulics.cylinder import HydraulicCylinder
-    seeds = np.eye(k, len(scene.design))
-    mechanism = MechanismStepper(scene, design, seeds, solver=mechanism_solver)
-    params = CircuitParameters(**dict(scene.cosimulation['hydraulics'], **(hydraulic_parameters or {})))
-    return LibraryMechanism(mechanism), LibraryHydraulic(HydraulicCylinder(params, k))
 
 
 # ------------------------------------------------------------------------------------ algorithm
@@ -291,20 +82,22 @@ def constant_command(u=1.0):
 
 
 def cosimulate(mechanism, hydraulic, step, end_time, k, command=constant_command(), scheme='gauss-seidel',
-               stabilise=False, corrections=0, tolerance=None, progress=None):
+               stabilise=False, corrections=0, tolerance=None, after_step=None, progress=None, progress_interval=1.0):
     """Run the coupled system to `end_time` with communication step `step` (see module doc).
 
     `corrections` > 0 (Gauss–Seidel only, implies `stabilise`): each step from the second on is repeated
     that many times from its saved start (get/set FMU state), the force input corrected so that the
     mechanism's force law meets the hydraulic force at the step end (module doc).  With `tolerance` [N] a
     step stops once |F_law(t_n+1) − F_n+1| ≤ tolerance, and passes after the first correction are secant
-    steps (the reference coupling, values)."""
+    steps (the reference coupling, values).  `after_step(n)` is called after communication step n
+    (1-based), `progress(Progress)` as by the mechanism's own runs (flexmbs.simulation.ProgressReporter)."""
     if scheme not in ('gauss-seidel', 'jacobi'):
         raise ValueError(f"scheme must be 'gauss-seidel' or 'jacobi', got {scheme!r}")
     if corrections and scheme != 'gauss-seidel':
         raise ValueError("corrections repeat Gauss–Seidel steps; the Jacobi scheme has none")
     stabilise = stabilise or corrections > 0
-    n_steps = max(1, math.ceil(end_time / step - 1e-9))
+    n_steps = step_count(end_time, step)
+    report = ProgressReporter(progress, n_steps, end_time, progress_interval)
     X = np.zeros((n_steps + 1, 2 + 2 * k))           # x, v, ∇x, ∇v
     Fh = np.zeros((n_steps + 1, 3 + 3 * k))           # F, ∇F, F_x, F_v, ∇F_x, ∇F_v
     gains = np.zeros((n_steps, 2 + 2 * k))            # K, D inputs of the mechanism with tangents
@@ -359,8 +152,9 @@ def cosimulate(mechanism, hydraulic, step, end_time, k, command=constant_command
             hydraulic.free_state(saved[1])
         X[n + 1], Fh[n + 1] = xo[:2 + 2 * k], ho[:3 + 3 * k]
         mon[n + 1] = np.concatenate([xo[mechanism.n_coupling:], ho[hydraulic.n_coupling:]])
-        if progress is not None:
-            progress(n + 1, n_steps)
+        if after_step is not None:
+            after_step(n + 1)
+        report(n + 1, (n + 1) * step)
     return CoupledResult(step * np.arange(n_steps + 1), X[:, 0], X[:, 1], Fh[:, 0], X[:, 2:2 + k],
                          X[:, 2 + k:], Fh[:, 1:1 + k], gains[:, :2], dict(zip(monitors, mon.T)), passes, mismatch,
                          force_input)
@@ -392,17 +186,3 @@ def _kinematics(start, end, step, u, k, interpolate):
     else:
         v, dv = start[1], start[2 + k:2 + 2 * k]
     return np.concatenate([[x, v, u], dx, dv])
-
-
-def monolithic(mechanism, hydraulic, step, end_time, command=constant_command(), tolerance=1e-2):
-    """The reference coupling: Gauss–Seidel whose steps are corrected until the mechanism's force at the
-    step end meets the hydraulic force, |F_law(t_n+1) − F_n+1| ≤ `tolerance` [N] (values; the first step
-    holds F_0 as every scheme does).  Raises if a step needs more than MAX_COUPLING_CORRECTIONS passes."""
-    from flexmbs.scene import MAX_COUPLING_CORRECTIONS
-    r = cosimulate(mechanism, hydraulic, step, end_time, 0, command, corrections=MAX_COUPLING_CORRECTIONS,
-                   tolerance=tolerance)
-    worst = int(np.argmax(np.abs(r.mismatch)))
-    if abs(r.mismatch[worst]) > tolerance:
-        raise RuntimeError(f"monolithic coupling: no convergence at t = {worst * step:g} s (force mismatch "
-                           f"{r.mismatch[worst]:.3g} N after {r.passes[worst]} passes)")
-    return r

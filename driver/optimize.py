@@ -96,6 +96,7 @@ class CoupledEvaluator:
         """Mass, KS and (with `directions`) their gradients at `design` (in the scene of `load_case`, if
         given): the derivatives of exactly this evaluation (the stabilisation gains carry their
         tangents through the master)."""
+        from driver.fmu_slave import CoSimulationError, close_all
         from driver.master import communication_step, cosimulate, valve_command
         t0 = time.perf_counter()
         case = load_case or self.scene
@@ -106,10 +107,12 @@ class CoupledEvaluator:
         hydraulic_start = dict(case.cosimulation['hydraulics'], **self.hydraulic_start)
         k = self.k if directions else 0
         mechanism, hydraulics = self._instances(k, start, hydraulic_start)
-        # on a CoSimulationError the instances are dropped, not freed: freeing a failed pythonfmu instance
-        # crashes the process
-        cosimulate(mechanism, hydraulics, communication_step(case), self.end_time, k, valve_command(case),
-                   stabilise=case.cosimulation['stabilise'], corrections=case.cosimulation['corrections'])
+        try:
+            cosimulate(mechanism, hydraulics, communication_step(case), self.end_time, k, valve_command(case),
+                       stabilise=case.cosimulation['stabilise'], corrections=case.cosimulation['corrections'])
+        except CoSimulationError:
+            close_all((mechanism, hydraulics))          # a failed pair is freed, never kept
+            raise
         mass = mechanism.read(['mass'] + [f'mass_tangent[{i}]' for i in range(k)])
         labels, ks, ks_grad = [], [], []
         for body, ne in self.bodies.items():
@@ -128,13 +131,13 @@ class CoupledEvaluator:
 
     def _instances(self, k, mechanism_start, hydraulic_start):
         """The FMU pair for k directions with these start values: kept instances reset, or new ones."""
-        from driver.cosim import open_pair
+        from driver.fmu_slave import open_pair
         kept = self.kept.pop(k, None) if self.kept is not None else None
         if kept is None:
             return open_pair(self.hydraulic_fmu, self.mechanism_fmu, k, mechanism_start, hydraulic_start)
         mechanism, hydraulics = kept
-        reset(mechanism, dict({'sensitivities': k > 0}, **mechanism_start))
-        reset(hydraulics, hydraulic_start)
+        mechanism.reset(dict({'sensitivities': k > 0}, **mechanism_start))
+        hydraulics.reset(hydraulic_start)
         return mechanism, hydraulics
 
     def close(self):
@@ -143,17 +146,6 @@ class CoupledEvaluator:
             for slave in pair:
                 slave.close()
         self.kept = {} if self.kept is not None else None
-
-
-def reset(slave, start):
-    """fmi2Reset an FmuSlave (FMI 2.0: as after fmi2Instantiate, every variable at its start value), then
-    the start sequence of FmuSlave: experiment from t = 0, initialisation mode, start values."""
-    slave.fmu.reset()
-    slave.fmu.setupExperiment(startTime=0.0)
-    slave.fmu.enterInitializationMode()
-    slave.t = 0.0
-    slave.log.clear()
-    slave.set_start(start)
 
 
 class LoadCaseError(RuntimeError):
@@ -365,7 +357,8 @@ def most_loaded_state(scene, design):
     """
     from flexmbs.cosim import MechanismStepper
     from flexmbs.fe.beam import equivalent_stress
-    from driver.master import LibraryMechanism, communication_step, cosimulate, library_pair, valve_command
+    from driver.library_slaves import LibraryMechanism, library_pair
+    from driver.master import communication_step, cosimulate, valve_command
 
     if has_cosimulation_input(scene):
         mech, hyd = library_pair(scene, design)
@@ -388,7 +381,7 @@ def most_loaded_state(scene, design):
     else:
         cosimulate(mech, hyd, communication_step(scene), scene.solver['end_time'], 0, valve_command(scene),
                    stabilise=scene.cosimulation['stabilise'], corrections=scene.cosimulation['corrections'],
-                   progress=watch)
+                   after_step=watch)
     t, q = peak[1]
     return t, q, stepper.built.system
 
@@ -480,7 +473,7 @@ def make_evaluator(kind, scene, args):
 
 
 def run(args):
-    from driver.master import CoSimulationError
+    from driver.fmu_slave import CoSimulationError
     from flexmbs.integrator import SolverError
     from flexmbs.scene import SceneError, load_scene
 

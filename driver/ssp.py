@@ -41,6 +41,15 @@ TOOL, VERSION = 'flexdesign', '0.1.0'
 PARAMETER_SET = 'start'
 
 
+def _parameter_value(value):
+    """(SSV element, value text) of a start value: ssv:String, ssv:Integer or ssv:Real."""
+    if isinstance(value, str):
+        return 'ssv:String', value
+    if isinstance(value, int) and not isinstance(value, bool):
+        return 'ssv:Integer', str(value)
+    return 'ssv:Real', repr(float(value))
+
+
 def _connectors(parent, names, model_description):
     kinds = {v.name: v.causality for v in model_description.modelVariables}
     box = SubElement(parent, 'ssd:Connectors')
@@ -67,8 +76,8 @@ def write_ssp(path, scene, mechanism_fmu, hydraulic_fmu, start=None, step=4e-3, 
                                        version='1.0', name=PARAMETER_SET), 'ssv:Parameters')
         for key, value in (start or {}).items():
             if key.startswith(f'{name}.'):
-                SubElement(SubElement(params, 'ssv:Parameter', name=key.removeprefix(f'{name}.')), 'ssv:Real',
-                           value=repr(float(value)))
+                kind, text = _parameter_value(value)
+                SubElement(SubElement(params, 'ssv:Parameter', name=key.removeprefix(f'{name}.')), kind, value=text)
     conns = SubElement(system, 'ssd:Connections')
     for a, ca, b, cb in CONNECTIONS:
         SubElement(conns, 'ssd:Connection', startElement=a, startConnector=ca, endElement=b, endConnector=cb)

@@ -15,7 +15,8 @@ from fmpy import read_model_description
 from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
 from fmpy.util import read_csv
 
-from driver.master import cosimulate, library_pair
+from driver.library_slaves import library_pair
+from driver.master import cosimulate
 from driver.ssp import SSD, SSV
 from flexmbs.scene import load_scene
 from test_simulate_cli import run_driver
@@ -40,14 +41,23 @@ def short_lever(tmp_path, cosimulation, name='lever_cylinder'):
     return path
 
 
+def ssd_root(path):
+    """The SystemStructure.ssd of an SSP file, parsed."""
+    with zipfile.ZipFile(path) as z:
+        return fromstring(z.read('SystemStructure.ssd'))
+
+
+def ssp_parameter(path, component, name):
+    """The ssv:Real start value of `component`'s parameter `name` in an SSP file written by cosim."""
+    value = ssd_root(path).find(f".//ssd:Component[@name='{component}']//ssv:Parameter[@name='{name}']/ssv:Real",
+                                {'ssd': SSD, 'ssv': SSV})
+    return float(value.get('value'))
+
+
 def ssp_settings(path):
     """(valve_command start value of the hydraulics, OSP base step) of an SSP file written by cosim."""
-    with zipfile.ZipFile(path) as z:
-        root = fromstring(z.read('SystemStructure.ssd'))
-    ns = {'ssd': SSD, 'ssv': SSV}
-    valve = root.find(".//ssd:Component[@name='hydraulics']//ssv:Parameter[@name='valve_command']/ssv:Real", ns)
-    base = next(e for e in root.iter() if e.tag.endswith('FixedStepAlgorithm'))
-    return float(valve.get('value')), float(base.get('baseStepSize'))
+    base = next(e for e in ssd_root(path).iter() if e.tag.endswith('FixedStepAlgorithm'))
+    return ssp_parameter(path, 'hydraulics', 'valve_command'), float(base.get('baseStepSize'))
 
 
 def test_cosim_writes_histories_and_a_cross_check_that_reproduces_them(tmp_path, c_host):
@@ -120,21 +130,32 @@ def test_cosim_refuses_a_valve_command_out_of_range():
 
 
 def test_cosim_runs_the_scene_cosimulation_settings_unless_flags_override_them(tmp_path):
-    """[cosimulation] step = 2 ms, valve_command = 0.5: the run without flags is the in-process coupling
-    (library slaves) at 2 ms and u = 0.5, the run with --step 4e-3 --valve 1 that at 4 ms and u = 1; the
-    SSP file carries the settings that ran."""
-    path = short_lever(tmp_path, 'step = 2e-3\nvalve_command = 0.5', name='lever_settings')
-    for flags, step, valve in (((), 2e-3, 0.5), (('--step', '4e-3', '--valve', '1'), 4e-3, 1.0)):
-        proc = run_driver('cosim', '--scene', str(path), '--end-time', '0.02', '--directions', '0', '--out',
-                          str(tmp_path), '--no-plot', *flags)
+    """[cosimulation] step = 2 ms, valve_command = 0.5, hydraulics = { initial_pressure_a = 3 bar }: the run
+    without flags is the in-process coupling (library slaves, which apply the hydraulics table) at 2 ms and
+    u = 0.5 to the scene's end time 0.04 s, chamber A starting at 3 bar; the run with --step 4e-3 --valve 1
+    --end-time 0.02 that at 4 ms and u = 1 to 0.02 s.  The SSP file carries the settings that ran, the
+    hydraulic parameter included; the cross-check, which runs the FMUs at their default parameters, is
+    refused for this scene."""
+    path = short_lever(tmp_path, 'step = 2e-3\nvalve_command = 0.5\nhydraulics = { initial_pressure_a = 3e5 }',
+                       name='lever_settings')
+    scene = load_scene(path)
+    for flags, step, valve, end in (((), 2e-3, 0.5, 0.04), (('--step', '4e-3', '--valve', '1', '--end-time', '0.02'),
+                                                            4e-3, 1.0, 0.02)):
+        proc = run_driver('cosim', '--scene', str(path), '--directions', '0', '--out', str(tmp_path), '--no-plot',
+                          *flags)
         assert proc.returncode == 0, proc.stderr[-3000:]
         head, table = read_table(tmp_path / 'lever_settings_cosim.csv')
-        scene = load_scene(path)
-        reference = cosimulate(*library_pair(scene), step, 0.02, 0, lambda t: valve, stabilise=True,
+        reference = cosimulate(*library_pair(scene), step, end, 0, lambda t: valve, stabilise=True,
                                corrections=scene.cosimulation['corrections'])
         np.testing.assert_allclose(table[:, 0], reference.times, rtol=1e-12)
         np.testing.assert_allclose(table[:, head.index('stroke [m]')], reference.stroke, rtol=1e-9)
+        assert abs(table[0, head.index('hydraulics.pressure_a [Pa]')] - 3e5) <= 1.0
         assert ssp_settings(ROOT / 'build' / 'lever_settings.ssp') == (valve, step)
+        assert ssp_parameter(ROOT / 'build' / 'lever_settings.ssp', 'hydraulics', 'initial_pressure_a') == 3e5
+    proc = run_driver('cosim', '--scene', str(path), '--directions', '0', '--out', str(tmp_path), '--no-plot',
+                      '--cross-check', str(tmp_path / 'xc'))
+    assert proc.returncode == 2 and 'the cross-check runs each FMU with its default parameters' in proc.stderr
+    assert 'initial_pressure_a' in proc.stderr and not (tmp_path / 'xc').exists()
 
 
 def test_optimize_two_iterations_write_a_consistent_result(tmp_path):
@@ -159,12 +180,22 @@ def test_optimize_two_iterations_write_a_consistent_result(tmp_path):
         assert (out / png).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
 
 
-def test_optimize_reports_a_failing_co_simulation_in_one_message(tmp_path):
+@pytest.mark.parametrize('command, message', [
+    ('optimize', "error: the evaluation of a design failed: FMU 'hydraulics': fmi2DoStep returned Discard"),
+    ('cosim', "error: the co-simulation failed: FMU 'hydraulics': fmi2DoStep returned Discard")])
+def test_a_failing_co_simulation_is_one_message_and_frees_both_fmus(tmp_path, command, message):
+    """A hydraulic step that Discards (one Newton iteration allowed): exit status 1, one message naming the FMU and
+    the call, no traceback; both instances are freed (FmuSlave.close removes the folder each FMU was extracted
+    to, and nothing else of the run goes to the temporary folder)."""
     scene = short_lever(tmp_path, 'valve_command = 1.0\nhydraulics = { max_newton_iterations = 1 }')
-    proc = run_driver('optimize', str(scene), '--max-iter', '2', '--out', str(tmp_path / 'out'), '--no-plot')
+    temporary = tmp_path / 'tmp'
+    temporary.mkdir()
+    scene_arguments = (str(scene), '--max-iter', '2') if command == 'optimize' else ('--scene', str(scene))
+    proc = run_driver(command, *scene_arguments, '--out', str(tmp_path / 'out'), '--no-plot', TMPDIR=str(temporary))
     assert proc.returncode == 1, proc.stderr[-3000:]
-    assert "error: the evaluation of a design failed: FMU 'hydraulics': fmi2DoStep returned Discard" in proc.stderr
+    assert message in proc.stderr
     assert 'Traceback' not in proc.stderr
+    assert list(temporary.iterdir()) == []
 
 
 def test_optimize_rejects_a_misspelt_hydraulic_parameter_before_building(tmp_path):

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from driver.fmus import ROOT
-from driver.master import communication_step, cosimulate, library_pair, monolithic, valve_command
+from driver.library_slaves import library_pair
+from driver.master import communication_step, cosimulate, valve_command
+from driver.monolithic import monolithic
 from flexmbs.scene import SceneError, load_scene
 
 WEIR = ROOT / 'models' / 'tyrolean_weir_coarse.toml'

@@ -21,7 +21,7 @@ FORCE = 2500.0            # N, constant actuator force (the lever rises slowly)
 RUN = """
     import json
     import numpy as np
-    from driver.master import FmuSlave, mechanism_ports
+    from driver.fmu_slave import FmuSlave, mechanism_ports
     results = []
     for run, (start, steps) in enumerate({runs!r}):
         slave = FmuSlave({fmu!r}, f'm{{run}}', *mechanism_ports(0), start, {monitors!r})

@@ -6,7 +6,8 @@ as δ² (measured 4e-4, 4e-5, 4e-6, 4e-7 at δ/d = 1e-3 … 3e-5: truncation of 
 not of the tangents); δ = 1e-5 d puts it near 4e-8."""
 import numpy as np
 
-from driver.master import cosimulate, library_pair
+from driver.library_slaves import library_pair
+from driver.master import cosimulate
 from flexmbs.scene import load_scene
 from test_simulate_cli import ROOT
 

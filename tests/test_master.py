@@ -7,9 +7,12 @@ problem); an FMU's Discard stops the master."""
 import numpy as np
 import pytest
 
-from driver.cosim import open_pair
+from driver.fmu_slave import open_pair
 from driver.fmus import ROOT, build_pair
-from driver.master import CoSimulationError, LibraryHydraulic, LibraryMechanism, cosimulate, monolithic
+from driver.fmu_slave import CoSimulationError
+from driver.library_slaves import LibraryHydraulic, LibraryMechanism
+from driver.master import cosimulate
+from driver.monolithic import monolithic
 from flexmbs.cosim import MechanismStepper
 from flexmbs.scene import load_scene
 from hydraulics.circuit import CircuitParameters

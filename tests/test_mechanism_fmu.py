@@ -14,7 +14,7 @@ from fmpy.validation import validate_fmu
 from pythonfmu import Fmi2Causality, Real
 
 from driver.fmus import ROOT, build_mechanism, build_pair
-from driver.master import FmuSlave
+from driver.fmu_slave import FmuSlave
 from flexmbs.cosim import MechanismStepper
 from flexmbs.scene import load_scene
 from flexmbs.sensitivity import DesignPartials, simulate_with_sensitivities
@@ -85,7 +85,7 @@ def _run(slave, steps, t0=0.0, force=2500.0):
 
 
 def _mechanism(pair, name, start=None):
-    from driver.master import mechanism_ports
+    from driver.fmu_slave import mechanism_ports
     slave = FmuSlave(pair[1], name, *mechanism_ports(8), start)
     slave.exit_init()
     return slave
@@ -120,7 +120,7 @@ def test_bad_parameter_gives_an_error_naming_it(pair, name, value):
     result = in_fresh_process(f"""
         import json
         import numpy as np
-        from driver.master import CoSimulationError, FmuSlave, mechanism_ports
+        from driver.fmu_slave import CoSimulationError, FmuSlave, mechanism_ports
         bad = FmuSlave({str(pair[1])!r}, 'bad', *mechanism_ports(8), {{{name!r}: {value!r}}})
         try:
             bad.exit_init()

@@ -8,8 +8,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def run_driver(*args):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / 'fmu_src')]))
+def run_driver(*args, **environment):
+    """`python -m driver *args` in a child process (the repository on its path, `environment` added)."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / 'fmu_src')]), **environment)
     return subprocess.run([sys.executable, '-m', 'driver', *args], cwd=ROOT, env=env, capture_output=True,
                           text=True, timeout=120)
 

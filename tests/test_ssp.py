@@ -16,7 +16,7 @@ from xml.etree.ElementTree import fromstring
 import numpy as np
 import pytest
 
-from driver.cosim import open_pair
+from driver.fmu_slave import open_pair
 from driver.fmus import ROOT, build_pair
 from driver.master import cosimulate
 from driver.ssp import PARAMETER_SET, SSD, SSV, write_ssp

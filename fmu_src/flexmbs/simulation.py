@@ -6,7 +6,8 @@
 
 The pieces of every run of a scene, shared with the sensitivity run (sensitivity.py):
 `step_count`, `new_stepper`, the `Recorder` of the outputs and `run_steps`, the one
-stepping loop.
+stepping loop.  `ProgressReporter` is the one progress protocol, also of the co-simulation
+master (driver/master.py).
 """
 import math
 import time
@@ -114,20 +115,33 @@ class Recorder:
             self.record(stepper)
 
 
+class ProgressReporter:
+    """`progress(Progress)` about once per `interval` s of wall time and after the last of `n_steps` steps
+    (none if `progress` is None); call it with the step count k and the time t after each step."""
+
+    def __init__(self, progress, n_steps, end_time, interval=1.0):
+        self.progress, self.n_steps, self.end_time, self.interval = progress, n_steps, end_time, interval
+        self.wall0 = self.last_report = time.perf_counter()
+
+    def __call__(self, k, t):
+        if self.progress is None:
+            return
+        now = time.perf_counter()
+        if now - self.last_report >= self.interval or k == self.n_steps:
+            self.progress(Progress(t, self.end_time, k, self.n_steps, now - self.wall0))
+            self.last_report = now
+
+
 def run_steps(stepper, n_steps, after_step, progress=None, progress_interval=1.0):
     """The stepping loop of a run: `stepper.step()` n_steps times, `after_step(stepper, k)` after step k
     (1-based), `progress(Progress)` about once per `progress_interval` s of wall time and after the last
     step.  Returns the wall time [s]."""
-    wall0 = last_report = time.perf_counter()
+    report = ProgressReporter(progress, n_steps, n_steps * stepper.h, progress_interval)
     for k in range(1, n_steps + 1):
         stepper.step()
         after_step(stepper, k)
-        if progress is not None:
-            now = time.perf_counter()
-            if now - last_report >= progress_interval or k == n_steps:
-                progress(Progress(stepper.t, n_steps * stepper.h, k, n_steps, now - wall0))
-                last_report = now
-    return time.perf_counter() - wall0
+        report(k, stepper.t)
+    return time.perf_counter() - report.wall0
 
 
 def simulate(built, end_time=None, step_size=None, progress=None, every=None, progress_interval=1.0):
