@@ -349,14 +349,14 @@ def plot_results(out, scene, result, stress_limit):
 
 
 def most_loaded_state(scene, design):
-    """Re-run the design (values only) and return (t, q, built system) at the peak stress.
+    """Re-run the design (values only) and return (t, {body: (node positions, elements, element σ_eq)}) at
+    the instant of the peak element stress (`MechanismStepper.deformed_bodies`).
 
     Scenes with a hydraulic input run the same coupling in process (the mechanism and
     cylinder libraries behind the master's algorithm, the evaluator's step and scheme);
     others run stand-alone.
     """
     from flexmbs.cosim import MechanismStepper
-    from flexmbs.fe.beam import equivalent_stress
     from driver.library_slaves import LibraryMechanism, library_pair
     from driver.master import communication_step, cosimulate, valve_command
 
@@ -364,26 +364,23 @@ def most_loaded_state(scene, design):
         mech, hyd = library_pair(scene, design)
     else:
         mech, hyd = LibraryMechanism(MechanismStepper(scene, design, seeds=np.zeros((0, len(scene.design))))), None
-    stepper = mech.m
-    flex = [b for b in stepper.built.system.bodies if b.is_flexible]
+    mechanism = mech.m
     peak = [-1.0, None]
 
     def watch(*_):
-        q = stepper.stepper.q
-        s = max(equivalent_stress(*b.stresses(b.inv, q)).max() for b in flex)
+        s = max(s.max() for s in mechanism.element_stress().values())
         if s > peak[0]:
-            peak[:] = [s, (stepper.stepper.t, q.copy())]
+            peak[:] = [s, (mechanism.time, mechanism.deformed_bodies())]
 
     if hyd is None:
-        while stepper.stepper.t < scene.solver['end_time'] - 1e-12:
-            mech.step(stepper.stepper.t, stepper.h)
+        while mechanism.time < scene.solver['end_time'] - 1e-12:
+            mech.step(mechanism.time, mechanism.h)
             watch()
     else:
         cosimulate(mech, hyd, communication_step(scene), scene.solver['end_time'], 0, valve_command(scene),
                    stabilise=scene.cosimulation['stabilise'], corrections=scene.cosimulation['corrections'],
                    after_step=watch)
-    t, q = peak[1]
-    return t, q, stepper.built.system
+    return peak[1]
 
 
 def plot_mechanism(out, scene, design, stress_limit):
@@ -391,25 +388,14 @@ def plot_mechanism(out, scene, design, stress_limit):
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    from flexmbs.fe.beam import equivalent_stress
-    from flexmbs.kinematics import rotation_homogeneous
 
-    t, q, system = most_loaded_state(scene, design)
+    t, bodies = most_loaded_state(scene, design)
     fig = plt.figure(figsize=(7.5, 5.5))
     ax = fig.add_subplot(projection='3d')
     cmap = plt.get_cmap('viridis')
-    worst = 0.0
-    for b in (b for b in system.bodies if b.is_flexible):
-        A = rotation_homogeneous(q[b.p_idx])
-        if b.basis is None:
-            u = np.zeros(b.mesh.n_dof)
-            u[b.elastic_map >= 0] = q[b.elastic_map[b.elastic_map >= 0]]
-        else:                                                 # reduced body: u = BΦ η
-            u = b.basis @ q[b.f_idx]
-        xyz = q[b.R_idx] + (b.mesh.nodes + u.reshape(-1, 6)[:, :3]) @ A.T
-        seq = equivalent_stress(*b.stresses(b.inv, q)).reshape(len(b.mesh.elements), -1).max(axis=1)
-        worst = max(worst, seq.max())
-        for (i, j), sv in zip(b.mesh.elements, seq):
+    worst = max(stress.max() for _, _, stress in bodies.values())
+    for xyz, elements, stress in bodies.values():
+        for (i, j), sv in zip(elements, stress):
             ax.plot(*xyz[[i, j]].T, color=cmap(min(sv / stress_limit, 1.0)), lw=3)
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, stress_limit / 1e6))
     fig.colorbar(sm, ax=ax, shrink=0.7, label='σ_eq [MPa]')

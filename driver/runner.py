@@ -86,7 +86,8 @@ def evaluate(request):
 
 
 def report_outcome(done, total, outcome, stream=None):
-    """One progress line per completed request."""
+    """One line per completed request (the runners' `report(done, total, outcome)`: a study's requests are
+    reported as they complete, the steps of each run by its own Progress)."""
     import sys
     state = 'ok' if outcome.error is None else f'FAILED: {outcome.error.splitlines()[0]}'
     print(f'  [{done}/{total}] {outcome.name}: {state} ({outcome.wall:.1f} s on {outcome.worker})',
@@ -96,12 +97,12 @@ def report_outcome(done, total, outcome, stream=None):
 class SerialRunner:
     """The requests one after the other in this process."""
 
-    def map(self, requests, progress=report_outcome):
+    def map(self, requests, report=report_outcome):
         outcomes = []
         for request in requests:
             outcomes.append(evaluate(request))
-            if progress:
-                progress(len(outcomes), len(requests), outcomes[-1])
+            if report:
+                report(len(outcomes), len(requests), outcomes[-1])
         return outcomes
 
     def close(self):
@@ -133,7 +134,7 @@ class DaskRunner:
             raise RuntimeError(f"dask workers import another flexdesign tree than {_tree()}: {other}")
         self.workers = len(trees)
 
-    def map(self, requests, progress=report_outcome):
+    def map(self, requests, report=report_outcome):
         from distributed import as_completed
         futures = self.client.map(evaluate, requests, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
@@ -145,8 +146,8 @@ class DaskRunner:
             else:                            # the task itself never raises: its worker was lost
                 outcomes[i] = Outcome(requests[i].name, error=f'{type(future.exception()).__name__}: '
                                                               f'{future.exception()}')
-            if progress:
-                progress(done, len(requests), outcomes[i])
+            if report:
+                report(done, len(requests), outcomes[i])
         return outcomes
 
     def close(self):

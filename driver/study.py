@@ -199,13 +199,13 @@ def plot(path, scene, parameters, arrays):
 
 
 def run_study(scene, parameters, values, base, runner, stress_limit=100e6, ks_rho=100.0, end_time=None,
-              progress=None):
+              report=None):
     """Evaluate every sample row on the runner; the runner's outcomes in row order."""
     from driver.fmus import build_pair
     from driver.runner import report_outcome
     fmus = tuple(str(p) for p in build_pair(scene.source, ndir=max(len(scene.design), 1)))
     return runner.map(requests(scene, fmus, parameters, values, base, stress_limit, ks_rho, end_time),
-                      progress or report_outcome)
+                      report or report_outcome)
 
 
 # ------------------------------------------------------------------------------------ CLI

@@ -12,7 +12,6 @@ boundary (call order, value checks, transactional steps) in fmu_boundary.Checked
 """
 import copy
 import hashlib
-import math
 from pathlib import Path
 from typing import NamedTuple
 
@@ -25,17 +24,15 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Real, String  # n
 from pythonfmu.default_experiment import DefaultExperiment  # noqa: E402
 
 from fmi_xml import add_initial_unknowns, add_units, set_bounds, tangent_unit  # noqa: E402
-from flexmbs.cosim import MechanismStepper  # noqa: E402
+from flexmbs.cosim import SOLVER_KEYS, MechanismStepper  # noqa: E402
 from flexmbs.integrator import SolverError  # noqa: E402
 from flexmbs.scene import Scene, SceneError, load_scene  # noqa: E402
 from flexmbs.sensitivity import DesignPartials  # noqa: E402
+from flexmbs.simulation import step_count  # noqa: E402
 
 #: the scene file this FMU is built for, in its resources (build.py)
 BUNDLED_SCENE = "scene.toml"
 
-#: SI base-unit exponents (kg, m, s) of the unit names used here
-UNITS = {"m": (0, 1, 0), "m/s": (0, 1, -1), "s": (0, 0, 1), "1/s": (0, 0, -1), "N": (1, 1, -2),
-         "N/m": (1, 0, -2), "N.s/m": (1, 0, -1), "N.m": (1, 2, -2), "Pa": (1, -1, -2), "kg": (1, 0, 0)}
 _SCENE_UNITS = {"N m": "N.m", "-": ""}        # scene output units -> FMI unit names
 
 #: most generalized-alpha substeps ceil(dt/h) of one communication step (bounded work per doStep)
@@ -119,8 +116,7 @@ class FlexibleMechanism(CheckedSlave):
         base, self.layout, stroke, velocity, _ = scene_interface(Path(self.resources) / BUNDLED_SCENE)
         designs, bodies, columns, _ = self.layout
         self.p = dict(design={d.name: d.start for d in base.design}, ks_rho=100.0, stress_limit=100e6,
-                      sensitivities=True, **{k: base.solver[k] for k in ("step_size", "rho_inf", "baumgarte_alpha",
-                                                                         "baumgarte_beta", "newton_tol")})
+                      sensitivities=True, **{k: base.solver[k] for k in SOLVER_KEYS})
         self.seed = np.eye(ndir, len(designs))
         self.inp = dict(force=0.0, tangent=np.zeros(ndir), dstroke=0.0, dvelocity=0.0,
                         dstroke_tangent=np.zeros(ndir), dvelocity_tangent=np.zeros(ndir))
@@ -239,7 +235,7 @@ class FlexibleMechanism(CheckedSlave):
             if unit:
                 sv.find("Real").set("unit", unit)
         set_bounds(root, self.bounds)
-        add_units(root, {u for u in self.units.values() if u}, UNITS)
+        add_units(root, {u for u in self.units.values() if u})
         add_initial_unknowns(root, self.vars.values())
         return root
 
@@ -279,8 +275,7 @@ class FlexibleMechanism(CheckedSlave):
         design = [self.p["design"][d.name] for d in scene.design]
         seeds = self.seed if self.p["sensitivities"] else np.zeros((0, len(design)))
         partials = shared_design_partials(interface, design) if len(seeds) else None
-        solver = {k: self.p[k] for k in ("step_size", "rho_inf", "baumgarte_alpha", "baumgarte_beta",
-                                         "newton_tol")}
+        solver = {k: self.p[k] for k in SOLVER_KEYS}
         try:
             self.stepper = MechanismStepper(scene, design, seeds, self.p["ks_rho"], self.p["stress_limit"], solver,
                                             partials=partials)
@@ -311,7 +306,7 @@ class FlexibleMechanism(CheckedSlave):
         return all(np.isfinite(value).all() for value in self.out.values())
 
     def step_limit(self, step_size):
-        n = math.ceil(step_size / self.stepper.h - 1e-9)
+        n = step_count(step_size, self.stepper.h)
         if n > MAX_SUBSTEPS:
             return (f"dt={step_size:g} s needs {n} substeps of solver.step_size={self.stepper.h:g} s, "
                     f"more than {MAX_SUBSTEPS}")

@@ -26,13 +26,6 @@ from hydraulics.cylinder import HydraulicCylinder  # noqa: E402
 from hydraulics.fluid import Fluid, FluidError  # noqa: E402
 from hydraulics.integrator import StepError  # noqa: E402
 
-#: SI base-unit exponents (kg, m, s, K) of every unit name used below; None: no integer exponents.
-UNITS = {
-    "m": (0, 1, 0, 0), "m/s": (0, 1, -1, 0), "N": (1, 1, -2, 0), "N/m": (1, 0, -2, 0),
-    "N.s/m": (1, 0, -1, 0), "Pa": (1, -1, -2, 0), "m3": (0, 3, 0, 0), "m3/s": (0, 3, -1, 0),
-    "m3/(s.Pa)": (-1, 4, 1, 0), "K": (0, 0, 0, 1), "m3/(s.Pa0.5)": None,
-}
-
 #: closed ranges checked at fmi2ExitInitializationMode (bounded work per doStep); the other ranges
 #: are CircuitParameters.validate()'s
 BOUNDS = {"substeps": (1, 1000), "max_newton_iterations": (1, 1000)}
@@ -137,7 +130,7 @@ class HydraulicCylinderSlave(CheckedSlave):
         root = super().to_xml(model_options or {})
         root.find("CoSimulation").set("canGetAndSetFMUstate", "true")
         set_bounds(root, self.bounds)
-        add_units(root, {v.unit for v in self.vars.values() if getattr(v, "unit", "")}, UNITS)
+        add_units(root, {v.unit for v in self.vars.values() if getattr(v, "unit", "")})
         add_initial_unknowns(root, self.vars.values())
         return root
 

@@ -62,23 +62,26 @@ def ssp_settings(path):
 
 def test_cosim_writes_histories_and_a_cross_check_that_reproduces_them(tmp_path, c_host):
     """The scene's [cosimulation] step (4 ms) and valve command (1) run when no flag gives them; each FMU of
-    the cross-check, driven by its inputs, reproduces the coupled histories in fmpy (`_ref.csv`) and in a C host."""
-    scene = short_lever(tmp_path, 'step = 4e-3\nvalve_command = 1.0')
+    the cross-check, driven by its inputs, reproduces the coupled histories in fmpy (`_ref.csv`) and in a C host.
+    The scene's name (lever_xc) names the outputs, the SSP system and the cross-check's ReadMe."""
+    scene = short_lever(tmp_path, 'step = 4e-3\nvalve_command = 1.0', name='lever_xc')
     proc = run_driver('cosim', '--scene', str(scene), '--end-time', '0.04', '--out', str(tmp_path),
                       '--cross-check', str(tmp_path / 'xc'), '--no-plot')
     assert proc.returncode == 0, proc.stderr[-3000:]
-    head, table = read_table(tmp_path / 'lever_cylinder_cosim.csv')
+    head, table = read_table(tmp_path / 'lever_xc_cosim.csv')
     assert len(table) == 11 and table[-1, 0] == 0.04                      # t = 0, 4 ms, ..., 40 ms
     assert {f'stroke_tangent[{i}] [m]' for i in range(3)} <= set(head)    # all 3 design directions
     printed = float(re.search(r'structural mass ([\d.]+) kg', proc.stdout).group(1))
     mass = load_scene(ROOT / 'models' / 'lever_cylinder.toml').structural_mass()
     assert printed == float(f'{mass:.5g}')
-    assert ssp_settings(ROOT / 'build' / 'lever_cylinder.ssp') == (1.0, 4e-3)
+    assert ssp_settings(ROOT / 'build' / 'lever_xc.ssp') == (1.0, 4e-3)
+    root = ssd_root(ROOT / 'build' / 'lever_xc.ssp')
+    assert root.get('name') == root.find('ssd:System', {'ssd': SSD}).get('name') == 'lever_xc'
     folders = {p.name: p for p in (tmp_path / 'xc').glob('fmus/2.0/cs/linux64/*/*/*')}
     assert set(folders) == {'FlexibleMechanism', 'HydraulicCylinder'}
     for model, folder in folders.items():
         assert validate_test_fmu(str(folder)) == [], model
-        assert 'lever_cylinder run' in (folder / 'ReadMe.txt').read_text()
+        assert 'coupled lever_xc run' in (folder / 'ReadMe.txt').read_text()
     # each FMU driven stand-alone by the inputs it received reproduces the coupled histories
     # (written with 10 significant digits); the cylinder's initial force differs: the master
     # initialises it with the mechanism's initial velocity, _in.csv carries the first step's secant

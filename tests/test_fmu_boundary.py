@@ -239,7 +239,7 @@ BAD_STEP = ({"stroke": 0.45, "velocity": 100.0}, None), ({}, 1e3)
 def test_discarded_step_then_free_then_good_runs_in_libcosimpy(fmus, which):
     """libcosim ends the simulation on a Discard and frees the instance; the process goes on.  (libcosim 0.0.6
     calls std::terminate on any non-OK status during initialisation, Error as Fatal: see docs/fmu_and_master.md.)"""
-    pytest.importorskip("libcosimpy")
+    import libcosimpy  # noqa: F401  (a test requirement, pyproject [test]: missing is a failure, not a skip)
     inputs, bad_step = BAD_STEP[which]
     r = in_child(f"""
         from libcosimpy.CosimExecution import CosimExecution
@@ -337,7 +337,7 @@ def test_fluid_state_outside_the_equation_of_state_names_the_parameter_not_the_f
 def test_libcosim_aborts_its_process_after_the_fmus_named_error_at_initialisation(fmus):
     """libcosim 0.0.6 throws cosim::error in its worker thread for the FMU's Error at fmi2ExitInitializationMode,
     and nothing catches it: std::terminate ends the process (SIGABRT).  The FMU's part is a named Error."""
-    pytest.importorskip("libcosimpy")
+    import libcosimpy  # noqa: F401  (a test requirement, pyproject [test]: missing is a failure, not a skip)
     code = textwrap.dedent(f"""
         from fmpy import read_model_description
         from libcosimpy.CosimExecution import CosimExecution

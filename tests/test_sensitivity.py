@@ -103,6 +103,22 @@ def test_seed_matrix_gives_the_directional_derivative():
         np.testing.assert_allclose(one.ks[b][1][0], seeds[0] @ full.ks[b][1], rtol=1e-9)
 
 
+def test_sensitivity_run_records_at_the_scenes_output_every():
+    """[solver] output_every = 3 over 10 steps: records at t0, steps 3, 6, 9 and the last (10); every=4 overrides
+    it (t0, 4, 8, 10).  The KS samples every step whatever the recording (the same KS either way)."""
+    d = scene_data('slider_crank')
+    d['solver']['output_every'] = 3
+    scene = load_scene(d)
+    by_scene = simulate_with_sensitivities(scene, end_time=10 * H, step_size=H)
+    np.testing.assert_allclose(by_scene.times, H * np.array([0, 3, 6, 9, 10]), rtol=0, atol=1e-15)
+    assert by_scene.data.shape[0] == by_scene.tangents.shape[0] == 5
+    by_argument = simulate_with_sensitivities(scene, end_time=10 * H, step_size=H, every=4)
+    np.testing.assert_allclose(by_argument.times, H * np.array([0, 4, 8, 10]), rtol=0, atol=1e-15)
+    for body, (ks, dks) in by_scene.ks.items():
+        np.testing.assert_array_equal(ks, by_argument.ks[body][0])
+        np.testing.assert_array_equal(dks, by_argument.ks[body][1])
+
+
 def test_sensitivities_converge_with_the_step_size():
     scene = load_scene(scene_data('flexible_pendulum'))
     hs = [4e-3, 2e-3, 1e-3]

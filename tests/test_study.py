@@ -103,7 +103,7 @@ def test_study_on_a_local_cluster_equals_serial_and_reports_failed_samples(scene
     assert all('Newton did not converge in 1 iterations' in r for r in rows[1:] if ',failed,' in r)
     parameters = [parse_parameter(v, scene) for v in vary]
     serial = run_study(scene, parameters, samples(parameters, 'grid', 0, 2, 0), None, SerialRunner(),
-                       end_time=END_TIME, progress=lambda *a: None)
+                       end_time=END_TIME, report=lambda *a: None)
     stored = np.load(tmp_path / 'study.npz')
     for i, o in enumerate(serial):
         assert (o.error is None) == bool(stored['ok'][i])

@@ -39,7 +39,8 @@ import numpy as np
 
 from .forces import ActuatorTangents
 from .integrator import DesignTangents
-from .responses import KSAggregate, element_groups, equivalent_stress_with_tangents
+from .outputs import node_positions
+from .responses import StressResponses, element_peak_stress
 from .sensitivity import DesignPartials
 from .simulation import new_stepper, run_steps, step_count
 
@@ -57,8 +58,6 @@ class MechanismStepper:
 
     def __init__(self, scene, design=None, seeds=None, ks_rho=100.0, stress_limit=100e6, solver=None, t0=0.0,
                  partials=None):
-        if not stress_limit > 0.0:
-            raise ValueError(f"stress_limit must be > 0, got {float(stress_limit)!r}")
         unknown = set(solver or {}) - set(SOLVER_KEYS)
         if unknown:
             raise ValueError(f"unknown solver setting {sorted(unknown)[0]!r} (allowed: {SOLVER_KEYS})")
@@ -81,10 +80,9 @@ class MechanismStepper:
         self.tangents = DesignTangents(partials.seeded(built, self.seeds), built.inputs) if k else None
         self.mass = scene.structural_mass(built.design_values)
         self.mass_tangent = self.seeds @ partials.mass_gradient if k else np.zeros(0)
-        self.h, self.ks_rho, self.stress_limit = s['step_size'], float(ks_rho), float(stress_limit)
+        self.responses = StressResponses(built.system.bodies, stress_limit, ks_rho, 'integral', self.tangents, k)
+        self.h = s['step_size']
         self.stepper = self._new_stepper(self.h, t0)
-        self.flexible = [(i, b) for i, b in enumerate(built.system.bodies) if b.is_flexible]
-        self.ks = {b.name: KSAggregate(element_groups(b), ks_rho, 'integral', k) for _, b in self.flexible}
         a = self.actuator
         self._scene_kc = (a.k, a.c) if a is not None else (0.0, 0.0)
         self.retracted_length = a.l0 if a is not None else 0.0
@@ -137,14 +135,8 @@ class MechanismStepper:
         self._apply_force_law(dt)
         if st.n_steps == 0:
             st.initialize()                 # consistent q̈0, λ0 (and tangents) with the inputs of the first step
-        run_steps(st, n, self._sample_ks)
+        run_steps(st, n, lambda stepper, _: self.responses.sample(stepper.q, weight=stepper.h))
         return self
-
-    def _sample_ks(self, stepper, step):
-        """KS sample of every flexible body after a substep (weight h')."""
-        for i, b in self.flexible:
-            g, dg = self._stress(i, b)
-            self.ks[b.name].add(g / self.stress_limit, dg / self.stress_limit, weight=stepper.h)
 
     # ----------------------------------------------------------------------------- outputs
     def kinematics(self):
@@ -167,23 +159,29 @@ class MechanismStepper:
         length, velocity = self.kinematics()
         return length - self.retracted_length, velocity
 
-    def _stress(self, i, body):
-        tg = self.tangents
-        dinvs = [tg.dinv[j][i] for j in range(self.k)] if self.k else []
-        return equivalent_stress_with_tangents(body, body.inv, dinvs, self.stepper.q,
-                                               tg.dq if self.k else np.zeros((0, 0)))
+    @property
+    def time(self):
+        """The mechanism's time t [s]."""
+        return self.stepper.t
+
+    def deformed_bodies(self):
+        """{body: (node positions (n_nodes, 3) [m], element node pairs, peak σ_eq of each element [Pa])} of
+        every flexible body at the current state (for plots)."""
+        q = self.stepper.q
+        return {b.name: (node_positions(b, q), b.mesh.elements, element_peak_stress(b, q))
+                for _, b in self.responses.flexible}
 
     def element_stress(self):
         """{body: current peak σ_eq of each element [Pa]}."""
-        return {b.name: self._stress(i, b)[0].reshape(len(b.mesh.elements), -1).max(axis=1)
-                for i, b in self.flexible}
+        return {b.name: element_peak_stress(b, self.stepper.q) for _, b in self.responses.flexible}
 
     def ks_values(self):
         """{body: (KS (n_el,), ∇KS (k, n_el))} over the samples so far; before the first step, the
         current peak normalised stress per element (tangents 0)."""
         if self.stepper.n_steps:
-            return {name: agg.value() for name, agg in self.ks.items()}
-        return {name: (s / self.stress_limit, np.zeros((self.k, len(s)))) for name, s in self.element_stress().items()}
+            return self.responses.ks_values()
+        limit = self.responses.stress_limit
+        return {name: (s / limit, np.zeros((self.k, len(s)))) for name, s in self.element_stress().items()}
 
     def recorded(self):
         """Values of the scene's recorded outputs, in the order of their columns."""
@@ -198,12 +196,12 @@ class MechanismStepper:
     def get_state(self):
         """Deep copy of the stepper (incl. tangents; `GeneralizedAlpha.get_state` copies), KS sums and inputs."""
         return dict(stepper=self.stepper.get_state(), h=self.stepper.h,
-                    **copy.deepcopy(dict(ks=self.ks, inputs=(self.force, self.gains, self.input_tangents))))
+                    **copy.deepcopy(dict(ks=self.responses.ks, inputs=(self.force, self.gains, self.input_tangents))))
 
     def set_state(self, state):
         if not math.isclose(self.stepper.h, state['h'], rel_tol=1e-12):
             self.stepper = self._new_stepper(state['h'], 0.0)
         self.stepper.set_state(state['stepper'])                 # copies
-        self.ks = copy.deepcopy(state['ks'])
+        self.responses.ks = copy.deepcopy(state['ks'])
         force, gains, (dF, dK, dFv) = copy.deepcopy(state['inputs'])
         self.set_inputs(force, dF, *gains, dK, dFv)

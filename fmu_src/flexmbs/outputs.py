@@ -8,9 +8,8 @@ stepper's direct-differentiation state (`stepper.tangents`: ∇q, ∇q̇, ∇λ)
 """
 import numpy as np
 
-from .fe.beam import equivalent_stress
 from .kinematics import d_rot_times, rotation_homogeneous
-from .responses import equivalent_stress_with_tangents
+from .responses import element_peak_stress, equivalent_stress_with_tangents
 
 _XYZ = ('x', 'y', 'z')
 
@@ -149,8 +148,7 @@ class ElementStress(Output):
         self.body, self.ne = body, ne
 
     def values(self, stepper, built):
-        sigma, tau = self.body.stresses(self.body.inv, stepper.q)
-        return equivalent_stress(sigma, tau).reshape(self.ne, -1).max(axis=1)
+        return element_peak_stress(self.body, stepper.q)
 
     def tangents(self, stepper, built):
         """Tangent of the stress at each element's most stressed point (the max is piecewise smooth)."""
@@ -160,6 +158,18 @@ class ElementStress(Output):
                                                     stepper.q, tg.dq)
         arg = seq.reshape(self.ne, -1).argmax(axis=1) + np.arange(self.ne) * (len(seq) // self.ne)
         return dseq[:, arg]
+
+
+def node_positions(body, q):
+    """Global positions R + A(p)(x0 + u) of every node of a flexible body at state q [m], (n_nodes, 3):
+    u from the elastic coordinates (nodal body) or u = Φ η (reduced body)."""
+    if body.basis is None:
+        u = np.zeros(body.mesh.n_dof)
+        free = body.elastic_map >= 0
+        u[free] = q[body.elastic_map[free]]
+    else:
+        u = body.basis @ q[body.f_idx]
+    return q[body.R_idx] + (body.mesh.nodes + u.reshape(-1, 6)[:, :3]) @ rotation_homogeneous(q[body.p_idx]).T
 
 
 KINDS = {c.kind: c for c in (NodePosition, NodeDisplacement, BodyPosition, JointReaction, ActuatorState,

@@ -21,6 +21,8 @@ s = Σ w exp(ρ(g − m)), rescaled when m grows; KS = m + ln(s)/ρ and
 """
 import numpy as np
 
+from .fe.beam import equivalent_stress
+
 
 def equivalent_stress_with_tangents(body, inv, dinvs, q, dq):
     """σ_eq at every recovery point (P,) and its tangents (k, P); `dinvs[j]` may be None."""
@@ -85,3 +87,41 @@ class KSAggregate:
         """KS per group and its tangents (k, n_groups)."""
         s = self.s / self.total_weight if self.form == 'integral' else self.s
         return self.m + np.log(s) / self.rho, self.ds / self.s
+
+
+class StressResponses:
+    """The stress responses of a run: σ_eq/σ_lim of every flexible body at the state of a stepper, with
+    the design tangents (`tangents`: DesignTangents, None without directions), and their KS per element
+    (`KSAggregate` of `form` with parameter `rho`) over the samples added."""
+
+    def __init__(self, bodies, stress_limit, rho=100.0, form='integral', tangents=None, k=0):
+        if not stress_limit > 0.0:
+            raise ValueError(f"stress_limit must be > 0, got {float(stress_limit)!r}")
+        self.stress_limit, self.tangents, self.k = float(stress_limit), tangents, k
+        self.flexible = [(i, b) for i, b in enumerate(bodies) if b.is_flexible]
+        self.ks = {b.name: KSAggregate(element_groups(b), rho, form, self.k) for _, b in self.flexible}
+
+    def normalised_stress(self, q):
+        """{body: (σ_eq/σ_lim at every recovery point (P,), its tangents (k, P))} at state q."""
+        tg, out = self.tangents, {}
+        for i, b in self.flexible:
+            dinvs = [tg.dinv[j][i] for j in range(self.k)] if self.k else []
+            seq, dseq = equivalent_stress_with_tangents(b, b.inv, dinvs, q, tg.dq if self.k else np.zeros((0, 0)))
+            out[b.name] = seq / self.stress_limit, dseq / self.stress_limit
+        return out
+
+    def sample(self, q, weight):
+        """Add the stresses at state q to every body's KS with this weight (h/T, or h for KS sums)."""
+        for name, (g, dg) in self.normalised_stress(q).items():
+            self.ks[name].add(g, dg, weight=weight)
+
+    def ks_values(self):
+        """{body: (KS (n_el,), ∇KS (k, n_el))} over the samples so far."""
+        return {name: agg.value() for name, agg in self.ks.items()}
+
+
+def element_peak_stress(body, q):
+    """The largest σ_eq = √(σ² + 3τ²) [Pa] over the recovery points of each element of a flexible body at
+    state q."""
+    sigma, tau = body.stresses(body.inv, q)
+    return equivalent_stress(sigma, tau).reshape(len(body.mesh.elements), -1).max(axis=1)

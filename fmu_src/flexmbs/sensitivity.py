@@ -16,7 +16,7 @@ import numpy as np
 
 from .integrator import DesignTangents
 from .invariants import design_partials
-from .responses import KSAggregate, element_groups, equivalent_stress_with_tangents
+from .responses import StressResponses
 from .simulation import Recorder, new_stepper, run_steps, step_count
 
 
@@ -95,17 +95,12 @@ def simulate_with_sensitivities(scene, design=None, seeds=None, ks_rho=100.0, ks
     every = s['output_every'] if every is None else int(every)
     n_steps = step_count(end_time, h)
     st = new_stepper(built, h, tangents)
-    flex = [(i, b) for i, b in enumerate(built.system.bodies) if b.is_flexible]
-    ks = {b.name: KSAggregate(element_groups(b), ks_rho, ks_form, k) for _, b in flex}
+    responses = StressResponses(built.system.bodies, stress_limit, ks_rho, ks_form, tangents, k)
     recorder = Recorder(built, n_steps, every, k)
 
     def after_step(stepper, step):
         """KS sample of every flexible body (weights h/T), then the outputs."""
-        for i, b in flex:
-            dinvs = [tangents.dinv[j][i] for j in range(k)] if k else []
-            seq, dseq = equivalent_stress_with_tangents(b, b.inv, dinvs, stepper.q,
-                                                        tangents.dq if k else np.zeros((0, 0)))
-            ks[b.name].add(seq / stress_limit, dseq / stress_limit, weight=h / (n_steps * h))
+        responses.sample(stepper.q, weight=1.0 / n_steps)
         recorder.after_step(stepper, step)
 
     st.initialize()
@@ -114,7 +109,7 @@ def simulate_with_sensitivities(scene, design=None, seeds=None, ks_rho=100.0, ks
     mass = scene.structural_mass(built.design_values)
     return SensitivityResult(
         times=recorder.times, columns=recorder.columns, data=recorder.data, tangents=recorder.tangents,
-        ks={name: agg.value() for name, agg in ks.items()}, mass=mass,
+        ks=responses.ks_values(), mass=mass,
         mass_tangent=seeds @ partials.mass_gradient if k else np.zeros(0), seeds=seeds,
         stats=dict(wall_time=wall, partials_time=t_partials, tangent_time=st.tangent_time, steps=n_steps,
                    directions=k, newton_iterations=st.newton_iterations))
