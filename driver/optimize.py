@@ -96,6 +96,7 @@ class CoupledEvaluator:
         """Mass, KS and (with `directions`) their gradients at `design` (in the scene of `load_case`, if
         given): the derivatives of exactly this evaluation (the stabilisation gains carry their
         tangents through the master)."""
+        from driver.fmu_slave import CoSimulationError, close_all
         from driver.master import communication_step, cosimulate, valve_command
         t0 = time.perf_counter()
         case = load_case or self.scene
@@ -106,10 +107,12 @@ class CoupledEvaluator:
         hydraulic_start = dict(case.cosimulation['hydraulics'], **self.hydraulic_start)
         k = self.k if directions else 0
         mechanism, hydraulics = self._instances(k, start, hydraulic_start)
-        # on a CoSimulationError the instances are dropped, not freed: freeing a failed pythonfmu instance
-        # crashes the process
-        cosimulate(mechanism, hydraulics, communication_step(case), self.end_time, k, valve_command(case),
-                   stabilise=case.cosimulation['stabilise'], corrections=case.cosimulation['corrections'])
+        try:
+            cosimulate(mechanism, hydraulics, communication_step(case), self.end_time, k, valve_command(case),
+                       stabilise=case.cosimulation['stabilise'], corrections=case.cosimulation['corrections'])
+        except CoSimulationError:
+            close_all((mechanism, hydraulics))          # a failed pair is freed, never kept
+            raise
         mass = mechanism.read(['mass'] + [f'mass_tangent[{i}]' for i in range(k)])
         labels, ks, ks_grad = [], [], []
         for body, ne in self.bodies.items():
@@ -128,13 +131,13 @@ class CoupledEvaluator:
 
     def _instances(self, k, mechanism_start, hydraulic_start):
         """The FMU pair for k directions with these start values: kept instances reset, or new ones."""
-        from driver.cosim import open_pair
+        from driver.fmu_slave import open_pair
         kept = self.kept.pop(k, None) if self.kept is not None else None
         if kept is None:
             return open_pair(self.hydraulic_fmu, self.mechanism_fmu, k, mechanism_start, hydraulic_start)
         mechanism, hydraulics = kept
-        reset(mechanism, dict({'sensitivities': k > 0}, **mechanism_start))
-        reset(hydraulics, hydraulic_start)
+        mechanism.reset(dict({'sensitivities': k > 0}, **mechanism_start))
+        hydraulics.reset(hydraulic_start)
         return mechanism, hydraulics
 
     def close(self):
@@ -143,17 +146,6 @@ class CoupledEvaluator:
             for slave in pair:
                 slave.close()
         self.kept = {} if self.kept is not None else None
-
-
-def reset(slave, start):
-    """fmi2Reset an FmuSlave (FMI 2.0: as after fmi2Instantiate, every variable at its start value), then
-    the start sequence of FmuSlave: experiment from t = 0, initialisation mode, start values."""
-    slave.fmu.reset()
-    slave.fmu.setupExperiment(startTime=0.0)
-    slave.fmu.enterInitializationMode()
-    slave.t = 0.0
-    slave.log.clear()
-    slave.set_start(start)
 
 
 class LoadCaseError(RuntimeError):
@@ -357,40 +349,38 @@ def plot_results(out, scene, result, stress_limit):
 
 
 def most_loaded_state(scene, design):
-    """Re-run the design (values only) and return (t, q, built system) at the peak stress.
+    """Re-run the design (values only) and return (t, {body: (node positions, elements, element σ_eq)}) at
+    the instant of the peak element stress (`MechanismStepper.deformed_bodies`).
 
     Scenes with a hydraulic input run the same coupling in process (the mechanism and
     cylinder libraries behind the master's algorithm, the evaluator's step and scheme);
     others run stand-alone.
     """
     from flexmbs.cosim import MechanismStepper
-    from flexmbs.fe.beam import equivalent_stress
-    from driver.master import LibraryMechanism, communication_step, cosimulate, library_pair, valve_command
+    from driver.library_slaves import LibraryMechanism, library_pair
+    from driver.master import communication_step, cosimulate, valve_command
 
     if has_cosimulation_input(scene):
         mech, hyd = library_pair(scene, design)
     else:
         mech, hyd = LibraryMechanism(MechanismStepper(scene, design, seeds=np.zeros((0, len(scene.design))))), None
-    stepper = mech.m
-    flex = [b for b in stepper.built.system.bodies if b.is_flexible]
+    mechanism = mech.m
     peak = [-1.0, None]
 
     def watch(*_):
-        q = stepper.stepper.q
-        s = max(equivalent_stress(*b.stresses(b.inv, q)).max() for b in flex)
+        s = max(s.max() for s in mechanism.element_stress().values())
         if s > peak[0]:
-            peak[:] = [s, (stepper.stepper.t, q.copy())]
+            peak[:] = [s, (mechanism.time, mechanism.deformed_bodies())]
 
     if hyd is None:
-        while stepper.stepper.t < scene.solver['end_time'] - 1e-12:
-            mech.step(stepper.stepper.t, stepper.h)
+        while mechanism.time < scene.solver['end_time'] - 1e-12:
+            mech.step(mechanism.time, mechanism.h)
             watch()
     else:
         cosimulate(mech, hyd, communication_step(scene), scene.solver['end_time'], 0, valve_command(scene),
                    stabilise=scene.cosimulation['stabilise'], corrections=scene.cosimulation['corrections'],
-                   progress=watch)
-    t, q = peak[1]
-    return t, q, stepper.built.system
+                   after_step=watch)
+    return peak[1]
 
 
 def plot_mechanism(out, scene, design, stress_limit):
@@ -398,25 +388,14 @@ def plot_mechanism(out, scene, design, stress_limit):
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    from flexmbs.fe.beam import equivalent_stress
-    from flexmbs.kinematics import rotation_homogeneous
 
-    t, q, system = most_loaded_state(scene, design)
+    t, bodies = most_loaded_state(scene, design)
     fig = plt.figure(figsize=(7.5, 5.5))
     ax = fig.add_subplot(projection='3d')
     cmap = plt.get_cmap('viridis')
-    worst = 0.0
-    for b in (b for b in system.bodies if b.is_flexible):
-        A = rotation_homogeneous(q[b.p_idx])
-        if b.basis is None:
-            u = np.zeros(b.mesh.n_dof)
-            u[b.elastic_map >= 0] = q[b.elastic_map[b.elastic_map >= 0]]
-        else:                                                 # reduced body: u = BΦ η
-            u = b.basis @ q[b.f_idx]
-        xyz = q[b.R_idx] + (b.mesh.nodes + u.reshape(-1, 6)[:, :3]) @ A.T
-        seq = equivalent_stress(*b.stresses(b.inv, q)).reshape(len(b.mesh.elements), -1).max(axis=1)
-        worst = max(worst, seq.max())
-        for (i, j), sv in zip(b.mesh.elements, seq):
+    worst = max(stress.max() for _, _, stress in bodies.values())
+    for xyz, elements, stress in bodies.values():
+        for (i, j), sv in zip(elements, stress):
             ax.plot(*xyz[[i, j]].T, color=cmap(min(sv / stress_limit, 1.0)), lw=3)
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, stress_limit / 1e6))
     fig.colorbar(sm, ax=ax, shrink=0.7, label='σ_eq [MPa]')
@@ -480,7 +459,7 @@ def make_evaluator(kind, scene, args):
 
 
 def run(args):
-    from driver.master import CoSimulationError
+    from driver.fmu_slave import CoSimulationError
     from flexmbs.integrator import SolverError
     from flexmbs.scene import SceneError, load_scene
 
