@@ -6,6 +6,9 @@
   derivative of ℓ_q.
 * `kernels.scatter_add` against np.add.at; the iteration matrix of `System` (dense and sparse,
   `kernels.weighted_scatter`) against J_z + γ' J_q̇ + β' J_q from the dense Jacobians.
+* The residual (`kernels.system_residual` on the tables packed at build) follows an actuator's k, c and
+  input force changed after the build, as a co-simulation slave changes them before every step: the
+  change of F is −ΔF ∂ℓ/∂q with ΔF = −Δk (ℓ − ℓ0) − Δc ℓ̇ + Δu from the numpy length and rate above.
 """
 import numpy as np
 import pytest
@@ -98,3 +101,24 @@ def test_iteration_matrix_sums_the_jacobians(state):
     np.testing.assert_allclose(sparse, ref, rtol=1e-14, atol=1e-12)
     dq, dqd = np.random.default_rng(1).standard_normal((2, 3, n))
     np.testing.assert_allclose(system.state_jacobian_times(dq, dqd), dq @ Jq.T + dqd @ Jqd.T, rtol=1e-12, atol=1e-10)
+
+
+def test_residual_follows_actuator_parameters_changed_after_the_build(state, actuator):
+    system, q, qd, z = state
+    t = 0.137
+    before = system.residual(t, q, qd, z)
+    saved = actuator.k, actuator.c, actuator.input_force
+    dk, dc, du = 17.0, -2.5, 40.0
+    try:
+        actuator.k, actuator.c, actuator.input_force = saved[0] + dk, saved[1] + dc, saved[2] + du
+        after = system.residual(t, q, qd, z)
+    finally:
+        actuator.k, actuator.c, actuator.input_force = saved
+    length, rate = _length_and_rate(system, actuator, q, qd)
+    cols = np.unique(actuator.idx)               # ∂ℓ/∂q is zero on every other column
+    l_q = _complex_step(lambda x: _length_and_rate(system, actuator, x, qd.astype(complex))[0], q, cols)
+    expected = np.zeros(system.N)
+    expected[cols] = -(-dk * (length - actuator.l0) - dc * rate + du) * l_q
+    scale = np.max(np.abs(before))
+    np.testing.assert_allclose(after - before, expected, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_array_equal(system.residual(t, q, qd, z), before)
