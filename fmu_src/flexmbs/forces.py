@@ -95,6 +95,7 @@ class Actuator:
         self.name, self.m1, self.m2 = name, marker1, marker2
         self.k, self.c, self.l0 = float(stiffness), float(damping), free_length
         self.force_function = force_function
+        self._function_value = None if force_function is None else _VectorOfTime([force_function])
         self.input_force = 0.0
 
     def bind(self, ms):
@@ -106,9 +107,10 @@ class Actuator:
         return kernels.actuator_kinematics(jets.y, jets.yd, jets.J, jets.yd_q, self.i1, self.i2)
 
     def external_force(self, t):
+        """u = input_force + force_function(t) (the function's value kept for the last t asked)."""
         u = self.input_force
         if self.force_function is not None:
-            u = u + self.force_function(t)[0]
+            u = u + self._function_value(t)[0]
         return u
 
     def force(self, t, length, velocity):
