@@ -14,7 +14,8 @@ matrix) in one pass.
 F itself is one kernel call, `kernels.system_residual`, on tables packed once at build: the bodies
 (`bodies.BodySet`), the markers (`markers.MarkerSet`), the joint equations (`joints.ConstraintSet`) and the
 applied forces (`forces.ForceTables`); the time functions are evaluated in Python, once per t.  An
-evaluation with the Jacobian computes F the same way and then the partials of every part.
+evaluation with the Jacobian computes the bodies' part of F with their partials (`kernels.bodies_jacobian`, the same `body_terms`), the
+rest by the same `system_residual` call on a table of no bodies, then the partials of the other parts.
 """
 import numpy as np
 import scipy.sparse as sp
@@ -98,9 +99,10 @@ class System:
         self.alpha_B, self.beta_B = (float(c) for c in baumgarte)
         self.bodyset = BodySet(bodies)
         bs, ms, cs = self.bodyset, self.markerset, self.constraints
-        self._residual_tables = ((bs.floats, bs.indices, bs.table, ms.R_idx, ms.p_idx, ms.e_idx, ms.delta, ms.y0,
-                                  ms.L, ms.valid, ms.cols, cs.eq, cs.a, cs.b),
-                                 (cs.p_idx, cs.force_rows))
+        markers_terms = (ms.R_idx, ms.p_idx, ms.e_idx, ms.delta, ms.y0, ms.L, ms.valid, ms.cols, cs.eq, cs.a, cs.b)
+        self._residual_tables = {False: ((bs.floats, bs.indices, bs.table) + markers_terms, (cs.p_idx, cs.force_rows)),
+                                 # with the Jacobian `bodies_jacobian` adds the bodies' part: a table of no bodies
+                                 True: ((bs.floats, bs.indices, bs.table[:0]) + markers_terms, (cs.p_idx, cs.force_rows))}
         self._trip = _Triplets()
         self._structure = None
 
@@ -122,19 +124,22 @@ class System:
         dt = q.dtype
         lam = np.ascontiguousarray(z[n:], dtype=dt)
         F = np.zeros(self.N, dtype=dt)
-        bodies_markers_terms, constraint_rows = self._residual_tables
+        if jacobian:
+            self._trip.start()
+            self.bodyset.jacobian(q, qd, qdd, F, *(self._trip.slot(kind, *self.bodyset.pattern) for kind in KINDS))
+        bodies_markers_terms, constraint_rows = self._residual_tables[jacobian]
         kernels.system_residual(q, qd, qdd, lam, *bodies_markers_terms, *self.constraints.coefficients(t),
                                 *constraint_rows, self.alpha_B, self.beta_B, *self.force_tables.at(t), F)
-        self.bodyset.add_geometric_forces(q, F)
         if jacobian:
             self._jacobian(t, q, qd, qdd, lam)
+        else:
+            self.bodyset.add_geometric_forces(q, F)
         return F
 
     def _jacobian(self, t, q, qd, qdd, lam):
-        """The Jacobian data of every part at (t, q, q̇, q̈, λ) into the triplets (patterns recorded on the first call)."""
+        """The Jacobian data of the markers' forces and of the constraints at (t, q, q̇, q̈, λ) into the triplets,
+        after the bodies' (patterns recorded on the first call)."""
         trip = self._trip
-        trip.start()
-        self.bodyset.jacobian(q, qd, qdd, np.zeros(self.n), *(trip.slot(kind, *self.bodyset.pattern) for kind in KINDS))
         jets = self.jets(q, qd, qdd)
         ms = self.markerset
         for f in self.forces:
