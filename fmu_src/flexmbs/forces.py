@@ -128,7 +128,8 @@ class Actuator:
         return dq[:, self.idx] @ l_q, dq[:, self.idx] @ ld_q + dqd[:, self.idx] @ l_q
 
     def jacobian(self, t, jets, ms, q, qd):
-        """−∂Q/∂q = −(ℓ_q F_qᵀ + F ℓ_qq), −∂Q/∂q̇ = −ℓ_q F_q̇ᵀ of Q = F ℓ_q (F_q = −k ℓ_q − c ℓ̇_q, F_q̇ = −c ℓ_q)."""
+        """−∂Q/∂q = −(ℓ_q F_qᵀ + F ℓ_qq), −∂Q/∂q̇ = −ℓ_q F_q̇ᵀ of Q = F ℓ_q
+        (F_q = −k ℓ_q − c ℓ̇_q, F_q̇ = −c ℓ_q)."""
         length, vel, l_q, ld_q = self.kinematics(jets)
         F = self.force(t, length, vel)
         l_qq = kernels.actuator_length_hessian(jets.y, jets.J, jets.p, jets.ub, ms.L, ms.valid, self.i1, self.i2)

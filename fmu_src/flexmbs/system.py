@@ -14,8 +14,9 @@ matrix) in one pass.
 F itself is one kernel call, `kernels.system_residual`, on tables packed once at build: the bodies
 (`bodies.BodySet`), the markers (`markers.MarkerSet`), the joint equations (`joints.ConstraintSet`) and the
 applied forces (`forces.ForceTables`); the time functions are evaluated in Python, once per t.  An
-evaluation with the Jacobian computes the bodies' part of F with their partials (`kernels.bodies_jacobian`, the same `body_terms`), the
-rest by the same `system_residual` call on a table of no bodies, then the partials of the other parts.
+evaluation with the Jacobian computes the bodies' part of F with their partials (`kernels.bodies_jacobian`,
+the same `body_terms`), the rest by the same `system_residual` call on a table of no bodies, then the
+partials of the other parts.
 """
 import numpy as np
 import scipy.sparse as sp
@@ -100,9 +101,10 @@ class System:
         self.bodyset = BodySet(bodies)
         bs, ms, cs = self.bodyset, self.markerset, self.constraints
         markers_terms = (ms.R_idx, ms.p_idx, ms.e_idx, ms.delta, ms.y0, ms.L, ms.valid, ms.cols, cs.eq, cs.a, cs.b)
-        self._residual_tables = {False: ((bs.floats, bs.indices, bs.table) + markers_terms, (cs.p_idx, cs.force_rows)),
+        constraint_rows = (cs.p_idx, cs.force_rows)
+        self._residual_tables = {False: ((bs.floats, bs.indices, bs.table) + markers_terms, constraint_rows),
                                  # with the Jacobian `bodies_jacobian` adds the bodies' part: a table of no bodies
-                                 True: ((bs.floats, bs.indices, bs.table[:0]) + markers_terms, (cs.p_idx, cs.force_rows))}
+                                 True: ((bs.floats, bs.indices, bs.table[:0]) + markers_terms, constraint_rows)}
         self._trip = _Triplets()
         self._structure = None
 
