@@ -7,22 +7,31 @@ Jacobian dforce_dstroke, dforce_dvelocity → actuator_force_dstroke, _dvelocity
 (values only; a fixed-step host runs them as Jacobi, stabilised), the system named after
 the scene, the start values as inline parameter sets of the components, all named
 `PARAMETER_SET`, and the default experiment (stop time, and the step as an OSP annotation).
+The start values are also the system's defaults: each FMU copy in the file carries them
+(`with_start_values`: resources/start_values.json, applied by the FMU at instantiation, and
+the same start attributes in its modelDescription), so a host that applies no parameter set
+starts the system as the file says.
 
 Hosts: libcosimpy (OSP) applies the components' parameter sets and the step; ecospy applies
-the set it is told at `init(parameter_set='start')` (without a name it applies none); FMPy's
-`fmpy.ssp` (0.3) ignores parameter bindings and the default experiment and starts every
-connector at 0 instead of the FMUs' initial outputs, so the cylinder sees stroke 0 (its end
-stop) in the first step: it is not a host for this system.
+the set it is told at `init(parameter_set='start')`, and without one starts from the FMU
+copies' defaults, which are the same.  FMPy's `fmpy.ssp` (0.3.32) starts every connector at
+0, sets no input before the FMUs' initialisation and passes outputs on only after every FMU
+has stepped: the cylinder initialises and takes its first step at stroke 0 while the lever
+is at its initial stroke, and the lever fails (the mechanism's Discard, at the step where the
+master fails with those first inputs; tests/test_ssp.py).  That is the host's algorithm, not
+something a file can set: fmpy.ssp is no host for this system.
 
 `export_cross_check(root, ...)` writes ``fmus/2.0/cs/linux64/<tool>/<version>/<Model>/``
 for both FMUs: the FMU, `<Model>_in.csv` (the inputs each received in a coupled master
 run, at the communication points), `<Model>_ref.csv` (the FMU driven stand-alone by
 those inputs in fmpy), `<Model>_ref.opt` and `ReadMe.txt`.
 """
+import io
+import json
 import shutil
 import zipfile
 from pathlib import Path
-from xml.etree.ElementTree import Element, SubElement, indent, tostring
+from xml.etree.ElementTree import Element, SubElement, fromstring, indent, tostring
 
 import numpy as np
 from fmpy import read_model_description, simulate_fmu
@@ -58,9 +67,33 @@ def _connectors(parent, names, model_description):
         SubElement(c, 'ssc:Real')
 
 
+def with_start_values(fmu, values):
+    """The bytes of a copy of the FMU archive `fmu` whose parameters and inputs start at `values` ({name:
+    value}): resources/start_values.json, which the FMU applies when it is instantiated
+    (fmu_boundary.CheckedSlave.apply_start_values), and the same start attributes in its modelDescription."""
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(fmu) as source, zipfile.ZipFile(buffer, 'w', zipfile.ZIP_DEFLATED) as copy:
+        for item in source.infolist():
+            data = source.read(item)
+            if item.filename == 'modelDescription.xml' and values:
+                md = fromstring(data)
+                variables = {v.get('name'): v for v in md.iter('ScalarVariable')}
+                for name, value in values.items():
+                    if name not in variables:
+                        raise KeyError(f"{fmu.name}: no variable {name!r} to start at {value!r}")
+                    typed = next(iter(variables[name]))
+                    typed.set('start', ('true' if value else 'false') if isinstance(value, bool) else
+                              value if isinstance(value, str) else repr(value))
+                data = b"<?xml version='1.0' encoding='UTF-8'?>\n" + tostring(md)
+            copy.writestr(item, data)
+        copy.writestr('resources/start_values.json', json.dumps(values, indent=1))
+    return buffer.getvalue()
+
+
 def write_ssp(path, scene, mechanism_fmu, hydraulic_fmu, start=None, step=4e-3, end_time=1.0):
     """SSP archive of the pair coupled for `scene` (its name names the system); `start` =
-    {'mechanism.x': value, ...} start values."""
+    {'mechanism.x': value, ...} start values: in each component's parameter set `PARAMETER_SET` and in
+    its FMU copy (`with_start_values`), so that a host that applies no parameter set runs them too."""
     fmus = {'mechanism': Path(mechanism_fmu), 'hydraulics': Path(hydraulic_fmu)}
     root = Element('ssd:SystemStructureDescription', {'xmlns:ssd': SSD, 'xmlns:ssc': SSC, 'xmlns:ssv': SSV,
                                                       'xmlns:osp': OSP, 'name': scene, 'version': '1.0'})
@@ -91,7 +124,8 @@ def write_ssp(path, scene, mechanism_fmu, hydraulic_fmu, start=None, step=4e-3, 
     with zipfile.ZipFile(path, 'w', zipfile.ZIP_DEFLATED) as z:
         z.writestr('SystemStructure.ssd', b"<?xml version='1.0' encoding='UTF-8'?>\n" + tostring(root))
         for name, fmu in fmus.items():
-            z.write(fmu, f'resources/{name}.fmu')
+            values = {k.removeprefix(f'{name}.'): v for k, v in (start or {}).items() if k.startswith(f'{name}.')}
+            z.writestr(f'resources/{name}.fmu', with_start_values(fmu, values))
     return path
 
 

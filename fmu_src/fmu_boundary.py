@@ -22,8 +22,12 @@
 A subclass implements ``initialize()`` (build the model from the parameters; raise
 ``ValueError`` naming the parameter), ``advance(t, dt)`` (raise one of ``step_errors``),
 ``save()`` / ``restore(state)`` (everything that determines the continuation) and may
-override ``step_limit(dt)``.  ``check_runtime`` compares the running Python with the
-requirements the build wrote into resources/requirements.json.
+override ``step_limit(dt)``; it calls ``apply_start_values()`` once its variables are registered.
+``check_runtime`` compares the running Python with the requirements the build wrote into
+resources/requirements.json.  ``resources/start_values.json`` ({variable name: value}, written by
+the SSP export into its copy of the FMU, with the same start attributes in that copy's
+modelDescription) replaces the adapter's own start values of parameters and inputs: the FMUs of an
+SSP file start as the system says in any host, whether it applies the file's parameter sets or not.
 """
 import importlib.metadata
 import json
@@ -36,6 +40,8 @@ from pythonfmu.enums import Fmi2Status
 
 #: file next to this module in the FMU's resources (written by build.py)
 REQUIREMENTS = "requirements.json"
+#: start values of parameters and inputs that replace the adapter's own, in the resources (driver/ssp.py)
+START_VALUES = "start_values.json"
 
 #: inputs and parameters with a larger magnitude are named when an output overflows
 SUSPECT_MAGNITUDE = 1e150
@@ -101,6 +107,26 @@ class CheckedSlave(Fmi2Slave):
     def step_limit(self, step_size):
         """A reason to refuse a step of this size before any work ('' to accept)."""
         return ""
+
+    def apply_start_values(self):
+        """Set the parameters and inputs listed in resources/start_values.json (if the file is there) through
+        their setters; a name that is not a parameter or an input, or a value of the wrong type, is a
+        ValueError naming it (the FMU then fails to instantiate: its start values are not what it says)."""
+        path = Path(self.resources) / START_VALUES if self.resources else None
+        if path is None or not path.is_file():
+            return
+        by_name = {v.name: v for v in self.vars.values()}
+        for name, value in json.loads(path.read_text()).items():
+            var = by_name.get(name)
+            if var is None or var.causality not in (Fmi2Causality.parameter, Fmi2Causality.input):
+                raise ValueError(f"{START_VALUES}: {name!r} is not a parameter or input of this FMU")
+            kind = next(k for k, cls in _TYPES.items() if isinstance(var, cls))
+            ok = {"real": lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x),
+                  "integer": lambda x: isinstance(x, int) and not isinstance(x, bool),
+                  "boolean": lambda x: isinstance(x, bool), "string": lambda x: isinstance(x, str)}[kind]
+            if not ok(value):
+                raise ValueError(f"{START_VALUES}: {name} = {value!r} is not a finite {kind} value")
+            var.setter(float(value) if kind == "real" else value)
 
     # ----------------------------------------------------------------------------- helpers
     def refuse(self, message):

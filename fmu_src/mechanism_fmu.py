@@ -130,6 +130,7 @@ class FlexibleMechanism(CheckedSlave):
         self._register_parameters(base)
         self._register_inputs()
         self._register_outputs(bodies, columns)
+        self.apply_start_values()
 
     # ----------------------------------------------------------------------------- registration
     def _add(self, var, unit=""):

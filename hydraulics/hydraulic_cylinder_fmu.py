@@ -69,6 +69,7 @@ class HydraulicCylinderSlave(CheckedSlave):
         self._register_parameters()
         self._register_inputs()
         self._register_outputs()
+        self.apply_start_values()
 
     def _register_parameters(self):
         kinds = {"float": UnitReal, "int": Integer, "str": String}

@@ -1,12 +1,17 @@
-"""The exported SSP file of the coupled pair (driver/ssp.py) in two independent SSP hosts,
-libcosimpy (OSP's libcosim) and ecospy (Ecos): the file alone sets the valve command, the step
-and the connections.  Both hosts run the master's stabilised Jacobi scheme with one
-difference: they stabilise the first step too, with the cylinder's initial interface Jacobian,
-where driver.master.cosimulate holds the force.  With that first step (`FirstStepStabilised`)
-the master gives the hosts' stroke and force histories to round-off, and the two hosts agree
-to round-off."""
+"""The exported SSP file of the coupled pair (driver/ssp.py) in three SSP hosts, libcosimpy (OSP's
+libcosim), ecospy (Ecos) and fmpy.ssp: the file alone sets the valve command, the step and the
+connections.  libcosimpy and ecospy run the master's stabilised Jacobi scheme with one difference:
+they stabilise the first step too, with the cylinder's initial interface Jacobian, where
+driver.master.cosimulate holds the force.  With that first step (`FirstStepStabilised`) the master
+gives the hosts' stroke and force histories to round-off, and the two hosts agree to round-off.
+ecospy told no parameter set runs the same: the FMU copies in the file start at the system's
+values.  fmpy.ssp starts every connector at 0 and steps before it passes any output on, so each
+FMU's first step sees zero inputs (`FirstInputsZero`): the lever then fails, and the FMUs say so
+with the mechanism's Discard at the step where the master with those first inputs fails too."""
+import io
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -16,7 +21,7 @@ from xml.etree.ElementTree import fromstring
 import numpy as np
 import pytest
 
-from driver.fmu_slave import open_pair
+from driver.fmu_slave import CoSimulationError, close_all, open_pair
 from driver.fmus import ROOT, build_pair
 from driver.master import cosimulate
 from driver.ssp import PARAMETER_SET, SSD, SSV, write_ssp
@@ -43,6 +48,14 @@ HOSTS = {
         from ecospy import EcosSimulation
         sim = EcosSimulation(ssp_path=SSP, step_size=H)
         assert sim.init(parameter_set=PARAMETER_SET)
+        def get(slave, name):
+            return sim.get_real(f'{slave}::{name}')
+        step = sim.step
+        """,
+    'ecospy, no parameter set': """
+        from ecospy import EcosSimulation
+        sim = EcosSimulation(ssp_path=SSP, step_size=H)
+        assert sim.init()
         def get(slave, name):
             return sim.get_real(f'{slave}::{name}')
         step = sim.step
@@ -91,6 +104,32 @@ class FirstStepStabilised:
         return self.slave.get()
 
 
+class FirstInputsZero:
+    """A slave whose first `calls` sets get zeros but for the inputs `kept` (fmpy.ssp: its connectors start at
+    0, it sets no input before initialisation, and it passes the outputs on only after every FMU has stepped;
+    cosimulate sets the cylinder's inputs before its initialisation and before its first step, the
+    mechanism's before its first step)."""
+
+    def __init__(self, slave, kept=(), calls=1):
+        self.slave, self.kept, self.calls = slave, kept, calls
+        self.monitors, self.n_coupling = slave.monitors, slave.n_coupling
+
+    def exit_init(self):
+        return self.slave.exit_init()
+
+    def set(self, values):
+        if self.calls:
+            values = np.array([v if i in self.kept else 0.0 for i, v in enumerate(values)])
+            self.calls -= 1
+        self.slave.set(values)
+
+    def step(self, t, h):
+        self.slave.step(t, h)
+
+    def get(self):
+        return self.slave.get()
+
+
 def run_host(host, path):
     """The SSP in `host`, in a fresh interpreter (a host is one process): per step the gains it used,
     then stroke [m], force [N] and valve command after the step."""
@@ -115,6 +154,12 @@ def test_ssp_names_the_scene_and_carries_its_settings(ssp):
     valve = root.find(".//ssd:Component[@name='hydraulics']//ssv:Parameter[@name='valve_command']/ssv:Real", ns)
     assert float(valve.get('value')) == VALVE
     assert float(root.find('ssd:DefaultExperiment', ns).get('stopTime')) == T
+    # the FMU copies start at the system's values: resources/start_values.json and their modelDescription
+    with zipfile.ZipFile(path) as z, zipfile.ZipFile(io.BytesIO(z.read('resources/hydraulics.fmu'))) as fmu:
+        assert json.loads(fmu.read('resources/start_values.json')) == {'valve_command': VALVE}
+        md = fromstring(fmu.read('modelDescription.xml'))
+    start = next(v for v in md.iter('ScalarVariable') if v.get('name') == 'valve_command').find('Real').get('start')
+    assert float(start) == VALVE
 
 
 @pytest.fixture(scope='module')
@@ -136,6 +181,45 @@ def test_ssp_in_ecospy_is_the_masters_jacobi_coupling(ssp, runs):
     np.testing.assert_allclose(rows[1:, :2], mine.gains[1:], rtol=1e-9)    # the gains the host used
     np.testing.assert_allclose(rows[:, 2], mine.stroke[1:], rtol=0, atol=1e-12)
     np.testing.assert_allclose(rows[:, 3], mine.force[1:], rtol=0, atol=1e-9 * np.abs(mine.force).max())
+
+
+def test_ssp_in_ecospy_without_a_parameter_set_runs_the_systems_start_values(runs):
+    plain, ecos = runs['ecospy, no parameter set'], runs['ecospy']
+    assert np.all(plain[:, 4] == VALVE)                     # the FMU copy's start value, not the FMU's own 0
+    np.testing.assert_array_equal(plain, ecos)
+
+
+def test_ssp_in_fmpy_fails_with_the_mechanisms_discard_as_the_master_does_with_its_first_inputs(ssp):
+    """fmpy.ssp (simulate_ssp: zero connectors, outputs passed on after all FMUs stepped) on the file: the
+    mechanism's Discard at the communication point where the master's Jacobi coupling with fmpy's first
+    inputs (`FirstInputsZero`: force and gains 0; stroke and velocity 0 at the cylinder's initialisation and first
+    step, the valve as set) Discards too."""
+    pair, path = ssp
+    mechanism, hydraulics = open_pair(*pair, 0)
+    try:
+        with pytest.raises(CoSimulationError, match=r"FMU 'mechanism': fmi2DoStep returned Discard") as failure:
+            cosimulate(FirstInputsZero(mechanism), FirstInputsZero(hydraulics, kept=(2,), calls=2), H, T, 0,
+                       lambda t: VALVE, scheme='jacobi', stabilise=True)
+    finally:
+        close_all((mechanism, hydraulics))
+    failed_at = float(re.search(r'Discard at t = ([\d.]+) s', str(failure.value)).group(1))
+    code = textwrap.dedent(f"""
+        from fmpy.fmi1 import FMICallException
+        from fmpy.ssp.simulation import simulate_ssp
+        import fmpy.ssp.simulation as s
+        steps = []
+        do_step = s.do_step
+        s.do_step = lambda component, time, size: (steps.append((component.name, time)), do_step(component, time, size))
+        try:
+            simulate_ssp({str(path)!r}, stop_time={T!r}, step_size={H!r})
+        except FMICallException as err:
+            print('FAILED', steps[-1][0], repr(steps[-1][1]), err.function, err.status)
+        """)
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=600, cwd=ROOT)
+    line = next(l for l in out.stdout.splitlines() if l.startswith('FAILED '))
+    component, time, function, status = line.split()[1:]
+    assert (component, function, int(status)) == ('mechanism', 'fmi2DoStep', 2)
+    assert abs(float(time) - failed_at) < 1e-9, (time, failed_at)
 
 
 def test_ssp_in_libcosimpy_equals_ecospy(runs):
