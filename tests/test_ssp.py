@@ -80,38 +80,12 @@ def ssp(tmp_path_factory):
                            pair[0], {'hydraulics.valve_command': VALVE}, H, T)
 
 
-class FirstStepStabilised:
-    """The mechanism slave, given in its first step the gains an SSP host connects from the start: the
-    cylinder's initial dforce_dstroke, dforce_dvelocity (cosimulate holds them at 0 there)."""
+class HostFirstInputs:
+    """A slave whose first `calls` input vectors are replaced by `first_inputs(values)`: what a host gives
+    an FMU where driver.master.cosimulate gives it something else; all else passes through."""
 
-    def __init__(self, mechanism, hydraulics):
-        self.slave, self.hydraulics, self.first = mechanism, hydraulics, True
-        self.monitors, self.n_coupling = mechanism.monitors, mechanism.n_coupling
-
-    def exit_init(self):
-        return self.slave.exit_init()
-
-    def set(self, values):
-        if self.first:
-            values = np.concatenate([values[:1], self.hydraulics.get()[1:3]])       # k = 0: [F, K, D]
-            self.first = False
-        self.slave.set(values)
-
-    def step(self, t, h):
-        self.slave.step(t, h)
-
-    def get(self):
-        return self.slave.get()
-
-
-class FirstInputsZero:
-    """A slave whose first `calls` sets get zeros but for the inputs `kept` (fmpy.ssp: its connectors start at
-    0, it sets no input before initialisation, and it passes the outputs on only after every FMU has stepped;
-    cosimulate sets the cylinder's inputs before its initialisation and before its first step, the
-    mechanism's before its first step)."""
-
-    def __init__(self, slave, kept=(), calls=1):
-        self.slave, self.kept, self.calls = slave, kept, calls
+    def __init__(self, slave, calls=1):
+        self.slave, self.calls = slave, calls
         self.monitors, self.n_coupling = slave.monitors, slave.n_coupling
 
     def exit_init(self):
@@ -119,7 +93,7 @@ class FirstInputsZero:
 
     def set(self, values):
         if self.calls:
-            values = np.array([v if i in self.kept else 0.0 for i, v in enumerate(values)])
+            values = self.first_inputs(values)
             self.calls -= 1
         self.slave.set(values)
 
@@ -128,6 +102,32 @@ class FirstInputsZero:
 
     def get(self):
         return self.slave.get()
+
+
+class FirstStepStabilised(HostFirstInputs):
+    """The mechanism slave, given in its first step the gains an SSP host connects from the start: the
+    cylinder's initial dforce_dstroke, dforce_dvelocity (cosimulate holds them at 0 there)."""
+
+    def __init__(self, mechanism, hydraulics):
+        super().__init__(mechanism)
+        self.hydraulics = hydraulics
+
+    def first_inputs(self, values):
+        return np.concatenate([values[:1], self.hydraulics.get()[1:3]])       # k = 0: [F, K, D]
+
+
+class FirstInputsZero(HostFirstInputs):
+    """A slave whose first `calls` input vectors are zero but for the inputs `kept` (fmpy.ssp: its connectors
+    start at 0, it sets no input before initialisation, and it passes the outputs on only after every FMU has
+    stepped; cosimulate sets the cylinder's inputs before its initialisation and before its first step, the
+    mechanism's before its first step)."""
+
+    def __init__(self, slave, kept=(), calls=1):
+        super().__init__(slave, calls)
+        self.kept = kept
+
+    def first_inputs(self, values):
+        return np.array([v if i in self.kept else 0.0 for i, v in enumerate(values)])
 
 
 def run_host(host, path):
