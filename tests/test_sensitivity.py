@@ -119,14 +119,21 @@ def test_sensitivity_run_records_at_the_scenes_output_every():
         np.testing.assert_array_equal(dks, by_argument.ks[body][1])
 
 
-def test_sensitivities_converge_with_the_step_size():
-    scene = load_scene(scene_data('flexible_pendulum'))
-    hs = [4e-3, 2e-3, 1e-3]
+def test_sensitivities_converge_with_the_step_size_at_the_schemes_order():
+    """The tangents are the derivatives of the discrete scheme, so on a smooth problem they converge with
+    its order, 2 (generalized-α).  The flexible pendulum made smooth as in test_dynamics' order test:
+    stiffness-proportional damping b_K = 2 ms removes the unresolved high modes that the sudden gravity
+    excites (undamped, the observed order over these steps is 1.0-1.5).  Tip-position tangents at 0.2 s
+    against h = 62.5 µs."""
+    d = scene_data('flexible_pendulum')
+    d['bodies']['beam']['rayleigh'] = [0.0, 2e-3]
+    scene = load_scene(d)
+    hs = [2e-3, 1e-3, 5e-4]
     tip = [simulate_with_sensitivities(scene, end_time=0.2, step_size=h).tangents[-1, :, :3] for h in hs]
-    ref = simulate_with_sensitivities(scene, end_time=0.2, step_size=2.5e-4).tangents[-1, :, :3]
+    ref = simulate_with_sensitivities(scene, end_time=0.2, step_size=6.25e-5).tangents[-1, :, :3]
     errors = [np.max(np.abs(t - ref)) for t in tip]
-    assert errors[0] > errors[1] > errors[2]
-    assert np.log(errors[0] / errors[2]) / np.log(4.0) > 1.2     # observed ≈ 1.5 over this range
+    order = np.polyfit(np.log(hs), np.log(errors), 1)[0]
+    assert 1.8 < order < 2.3, (errors, order)
 
 
 def test_invariant_partials_step_error_is_small():
