@@ -70,10 +70,12 @@ class FmuSpec:
 
 
 BOUNDARY = ("fmu_src/fmu_boundary.py", "fmu_src/fmi_xml.py")       # the FMI boundary both adapters share
+KERNEL_LOADER = "fmu_src/kernel_loader.py"                         # the numba kernel cache both packages use
 FMUS = [
-    FmuSpec("HydraulicCylinder", "hydraulics/hydraulic_cylinder_fmu.py", ("hydraulics", *BOUNDARY),
-            ("numpy", "CoolProp")),
-    FmuSpec("FlexibleMechanism", "fmu_src/mechanism_fmu.py", ("fmu_src/flexmbs", *BOUNDARY, "models"),
+    FmuSpec("HydraulicCylinder", "hydraulics/hydraulic_cylinder_fmu.py", ("hydraulics", KERNEL_LOADER, *BOUNDARY),
+            ("numpy", "CoolProp", "numba")),
+    FmuSpec("FlexibleMechanism", "fmu_src/mechanism_fmu.py",
+            ("fmu_src/flexmbs", KERNEL_LOADER, *BOUNDARY, "models"),
             ("numpy", "scipy"), bundles_scene=True),
 ]
 #: number of design directions of a build unless told otherwise

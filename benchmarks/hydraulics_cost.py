@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pickle
 import statistics
 import subprocess
@@ -33,10 +34,11 @@ from pathlib import Path
 import numpy as np
 from _common import RESULTS, ROOT, load_scene  # noqa: E402  (puts fmu_src on sys.path)
 
-#: hydraulics/ as on main before issue 13 (186e73a), after the chord Newton with the merged tangent
-#: pass (4b9f395, branch hyd-speed), and on main after the difference matrix and the extrapolated guess
-#: (94efeca).  The balance over node arrays, measured and reverted, is 32d001c (pass it with --refs).
-REFS = ('186e73a', '4b9f395', '94efeca')
+#: hydraulics/ as on main before issue 13 (186e73a, the baseline) and on main before the compiled tape
+#: (77d275b: the difference matrix, the extrapolated guess, one tangent pass in Python duals).  Earlier
+#: versions to pass with --refs: 4b9f395 (chord Newton with the merged tangent pass) and 32d001c (the balance
+#: over node arrays in numpy, measured and reverted).
+REFS = ('186e73a', '77d275b')
 SCENES = {'tyrolean_weir_coarse': 8, 'lever_cylinder': 3}      # scene -> design directions k
 FLUID = 'n-Dodecane'
 TEMPERATURES = (303.15, 313.15, 323.15)                         # K
@@ -93,6 +95,18 @@ def replay(recording: dict) -> dict:
             outputs.append(np.concatenate([[o.force, o.dforce_dstroke, o.dforce_dvelocity], o.force_tangent,
                                            o.dforce_dstroke_tangent, o.dforce_dvelocity_tangent]).tolist())
     return dict(cpu=cpu, calls=calls, outputs=outputs, module=sys.modules['hydraulics.cylinder'].__file__)
+
+
+def compile_time() -> dict:
+    """CPU and wall seconds of this checkout's kernel import into an empty kernel cache, then from the warm cache
+    (fresh interpreters; `hydraulics.compiled.LOAD_CPU_SECONDS`, `LOAD_SECONDS`)."""
+    code = ("import json, sys; sys.path[:0] = [sys.argv[1], sys.argv[1] + '/fmu_src']; "
+            "from hydraulics import compiled as c; print(json.dumps([c.LOAD_CPU_SECONDS, c.LOAD_SECONDS]))")
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, FLEXMBS_CACHE_DIR=cache)
+        runs = [json.loads(subprocess.run([sys.executable, '-c', code, str(ROOT)], env=env, check=True,
+                                          capture_output=True, text=True).stdout) for _ in range(2)]
+    return dict(cold_cpu_s=runs[0][0], cold_wall_s=runs[0][1], warm_cpu_s=runs[1][0], warm_wall_s=runs[1][1])
 
 
 def ref_tree(ref: str, into: Path) -> Path:
@@ -183,8 +197,9 @@ def main():
     this = f"{head}{'+changes' if status else ''} (this checkout)"
     lines = [f"hydraulics of {', '.join(args.refs)} and {this}; CPU per communication step, median over steps, "
              f"then over {repeats} repeats in turn; ratio = baseline ({args.refs[0]}) / variant", '']
+    main_ref = args.refs[-1]
     header = (f"{'scene':<22} {'k':>2} {'H [s]':>6} {'steps':>6} {'variant':<32} {'CPU [ms]':>9} {'ratio':>7} "
-              f"{'CoolProp calls':>14} {'ratio':>6} {'max rel. diff':>13}")
+              f"{'vs ' + main_ref:>11} {'CoolProp calls':>14} {'ratio':>6} {'max rel. diff':>13}")
     lines += [header, '-' * len(header)]
     report = dict(head=this, refs=args.refs, repeats=repeats, scenes={})
     with tempfile.TemporaryDirectory() as tmp:
@@ -211,7 +226,8 @@ def main():
                               / np.where(scale > 0, scale, 1.0)).max()) for n, rs in runs.items()}
             for n in variants:
                 lines.append(f"{scene:<22} {k:>2} {rec['step']:>6g} {len(base_out):>6} {n:<32} {cpu[n]:>9.2f} "
-                             f"{cpu[base] / cpu[n]:>6.2f}x {calls[n]:>14.1f} {calls[base] / calls[n]:>5.2f}x "
+                             f"{cpu[base] / cpu[n]:>6.2f}x {cpu[main_ref] / cpu[n]:>10.2f}x "
+                             f"{calls[n]:>14.1f} {calls[base] / calls[n]:>5.2f}x "
                              f"{diff[n]:>13.1e}")
                 print(lines[-1], flush=True)
             report['scenes'][scene] = dict(k=k, step=rec['step'], steps=len(base_out), cpu_ms=cpu,
@@ -219,6 +235,11 @@ def main():
                                            modules={n: rs[0]['module'] for n, rs in runs.items()})
     lines += ['', "max rel. diff: largest |variant - baseline| / max |baseline| over the steps of any output "
                   "(F, F_x, F_v and their k tangents)", '']
+    compiled = compile_time()
+    report['kernel_compile'] = compiled
+    lines += [f"kernels of this checkout (hydraulics/compiled.py): {compiled['cold_cpu_s']:.1f} s CPU "
+              f"({compiled['cold_wall_s']:.1f} s wall) to compile into an empty cache, {compiled['warm_cpu_s']:.2f} s "
+              f"CPU ({compiled['warm_wall_s']:.2f} s wall) to load them from it (numba's import included)", '']
     if not args.quick:
         tab = tabular_backends()
         report['tabular'] = tab

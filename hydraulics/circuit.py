@@ -20,6 +20,10 @@ Rod force (positive extending), with ambient pressure = tank pressure:
     F_stop = k [s(-x) - s(x - L)] - c v [sigma(-x) + sigma(x - L)]
 
 with s the softplus ramp and sigma the logistic step of width ``end_stop_smoothing``.
+
+The equations (`Circuit.balance`, `Circuit.force`) are written once on tape variables
+(`tape.py`): recorded once per circuit, they run compiled (`kernels.evaluate`) for the values,
+the tangents and the mixed second derivatives alike.
 """
 from __future__ import annotations
 
@@ -28,8 +32,11 @@ import math
 from dataclasses import dataclass, fields
 from types import SimpleNamespace
 
-from .dual import logistic, softplus, tanh, value
+import numpy as np
+
+from .dual import Dual, value
 from .fluid import AirMixture, Fluid, FluidError
+from .tape import Tape, eos_pressure, logistic, softplus, tanh
 
 def _param(default, unit: str, doc: str):
     """Dataclass field with its FMI unit name ('' if none) and description (with the SI unit)."""
@@ -144,6 +151,10 @@ class Circuit:
         except FluidError as exc:
             raise ParameterError("fluid", str(exc).removeprefix("fluid: ")) from None
         self._check_fluid_states(params)
+        n = params.air_polytropic_exponent
+        #: the equations recorded on tapes (`kernels.evaluate` runs them)
+        self.balance_tape = _recorded(BALANCE_INPUTS, _balance_outputs, n)
+        self.force_tape = _recorded(FORCE_INPUTS, lambda v, c: [Circuit.force(*v, c)], n)
 
     def _check_fluid_states(self, params: CircuitParameters) -> None:
         """Raise ParameterError unless the fluid is a liquid at the temperature and every pressure the
@@ -168,9 +179,10 @@ class Circuit:
                                               f"{getattr(params, name)!r} Pa, temperature = {temperature!r} K)") from None
 
     def constants(self, values: dict) -> SimpleNamespace:
-        """Derived constants from parameter values (floats or duals): areas, mixture, pump mass flow.
+        """Derived constants from parameter values (floats or duals): areas, volumes, air, relief conductance.
 
-        A_A = pi/4 D^2, A_B = pi/4 (D^2 - d^2), mdot_p = rho_mix(p_T) Q_p, G_r = Q_p / dp_override.
+        A_A = pi/4 D^2, A_B = pi/4 (D^2 - d^2), V0_A = V_dead,A + V_line,A, V0_B = V_dead,B + V_line,B + A_B L,
+        G_r = Q_p / dp_override; the air (`AirMixture`) and the liquid density at the tank (p-T flash).
         """
         c = SimpleNamespace(**values)
         c.area_a = math.pi / 4.0 * c.bore * c.bore
@@ -179,66 +191,83 @@ class Circuit:
         c.v0_b = c.dead_volume_b + c.line_volume_b + c.area_b * c.stroke_length
         c.mixture = AirMixture(self.fluid, c.temperature, c.air_fraction, c.tank_pressure,
                                self.params.air_polytropic_exponent)
-        c.rho_tank = c.mixture.density_at_pressure(c.tank_pressure)
-        c.mdot_pump = c.rho_tank * c.pump_flow
+        c.air_mass_fraction = c.mixture.air_mass_fraction
+        c.air_density_tank = c.mixture.rho_a0
+        c.liquid_density_tank = c.mixture.rho_l0
         c.relief_conductance = c.pump_flow / c.relief_override
         return c
+
+    @staticmethod
+    def packed_constants(c, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The constants of the tapes (CONSTANTS, in order): values and derivatives (len(CONSTANTS), n)
+        (duals carry n slots; floats have zero derivatives)."""
+        items = [getattr(c, name) for name in CONSTANTS]
+        derivatives = np.zeros((len(items), n))
+        for row, item in zip(derivatives, items):
+            if isinstance(item, Dual):
+                row[:] = item.d
+        return np.array([value(item) for item in items]), derivatives
 
     @staticmethod
     def volumes(x, c):
         """Node volumes [V_P, V_A, V_B]: V_A = V0_A + A_A x, V_B = V0_B - A_B x."""
         return [c.pump_line_volume, c.v0_a + c.area_a * x, c.v0_b - c.area_b * x]
 
-    def initial_masses(self, x, c):
-        """m_i = V_i(x) rho_mix(p_i,0) from the initial pressures (p-T flash)."""
-        p0 = (c.initial_pressure_p, c.initial_pressure_a, c.initial_pressure_b)
-        return [v * c.mixture.density_at_pressure(p) for v, p in zip(self.volumes(x, c), p0)]
-
     def liquid_densities(self, pressures, c):
-        """Liquid densities at given node pressures (initial Newton guess, floats)."""
+        """Liquid densities at given node pressures (p-T flash; floats or duals)."""
         return [self.fluid.liquid_density(p, c.temperature) for p in pressures]
 
-    def balance(self, rho_l, x, u: float, c) -> SimpleNamespace:
-        """Pressures, masses m_i = V_i rho_mix,i, net mass inflows and volumetric flows of the nodes.
+    @staticmethod
+    def openings(u: float) -> tuple[float, float]:
+        """Spool openings (P->A and B->T, P->B and A->T) of the command u clipped to [-1, 1]."""
+        u = min(max(u, -1.0), 1.0)
+        return max(u, 0.0), max(-u, 0.0)
 
-        rho_l: liquid densities of P, A, B; x: stroke [m]; u: valve command, clipped to [-1, 1].
+    @staticmethod
+    def mixture_density(rho_l, p, c):
+        """Mixture density 1/v, v = (1 - x_a)/rho_l + x_a/rho_a, rho_a = rho_a0 (p/p_T)^(1/n) (polytropic air)."""
+        xa = c.air_mass_fraction
+        rho_a = c.air_density_tank * (p / c.tank_pressure) ** (1.0 / c.air_polytropic_exponent)
+        return 1.0 / ((1.0 - xa) / rho_l + xa / rho_a)
+
+    @classmethod
+    def balance(cls, rho_l, x, m_known, beta_h, openings, c):
+        """Stage residuals, pressures, net mass inflows, masses m_i = V_i rho_mix,i and flows of the nodes.
+
+        rho_l: liquid densities of P, A, B; x: stroke [m]; m_known, beta_h: the stage, whose residual is
+        R = m - m_known - beta h mdot; openings: `openings(u)`.  Returns (R, p, mdot, m, flows), flows =
+        (net valve flow into A, into B, relief flow, piston leakage).
         """
-        mix = c.mixture
-        p = [self.fluid.pressure(r, c.temperature) for r in rho_l]
-        if min(value(pi) for pi in p) <= 0.0:
-            raise ValueError(f"non-positive node pressure {[value(pi) for pi in p]} Pa")
-        rho = [mix.density(r, pi) for r, pi in zip(rho_l, p)]
-        m = [v * r for v, r in zip(self.volumes(x, c), rho)]
+        p = [eos_pressure(r, c.temperature, node) for node, r in enumerate(rho_l)]
+        rho = [cls.mixture_density(r, pi, c) for r, pi in zip(rho_l, p)]
+        m = [v * r for v, r in zip(cls.volumes(x, c), rho)]
         p_p, p_a, p_b = p
         p_t = c.tank_pressure
-        u = min(max(u, -1.0), 1.0)
-        q_pa = self._edge(max(u, 0.0), p_p - p_a, c)
-        q_bt = self._edge(max(u, 0.0), p_b - p_t, c)
-        q_pb = self._edge(max(-u, 0.0), p_p - p_b, c)
-        q_at = self._edge(max(-u, 0.0), p_a - p_t, c)
+        extend, retract = openings
+        q_pa = cls._edge(extend, p_p - p_a, c)
+        q_bt = cls._edge(extend, p_b - p_t, c)
+        q_pb = cls._edge(retract, p_p - p_b, c)
+        q_at = cls._edge(retract, p_a - p_t, c)
         q_r = c.relief_conductance * softplus(p_p - p_t - c.relief_pressure, c.relief_smoothing)
         q_l = c.piston_leakage * (p_a - p_b)
         rho_p, rho_a, rho_b = rho
-        rho_t = c.rho_tank
+        rho_t = cls.mixture_density(c.liquid_density_tank, p_t, c)       # the pump draws from the tank
         mdot_pa = 0.5 * (rho_p + rho_a) * q_pa
         mdot_pb = 0.5 * (rho_p + rho_b) * q_pb
         mdot_at = 0.5 * (rho_a + rho_t) * q_at
         mdot_bt = 0.5 * (rho_b + rho_t) * q_bt
         mdot_l = 0.5 * (rho_a + rho_b) * q_l
-        mdot = [c.mdot_pump - 0.5 * (rho_p + rho_t) * q_r - mdot_pa - mdot_pb,
+        mdot = [rho_t * c.pump_flow - 0.5 * (rho_p + rho_t) * q_r - mdot_pa - mdot_pb,
                 mdot_pa - mdot_at - mdot_l,
                 mdot_pb - mdot_bt + mdot_l]
-        return SimpleNamespace(p=p, m=m, mdot=mdot, flow_a=q_pa - q_at, flow_b=q_pb - q_bt,
-                               flow_relief=q_r, flow_leakage=q_l)
+        r = [mi - mk - beta_h * md for mi, mk, md in zip(m, m_known, mdot)]
+        return r, p, mdot, m, [q_pa - q_at, q_pb - q_bt, q_r, q_l]
 
     @staticmethod
-    def _edge(opening: float, dp, c):
-        """Valve metering edge: Q = C_v a dp / (dp^2 + dp_reg^2)^(1/4) + G_v dp."""
-        q = c.valve_leakage * dp
-        if opening > 0.0:
-            q = q + (c.valve_flow_coefficient * opening) * dp * (
-                dp * dp + c.regularisation_pressure * c.regularisation_pressure) ** -0.25
-        return q
+    def _edge(opening, dp, c):
+        """Valve metering edge: Q = C_v a dp / (dp^2 + dp_reg^2)^(1/4) + G_v dp (a closed edge has a = 0)."""
+        return c.valve_leakage * dp + (c.valve_flow_coefficient * opening) * dp * (
+            dp * dp + c.regularisation_pressure * c.regularisation_pressure) ** -0.25
 
     @staticmethod
     def force(p_a, p_b, x, v, c):
@@ -250,3 +279,29 @@ class Circuit:
         f_stop = (c.end_stop_stiffness * (softplus(-x, eps) - softplus(over, eps))
                   - c.end_stop_damping * v * (logistic(-x, eps) + logistic(over, eps)))
         return (p_a - p_t) * c.area_a - (p_b - p_t) * c.area_b - f_fric + f_stop
+
+
+#: constants of the recorded equations, after their inputs (`Circuit.packed_constants`)
+CONSTANTS = ('temperature', 'tank_pressure', 'air_mass_fraction', 'air_density_tank', 'liquid_density_tank', 'pump_flow', 'pump_line_volume', 'v0_a', 'v0_b', 'area_a', 'area_b',
+             'valve_flow_coefficient', 'valve_leakage', 'regularisation_pressure', 'relief_pressure',
+             'relief_smoothing', 'relief_conductance', 'piston_leakage', 'coulomb_friction', 'friction_velocity',
+             'viscous_friction', 'stroke_length', 'end_stop_stiffness', 'end_stop_damping', 'end_stop_smoothing')
+#: inputs of the balance tape (then CONSTANTS): liquid densities, stroke, known masses, beta h, openings
+BALANCE_INPUTS = 10
+#: rows of the balance tape's outputs
+RESIDUALS, PRESSURES, INFLOWS, MASSES, FLOWS = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 16)
+#: inputs of the force tape (then CONSTANTS): p_A, p_B, x, v
+FORCE_INPUTS = 4
+
+
+def _recorded(n_inputs: int, equations, air_polytropic_exponent: float):
+    """Record ``equations(inputs, constants)`` (a flat list of outputs) once on a tape; the polytropic exponent
+    (not differentiable) is a number of the tape."""
+    tape = Tape(n_inputs + len(CONSTANTS))
+    c = SimpleNamespace(**dict(zip(CONSTANTS, tape.inputs[n_inputs:])), air_polytropic_exponent=air_polytropic_exponent)
+    return tape.compiled(equations(tape.inputs[:n_inputs], c))
+
+
+def _balance_outputs(v, c):
+    r, p, mdot, m, flows = Circuit.balance(v[0:3], v[3], v[4:7], v[7], v[8:10], c)
+    return [*r, *p, *mdot, *m, *flows]

@@ -20,9 +20,12 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
-from .circuit import DIFFERENTIABLE, Circuit, CircuitParameters, ParameterError
+from .circuit import DIFFERENTIABLE, FORCE_INPUTS, Circuit, CircuitParameters, ParameterError
 from .dual import Dual, MixedPairs, value
 from .integrator import N_UNKNOWNS, Linearisation, StageSolver, StepError, TRBDF2, padded
+
+#: the force tape reads no equation of state
+_NO_EOS = np.zeros((3, 6))
 
 
 @dataclass
@@ -81,9 +84,14 @@ class HydraulicCylinder:
         self._c_float = self.circuit.constants(values)
         self._c = self.circuit.constants(duals)
         self.mixture = self._c_float.mixture  #: fluid-air mixture at the parameter values
-        solver = StageSolver(self.circuit, self._c_float, self._c, n_tan,
-                             self.params.newton_tolerance, self.params.max_newton_iterations)
-        self._integrator = TRBDF2(solver)
+        self._solver = StageSolver(self.circuit, self._c, ndir, self.params.newton_tolerance,
+                                   self.params.max_newton_iterations)
+        self._integrator = TRBDF2(self._solver)
+        constants, constants_d = self.circuit.packed_constants(self._c, N_UNKNOWNS + n_tan)
+        #: the force tape's inputs (p_A, p_B, x, v, then the constants): values, d, mixed blocks
+        self._force_inputs = (np.concatenate((np.zeros(FORCE_INPUTS), constants)),
+                              np.concatenate((np.zeros((FORCE_INPUTS, N_UNKNOWNS + n_tan)), constants_d)),
+                              np.zeros((FORCE_INPUTS + len(constants), 2, ndir)))
         self.set_inputs(0.0, 0.0, 0.0)
         self.state: Optional[CylinderState] = None
 
@@ -107,10 +115,10 @@ class HydraulicCylinder:
     def initialize(self, time: float = 0.0) -> CylinderOutputs:
         """Fill the chambers at the initial pressures for the current stroke input; outputs now."""
         self._check_volumes(self._x.v)
-        m = self.circuit.initial_masses(self._x, self._c)
-        rho = self.circuit.liquid_densities(
-            [self.params.initial_pressure_p, self.params.initial_pressure_a, self.params.initial_pressure_b],
-            self._c_float)
+        c = self._c
+        rho_l = self.circuit.liquid_densities([c.initial_pressure_p, c.initial_pressure_a, c.initial_pressure_b], c)
+        m = self._solver.masses(rho_l, self._x)
+        rho = [value(r) for r in rho_l]
         self.state = CylinderState(time, np.array([value(mi) for mi in m]),
                                    np.array([self._design_tangent(mi) for mi in m]), rho)
         stage = self._integrator.consistent(self._masses(), self._x, self._u, rho)
@@ -152,24 +160,36 @@ class HydraulicCylinder:
                                    end.linearisation)
         return out
 
+    def _force(self, p_a: Dual, p_b: Dual, x: Dual, v: Dual):
+        """Rod force (`Circuit.force`, its compiled tape): value, tangent (padded) and the mixed block between the
+        interface and the design directions (None without design directions)."""
+        values, d, e = (a.copy() for a in self._force_inputs)
+        for row, y in enumerate((p_a, p_b, x, v)):
+            values[row], d[row] = y.v, y.d
+            if self.ndir and y.e is not None:
+                e[row] = y.e
+        nc = N_UNKNOWNS + self.ndir if self.ndir else 0
+        f, df, ef = self.circuit.force_tape.evaluate(_NO_EOS, values, d, e, nc)
+        return f[0], df[0], ef[0, self._ix:, N_UNKNOWNS:] if self.ndir else None
+
     def _outputs(self, stage, x: Dual) -> CylinderOutputs:
-        b, p = stage.balance, stage.p
-        f = self.circuit.force(p[1], p[2], x, self._v, self._c)
+        p = stage.p
+        f, df, ef = self._force(p[1], p[2], x, self._v)
+        flow_a, flow_b, flow_relief, flow_leakage = stage.flows
         nd = slice(N_UNKNOWNS, N_UNKNOWNS + self.ndir)
-        values = [f.v, p[0].v, p[1].v, p[2].v, b.flow_a.v, b.flow_b.v, b.flow_relief.v,
-                  b.flow_leakage.v, f.d[self._ix], f.d[self._iv]]
-        if not (np.isfinite(values).all() and np.isfinite(f.d).all() and all(np.isfinite(pi.d).all() for pi in p)
-                and (f.e is None or np.isfinite(f.e).all())):
+        values = [f, p[0].v, p[1].v, p[2].v, *stage.flows, df[self._ix], df[self._iv]]
+        if not (np.isfinite(values).all() and np.isfinite(df).all() and all(np.isfinite(pi.d).all() for pi in p)
+                and (ef is None or np.isfinite(ef).all())):
             raise StepError(f"non-finite outputs at t={self.state.time:g} s")
         return CylinderOutputs(
-            force=f.v, force_tangent=f.d[nd].copy(),
+            force=f, force_tangent=df[nd].copy(),
             pressure_p=p[0].v, pressure_a=p[1].v, pressure_b=p[2].v,
             pressure_p_tangent=p[0].d[nd].copy(), pressure_a_tangent=p[1].d[nd].copy(),
             pressure_b_tangent=p[2].d[nd].copy(),
-            flow_a=b.flow_a.v, flow_b=b.flow_b.v, flow_relief=b.flow_relief.v, flow_leakage=b.flow_leakage.v,
-            dforce_dstroke=f.d[self._ix], dforce_dvelocity=f.d[self._iv],
-            dforce_dstroke_tangent=f.e[0].copy() if f.e is not None else np.zeros(self.ndir),
-            dforce_dvelocity_tangent=f.e[1].copy() if f.e is not None else np.zeros(self.ndir))
+            flow_a=flow_a, flow_b=flow_b, flow_relief=flow_relief, flow_leakage=flow_leakage,
+            dforce_dstroke=df[self._ix], dforce_dvelocity=df[self._iv],
+            dforce_dstroke_tangent=ef[0].copy() if ef is not None else np.zeros(self.ndir),
+            dforce_dvelocity_tangent=ef[1].copy() if ef is not None else np.zeros(self.ndir))
 
     def get_state(self) -> CylinderState:
         """Deep copy of the state (for rollback or iteration by a master)."""

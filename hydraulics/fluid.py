@@ -12,6 +12,7 @@ derivatives use the equation of state's analytic partial derivatives.
 from __future__ import annotations
 
 import CoolProp.CoolProp as CP
+import numpy as np
 
 from .dual import Dual, value
 
@@ -64,35 +65,36 @@ class Fluid:
             raise FluidError(f"fluid: '{self.name}' is not a liquid at p={p:g} Pa, T={temperature:g} K")
 
     def _property(self, inputs: int, x, y, out: int, ix: int, iy: int):
-        """out(x, y) for the input pair (x, y): d out = out_x dx + out_y dy and, for duals with
-        mixed second derivatives, e out = out_x e_x + out_y e_y + out_xx x_R⊗x_C
-        + out_xy (x_R⊗y_C + y_R⊗x_C) + out_yy y_R⊗y_C (the equation of state's analytic partials)."""
+        """out(x, y) for the input pair (x, y): d out = out_x dx + out_y dy (the equation of state's analytic partials)."""
         s = self._state
         s.update(inputs, value(x), value(y))
         self.property_calls += 1
         r = s.keyed_output(out)
-        xd, yd = isinstance(x, Dual), isinstance(y, Dual)
-        if not xd and not yd:
-            return r
         d = 0.0
-        if xd:
-            fx = s.first_partial_deriv(out, ix, iy)
-            d = x.d * fx
-        if yd:
-            fy = s.first_partial_deriv(out, iy, ix)
-            d = d + y.d * fy
-        pairs = (x.pairs if xd else None) or (y.pairs if yd else None)
-        if pairs is None:
-            return Dual(r, d)
-        second = s.second_partial_deriv
-        e = 0.0
-        if xd:
-            e = pairs.square(x.d) * second(out, ix, iy, ix, iy) + (0.0 if x.e is None else fx * x.e)
-        if yd:
-            e = e + pairs.square(y.d) * second(out, iy, ix, iy, ix) + (0.0 if y.e is None else fy * y.e)
-        if xd and yd:
-            e = e + pairs.outer(x.d, y.d) * second(out, ix, iy, iy, ix)
-        return Dual(r, d, e, pairs)
+        if isinstance(x, Dual):
+            d = x.d * s.first_partial_deriv(out, ix, iy)
+        if isinstance(y, Dual):
+            d = d + y.d * s.first_partial_deriv(out, iy, ix)
+        return r if isinstance(d, float) else Dual(r, d)
+
+    def eos(self, rho, temperature: float, order: int) -> np.ndarray:
+        """The equation of state at liquid densities rho (density-temperature inputs, no flash), one row per
+        density: p, (dp/drho)_T, (dp/dT)_rho, d2p/drho2, d2p/drhodT, d2p/dT2 (order 0: p only, 1: and the first
+        partials, 2: and the second; the rest zero).  Raises ValueError where CoolProp has no state."""
+        s = self._state
+        rows = np.zeros((len(rho), 6))
+        for row, r in zip(rows, rho):
+            s.update(CP.DmassT_INPUTS, r, temperature)
+            row[0] = s.p()
+            if order > 0:
+                row[1] = s.first_partial_deriv(CP.iP, CP.iDmass, CP.iT)
+                row[2] = s.first_partial_deriv(CP.iP, CP.iT, CP.iDmass)
+            if order > 1:
+                row[3] = s.second_partial_deriv(CP.iP, CP.iDmass, CP.iT, CP.iDmass, CP.iT)
+                row[4] = s.second_partial_deriv(CP.iP, CP.iDmass, CP.iT, CP.iT, CP.iDmass)
+                row[5] = s.second_partial_deriv(CP.iP, CP.iT, CP.iDmass, CP.iT, CP.iDmass)
+        self.property_calls += len(rho)
+        return rows
 
     def pressure(self, rho, temperature):
         """Liquid pressure p(rho, T) from the EOS (density-temperature inputs, no flash)."""
@@ -113,7 +115,7 @@ class AirMixture:
 
     The free-air volume fraction is ``alpha0`` at reference pressure ``p0``.  Air is
     a polytropic ideal gas, rho_a = rho_a0 (p/p0)^(1/n), rho_a0 = p0/(R_air T).
-    The mixture specific volume is v = (1 - x_a)/rho_l + x_a/rho_a.
+    The mixture specific volume is v = (1 - x_a)/rho_l + x_a/rho_a (`Circuit.mixture_density`).
     """
 
     def __init__(self, fluid: Fluid, temperature, alpha0, p0, n: float):
@@ -122,33 +124,20 @@ class AirMixture:
         self.p0 = p0
         self.n = n
         self.rho_a0 = p0 / (R_AIR * temperature)
-        rho_l0 = fluid.liquid_density(p0, temperature)
+        #: liquid density at p0 (p-T flash)
+        self.rho_l0 = fluid.liquid_density(p0, temperature)
         air = alpha0 * self.rho_a0
         #: air mass fraction x_a = alpha0 rho_a0 / (alpha0 rho_a0 + (1 - alpha0) rho_l0)
-        self.air_mass_fraction = air / (air + (1.0 - alpha0) * rho_l0)
-
-    def air_density(self, p):
-        """rho_a = rho_a0 (p/p0)^(1/n)."""
-        return self.rho_a0 * (p / self.p0) ** (1.0 / self.n)
-
-    def density(self, rho_l, p):
-        """Mixture density 1/v, v = (1 - x_a)/rho_l + x_a/rho_a(p)."""
-        xa = self.air_mass_fraction
-        return 1.0 / ((1.0 - xa) / rho_l + xa / self.air_density(p))
-
-    def density_at_pressure(self, p):
-        """Mixture density at pressure p, liquid density by p-T flash (initialisation only)."""
-        return self.density(self.fluid.liquid_density(p, self.temperature), p)
+        self.air_mass_fraction = air / (air + (1.0 - alpha0) * self.rho_l0)
 
     def bulk_modulus(self, p: float) -> float:
         """Effective bulk modulus K = rho (dp/drho) of the mixture at p [Pa] (reporting, floats)."""
-        xa = self.air_mass_fraction
+        xa = value(self.air_mass_fraction)
         T = value(self.temperature)
         rho_l = value(self.fluid.liquid_density(p, T))
         k_l = self.fluid.isothermal_bulk_modulus(p, T)
-        rho_a = value(self.air_density(p))
+        rho_a = value(self.rho_a0) * (p / value(self.p0)) ** (1.0 / self.n)
         # -dv/dp = (1-x_a)/(rho_l K_l) + x_a/(n p rho_a);  K = v / (-dv/dp)
-        v = (1.0 - value(xa)) / rho_l + value(xa) / rho_a
-        dvdp = (1.0 - value(xa)) / (rho_l * k_l) + value(xa) / (self.n * p * rho_a)
+        v = (1.0 - xa) / rho_l + xa / rho_a
+        dvdp = (1.0 - xa) / (rho_l * k_l) + xa / (self.n * p * rho_a)
         return v / dvdp
-

@@ -16,9 +16,9 @@ A stage with beta = 0 makes the pressures consistent with given masses and volum
 Newton: the iterations evaluate R in floats, from a guess extrapolated linearly in time
 through the last two stages; the matrix J = M - beta h Mdot (M = dm/drho_l,
 Mdot = dmdot/drho_l) starts as the previous stage's, from its converged point, is kept
-while the updates contract fast, and is re-evaluated at the iterate (forward differences
-of the float balance) after an update that does not.  The matrix only steers the
-iteration: the tangents are taken at the converged point.
+while the updates contract fast, and is re-evaluated at the iterate (the balance with the
+unknowns seeded) after an update that does not.  The matrix only steers the iteration: the
+tangents are taken at the converged point.
 
 Tangents: with tangent vectors carried by every input of a stage (dual numbers with
 three extra leading slots for the unknowns), one evaluation at the converged point
@@ -27,10 +27,14 @@ tangent of any stage output Y is dY = Y_inputs + Y_rho drho_l.  This is the exac
 derivative of the discrete scheme (implicit function theorem on each stage).
 
 Mixed second derivatives (inputs carrying ``e``, see dual.py): the same evaluation
-carries ``e`` on rows (rho_l, R) and columns (rho_l, C), so it also gives the partial
+carries ``e`` on rows (every slot) and columns (rho_l, C), so it also gives the partial
 second derivatives in the unknowns; the chain rule through drho_l gives every stage
 quantity's total ``e`` except the term Y_rho e_rho, and R = 0 along the solution gives
-e_rho = -J^-1 e_R.
+e_rho = -J^-1 e_R (`kernels.implicit_tangents`).
+
+Every evaluation of the balance (floats in the iterations, the seeded one for the Newton
+matrix, the tangent pass) is one call of the compiled tape of `Circuit.balance`
+(`kernels.evaluate`), after CoolProp's values and partials at the three nodes.
 """
 from __future__ import annotations
 
@@ -38,7 +42,9 @@ import math
 
 import numpy as np
 
-from .dual import Dual, MixedPairs
+from .circuit import BALANCE_INPUTS, FLOWS, INFLOWS, MASSES, PRESSURES, RESIDUALS, Circuit
+from .compiled import kernels as K
+from .dual import Dual, value
 
 GAMMA = 2.0 - math.sqrt(2.0)
 N_UNKNOWNS = 3
@@ -50,8 +56,6 @@ CHORD_CONTRACTION = 0.1
 #: ... and stops when the update is below the tolerance and the next one, estimated as e^2/e_prev, below
 #: this fraction of it (Newton's method leaves a quadratically small remainder; the chord, a linear one).
 CHORD_REMAINDER = 1e-5
-#: Relative density step of the forward differences that give the Newton matrix at an iterate.
-DIFFERENCE_STEP = 1e-9
 
 
 class StepError(RuntimeError):
@@ -72,25 +76,19 @@ class Linearisation:
         self.inflow = inflow
         self.pressure = pressure
 
-    @classmethod
-    def of(cls, balance) -> "Linearisation":
-        """From a balance evaluated with the unknowns seeded in the leading slots."""
-        rows = lambda ys: np.array([y.d[:N_UNKNOWNS] for y in ys])
-        return cls(rows(balance.m), rows(balance.mdot), np.diag(rows(balance.p)).copy())
-
     def matrix(self, beta_h: float) -> np.ndarray:
         """J = M - beta h Mdot."""
         return self.mass - beta_h * self.inflow
 
 
 class Stage:
-    """Converged stage: liquid densities, the circuit balance (values), the node pressures and
-    net mass inflows with their total tangents (padded duals), the new masses and the
-    linearisation at the solution."""
+    """Converged stage: liquid densities, the flows (net valve flow into A, into B, relief, piston
+    leakage; floats), the node pressures and net mass inflows with their total tangents (padded
+    duals), the new masses and the linearisation at the solution."""
 
-    def __init__(self, rho, balance, pressures, mdot, m_new, linearisation):
+    def __init__(self, rho, flows, pressures, mdot, m_new, linearisation):
         self.rho = rho
-        self.balance = balance
+        self.flows = flows
         self.p = pressures
         self.mdot = mdot
         self.m_new = m_new
@@ -98,43 +96,74 @@ class Stage:
 
 
 class StageSolver:
-    """Newton solver for R(rho_l) = m - m_known - beta h mdot = 0, exact tangents at the solution."""
+    """Newton solver for R(rho_l) = m - m_known - beta h mdot = 0, exact tangents at the solution.
 
-    def __init__(self, circuit, c_float, c_dual, n_tangents: int, tolerance: float, max_iterations: int):
-        self.circuit = circuit
-        self.c_float = c_float
-        self.c_dual = c_dual
-        self.tangent_seeds = np.eye(N_UNKNOWNS, N_UNKNOWNS + n_tangents)
+    ``c_dual``: the circuit constants with their tangents (padded duals), ``ndir`` design directions; the
+    slots of a tangent are the unknowns, the design directions and the interface directions x_k, v_k."""
+
+    def __init__(self, circuit, c_dual, ndir: int, tolerance: float, max_iterations: int):
+        self.fluid = circuit.fluid
+        self.tape = circuit.balance_tape
+        self.temperature = value(c_dual.temperature)
+        self.ndir = ndir
+        n = N_UNKNOWNS + ndir + 2
+        #: mixed columns of the tangent pass: (rho_l, design) if there are design directions
+        self.mixed_columns = N_UNKNOWNS + ndir if ndir else 0
+        constants, constants_d = circuit.packed_constants(c_dual, n)
+        n_inputs = BALANCE_INPUTS + len(constants)
+        self.inputs = np.concatenate((np.zeros(BALANCE_INPUTS), constants))
+        self.no_derivatives = np.zeros((n_inputs, 0))
+        self.no_mixed = np.zeros((n_inputs, 2, 0))
+        self.seeds = np.eye(n_inputs, N_UNKNOWNS)              # the unknowns, for the Newton matrix
+        self.tangent_d = np.zeros((n_inputs, n))
+        self.tangent_d[:N_UNKNOWNS, :N_UNKNOWNS] = np.eye(N_UNKNOWNS)
+        self.tangent_d[BALANCE_INPUTS:] = constants_d
+        self.tangent_e = np.zeros((n_inputs, 2, ndir))
         self.tolerance = tolerance
         self.max_iterations = max_iterations
-        self.p_floor = c_float.tank_pressure
+        self.p_floor = value(c_dual.tank_pressure)
 
-    def _residual(self, rho, m_known, beta_h, x, u, c):
-        """Balance and R = m - m_known - beta h mdot at liquid densities rho (duals)."""
-        b = self.circuit.balance(rho, x, u, c)
-        return b, [mi - mk - beta_h * md for mi, mk, md in zip(b.m, m_known, b.mdot)]
+    def masses(self, rho_l, x: Dual) -> list:
+        """Node masses m_i = V_i(x) rho_mix,i at liquid densities rho_l (floats or padded duals) with their
+        tangents (padded duals, first order)."""
+        inputs_d = self.tangent_d.copy()
+        inputs_d[:N_UNKNOWNS] = 0.0
+        for row, r in enumerate(rho_l):
+            if isinstance(r, Dual):
+                inputs_d[row] = r.d
+        inputs_d[3] = x.d
+        rho = [value(r) for r in rho_l]
+        v, d, _ = self.tape.evaluate(self._eos(rho, 1), self._inputs(rho, x.v, (0.0, 0.0, 0.0), 0.0, 0.0),
+                                     inputs_d, self.no_mixed)
+        return [Dual(mi, di) for mi, di in zip(v[MASSES], d[MASSES])]
+
+    def _inputs(self, rho, x: float, m_known, beta_h: float, u: float) -> np.ndarray:
+        """Values of the balance tape's inputs (`circuit.BALANCE_INPUTS`, then the constants)."""
+        inputs = self.inputs.copy()
+        inputs[:BALANCE_INPUTS] = [*rho, x, *m_known, beta_h, *Circuit.openings(u)]
+        return inputs
+
+    def _eos(self, rho, order: int) -> np.ndarray:
+        """The equation of state at the three nodes; ValueError if a pressure is not positive."""
+        eos = self.fluid.eos(rho, self.temperature, order)
+        if eos[:, 0].min() <= 0.0:
+            raise ValueError(f"non-positive node pressure {eos[:, 0].tolist()} Pa")
+        return eos
 
     def _linearise(self, rho, m_known, beta_h, x, u):
-        """Pressures, residual values and the linearisation at rho by forward differences of the float
-        balance, column j from rho_j + delta_j with delta_j = DIFFERENCE_STEP rho_j.  This matrix only
-        steers the Newton iteration: the converged point, and so its tangents, do not depend on it."""
-        base = self.circuit.balance(rho, x, u, self.c_float)
-        columns = []
-        for j in range(N_UNKNOWNS):
-            shifted = list(rho)
-            shifted[j] = rho[j] * (1.0 + DIFFERENCE_STEP)
-            b = self.circuit.balance(shifted, x, u, self.c_float)
-            delta = shifted[j] - rho[j]
-            columns.append([[(yj - y0) / delta for yj, y0 in zip(getattr(b, name), getattr(base, name))]
-                            for name in ("m", "mdot", "p")])
-        mass, inflow, pressure = (np.array([col[k] for col in columns]).T for k in range(3))
-        r = [mi - mk - beta_h * md for mi, mk, md in zip(base.m, m_known, base.mdot)]
-        return base.p, r, Linearisation(mass, inflow, np.diag(pressure).copy())
+        """Pressures, residual values and the linearisation at rho: one evaluation of the balance with the
+        unknowns seeded.  This matrix only steers the Newton iteration: the converged point, and so its
+        tangents, do not depend on it."""
+        eos = self._eos(rho, 1)
+        v, d, _ = self.tape.evaluate(eos, self._inputs(rho, x, m_known, beta_h, u), self.seeds, self.no_mixed)
+        return eos[:, 0], v[RESIDUALS], Linearisation(d[MASSES], d[INFLOWS], eos[:, 1].copy())
 
     def _values(self, rho, m_known, beta_h, x, u):
         """Pressures and residual values at rho (floats: no derivatives)."""
-        b, r = self._residual(rho, m_known, beta_h, x, u, self.c_float)
-        return b.p, r
+        eos = self._eos(rho, 0)
+        v, _, _ = self.tape.evaluate(eos, self._inputs(rho, x, m_known, beta_h, u), self.no_derivatives,
+                                     self.no_mixed)
+        return eos[:, 0], v[RESIDUALS]
 
     def _newton(self, m_known, beta_h: float, x: float, u: float, rho, linearisation=None, fallback=None) -> list:
         """Converged liquid densities (damped Newton, pressures kept positive).
@@ -199,72 +228,28 @@ class StageSolver:
               fallback=None) -> Stage:
         """Solve one stage; m_known and x are padded duals (value + tangents, optionally ``e``);
         ``linearisation``: a nearby stage's, for the first Newton iterations; ``fallback``: the guess
-        if the equations are not defined at ``rho_guess``."""
-        rho = self._newton([mk.v for mk in m_known], beta_h, x.v, u, rho_guess, linearisation, fallback)
-        if x.e is None:
-            b, r = self._residual([Dual(ri, si) for ri, si in zip(rho, self.tangent_seeds)], m_known, beta_h, x, u,
-                                  self.c_dual)
-            jac, drho = self._implicit_tangents(r)
-            p, mdot = ([padded(y.v, self._total_tangent(y, drho)) for y in ys] for ys in (b.p, b.mdot))
-        else:
-            b, p, mdot = self._second_order(rho, m_known, beta_h, x, u)
-        return Stage(rho, b, p, mdot, [mk + beta_h * md for mk, md in zip(m_known, mdot)], Linearisation.of(b))
+        if the equations are not defined at ``rho_guess``.
 
-    @staticmethod
-    def _implicit_tangents(r):
-        """J = dR/drho_l and drho_l = -J^-1 dR/dinputs . tangents from a residual seeded in the unknowns."""
-        d = np.array([ri.d for ri in r])
-        jac = d[:, :N_UNKNOWNS]
-        return jac, -np.linalg.solve(jac, d[:, N_UNKNOWNS:])
-
-    @staticmethod
-    def _total_tangent(y, drho):
-        """dY = dY/dinputs + dY/drho_l drho_l (without the unknowns' slots)."""
-        return y.d[N_UNKNOWNS:] + y.d[:N_UNKNOWNS] @ drho
-
-    def _second_order(self, rho, m_known, beta_h, x, u):
-        """Balance, pressures and mass inflows with total tangents and mixed second derivatives.
-
-        One evaluation with the unknowns seeded and mixed second derivatives on an extended layout
-        (rows: every slot, of which (rho_l, R) are used; columns: (rho_l, C)) gives every partial; with
-        rho_R, rho_C the unknowns' total tangents, the total mixed derivative of Y (module doc) is
-
-            Y_RC + Y_Rrho rho_C + rho_R^T Y_rhoC + rho_R^T Y_rhorho rho_C + Y_rho e_rho,
-
-        and e_rho = -J^-1 (the same sum for R without its last term), since R = 0 along the solution.
-        """
+        The tangent pass: one evaluation of the balance at the solution with the unknowns seeded, every input
+        carrying its tangents (and mixed second derivatives), then `kernels.implicit_tangents`."""
+        m_values = [mk.v for mk in m_known]
+        rho = self._newton(m_values, beta_h, x.v, u, rho_guess, linearisation, fallback)
+        nc = self.mixed_columns
+        inputs_d, inputs_e = self.tangent_d.copy(), self.tangent_e.copy()
+        inputs_d[3:7] = [x.d, *(mk.d for mk in m_known)]
+        for row, y in enumerate((x, *m_known), start=3):
+            if nc and y.e is not None:
+                inputs_e[row] = y.e
+        eos = self._eos(rho, 2 if nc else 1)
+        v, d, e = self.tape.evaluate(eos, self._inputs(rho, x.v, m_values, beta_h, u), inputs_d, inputs_e, nc)
+        tangents, mixed = K.implicit_tangents(d[:MASSES.stop], e[:MASSES.stop], self.ndir)
         pairs = x.pairs
-        k = N_UNKNOWNS
-        interface, design = pairs.rows, pairs.cols
-        # every slot as a row: slices index by views, and a row of a product depends only on that row of
-        # its factors, so the unused rows (the design directions') do not touch the used ones
-        extended = MixedPairs(slice(None), slice(0, design.stop))
-        zero = extended.zeros(len(x.d))
-
-        def lifted(y):
-            """y with its mixed block moved into the extended layout (the unknowns' rows and columns zero)."""
-            e = zero.copy()
-            if y.e is not None:
-                e[interface, design] = y.e
-            return Dual(y.v, y.d, e, extended)
-
-        b, r = self._residual([Dual(ri, si, zero, extended) for ri, si in zip(rho, self.tangent_seeds)],
-                              [lifted(mk) for mk in m_known], beta_h, lifted(x), u, self.c_dual)
-        # all at once for the residuals R and the outputs Y = (p, mdot): rows of d and stacked blocks e
-        ys = r + b.p + b.mdot
-        d = np.array([y.d for y in ys])
-        e = np.array([zero if y.e is None else y.e for y in ys])
-        jac = d[:k, :k]
-        drho = -np.linalg.solve(jac, d[:k, k:])
-        rho_r, rho_c = drho[:, interface.start - k:interface.stop - k], drho[:, design.start - k:design.stop - k]
-        chained = (e[:, interface, k:] + e[:, interface, :k] @ rho_c
-                   + rho_r.T @ (e[:, :k, k:] + e[:, :k, :k] @ rho_c))       # total mixed derivative but Y_rho e_rho
-        e_rho = -np.linalg.solve(jac, chained[:k].reshape(k, -1)).reshape(chained[:k].shape)
-        outputs = d[k:]
-        tangents = outputs[:, k:] + outputs[:, :k] @ drho
-        second = chained[k:] + np.tensordot(outputs[:, :k], e_rho, axes=1)
-        total = [Dual(y.v, padded(0.0, dy).d, ey, pairs) for y, dy, ey in zip(ys[k:], tangents, second)]
-        return b, total[:k], total[k:]
+        totals = [Dual(y, dy, ey if nc else None, pairs) for y, dy, ey in
+                  zip(v[PRESSURES.start:INFLOWS.stop], tangents, mixed)]
+        p, mdot = totals[:3], totals[3:6]
+        linearisation = Linearisation(d[MASSES, :N_UNKNOWNS], d[INFLOWS, :N_UNKNOWNS], eos[:, 1].copy())
+        return Stage(rho, v[FLOWS].tolist(), p, mdot, [mk + beta_h * md for mk, md in zip(m_known, mdot)],
+                     linearisation)
 
 
 class TRBDF2:

@@ -1,0 +1,29 @@
+"""The circuit kernels (`kernels.py`), loaded by `kernel_loader` so that numba's disk cache holds across runs,
+processes and FMU instances (a per-user copy named by the content digest; see `kernel_loader`).
+
+The float64 variants that the model calls (`float64_signatures`) are compiled or loaded from the cache on
+import; the time this took is `LOAD_SECONDS` (wall) and `LOAD_CPU_SECONDS` (CPU), apart from any run time.
+"""
+from pathlib import Path
+
+import kernel_loader
+
+SOURCE = Path(__file__).resolve().parent / 'kernels.py'
+
+
+def float64_signatures():
+    """The argument types of the entry points as `tape.Tape` and `StageSolver` pass them: C-contiguous
+    arrays (tape rows and output slots int64), floats and ints (numba types, not strings: see
+    flexmbs/compiled.py)."""
+    from numba import types as t
+    i, V, M, T = t.int64, t.float64[::1], t.float64[:, ::1], t.float64[:, :, ::1]
+    return {
+        'evaluate': [(t.int64[:, ::1], V, i, M, V, M, T, t.int64[::1], i)],
+        'implicit_tangents': [(M, T, i)],
+    }
+
+
+_loaded = kernel_loader.load(SOURCE, 'hydraulics_kernels', float64_signatures)
+kernels = _loaded.module
+LOAD_SECONDS = _loaded.seconds
+LOAD_CPU_SECONDS = _loaded.cpu_seconds
