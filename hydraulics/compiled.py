@@ -12,14 +12,15 @@ SOURCE = Path(__file__).resolve().parent / 'kernels.py'
 
 
 def float64_signatures():
-    """The argument types of the entry points as `tape.Tape` and `StageSolver` pass them: C-contiguous
-    arrays (tape rows and output slots int64), floats and ints (numba types, not strings: see
-    flexmbs/compiled.py)."""
+    """The argument types of the entry points as `tape.Jets` and `StageSolver` pass them: C-contiguous
+    float64 arrays and ints (numba types, not strings: see flexmbs/compiled.py)."""
     from numba import types as t
     i, V, M, T = t.int64, t.float64[::1], t.float64[:, ::1], t.float64[:, :, ::1]
     return {
-        'evaluate': [(t.int64[:, ::1], V, i, M, V, M, T, t.int64[::1], i)],
+        'evaluate': [(M, M, V, M, T)],
         'implicit_tangents': [(M, T, i)],
+        'newton_update': [(M, V, V, V, t.float64, V, V)],
+        'solve': [(M, M)],
     }
 
 

@@ -88,10 +88,10 @@ class HydraulicCylinder:
                                    self.params.max_newton_iterations)
         self._integrator = TRBDF2(self._solver)
         constants, constants_d = self.circuit.packed_constants(self._c, N_UNKNOWNS + n_tan)
-        #: the force tape's inputs (p_A, p_B, x, v, then the constants): values, d, mixed blocks
-        self._force_inputs = (np.concatenate((np.zeros(FORCE_INPUTS), constants)),
-                              np.concatenate((np.zeros((FORCE_INPUTS, N_UNKNOWNS + n_tan)), constants_d)),
-                              np.zeros((FORCE_INPUTS + len(constants), 2, ndir)))
+        #: the force tape's jets: inputs p_A, p_B, x, v, then the constants
+        self._force_jets = self.circuit.force_tape.jets(N_UNKNOWNS + n_tan, N_UNKNOWNS + ndir if ndir else 0)
+        self._force_jets.v[FORCE_INPUTS:FORCE_INPUTS + len(constants)] = constants
+        self._force_jets.d[FORCE_INPUTS:FORCE_INPUTS + len(constants)] = constants_d
         self.set_inputs(0.0, 0.0, 0.0)
         self.state: Optional[CylinderState] = None
 
@@ -163,14 +163,13 @@ class HydraulicCylinder:
     def _force(self, p_a: Dual, p_b: Dual, x: Dual, v: Dual):
         """Rod force (`Circuit.force`, its compiled tape): value, tangent (padded) and the mixed block between the
         interface and the design directions (None without design directions)."""
-        values, d, e = (a.copy() for a in self._force_inputs)
+        jets = self._force_jets
         for row, y in enumerate((p_a, p_b, x, v)):
-            values[row], d[row] = y.v, y.d
-            if self.ndir and y.e is not None:
-                e[row] = y.e
-        nc = N_UNKNOWNS + self.ndir if self.ndir else 0
-        f, df, ef = self.circuit.force_tape.evaluate(_NO_EOS, values, d, e, nc)
-        return f[0], df[0], ef[0, self._ix:, N_UNKNOWNS:] if self.ndir else None
+            jets.v[row], jets.d[row] = y.v, y.d
+            if self.ndir:
+                jets.e[row, N_UNKNOWNS:, N_UNKNOWNS:] = 0.0 if y.e is None else y.e
+        f, df, ef = jets.evaluate(_NO_EOS)
+        return f[0], df[0].copy(), ef[0, N_UNKNOWNS:, N_UNKNOWNS:].copy() if self.ndir else None
 
     def _outputs(self, stage, x: Dual) -> CylinderOutputs:
         p = stage.p

@@ -82,10 +82,10 @@ class Fluid:
         density: p, (dp/drho)_T, (dp/dT)_rho, d2p/drho2, d2p/drhodT, d2p/dT2 (order 0: p only, 1: and the first
         partials, 2: and the second; the rest zero).  Raises ValueError where CoolProp has no state."""
         s = self._state
-        rows = np.zeros((len(rho), 6))
-        for row, r in zip(rows, rho):
+        rows = []
+        for r in rho:
             s.update(CP.DmassT_INPUTS, r, temperature)
-            row[0] = s.p()
+            row = [s.p(), 0.0, 0.0, 0.0, 0.0, 0.0]
             if order > 0:
                 row[1] = s.first_partial_deriv(CP.iP, CP.iDmass, CP.iT)
                 row[2] = s.first_partial_deriv(CP.iP, CP.iT, CP.iDmass)
@@ -93,8 +93,9 @@ class Fluid:
                 row[3] = s.second_partial_deriv(CP.iP, CP.iDmass, CP.iT, CP.iDmass, CP.iT)
                 row[4] = s.second_partial_deriv(CP.iP, CP.iDmass, CP.iT, CP.iT, CP.iDmass)
                 row[5] = s.second_partial_deriv(CP.iP, CP.iT, CP.iDmass, CP.iT, CP.iDmass)
+            rows.append(row)
         self.property_calls += len(rho)
-        return rows
+        return np.array(rows)
 
     def pressure(self, rho, temperature):
         """Liquid pressure p(rho, T) from the EOS (density-temperature inputs, no flash)."""

@@ -58,6 +58,9 @@ CHORD_CONTRACTION = 0.1
 CHORD_REMAINDER = 1e-5
 
 
+IDENTITY = np.eye(N_UNKNOWNS)
+
+
 class StepError(RuntimeError):
     """An implicit stage did not converge; the step must be rejected."""
 
@@ -103,22 +106,23 @@ class StageSolver:
 
     def __init__(self, circuit, c_dual, ndir: int, tolerance: float, max_iterations: int):
         self.fluid = circuit.fluid
-        self.tape = circuit.balance_tape
         self.temperature = value(c_dual.temperature)
         self.ndir = ndir
         n = N_UNKNOWNS + ndir + 2
-        #: mixed columns of the tangent pass: (rho_l, design) if there are design directions
-        self.mixed_columns = N_UNKNOWNS + ndir if ndir else 0
+        tape = circuit.balance_tape
         constants, constants_d = circuit.packed_constants(c_dual, n)
-        n_inputs = BALANCE_INPUTS + len(constants)
-        self.inputs = np.concatenate((np.zeros(BALANCE_INPUTS), constants))
-        self.no_derivatives = np.zeros((n_inputs, 0))
-        self.no_mixed = np.zeros((n_inputs, 2, 0))
-        self.seeds = np.eye(n_inputs, N_UNKNOWNS)              # the unknowns, for the Newton matrix
-        self.tangent_d = np.zeros((n_inputs, n))
-        self.tangent_d[:N_UNKNOWNS, :N_UNKNOWNS] = np.eye(N_UNKNOWNS)
-        self.tangent_d[BALANCE_INPUTS:] = constants_d
-        self.tangent_e = np.zeros((n_inputs, 2, ndir))
+        #: the balance's jets: floats (Newton iterations), the unknowns seeded (Newton matrix), the tangent
+        #: pass (every slot, mixed columns (rho_l, design) if there are design directions), the initial masses
+        self.floats = tape.jets(0)
+        self.seeded = tape.jets(N_UNKNOWNS)
+        self.tangents = tape.jets(n, N_UNKNOWNS + ndir if ndir else 0)
+        self.first_order = tape.jets(n)
+        for jets in (self.floats, self.seeded, self.tangents, self.first_order):
+            jets.v[BALANCE_INPUTS:tape.n_inputs] = constants
+        for jets in (self.seeded, self.tangents):
+            jets.d[:N_UNKNOWNS, :N_UNKNOWNS] = np.eye(N_UNKNOWNS)
+        for jets in (self.tangents, self.first_order):
+            jets.d[BALANCE_INPUTS:tape.n_inputs] = constants_d
         self.tolerance = tolerance
         self.max_iterations = max_iterations
         self.p_floor = value(c_dual.tank_pressure)
@@ -126,44 +130,34 @@ class StageSolver:
     def masses(self, rho_l, x: Dual) -> list:
         """Node masses m_i = V_i(x) rho_mix,i at liquid densities rho_l (floats or padded duals) with their
         tangents (padded duals, first order)."""
-        inputs_d = self.tangent_d.copy()
-        inputs_d[:N_UNKNOWNS] = 0.0
+        jets = self.first_order
         for row, r in enumerate(rho_l):
-            if isinstance(r, Dual):
-                inputs_d[row] = r.d
-        inputs_d[3] = x.d
+            jets.d[row] = r.d if isinstance(r, Dual) else 0.0
+        jets.d[3] = x.d
         rho = [value(r) for r in rho_l]
-        v, d, _ = self.tape.evaluate(self._eos(rho, 1), self._inputs(rho, x.v, (0.0, 0.0, 0.0), 0.0, 0.0),
-                                     inputs_d, self.no_mixed)
-        return [Dual(mi, di) for mi, di in zip(v[MASSES], d[MASSES])]
+        _, (v, d, _) = self._evaluate(jets, rho, 1, x.v, (0.0, 0.0, 0.0), 0.0, 0.0)
+        return [Dual(mi, di.copy()) for mi, di in zip(v[MASSES], d[MASSES])]
 
-    def _inputs(self, rho, x: float, m_known, beta_h: float, u: float) -> np.ndarray:
-        """Values of the balance tape's inputs (`circuit.BALANCE_INPUTS`, then the constants)."""
-        inputs = self.inputs.copy()
-        inputs[:BALANCE_INPUTS] = [*rho, x, *m_known, beta_h, *Circuit.openings(u)]
-        return inputs
-
-    def _eos(self, rho, order: int) -> np.ndarray:
-        """The equation of state at the three nodes; ValueError if a pressure is not positive."""
+    def _evaluate(self, jets, rho, order: int, x: float, m_known, beta_h: float, u: float):
+        """The balance on ``jets`` at the stage inputs (the equation of state to ``order``, see Fluid.eos): the
+        equation of state and views of the outputs (values, d, e).  ValueError if a pressure is not positive."""
         eos = self.fluid.eos(rho, self.temperature, order)
-        if eos[:, 0].min() <= 0.0:
+        if min(eos[0, 0], eos[1, 0], eos[2, 0]) <= 0.0:
             raise ValueError(f"non-positive node pressure {eos[:, 0].tolist()} Pa")
-        return eos
+        jets.v[:BALANCE_INPUTS] = [*rho, x, *m_known, beta_h, *Circuit.openings(u)]
+        return eos, jets.evaluate(eos)
 
     def _linearise(self, rho, m_known, beta_h, x, u):
         """Pressures, residual values and the linearisation at rho: one evaluation of the balance with the
         unknowns seeded.  This matrix only steers the Newton iteration: the converged point, and so its
         tangents, do not depend on it."""
-        eos = self._eos(rho, 1)
-        v, d, _ = self.tape.evaluate(eos, self._inputs(rho, x, m_known, beta_h, u), self.seeds, self.no_mixed)
-        return eos[:, 0], v[RESIDUALS], Linearisation(d[MASSES], d[INFLOWS], eos[:, 1].copy())
+        eos, (v, d, _) = self._evaluate(self.seeded, rho, 1, x, m_known, beta_h, u)
+        return eos[:, 0].copy(), v[RESIDUALS].copy(), Linearisation(d[MASSES].copy(), d[INFLOWS].copy(), eos[:, 1].copy())
 
     def _values(self, rho, m_known, beta_h, x, u):
         """Pressures and residual values at rho (floats: no derivatives)."""
-        eos = self._eos(rho, 0)
-        v, _, _ = self.tape.evaluate(eos, self._inputs(rho, x, m_known, beta_h, u), self.no_derivatives,
-                                     self.no_mixed)
-        return eos[:, 0], v[RESIDUALS]
+        eos, (v, _, _) = self._evaluate(self.floats, rho, 0, x, m_known, beta_h, u)
+        return eos[:, 0].copy(), v[RESIDUALS].copy()
 
     def _newton(self, m_known, beta_h: float, x: float, u: float, rho, linearisation=None, fallback=None) -> list:
         """Converged liquid densities (damped Newton, pressures kept positive).
@@ -181,10 +175,12 @@ class StageSolver:
         stagnates below STAGNATION * tolerance (water pressures from density-temperature inputs are
         resolved only to ~1e-4 Pa).
         """
-        rho = list(rho)
+        rho = np.array(rho, dtype=float)
         lin = linearisation
         newton = lin is None
-        inverse = step = None
+        inverse = None
+        step = np.zeros(N_UNKNOWNS)
+        stepped = False
         e_prev = math.inf
         for _ in range(self.max_iterations):
             try:
@@ -193,36 +189,30 @@ class StageSolver:
                 else:
                     p, r = self._values(rho, m_known, beta_h, x, u)
             except ValueError:
-                if step is None and fallback is not None:
-                    rho, fallback = list(fallback), None
+                if not stepped and fallback is not None:
+                    rho, fallback = np.array(fallback, dtype=float), None
                     continue
-                if step is None:
+                if not stepped:
                     raise StepError("circuit equations not defined at the initial guess") from None
-                step = [0.5 * si for si in step]
-                rho = [ri - si for ri, si in zip(rho, step)]
+                step *= 0.5
+                rho -= step
                 continue
             if newton or inverse is None:
-                try:
-                    inverse = np.linalg.inv(lin.matrix(beta_h))
-                except np.linalg.LinAlgError:
-                    raise StepError("singular Newton matrix") from None
-            step = (-(inverse @ r)).tolist()
-            dp = [dpdrho * si for dpdrho, si in zip(lin.pressure, step)]
-            alpha = min([1.0] + [0.9 * pi / -dpi for pi, dpi in zip(p, dp) if pi + dpi < 0.1 * pi])
-            if alpha < 1.0:
-                step = [alpha * si for si in step]
-            rho = [ri + si for ri, si in zip(rho, step)]
-            e = max(abs(dpi) / max(pi, self.p_floor) for pi, dpi in zip(p, dp))
+                inverse = K.solve(lin.matrix(beta_h), IDENTITY)
+                if not np.isfinite(inverse).all():
+                    raise StepError("singular Newton matrix")
+            alpha, e = K.newton_update(inverse, r, p, lin.pressure, self.p_floor, rho, step)
+            stepped = True
             stagnating = e > 0.5 * e_prev
             if alpha == 1.0 and (
                     (e <= self.tolerance and (newton or stagnating
                                               or e * e <= CHORD_REMAINDER * self.tolerance * e_prev < math.inf))
                     or (newton and e <= STAGNATION * self.tolerance and stagnating)):
-                return rho
+                return rho.tolist()
             newton = e > CHORD_CONTRACTION * e_prev
             e_prev = e
         raise StepError(f"Newton did not converge in {self.max_iterations} iterations "
-                        f"(pressures {p if step is not None else '?'} Pa)")
+                        f"(pressures {p.tolist() if stepped else '?'} Pa)")
 
     def solve(self, m_known, beta_h: float, x: Dual, u: float, rho_guess, linearisation=None,
               fallback=None) -> Stage:
@@ -234,20 +224,21 @@ class StageSolver:
         carrying its tangents (and mixed second derivatives), then `kernels.implicit_tangents`."""
         m_values = [mk.v for mk in m_known]
         rho = self._newton(m_values, beta_h, x.v, u, rho_guess, linearisation, fallback)
-        nc = self.mixed_columns
-        inputs_d, inputs_e = self.tangent_d.copy(), self.tangent_e.copy()
-        inputs_d[3:7] = [x.d, *(mk.d for mk in m_known)]
-        for row, y in enumerate((x, *m_known), start=3):
-            if nc and y.e is not None:
-                inputs_e[row] = y.e
-        eos = self._eos(rho, 2 if nc else 1)
-        v, d, e = self.tape.evaluate(eos, self._inputs(rho, x.v, m_values, beta_h, u), inputs_d, inputs_e, nc)
+        jets = self.tangents
+        mixed_inputs = jets.e.shape[2] > 0
+        jets.d[3:7] = [x.d, *(mk.d for mk in m_known)]
+        if mixed_inputs:
+            jets.e[3:7] = 0.0
+            for row, y in enumerate((x, *m_known), start=3):
+                if y.e is not None:
+                    jets.e[row, N_UNKNOWNS:, N_UNKNOWNS:] = y.e
+        eos, (v, d, e) = self._evaluate(jets, rho, 2 if mixed_inputs else 1, x.v, m_values, beta_h, u)
         tangents, mixed = K.implicit_tangents(d[:MASSES.stop], e[:MASSES.stop], self.ndir)
         pairs = x.pairs
-        totals = [Dual(y, dy, ey if nc else None, pairs) for y, dy, ey in
-                  zip(v[PRESSURES.start:INFLOWS.stop], tangents, mixed)]
+        totals = [Dual(y, dy, ey if mixed_inputs else None, pairs) for y, dy, ey in
+                  zip(v[PRESSURES.start:INFLOWS.stop].tolist(), tangents, mixed)]
         p, mdot = totals[:3], totals[3:6]
-        linearisation = Linearisation(d[MASSES, :N_UNKNOWNS], d[INFLOWS, :N_UNKNOWNS], eos[:, 1].copy())
+        linearisation = Linearisation(d[MASSES, :N_UNKNOWNS].copy(), d[INFLOWS, :N_UNKNOWNS].copy(), eos[:, 1].copy())
         return Stage(rho, v[FLOWS].tolist(), p, mdot, [mk + beta_h * md for mk, md in zip(m_known, mdot)],
                      linearisation)
 

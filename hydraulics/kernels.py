@@ -7,13 +7,14 @@ jet operations (opcodes below).  `evaluate` runs a tape in one call: the float N
 `implicit_tangents` then gives a stage's total tangents by the implicit function theorem.
 
 A jet is a value v, directional derivatives d (one entry per seed slot, n of them) and mixed
-second derivatives e[r, c] = ∂²/∂s_r∂s_c for every slot r and the first nc slots c (nc = 0:
-first order only).  The operations apply the chain rule exactly:
+second derivatives e[r, c] = ∂²/∂s_r∂s_c for the rows r of MIXED_ROWS (the unknowns and the two
+interface slots) and the first nc slots c (nc = 0: first order only).  The operations apply the
+chain rule exactly:
 
-    (a b).d = a d_b + b d_a                (a b).e = a e_b + b e_a + d_a ⊗ d_b,C + d_b ⊗ d_a,C
-    f(a).d  = f'(a) d_a                    f(a).e  = f'(a) e_a + f''(a) d_a ⊗ d_a,C
+    (a b).d = a d_b + b d_a                (a b).e = a e_b + b e_a + d_a,R ⊗ d_b,C + d_b,R ⊗ d_a,C
+    f(a).d  = f'(a) d_a                    f(a).e  = f'(a) e_a + f''(a) d_a,R ⊗ d_a,C
 
-(d_C: the first nc entries of d).  The pressures p(ρ_l, T) come from the equation of state, whose
+(d_R, d_C: the entries of d in the rows' and the columns' slots).  The pressures p(ρ_l, T) come from the equation of state, whose
 value and partials CoolProp computes first and the tape's EOS operations read (`EOS`).
 
 This file imports nothing from the package: numba validates a cached kernel by the contents
@@ -25,7 +26,7 @@ import math
 import numba
 import numpy as np
 
-#: opcodes of a tape row (opcode, out, a, b) with a float parameter s:
+#: opcodes of a tape row (opcode, out, a, b, s) with slots out, a, b and a float parameter s:
 #: out = a + b, a - b, a b, s a, a + s, 1/a, a**s, tanh a, ln(1 + e^a), σ(a) = 1/(1 + e^-a),
 #: and p_EOS(ρ = a, T = b) at node s
 ADD, SUB, MUL, SCALE, SHIFT, RECIPROCAL, POWER, TANH, SOFTPLUS, LOGISTIC, EOS = range(11)
@@ -33,6 +34,9 @@ ADD, SUB, MUL, SCALE, SHIFT, RECIPROCAL, POWER, TANH, SOFTPLUS, LOGISTIC, EOS = 
 #: p, (∂p/∂ρ)_T, (∂p/∂T)_ρ, ∂²p/∂ρ², ∂²p/∂ρ∂T, ∂²p/∂T²
 EOS_COLUMNS = 6
 N_UNKNOWNS = 3
+#: rows of a mixed block: the unknowns, then the two interface slots (the last two slots); the rows of the
+#: design slots are never needed (a row of a product depends only on that row of its factors)
+MIXED_ROWS = N_UNKNOWNS + 2
 
 
 def kernel(fn):
@@ -41,47 +45,59 @@ def kernel(fn):
 
 
 @kernel
-def _linear(v, d, e, out, a, alpha, b, beta):
-    """Jet out = alpha a + beta b."""
-    v[out] = alpha * v[a] + beta * v[b]
+def _slot(r, n, rows):
+    """The seed slot of row r of a mixed block: the unknowns first, then the interface slots (the last ones)."""
+    return r if r < N_UNKNOWNS else n - rows + r
+
+
+@kernel
+def _linear(d, e, out, a, alpha, b, beta):
+    """Derivatives of out = alpha a + beta b."""
     for r in range(d.shape[1]):
         d[out, r] = alpha * d[a, r] + beta * d[b, r]
+    for r in range(e.shape[1]):
         for c in range(e.shape[2]):
             e[out, r, c] = alpha * e[a, r, c] + beta * e[b, r, c]
 
 
 @kernel
-def _apply(v, d, e, out, a, f, df, d2f):
-    """Jet out = f(a) from f, f', f'' at a's value: d = f' d_a, e = f' e_a + f'' d_a ⊗ d_a,C."""
-    v[out] = f
-    for r in range(d.shape[1]):
+def _apply(d, e, out, a, df, d2f):
+    """Derivatives of out = f(a) from f', f'' at a's value: d = f' d_a, e = f' e_a + f'' d_a,R ⊗ d_a,C."""
+    n = d.shape[1]
+    for r in range(n):
         d[out, r] = df * d[a, r]
+    for r in range(e.shape[1]):
+        s = _slot(r, n, e.shape[1])
         for c in range(e.shape[2]):
-            e[out, r, c] = df * e[a, r, c] + d2f * d[a, r] * d[a, c]
+            e[out, r, c] = df * e[a, r, c] + d2f * d[a, s] * d[a, c]
 
 
 @kernel
 def _product(v, d, e, out, a, b):
-    """Jet out = a b: d = a d_b + b d_a, e = a e_b + b e_a + d_a ⊗ d_b,C + d_b ⊗ d_a,C."""
+    """Derivatives of out = a b: d = a d_b + b d_a, e = a e_b + b e_a + d_a,R ⊗ d_b,C + d_b,R ⊗ d_a,C."""
     va, vb = v[a], v[b]
-    v[out] = va * vb
-    for r in range(d.shape[1]):
+    n = d.shape[1]
+    for r in range(n):
         d[out, r] = va * d[b, r] + vb * d[a, r]
+    for r in range(e.shape[1]):
+        s = _slot(r, n, e.shape[1])
         for c in range(e.shape[2]):
-            e[out, r, c] = va * e[b, r, c] + vb * e[a, r, c] + d[a, r] * d[b, c] + d[b, r] * d[a, c]
+            e[out, r, c] = va * e[b, r, c] + vb * e[a, r, c] + d[a, s] * d[b, c] + d[b, s] * d[a, c]
 
 
 @kernel
-def _eos(v, d, e, out, rho, t, eos):
-    """Jet out = p(ρ, T) from the EOS row eos: d = p_ρ d_ρ + p_T d_T,
-    e = p_ρ e_ρ + p_T e_T + p_ρρ d_ρ⊗d_ρ,C + p_ρT (d_ρ⊗d_T,C + d_T⊗d_ρ,C) + p_TT d_T⊗d_T,C."""
+def _eos(d, e, out, rho, t, eos):
+    """Derivatives of out = p(ρ, T) from the EOS row eos: d = p_ρ d_ρ + p_T d_T,
+    e = p_ρ e_ρ + p_T e_T + p_ρρ d_ρ,R⊗d_ρ,C + p_ρT (d_ρ,R⊗d_T,C + d_T,R⊗d_ρ,C) + p_TT d_T,R⊗d_T,C."""
     p_r, p_t, p_rr, p_rt, p_tt = eos[1], eos[2], eos[3], eos[4], eos[5]
-    v[out] = eos[0]
-    for r in range(d.shape[1]):
+    n = d.shape[1]
+    for r in range(n):
         d[out, r] = p_r * d[rho, r] + p_t * d[t, r]
+    for r in range(e.shape[1]):
+        s = _slot(r, n, e.shape[1])
         for c in range(e.shape[2]):
-            e[out, r, c] = (p_r * e[rho, r, c] + p_t * e[t, r, c] + p_rr * d[rho, r] * d[rho, c]
-                            + p_rt * (d[rho, r] * d[t, c] + d[t, r] * d[rho, c]) + p_tt * d[t, r] * d[t, c])
+            e[out, r, c] = (p_r * e[rho, r, c] + p_t * e[t, r, c] + p_rr * d[rho, s] * d[rho, c]
+                            + p_rt * (d[rho, s] * d[t, c] + d[t, s] * d[rho, c]) + p_tt * d[t, s] * d[t, c])
 
 
 @kernel
@@ -91,74 +107,65 @@ def _sigma(w):
 
 
 @kernel
-def _run(ops, params, eos, v, d, e):
-    """Execute the tape rows in order on the jets (v, d, e), whose input slots are filled."""
-    for i in range(ops.shape[0]):
-        op, out, a, b = ops[i, 0], ops[i, 1], ops[i, 2], ops[i, 3]
-        s = params[i]
+def evaluate(program, eos, v, d, e):
+    """Run a tape: the rows of ``program`` (opcode, out, a, b, parameter s) in order, on the jets of its slots,
+    v (n_slots,), d (n_slots, n) and e (n_slots, MIXED_ROWS, nc) (or (n_slots, 0, 0): first order), whose input
+    slots are filled; eos: (3, EOS_COLUMNS) at the nodes.  Each row's value, then (if there are derivative
+    slots) its derivatives from f', f'' at that value."""
+    jets = d.shape[1] > 0
+    for i in range(program.shape[0]):
+        op, out, a, b = int(program[i, 0]), int(program[i, 1]), int(program[i, 2]), int(program[i, 3])
+        s = program[i, 4]
+        x = v[a]
+        df = d2f = 0.0
         if op == ADD:
-            _linear(v, d, e, out, a, 1.0, b, 1.0)
+            f = x + v[b]
         elif op == SUB:
-            _linear(v, d, e, out, a, 1.0, b, -1.0)
+            f = x - v[b]
+        elif op == MUL:
+            f = x * v[b]
+        elif op == SCALE:
+            f = s * x
+        elif op == SHIFT:
+            f = x + s
+        elif op == RECIPROCAL:                        # f' = -1/a², f'' = 2/a³
+            f = 1.0 / x
+            df, d2f = -f * f, 2.0 * f * f * f
+        elif op == POWER:                             # f' = s a**(s-1), f'' = s (s-1) a**(s-2)
+            f = x ** s
+            df = s * f / x
+            d2f = (s - 1.0) * df / x
+        elif op == TANH:                              # f' = 1 - tanh², f'' = -2 tanh (1 - tanh²)
+            f = math.tanh(x)
+            df = 1.0 - f * f
+            d2f = -2.0 * f * df
+        elif op == SOFTPLUS:                          # ln(1 + e^w) without overflow: f' = σ, f'' = σ (1 - σ)
+            f = max(x, 0.0) + math.log1p(math.exp(-abs(x)))
+            df = _sigma(x)
+            d2f = df * (1.0 - df)
+        elif op == LOGISTIC:                          # σ' = σ (1 - σ), σ'' = σ' (1 - 2σ)
+            f = _sigma(x)
+            df = f * (1.0 - f)
+            d2f = df * (1.0 - 2.0 * f)
+        else:                                         # EOS: p(ρ = a, T = b) at node s
+            f = eos[int(s), 0]
+        v[out] = f
+        if not jets:
+            continue
+        if op == ADD:
+            _linear(d, e, out, a, 1.0, b, 1.0)
+        elif op == SUB:
+            _linear(d, e, out, a, 1.0, b, -1.0)
         elif op == MUL:
             _product(v, d, e, out, a, b)
         elif op == SCALE:
-            _linear(v, d, e, out, a, s, a, 0.0)
+            _linear(d, e, out, a, s, a, 0.0)
         elif op == SHIFT:
-            _linear(v, d, e, out, a, 1.0, a, 0.0)
-            v[out] += s
-        elif op == RECIPROCAL:                        # f' = -1/a², f'' = 2/a³
-            r = 1.0 / v[a]
-            _apply(v, d, e, out, a, r, -r * r, 2.0 * r * r * r)
-        elif op == POWER:                             # f' = s a**(s-1), f'' = s (s-1) a**(s-2)
-            f = v[a] ** s
-            df = s * f / v[a]
-            _apply(v, d, e, out, a, f, df, (s - 1.0) * df / v[a])
-        elif op == TANH:                              # f' = 1 - tanh², f'' = -2 tanh (1 - tanh²)
-            f = math.tanh(v[a])
-            _apply(v, d, e, out, a, f, 1.0 - f * f, -2.0 * f * (1.0 - f * f))
-        elif op == SOFTPLUS:                          # ln(1 + e^w) without overflow: f' = σ, f'' = σ (1 - σ)
-            w = v[a]
-            sg = _sigma(w)
-            _apply(v, d, e, out, a, max(w, 0.0) + math.log1p(math.exp(-abs(w))), sg, sg * (1.0 - sg))
-        elif op == LOGISTIC:                          # σ' = σ (1 - σ), σ'' = σ' (1 - 2σ)
-            sg = _sigma(v[a])
-            ds = sg * (1.0 - sg)
-            _apply(v, d, e, out, a, sg, ds, ds * (1.0 - 2.0 * sg))
-        else:                                         # EOS
-            _eos(v, d, e, out, a, b, eos[int(s)])
-
-
-@kernel
-def evaluate(ops, params, n_slots, eos, inputs, inputs_d, inputs_e, outputs, nc):
-    """Run a tape: ``inputs`` (values), ``inputs_d`` (derivatives (n_in, n)) and ``inputs_e`` (mixed blocks
-    (n_in, 2, ndir) between the interface slots, the last two, and the design slots N_UNKNOWNS ...
-    N_UNKNOWNS + ndir) fill the first n_in jets; eos: (3, EOS_COLUMNS) at the nodes; nc: the mixed columns
-    (0: first order).  Returns the values (n_out,), d (n_out, n) and e (n_out, n, nc) of the ``outputs``."""
-    n_in, n = inputs_d.shape
-    ndir = inputs_e.shape[2]
-    v, d, e = np.empty(n_slots), np.empty((n_slots, n)), np.empty((n_slots, n, nc))
-    for k in range(n_in):
-        v[k] = inputs[k]
-        for r in range(n):
-            d[k, r] = inputs_d[k, r]
-            for c in range(nc):
-                e[k, r, c] = 0.0
-        if nc > 0:
-            for a in range(2):
-                for b in range(ndir):
-                    e[k, n - 2 + a, N_UNKNOWNS + b] = inputs_e[k, a, b]
-    _run(ops, params, eos, v, d, e)
-    m = outputs.size
-    out_v, out_d, out_e = np.empty(m), np.empty((m, n)), np.empty((m, n, nc))
-    for y in range(m):
-        k = outputs[y]
-        out_v[y] = v[k]
-        for r in range(n):
-            out_d[y, r] = d[k, r]
-            for c in range(nc):
-                out_e[y, r, c] = e[k, r, c]
-    return out_v, out_d, out_e
+            _linear(d, e, out, a, 1.0, a, 0.0)
+        elif op == EOS:
+            _eos(d, e, out, a, b, eos[int(s)])
+        else:
+            _apply(d, e, out, a, df, d2f)
 
 
 @kernel
@@ -188,12 +195,34 @@ def solve(a, b):
 
 
 @kernel
+def newton_update(inverse, r, p, dp_drho, p_floor, rho, step):
+    """A damped Newton update of the liquid densities rho (in place): step = -J⁻¹ R, scaled by alpha <= 1 so that
+    no pressure falls by more than 90 % (p_i + dp_i >= 0.1 p_i, dp_i = dp_i/drho_i step_i of the full step).
+    Returns (alpha, e), e = max |dp_i| / max(p_i, p_floor) the relative pressure update of the full step."""
+    n = rho.size
+    alpha, e = 1.0, 0.0
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s -= inverse[i, j] * r[j]
+        step[i] = s
+        dp = dp_drho[i] * s
+        if p[i] + dp < 0.1 * p[i]:
+            alpha = min(alpha, 0.9 * p[i] / -dp)
+        e = max(e, abs(dp) / max(p[i], p_floor))
+    for i in range(n):
+        step[i] *= alpha
+        rho[i] += step[i]
+    return alpha, e
+
+
+@kernel
 def implicit_tangents(d, e, ndir):
     """Total tangents and mixed second derivatives of stage outputs Y from the partials of one evaluation.
 
-    d (3 + m, n), e (3 + m, n, nc): the residuals R (first three rows) and the outputs, with the unknowns
-    seeded in the first N_UNKNOWNS slots; nc = N_UNKNOWNS + ndir (0 if ndir = 0), the interface slots the
-    last two.  J = dR/drho_l, drho_l = -J⁻¹ dR/dinputs (implicit function theorem), dY = dY/dinputs +
+    d (3 + m, n), e (3 + m, MIXED_ROWS, nc): the residuals R (first three rows) and the outputs, with the
+    unknowns seeded in the first N_UNKNOWNS slots; nc = N_UNKNOWNS + ndir (0 if ndir = 0), the interface
+    slots the last two.  J = dR/drho_l, drho_l = -J⁻¹ dR/dinputs (implicit function theorem), dY = dY/dinputs +
     dY/drho_l drho_l; with rho_R, rho_C the unknowns' total tangents along the interface and the design
     directions, the total mixed derivative of Y is
 
@@ -226,14 +255,14 @@ def implicit_tangents(d, e, ndir):
     chained = np.zeros((rows, 2 * ndir))      # the total mixed derivative but Y_rho e_rho; column a ndir + b
     for y in range(rows):
         for a in range(2):
-            r = n - 2 + a                     # the interface slot, and its column r - k in drho
+            r, col = k + a, n - 2 + a - k     # the interface row of e, and its column in drho
             for b in range(ndir):
                 s = e[y, r, k + b]
                 for j in range(k):
                     inner = e[y, j, k + b]
                     for i in range(k):
                         inner -= e[y, j, i] * drho[i, b]
-                    s -= e[y, r, j] * drho[j, b] + drho[j, r - k] * inner
+                    s -= e[y, r, j] * drho[j, b] + drho[j, col] * inner
                 chained[y, a * ndir + b] = s
     e_rho = solve(jac, chained[:k].copy())     # -e_rho
     for y in range(m):

@@ -31,20 +31,42 @@ class Tape:
         return out
 
     def compiled(self, outputs) -> "CompiledTape":
-        """The tape as arrays for `kernels.evaluate`, with the slots of ``outputs`` (Vars) to return."""
-        return CompiledTape(np.array(self.rows, dtype=np.int64).reshape(-1, 4), np.array(self.params),
-                            self.n_slots, np.array([o.slot for o in outputs], dtype=np.int64))
+        """The tape with copies of ``outputs`` (Vars) appended, so that they are its last slots."""
+        for o in outputs:
+            o._emit(K.SCALE, param=1.0)
+        program = np.column_stack((np.array(self.rows, dtype=float).reshape(-1, 4), self.params))
+        return CompiledTape(np.ascontiguousarray(program), len(self.inputs), self.n_slots, len(outputs))
 
 
 class CompiledTape:
-    """A recorded tape: rows, parameters, number of slots and the output slots."""
+    """A recorded tape: its program (rows opcode, out, a, b, parameter), the numbers of input slots (the first),
+    of slots and of output slots (the last)."""
 
-    def __init__(self, rows: np.ndarray, params: np.ndarray, n_slots: int, outputs: np.ndarray):
-        self.rows, self.params, self.n_slots, self.outputs = rows, params, n_slots, outputs
+    def __init__(self, program: np.ndarray, n_inputs: int, n_slots: int, n_outputs: int):
+        self.program, self.n_inputs, self.n_slots, self.n_outputs = program, n_inputs, n_slots, n_outputs
 
-    def evaluate(self, eos, inputs, inputs_d, inputs_e, nc: int = 0):
-        """(values, d, e) of the outputs (see `kernels.evaluate`)."""
-        return K.evaluate(self.rows, self.params, self.n_slots, eos, inputs, inputs_d, inputs_e, self.outputs, nc)
+    def jets(self, n: int, nc: int = 0) -> "Jets":
+        """Jets of every slot for n derivative slots and nc mixed columns (0: first order)."""
+        return Jets(self, n, nc)
+
+
+class Jets:
+    """The jets of every slot of a tape for one layout, kept between evaluations: values ``v``, derivatives ``d``
+    (n_slots, n) and mixed blocks ``e`` (n_slots, kernels.MIXED_ROWS, nc).  The caller fills the input slots
+    (the first ``tape.n_inputs``; the tape never writes them, so constants are written once); `evaluate`
+    returns views of the outputs, valid until the next evaluation."""
+
+    def __init__(self, tape: CompiledTape, n: int, nc: int):
+        self.tape = tape
+        self.v = np.zeros(tape.n_slots)
+        self.d = np.zeros((tape.n_slots, n))
+        self.e = np.zeros((tape.n_slots, K.MIXED_ROWS if nc else 0, nc))
+
+    def evaluate(self, eos: np.ndarray):
+        """(values, d, e) of the outputs; eos: the equation of state at the nodes (kernels.EOS_COLUMNS)."""
+        K.evaluate(self.tape.program, eos, self.v, self.d, self.e)
+        out = slice(self.tape.n_slots - self.tape.n_outputs, None)
+        return self.v[out], self.d[out], self.e[out]
 
 
 class Var:

@@ -16,19 +16,20 @@ C = CIRCUIT.constants({n: getattr(PARAMS, n) for n in DIFFERENTIABLE})
 #: liquid densities at 150, 120 and 40 bar, stroke 0.2 m, valve command 0.4, a stage of beta h = 1e-3 s
 RHO = [CIRCUIT.fluid.liquid_density(p, PARAMS.temperature) for p in (1.5e7, 1.2e7, 4e6)]
 X, BETA_H, OPENINGS = 0.2, 1e-3, Circuit.openings(0.4)
-#: seed slots of the jets: the three densities and the stroke; mixed block of every slot against all four
+#: seed slots of the jets: the three densities and the stroke; mixed block of the rows (the unknowns and the
+#: last two slots, as for the interface directions) against all four
 N = NC = 4
+ROW_SLOTS = [0, 1, 2, N - 2, N - 1]
 
 
 def balance(rho, x, n=0, nc=0):
     """The balance tape at (rho, x): values, d (seeds: rho, x) and e, the EOS from CoolProp at rho."""
     constants, constants_d = Circuit.packed_constants(C, n)
-    inputs = np.concatenate(([*rho, x, 1.0, 2.0, 3.0, BETA_H, *OPENINGS], constants))
-    d = np.concatenate((np.eye(BALANCE_INPUTS, n), constants_d))
-    # mixed blocks of the inputs (interface rows, design columns) are zero: no slot pairs in this layout
-    e = np.zeros((len(inputs), 2, max(nc - 3, 0)))
-    eos = CIRCUIT.fluid.eos(rho, PARAMS.temperature, 2)
-    return CIRCUIT.balance_tape.evaluate(eos, inputs, d, e, nc)
+    jets = CIRCUIT.balance_tape.jets(n, nc)
+    jets.v[:CIRCUIT.balance_tape.n_inputs] = [*rho, x, 1.0, 2.0, 3.0, BETA_H, *OPENINGS, *constants]
+    jets.d[:BALANCE_INPUTS] = np.eye(BALANCE_INPUTS, n)
+    jets.d[BALANCE_INPUTS:CIRCUIT.balance_tape.n_inputs] = constants_d
+    return jets.evaluate(CIRCUIT.fluid.eos(rho, PARAMS.temperature, 2))
 
 
 def shifted(slot, h):
@@ -72,16 +73,17 @@ def test_mixed_second_derivatives_match_central_differences_of_the_derivatives()
     for slot, h in enumerate(steps()):
         fd = central(lambda rho, x: balance(rho, x, N)[1], slot, h)
         for row in range(len(fd)):
-            assert np.abs(e[row][:, slot] - fd[row]).max() <= 1e-6 * np.abs(e[row]).max(), f"row {row}, slot {slot}"
+            error = np.abs(e[row][:, slot] - fd[row][ROW_SLOTS]).max()
+            assert error <= 1e-6 * np.abs(e[row]).max(), f"output {row}, slot {slot}"
 
 
 def test_force_tape_is_the_closed_form():
     """F = (p_A - p_T) A_A - (p_B - p_T) A_B - F_c tanh(v/v_s) - b v + F_stop, written out here in floats."""
     p_a, p_b, x, v = 1.2e7, 4e6, 0.2, 0.05
-    constants, constants_d = Circuit.packed_constants(C, 0)
-    inputs = np.concatenate(([p_a, p_b, x, v], constants))
-    f, _, _ = CIRCUIT.force_tape.evaluate(np.zeros((3, 6)), inputs, np.zeros((len(inputs), 0)),
-                                          np.zeros((len(inputs), 2, 0)))
+    constants, _ = Circuit.packed_constants(C, 0)
+    jets = CIRCUIT.force_tape.jets(0)
+    jets.v[:CIRCUIT.force_tape.n_inputs] = [p_a, p_b, x, v, *constants]
+    f, _, _ = jets.evaluate(np.zeros((3, 6)))
     par, p_t = PARAMS, PARAMS.tank_pressure
     a_a, a_b = np.pi / 4 * par.bore ** 2, np.pi / 4 * (par.bore ** 2 - par.rod ** 2)
     eps, over = par.end_stop_smoothing, x - par.stroke_length
