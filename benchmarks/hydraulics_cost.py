@@ -8,8 +8,10 @@
    directions).  The recording is replayed into the cylinder of each ref (its hydraulics/ extracted
    by git archive; the first ref is the baseline) and of this checkout, each in a fresh interpreter,
    in turn, `--repeats` times: CPU time per communication step (median over the steps, then over
-   the repeats) and CoolProp property calls per step; every variant's outputs are compared with the
-   baseline's.
+   the repeats), its ratio to the baseline and to the last ref, and CoolProp property calls per step;
+   every variant's outputs are compared with the baseline's.  This checkout's kernels are then
+   compiled into an empty kernel cache and loaded from it, each in a fresh interpreter: the CPU time
+   of both is reported apart (the replays load them from the warm cache, outside the timed steps).
 2. CoolProp's tabular backends (BICUBIC&HEOS, TTSE&HEOS) against HEOS for the default fluid over
    the pressures and temperatures the cylinder sees: relative errors of p(rho, T) (the input pair
    of the time loop), of rho(p, T) and of (dp/drho)_T; the cost of building the tables on first use

@@ -61,12 +61,13 @@ class Jets:
         self.v = np.zeros(tape.n_slots)
         self.d = np.zeros((tape.n_slots, n))
         self.e = np.zeros((tape.n_slots, K.MIXED_ROWS if nc else 0, nc))
+        out = slice(tape.n_slots - tape.n_outputs, None)
+        self.outputs = (self.v[out], self.d[out], self.e[out])
 
     def evaluate(self, eos: np.ndarray):
         """(values, d, e) of the outputs; eos: the equation of state at the nodes (kernels.EOS_COLUMNS)."""
         K.evaluate(self.tape.program, eos, self.v, self.d, self.e)
-        out = slice(self.tape.n_slots - self.tape.n_outputs, None)
-        return self.v[out], self.d[out], self.e[out]
+        return self.outputs
 
 
 class Var:
