@@ -47,7 +47,7 @@ from .compiled import kernels as K
 from .dual import Dual, value
 
 GAMMA = 2.0 - math.sqrt(2.0)
-N_UNKNOWNS = 3
+N_UNKNOWNS = K.N_UNKNOWNS
 #: Newton accepts a stagnating update below STAGNATION * tolerance (EOS round-off, e.g. water
 #: pressures from density-temperature inputs are resolved to ~1e-4 Pa only).
 STAGNATION = 1e4

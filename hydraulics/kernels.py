@@ -1,10 +1,11 @@
 """The compiled evaluation of the circuit equations on jets: values, tangents and mixed second derivatives.
 
-`circuit.py` writes the equations once, and `tape.py` records them once per circuit as a tape of
-jet operations (opcodes below).  `evaluate` runs a tape in one call: the float Newton iterations
-(no derivative slots), the Newton matrix (the three unknowns seeded), the initial masses
-(parameter tangents), the tangent pass of a stage and the rod force all run the same tape.
-`implicit_tangents` then gives a stage's total tangents by the implicit function theorem.
+`circuit.py` writes the equations once, and `tape.py` records them once per circuit as tapes of
+jet operations (opcodes below): the node balance and the rod force.  `evaluate` runs a tape in one
+call: the float Newton iterations (no derivative slots), the Newton matrix (the three unknowns
+seeded), the initial masses (parameter tangents) and the tangent pass of a stage all run the same
+balance tape.  `implicit_tangents` then gives a stage's total tangents by the implicit function
+theorem, and `newton_update` is the damped Newton step.
 
 A jet is a value v, directional derivatives d (one entry per seed slot, n of them) and mixed
 second derivatives e[r, c] = ∂²/∂s_r∂s_c for the rows r of MIXED_ROWS (the unknowns and the two
@@ -14,8 +15,9 @@ chain rule exactly:
     (a b).d = a d_b + b d_a                (a b).e = a e_b + b e_a + d_a,R ⊗ d_b,C + d_b,R ⊗ d_a,C
     f(a).d  = f'(a) d_a                    f(a).e  = f'(a) e_a + f''(a) d_a,R ⊗ d_a,C
 
-(d_R, d_C: the entries of d in the rows' and the columns' slots).  The pressures p(ρ_l, T) come from the equation of state, whose
-value and partials CoolProp computes first and the tape's EOS operations read (`EOS`).
+(d_R, d_C: the entries of d in the rows' and the columns' slots).  The pressures p(ρ_l, T) come
+from the equation of state, whose value and partials CoolProp computes first and the tape's EOS
+operations read.
 
 This file imports nothing from the package: numba validates a cached kernel by the contents
 of its own source file only, and `compiled.py` imports it from a per-user copy named by its
