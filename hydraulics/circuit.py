@@ -286,8 +286,10 @@ CONSTANTS = ('temperature', 'tank_pressure', 'air_mass_fraction', 'air_density_t
              'valve_flow_coefficient', 'valve_leakage', 'regularisation_pressure', 'relief_pressure',
              'relief_smoothing', 'relief_conductance', 'piston_leakage', 'coulomb_friction', 'friction_velocity',
              'viscous_friction', 'stroke_length', 'end_stop_stiffness', 'end_stop_damping', 'end_stop_smoothing')
-#: inputs of the balance tape (then CONSTANTS): liquid densities, stroke, known masses, beta h, openings
+#: inputs of the balance tape (then CONSTANTS): liquid densities, stroke, known masses, beta h, openings;
+#: the slots of the stroke and of the known masses
 BALANCE_INPUTS = 10
+STROKE_INPUT, KNOWN_MASS_INPUTS = 3, slice(4, 7)
 #: rows of the balance tape's outputs
 RESIDUALS, PRESSURES, INFLOWS, MASSES, FLOWS = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 16)
 #: inputs of the force tape (then CONSTANTS): p_A, p_B, x, v

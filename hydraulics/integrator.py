@@ -27,7 +27,7 @@ tangent of any stage output Y is dY = Y_inputs + Y_rho drho_l.  This is the exac
 derivative of the discrete scheme (implicit function theorem on each stage).
 
 Mixed second derivatives (inputs carrying ``e``, see dual.py): the same evaluation
-carries ``e`` on rows (every slot) and columns (rho_l, C), so it also gives the partial
+carries ``e`` on rows (rho_l, R) and columns (rho_l, C), so it also gives the partial
 second derivatives in the unknowns; the chain rule through drho_l gives every stage
 quantity's total ``e`` except the term Y_rho e_rho, and R = 0 along the solution gives
 e_rho = -J^-1 e_R (`kernels.implicit_tangents`).
@@ -42,7 +42,8 @@ import math
 
 import numpy as np
 
-from .circuit import BALANCE_INPUTS, FLOWS, INFLOWS, MASSES, PRESSURES, RESIDUALS, Circuit
+from .circuit import (BALANCE_INPUTS, FLOWS, INFLOWS, KNOWN_MASS_INPUTS, MASSES, PRESSURES, RESIDUALS, STROKE_INPUT,
+                      Circuit)
 from .compiled import kernels as K
 from .dual import Dual, value
 
@@ -56,8 +57,6 @@ CHORD_CONTRACTION = 0.1
 #: ... and stops when the update is below the tolerance and the next one, estimated as e^2/e_prev, below
 #: this fraction of it (Newton's method leaves a quadratically small remainder; the chord, a linear one).
 CHORD_REMAINDER = 1e-5
-
-
 IDENTITY = np.eye(N_UNKNOWNS)
 
 
@@ -133,7 +132,7 @@ class StageSolver:
         jets = self.first_order
         for row, r in enumerate(rho_l):
             jets.d[row] = r.d if isinstance(r, Dual) else 0.0
-        jets.d[3] = x.d
+        jets.d[STROKE_INPUT] = x.d
         rho = [value(r) for r in rho_l]
         _, (v, d, _) = self._evaluate(jets, rho, 1, x.v, (0.0, 0.0, 0.0), 0.0, 0.0)
         return [Dual(mi, di.copy()) for mi, di in zip(v[MASSES], d[MASSES])]
@@ -226,12 +225,11 @@ class StageSolver:
         rho = self._newton(m_values, beta_h, x.v, u, rho_guess, linearisation, fallback)
         jets = self.tangents
         mixed_inputs = jets.e.shape[2] > 0
-        jets.d[3:7] = [x.d, *(mk.d for mk in m_known)]
+        jets.d[STROKE_INPUT] = x.d
+        jets.d[KNOWN_MASS_INPUTS] = [mk.d for mk in m_known]
         if mixed_inputs:
-            jets.e[3:7] = 0.0
-            for row, y in enumerate((x, *m_known), start=3):
-                if y.e is not None:
-                    jets.e[row, N_UNKNOWNS:, N_UNKNOWNS:] = y.e
+            for row, y in zip((STROKE_INPUT, *range(KNOWN_MASS_INPUTS.start, KNOWN_MASS_INPUTS.stop)), (x, *m_known)):
+                jets.e[row, N_UNKNOWNS:, N_UNKNOWNS:] = 0.0 if y.e is None else y.e
         eos, (v, d, e) = self._evaluate(jets, rho, 2 if mixed_inputs else 1, x.v, m_values, beta_h, u)
         tangents, mixed = K.implicit_tangents(d[:MASSES.stop], e[:MASSES.stop], self.ndir)
         pairs = x.pairs

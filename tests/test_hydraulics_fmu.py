@@ -96,7 +96,7 @@ def test_fmu_simulation_equals_library_model(fmu):
         key, _, index = name.partition("[")
         expected = ref[key][:, int(index[:-1])] if index else ref[key]
         assert res[name] == pytest.approx(expected, rel=1e-12, abs=1e-9 * np.abs(expected).max()), name
-    assert np.abs(ref["force_tangent"]).min(axis=0).max() > 0  # both directions carry tangents
+    assert np.abs(ref["force_tangent"]).max(axis=0).min() > 0  # both directions carry tangents
 
 
 def simulate_logged(fmu, **kwargs):
