@@ -141,7 +141,8 @@ DIFFERENTIABLE = tuple(
 
 
 class Circuit:
-    """Circuit equations for one validated parameter set; values may be floats or duals."""
+    """Circuit equations for one validated parameter set: the constants (floats or duals), and the balance and
+    the rod force written once on tape variables and recorded on ``balance_tape`` and ``force_tape``."""
 
     def __init__(self, params: CircuitParameters):
         params.validate()
