@@ -5,16 +5,15 @@ bit.  The jets' derivatives are checked against central differences of the float
 second derivatives against central differences of the derivatives, with the equation of state evaluated
 anew by CoolProp at every shifted density.
 """
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 from hydraulics.circuit import BALANCE_INPUTS, DIFFERENTIABLE, Circuit, CircuitParameters
 
 PARAMS = CircuitParameters()
-CIRCUIT = Circuit(PARAMS)
-C = CIRCUIT.constants({n: getattr(PARAMS, n) for n in DIFFERENTIABLE})
-#: liquid densities at 150, 120 and 40 bar, stroke 0.2 m, valve command 0.4, a stage of beta h = 1e-3 s
-RHO = [CIRCUIT.fluid.liquid_density(p, PARAMS.temperature) for p in (1.5e7, 1.2e7, 4e6)]
+#: stroke 0.2 m, valve command 0.4, a stage of beta h = 1e-3 s
 X, BETA_H, OPENINGS = 0.2, 1e-3, Circuit.openings(0.4)
 #: seed slots of the jets: the three densities and the stroke; mixed block of the rows (the unknowns and the
 #: last two slots, as for the interface directions) against all four
@@ -22,18 +21,28 @@ N = NC = 4
 ROW_SLOTS = [0, 1, 2, N - 2, N - 1]
 
 
-def balance(rho, x, n=0, nc=0):
+@pytest.fixture(scope="module")
+def model():
+    """The default circuit, its constants and liquid densities at 150, 120 and 40 bar."""
+    circuit = Circuit(PARAMS)
+    c = circuit.constants({n: getattr(PARAMS, n) for n in DIFFERENTIABLE})
+    rho = [circuit.fluid.liquid_density(p, PARAMS.temperature) for p in (1.5e7, 1.2e7, 4e6)]
+    return SimpleNamespace(circuit=circuit, c=c, rho=rho)
+
+
+def balance(model, rho, x, n=0, nc=0):
     """The balance tape at (rho, x): values, d (seeds: rho, x) and e, the EOS from CoolProp at rho."""
-    constants, constants_d = Circuit.packed_constants(C, n)
-    jets = CIRCUIT.balance_tape.jets(n, nc)
-    jets.v[:CIRCUIT.balance_tape.n_inputs] = [*rho, x, 1.0, 2.0, 3.0, BETA_H, *OPENINGS, *constants]
+    constants, constants_d = Circuit.packed_constants(model.c, n)
+    tape = model.circuit.balance_tape
+    jets = tape.jets(n, nc)
+    jets.v[:tape.n_inputs] = [*rho, x, 1.0, 2.0, 3.0, BETA_H, *OPENINGS, *constants]
     jets.d[:BALANCE_INPUTS] = np.eye(BALANCE_INPUTS, n)
-    jets.d[BALANCE_INPUTS:CIRCUIT.balance_tape.n_inputs] = constants_d
-    return jets.evaluate(CIRCUIT.fluid.eos(rho, PARAMS.temperature, 2))
+    jets.d[BALANCE_INPUTS:tape.n_inputs] = constants_d
+    return jets.evaluate(model.circuit.fluid.eos(rho, PARAMS.temperature, 2))
 
 
-def shifted(slot, h):
-    rho, x = list(RHO), X
+def shifted(model, slot, h):
+    rho, x = list(model.rho), X
     if slot < 3:
         rho[slot] += h
     else:
@@ -41,48 +50,48 @@ def shifted(slot, h):
     return rho, x
 
 
-def steps():
+def steps(model):
     """Central-difference steps of the slots: 1e-6 relative in the densities, 1e-7 m in the stroke."""
-    return [1e-6 * r for r in RHO] + [1e-7]
+    return [1e-6 * r for r in model.rho] + [1e-7]
 
 
-def central(f, slot, h):
+def central(model, f, slot, h):
     """Richardson-extrapolated central difference (4 D(h/2) - D(h))/3 of f(rho, x) along a slot."""
     def difference(step):
-        return (f(*shifted(slot, step)) - f(*shifted(slot, -step))) / (2 * step)
+        return (f(*shifted(model, slot, step)) - f(*shifted(model, slot, -step))) / (2 * step)
     return (4 * difference(h / 2) - difference(h)) / 3
 
 
-def test_float_and_jet_paths_give_the_same_values():
-    floats, _, _ = balance(RHO, X)
-    first, _, _ = balance(RHO, X, N)
-    second, _, _ = balance(RHO, X, N, NC)
+def test_float_and_jet_paths_give_the_same_values(model):
+    floats, _, _ = balance(model, model.rho, X)
+    first, _, _ = balance(model, model.rho, X, N)
+    second, _, _ = balance(model, model.rho, X, N, NC)
     assert np.array_equal(floats, first) and np.array_equal(floats, second)
 
 
-def test_derivatives_match_central_differences_of_the_values():
-    _, d, _ = balance(RHO, X, N)
-    for slot, h in enumerate(steps()):
-        fd = central(lambda rho, x: balance(rho, x)[0], slot, h)
+def test_derivatives_match_central_differences_of_the_values(model):
+    _, d, _ = balance(model, model.rho, X, N)
+    for slot, h in enumerate(steps(model)):
+        fd = central(model, lambda rho, x: balance(model, rho, x)[0], slot, h)
         for row in range(len(fd)):
             assert abs(d[row, slot] - fd[row]) <= 1e-6 * np.abs(d[row]).max(), f"row {row}, slot {slot}"
 
 
-def test_mixed_second_derivatives_match_central_differences_of_the_derivatives():
-    _, _, e = balance(RHO, X, N, NC)
-    for slot, h in enumerate(steps()):
-        fd = central(lambda rho, x: balance(rho, x, N)[1], slot, h)
+def test_mixed_second_derivatives_match_central_differences_of_the_derivatives(model):
+    _, _, e = balance(model, model.rho, X, N, NC)
+    for slot, h in enumerate(steps(model)):
+        fd = central(model, lambda rho, x: balance(model, rho, x, N)[1], slot, h)
         for row in range(len(fd)):
             error = np.abs(e[row][:, slot] - fd[row][ROW_SLOTS]).max()
             assert error <= 1e-6 * np.abs(e[row]).max(), f"output {row}, slot {slot}"
 
 
-def test_force_tape_is_the_closed_form():
+def test_force_tape_is_the_closed_form(model):
     """F = (p_A - p_T) A_A - (p_B - p_T) A_B - F_c tanh(v/v_s) - b v + F_stop, written out here in floats."""
     p_a, p_b, x, v = 1.2e7, 4e6, 0.2, 0.05
-    constants, _ = Circuit.packed_constants(C, 0)
-    jets = CIRCUIT.force_tape.jets(0)
-    jets.v[:CIRCUIT.force_tape.n_inputs] = [p_a, p_b, x, v, *constants]
+    constants, _ = Circuit.packed_constants(model.c, 0)
+    jets = model.circuit.force_tape.jets(0)
+    jets.v[:model.circuit.force_tape.n_inputs] = [p_a, p_b, x, v, *constants]
     f, _, _ = jets.evaluate(np.zeros((3, 6)))
     par, p_t = PARAMS, PARAMS.tank_pressure
     a_a, a_b = np.pi / 4 * par.bore ** 2, np.pi / 4 * (par.bore ** 2 - par.rod ** 2)
