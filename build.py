@@ -76,7 +76,7 @@ FMUS = [
             ("numpy", "CoolProp", "numba")),
     FmuSpec("FlexibleMechanism", "fmu_src/mechanism_fmu.py",
             ("fmu_src/flexmbs", KERNEL_LOADER, *BOUNDARY, "models"),
-            ("numpy", "scipy"), bundles_scene=True),
+            ("numpy", "scipy", "numba", "threadpoolctl"), bundles_scene=True),
 ]
 #: number of design directions of a build unless told otherwise
 DEFAULT_NDIR = 8
