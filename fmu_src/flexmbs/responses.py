@@ -100,13 +100,14 @@ class StressResponses:
         self.stress_limit, self.tangents, self.k = float(stress_limit), tangents, k
         self.flexible = [(i, b) for i, b in enumerate(bodies) if b.is_flexible]
         self.ks = {b.name: KSAggregate(element_groups(b), rho, form, self.k) for _, b in self.flexible}
+        #: each flexible body's invariant tangents per direction (fixed for the run: made once, not per sample)
+        self._dinvs = {i: [tangents.dinv[j][i] for j in range(k)] if k else [] for i, _ in self.flexible}
 
     def normalised_stress(self, q):
         """{body: (σ_eq/σ_lim at every recovery point (P,), its tangents (k, P))} at state q."""
-        tg, out = self.tangents, {}
+        dq, out = self.tangents.dq if self.k else np.zeros((0, 0)), {}
         for i, b in self.flexible:
-            dinvs = [tg.dinv[j][i] for j in range(self.k)] if self.k else []
-            seq, dseq = equivalent_stress_with_tangents(b, b.inv, dinvs, q, tg.dq if self.k else np.zeros((0, 0)))
+            seq, dseq = equivalent_stress_with_tangents(b, b.inv, self._dinvs[i], q, dq)
             out[b.name] = seq / self.stress_limit, dseq / self.stress_limit
         return out
 
