@@ -19,8 +19,7 @@ def float64_signatures():
     return {
         'evaluate': [(M, M, V, M, T)],
         'implicit_tangents': [(M, T, i)],
-        'newton_update': [(M, V, V, V, t.float64, V, V)],
-        'solve': [(M, M)],
+        'newton_on_expansion': [(M, V, M, V, M, T, i, V, t.float64, t.float64, i)],
     }
 
 

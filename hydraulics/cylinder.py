@@ -22,7 +22,7 @@ import numpy as np
 
 from .circuit import DIFFERENTIABLE, FORCE_INPUTS, Circuit, CircuitParameters, ParameterError
 from .dual import Dual, MixedPairs, value
-from .integrator import N_UNKNOWNS, Linearisation, StageSolver, StepError, TRBDF2, padded
+from .integrator import N_UNKNOWNS, Expansion, StageSolver, StepError, TRBDF2, padded
 
 #: the force tape reads no equation of state
 _NO_EOS = np.zeros((3, 6))
@@ -58,7 +58,7 @@ class CylinderState:
     mass: np.ndarray          #: node masses P, A, B [kg]
     mass_tangent: np.ndarray  #: (3, ndir) mass tangents [kg/design unit]
     rho_liquid: list          #: Newton guess: liquid densities P, A, B [kg/m^3]
-    linearisation: Optional[Linearisation] = None  #: Newton matrix parts at the last stage's solution
+    expansion: Optional[Expansion] = None  #: the equation of state at the last stage's solution
 
 
 class HydraulicCylinder:
@@ -122,7 +122,7 @@ class HydraulicCylinder:
         self.state = CylinderState(time, np.array([value(mi) for mi in m]),
                                    np.array([self._design_tangent(mi) for mi in m]), rho)
         stage = self._integrator.consistent(self._masses(), self._x, self._u, rho)
-        self.state.linearisation = stage.linearisation
+        self.state.expansion = stage.expansion
         return self._outputs(stage, self._x)
 
     def _check_volumes(self, *strokes: float) -> None:
@@ -152,12 +152,12 @@ class HydraulicCylinder:
             raise StepError(f"communication step must be > 0, got {dt!r}")
         self._check_volumes(self._x.v, self._x.v + self._v.v * dt)
         integ = self._integrator
-        start = integ.consistent(self._masses(), self._x, self._u, self.state.rho_liquid, self.state.linearisation)
+        start = integ.consistent(self._masses(), self._x, self._u, self.state.rho_liquid, self.state.expansion)
         end = integ.advance(start, self._x, self._v, self._u, dt, self.params.substeps)
         out = self._outputs(end, self._x + self._v * dt)
         self.state = CylinderState(time + dt, np.array([m.v for m in end.m_new]),
                                    np.array([self._design_tangent(m) for m in end.m_new]), list(end.rho),
-                                   end.linearisation)
+                                   end.expansion)
         return out
 
     def _force(self, p_a: Dual, p_b: Dual, x: Dual, v: Dual):

@@ -52,12 +52,11 @@ N_UNKNOWNS = K.N_UNKNOWNS
 #: Newton accepts a stagnating update below STAGNATION * tolerance (EOS round-off, e.g. water
 #: pressures from density-temperature inputs are resolved to ~1e-4 Pa only).
 STAGNATION = 1e4
-#: Newton keeps a matrix from another point while each update is at most this fraction of the last.
-CHORD_CONTRACTION = 0.1
-#: ... and stops when the update is below the tolerance and the next one, estimated as e^2/e_prev, below
-#: this fraction of it (Newton's method leaves a quadratically small remainder; the chord, a linear one).
-CHORD_REMAINDER = 1e-5
-IDENTITY = np.eye(N_UNKNOWNS)
+#: Newton accepts a point whose update is below this fraction of the tolerance (its remainder is quadratically
+#: smaller), or below the tolerance and no longer halving.
+ACCEPTED_REMAINDER = 1e-2
+#: the balance's Newton jets before their first evaluation (the tape reads no equation of state then)
+_NO_EOS = np.zeros((N_UNKNOWNS, K.EOS_COLUMNS))
 
 
 class StepError(RuntimeError):
@@ -69,32 +68,28 @@ def padded(v: float, tangent: np.ndarray) -> Dual:
     return Dual(v, np.concatenate((np.zeros(N_UNKNOWNS), tangent)))
 
 
-class Linearisation:
-    """Partial derivatives of the balance w.r.t. the liquid densities at one point: M = dm/drho_l,
-    Mdot = dmdot/drho_l, and dp_i/drho_l,i; the stage residual's Jacobian is J = M - beta h Mdot."""
+class Expansion:
+    """The equation of state where CoolProp last evaluated it in a stage: the liquid densities ``rho`` of the
+    nodes and the rows ``eos`` (`Fluid.eos` to second order).  Newton iterates on its second-order expansion
+    in the densities (`kernels.expanded_eos`); at a converged stage ``rho`` is the solution."""
 
-    def __init__(self, mass: np.ndarray, inflow: np.ndarray, pressure: np.ndarray):
-        self.mass = mass
-        self.inflow = inflow
-        self.pressure = pressure
-
-    def matrix(self, beta_h: float) -> np.ndarray:
-        """J = M - beta h Mdot."""
-        return self.mass - beta_h * self.inflow
+    def __init__(self, rho: np.ndarray, eos: np.ndarray):
+        self.rho = rho
+        self.eos = eos
 
 
 class Stage:
     """Converged stage: liquid densities, the flows (net valve flow into A, into B, relief, piston
     leakage; floats), the node pressures and net mass inflows with their total tangents (padded
-    duals), the new masses and the linearisation at the solution."""
+    duals), the new masses and the equation of state at the solution (an `Expansion`)."""
 
-    def __init__(self, rho, flows, pressures, mdot, m_new, linearisation):
+    def __init__(self, rho, flows, pressures, mdot, m_new, expansion):
         self.rho = rho
         self.flows = flows
         self.p = pressures
         self.mdot = mdot
         self.m_new = m_new
-        self.linearisation = linearisation
+        self.expansion = expansion
 
 
 class StageSolver:
@@ -108,15 +103,15 @@ class StageSolver:
         self.temperature = value(c_dual.temperature)
         self.ndir = ndir
         n = N_UNKNOWNS + ndir + 2
-        tape = circuit.balance_tape
+        tape = self.tape = circuit.balance_tape
+        self.residual_slot = tape.n_slots - tape.n_outputs + RESIDUALS.start
         constants, constants_d = circuit.packed_constants(c_dual, n)
-        #: the balance's jets: floats (Newton iterations), the unknowns seeded (Newton matrix), the tangent
-        #: pass (every slot, mixed columns (rho_l, design) if there are design directions), the initial masses
-        self.floats = tape.jets(0)
+        #: the balance's jets: the unknowns seeded (Newton iterations), the tangent pass (every slot, mixed
+        #: columns (rho_l, design) if there are design directions), the initial masses
         self.seeded = tape.jets(N_UNKNOWNS)
         self.tangents = tape.jets(n, N_UNKNOWNS + ndir if ndir else 0)
         self.first_order = tape.jets(n)
-        for jets in (self.floats, self.seeded, self.tangents, self.first_order):
+        for jets in (self.seeded, self.tangents, self.first_order):
             jets.v[BALANCE_INPUTS:tape.n_inputs] = constants
         for jets in (self.seeded, self.tangents):
             jets.d[:N_UNKNOWNS, :N_UNKNOWNS] = np.eye(N_UNKNOWNS)
@@ -134,95 +129,95 @@ class StageSolver:
             jets.d[row] = r.d if isinstance(r, Dual) else 0.0
         jets.d[STROKE_INPUT] = x.d
         rho = [value(r) for r in rho_l]
-        _, (v, d, _) = self._evaluate(jets, rho, 1, x.v, (0.0, 0.0, 0.0), 0.0, 0.0)
+        v, d, _ = self._evaluate(jets, rho, self._eos(rho, 1), x.v, (0.0, 0.0, 0.0), 0.0, 0.0)
         return [Dual(mi, di.copy()) for mi, di in zip(v[MASSES], d[MASSES])]
 
-    def _evaluate(self, jets, rho, order: int, x: float, m_known, beta_h: float, u: float):
-        """The balance on ``jets`` at the stage inputs (the equation of state to ``order``, see Fluid.eos): the
-        equation of state and views of the outputs (values, d, e).  ValueError if a pressure is not positive."""
+    def _eos(self, rho, order: int) -> np.ndarray:
+        """`Fluid.eos` at the densities rho; ValueError if a pressure is not positive."""
         eos = self.fluid.eos(rho, self.temperature, order)
         if min(eos[0, 0], eos[1, 0], eos[2, 0]) <= 0.0:
             raise ValueError(f"non-positive node pressure {eos[:, 0].tolist()} Pa")
+        return eos
+
+    @staticmethod
+    def _evaluate(jets, rho, eos, x: float, m_known, beta_h: float, u: float):
+        """The balance on ``jets`` at the stage inputs and the equation of state ``eos`` at rho: views of the
+        outputs (values, d, e)."""
         jets.v[:BALANCE_INPUTS] = [*rho, x, *m_known, beta_h, *Circuit.openings(u)]
-        return eos, jets.evaluate(eos)
+        return jets.evaluate(eos)
 
-    def _linearise(self, rho, m_known, beta_h, x, u):
-        """Pressures, residual values and the linearisation at rho: one evaluation of the balance with the
-        unknowns seeded.  This matrix only steers the Newton iteration: the converged point, and so its
-        tangents, do not depend on it."""
-        eos, (v, d, _) = self._evaluate(self.seeded, rho, 1, x, m_known, beta_h, u)
-        return eos[:, 0].copy(), v[RESIDUALS].copy(), Linearisation(d[MASSES].copy(), d[INFLOWS].copy(), eos[:, 1].copy())
-
-    def _values(self, rho, m_known, beta_h, x, u):
-        """Pressures and residual values at rho (floats: no derivatives)."""
-        eos, (v, _, _) = self._evaluate(self.floats, rho, 0, x, m_known, beta_h, u)
-        return eos[:, 0].copy(), v[RESIDUALS].copy()
-
-    def _newton(self, m_known, beta_h: float, x: float, u: float, rho, linearisation=None, fallback=None) -> list:
-        """Converged liquid densities (damped Newton, pressures kept positive).
-
-        The Newton matrix J = M - beta h Mdot is kept from one iterate to the next (a chord iteration)
-        while the pressure update contracts by at least CHORD_CONTRACTION per iteration.  It starts as
-        ``linearisation`` (a nearby stage's converged point) and is re-evaluated at the current iterate
-        when none is given and after every update that contracts less.  The iteration starts at ``rho``,
-        or at ``fallback`` if the equations are not defined there.  Stops when the largest relative
-        pressure update
-        e = max |dp_i| / max(p_i, p_T) is below the tolerance and either J was evaluated at that iterate
-        (a Newton step: quadratic remainder), or the estimated next update e^2/e_prev is below
-        CHORD_REMAINDER of it, or e stagnates (no longer halving after updates that contracted at least
-        CHORD_CONTRACTION: the round-off level of the equation of state); or, after a Newton step, when e
-        stagnates below STAGNATION * tolerance (water pressures from density-temperature inputs are
-        resolved only to ~1e-4 Pa).
-        """
-        rho = np.array(rho, dtype=float)
-        lin = linearisation
-        newton = lin is None
-        inverse = None
-        step = np.zeros(N_UNKNOWNS)
-        stepped = False
-        e_prev = math.inf
+    def _expansion(self, rho: np.ndarray, towards: np.ndarray | None = None) -> Expansion:
+        """CoolProp's equation of state at rho; where it is not defined (no state, a pressure not positive), at
+        the points halfway back towards ``towards`` (None: StepError)."""
         for _ in range(self.max_iterations):
             try:
-                if newton:
-                    p, r, lin = self._linearise(rho, m_known, beta_h, x, u)
-                else:
-                    p, r = self._values(rho, m_known, beta_h, x, u)
+                return Expansion(rho, self._eos(rho, 2))
             except ValueError:
-                if not stepped and fallback is not None:
-                    rho, fallback = np.array(fallback, dtype=float), None
-                    continue
-                if not stepped:
-                    raise StepError("circuit equations not defined at the initial guess") from None
-                step *= 0.5
-                rho -= step
-                continue
-            if newton or inverse is None:
-                inverse = K.solve(lin.matrix(beta_h), IDENTITY)
-                if not np.isfinite(inverse).all():
-                    raise StepError("singular Newton matrix")
-            alpha, e = K.newton_update(inverse, r, p, lin.pressure, self.p_floor, rho, step)
-            stepped = True
-            stagnating = e > 0.5 * e_prev
-            if alpha == 1.0 and (
-                    (e <= self.tolerance and (newton or stagnating
-                                              or e * e <= CHORD_REMAINDER * self.tolerance * e_prev < math.inf))
-                    or (newton and e <= STAGNATION * self.tolerance and stagnating)):
-                return rho.tolist()
-            newton = e > CHORD_CONTRACTION * e_prev
-            e_prev = e
-        raise StepError(f"Newton did not converge in {self.max_iterations} iterations "
-                        f"(pressures {p.tolist() if stepped else '?'} Pa)")
+                if towards is None:
+                    break
+                rho = 0.5 * (rho + towards)
+        raise StepError(f"circuit equations not defined at liquid densities {rho.tolist()} kg/m^3")
 
-    def solve(self, m_known, beta_h: float, x: Dual, u: float, rho_guess, linearisation=None,
+    def _newton(self, m_known, beta_h: float, x: float, u: float, rho, expansion=None, fallback=None) -> Expansion:
+        """The equation of state at the converged liquid densities.
+
+        Each iteration calls CoolProp once, at the point the last one reached, and then runs damped Newton
+        iterations on the balance with the equation of state expanded to second order about that point
+        (`kernels.newton_on_expansion`, compiled).  Its first step there is Newton's step for the true
+        equations, and its size, the largest relative pressure update e = max |dp_i| / max(p_i, p_T), is the
+        test of convergence: the point is the solution when e is below the tolerance and either below 1e-2 of
+        it (Newton's remainder is quadratically smaller) or no longer halving since the last point (the
+        round-off level of the equation of state); or when e stagnates below STAGNATION * tolerance (water
+        pressures from density-temperature inputs are resolved only to ~1e-4 Pa).  The iterations start at
+        ``rho`` on ``expansion`` (a nearby stage's), or at ``fallback`` if the equations are not defined there;
+        with no expansion, CoolProp's at ``rho``.
+        """
+        jets = self.seeded
+        self._evaluate(jets, (0.0, 0.0, 0.0), _NO_EOS, x, m_known, beta_h, u)
+        rho = np.array(rho, dtype=float)
+        if expansion is None:
+            try:
+                expansion = Expansion(rho, self._eos(rho, 2))
+            except ValueError:
+                if fallback is None:
+                    raise StepError("circuit equations not defined at the initial guess") from None
+                rho, fallback = np.array(fallback, dtype=float), None
+                expansion = self._expansion(rho)
+        e_prev = math.inf
+        for _ in range(self.max_iterations):
+            reached = rho.copy()
+            status, e = K.newton_on_expansion(self.tape.program, expansion.rho, expansion.eos, jets.v, jets.d,
+                                              jets.e, self.residual_slot, reached, self.p_floor, self.tolerance,
+                                              self.max_iterations)
+            if status == K.UNDEFINED:
+                if fallback is None:
+                    raise StepError("circuit equations not defined at the initial guess")
+                rho, fallback = np.array(fallback, dtype=float), None
+                continue
+            if status == K.SINGULAR:
+                raise StepError("singular Newton matrix")
+            if (rho == expansion.rho).all():             # the first step is Newton's for CoolProp's equations
+                stagnating = e > 0.5 * e_prev
+                if (e <= self.tolerance and (e <= ACCEPTED_REMAINDER * self.tolerance or stagnating)
+                        or e <= STAGNATION * self.tolerance and stagnating):
+                    return expansion
+                e_prev = e
+            expansion = self._expansion(reached, rho)
+            rho = expansion.rho
+        raise StepError(f"Newton did not converge in {self.max_iterations} iterations "
+                        f"(pressures {expansion.eos[:, 0].tolist()} Pa)")
+
+    def solve(self, m_known, beta_h: float, x: Dual, u: float, rho_guess, expansion=None,
               fallback=None) -> Stage:
         """Solve one stage; m_known and x are padded duals (value + tangents, optionally ``e``);
-        ``linearisation``: a nearby stage's, for the first Newton iterations; ``fallback``: the guess
+        ``expansion``: a nearby stage's, for the first Newton iterations; ``fallback``: the guess
         if the equations are not defined at ``rho_guess``.
 
         The tangent pass: one evaluation of the balance at the solution with the unknowns seeded, every input
         carrying its tangents (and mixed second derivatives), then `kernels.implicit_tangents`."""
         m_values = [mk.v for mk in m_known]
-        rho = self._newton(m_values, beta_h, x.v, u, rho_guess, linearisation, fallback)
+        expansion = self._newton(m_values, beta_h, x.v, u, rho_guess, expansion, fallback)
+        rho = expansion.rho.tolist()
         jets = self.tangents
         mixed_inputs = jets.e.shape[2] > 0
         jets.d[STROKE_INPUT] = x.d
@@ -230,15 +225,14 @@ class StageSolver:
         if mixed_inputs:
             for row, y in zip((STROKE_INPUT, *range(KNOWN_MASS_INPUTS.start, KNOWN_MASS_INPUTS.stop)), (x, *m_known)):
                 jets.e[row, N_UNKNOWNS:, N_UNKNOWNS:] = 0.0 if y.e is None else y.e
-        eos, (v, d, e) = self._evaluate(jets, rho, 2 if mixed_inputs else 1, x.v, m_values, beta_h, u)
+        v, d, e = self._evaluate(jets, rho, expansion.eos, x.v, m_values, beta_h, u)
         tangents, mixed = K.implicit_tangents(d[:MASSES.stop], e[:MASSES.stop], self.ndir)
         pairs = x.pairs
         totals = [Dual(y, dy, ey if mixed_inputs else None, pairs) for y, dy, ey in
                   zip(v[PRESSURES.start:INFLOWS.stop].tolist(), tangents, mixed)]
         p, mdot = totals[:3], totals[3:6]
-        linearisation = Linearisation(d[MASSES, :N_UNKNOWNS].copy(), d[INFLOWS, :N_UNKNOWNS].copy(), eos[:, 1].copy())
         return Stage(rho, v[FLOWS].tolist(), p, mdot, [mk + beta_h * md for mk, md in zip(m_known, mdot)],
-                     linearisation)
+                     expansion)
 
 
 class TRBDF2:
@@ -247,10 +241,10 @@ class TRBDF2:
     def __init__(self, solver: StageSolver):
         self.solver = solver
 
-    def consistent(self, m, x: Dual, u: float, rho_guess, linearisation=None) -> Stage:
-        """Pressures consistent with masses m at stroke x (stage with beta = 0); ``linearisation``: the
-        last stage's, for the first Newton iterations."""
-        return self.solver.solve(m, 0.0, x, u, rho_guess, linearisation)
+    def consistent(self, m, x: Dual, u: float, rho_guess, expansion=None) -> Stage:
+        """Pressures consistent with masses m at stroke x (stage with beta = 0); ``expansion``: the last
+        stage's, for the first Newton iterations."""
+        return self.solver.solve(m, 0.0, x, u, rho_guess, expansion)
 
     def advance(self, start: Stage, x0: Dual, v: Dual, u: float, h_comm: float, substeps: int) -> Stage:
         """Integrate from a consistent stage over h_comm in `substeps` TR-BDF2 steps; last stage."""
@@ -264,12 +258,12 @@ class TRBDF2:
         for j in range(substeps):
             m_n, mdot_n = stage.m_new, stage.mdot
             m_tr = [mi + (0.5 * GAMMA * h) * md for mi, md in zip(m_n, mdot_n)]
-            tr = solve(m_tr, 0.5 * GAMMA * h, x0 + v * ((j + GAMMA) * h), u, guess, stage.linearisation,
+            tr = solve(m_tr, 0.5 * GAMMA * h, x0 + v * ((j + GAMMA) * h), u, guess, stage.expansion,
                        stage.rho)
             m_bdf = [a * mg - b * mi for mg, mi in zip(tr.m_new, m_n)]
             rho_n = stage.rho
             stage = solve(m_bdf, beta2 * h, x0 + v * ((j + 1) * h), u,
-                          _extrapolated(tr.rho, rho_n, (1.0 - GAMMA) / GAMMA), tr.linearisation, tr.rho)
+                          _extrapolated(tr.rho, rho_n, (1.0 - GAMMA) / GAMMA), tr.expansion, tr.rho)
             guess = _extrapolated(stage.rho, tr.rho, GAMMA / (1.0 - GAMMA))
         return stage
 

@@ -2,10 +2,10 @@
 
 `circuit.py` writes the equations once, and `tape.py` records them once per circuit as tapes of
 jet operations (opcodes below): the node balance and the rod force.  `evaluate` runs a tape in one
-call: the float Newton iterations (no derivative slots), the Newton matrix (the three unknowns
-seeded), the initial masses (parameter tangents) and the tangent pass of a stage all run the same
-balance tape.  `implicit_tangents` then gives a stage's total tangents by the implicit function
-theorem, and `newton_update` is the damped Newton step.
+call: the Newton iterations (the three unknowns seeded), the initial masses (parameter tangents) and
+the tangent pass of a stage all run the same balance tape.  `newton_on_expansion` runs a stage's Newton
+iterations, the tape with the equation of state expanded about a point where CoolProp evaluated it, and
+`implicit_tangents` then gives a stage's total tangents by the implicit function theorem.
 
 A jet is a value v, directional derivatives d (one entry per seed slot, n of them) and mixed
 second derivatives e[r, c] = ∂²/∂s_r∂s_c for the rows r of MIXED_ROWS (the unknowns and the two
@@ -196,26 +196,81 @@ def solve(a, b):
     return x
 
 
+#: what `newton_on_expansion` found: the iterations ran; the equations are not defined at the start (no step
+#: taken); the Newton matrix is singular
+CONVERGED, UNDEFINED, SINGULAR = range(3)
+
+
 @kernel
-def newton_update(inverse, r, p, dp_drho, p_floor, rho, step):
-    """A damped Newton update of the liquid densities rho (in place): step = -J⁻¹ R, scaled by alpha <= 1 so that
-    no pressure falls by more than 90 % (p_i + dp_i >= 0.1 p_i, dp_i = dp_i/drho_i step_i of the full step).
-    Returns (alpha, e), e = max |dp_i| / max(p_i, p_floor) the relative pressure update of the full step."""
+def expanded_eos(centre, eos_centre, rho, eos):
+    """The equation of state at densities rho from its expansion about ``centre`` (rows eos_centre, CoolProp's):
+    p = p_c + p_ρ δ + ½ p_ρρ δ², ∂p/∂ρ = p_ρ + p_ρρ δ (δ = ρ - ρ_c), the other columns the centre's."""
+    for i in range(rho.size):
+        delta = rho[i] - centre[i]
+        for c in range(EOS_COLUMNS):
+            eos[i, c] = eos_centre[i, c]
+        eos[i, 0] += delta * (eos_centre[i, 1] + 0.5 * delta * eos_centre[i, 3])
+        eos[i, 1] += delta * eos_centre[i, 3]
+
+
+@kernel
+def newton_on_expansion(program, centre, eos_centre, v, d, e, residual_slot, rho, p_floor, tolerance,
+                        max_iterations):
+    """Damped Newton iterations on a stage residual R(ρ_l) (rows residual_slot.. of the tape ``program``, on the
+    jets v, d, e with the unknowns seeded and the other inputs filled) with the pressures from the expansion of
+    the equation of state about ``centre`` (`expanded_eos`), in place on rho.
+
+    Each iteration: R and J = ∂R/∂ρ_l in one evaluation, the step s = -J⁻¹ R, scaled by alpha <= 1 so that no
+    pressure falls by more than 90 % (p_i + p_ρ,i s_i >= 0.1 p_i); a step to where the pressures are not positive
+    or R is not finite is halved.  Stops when e = max |p_ρ,i s_i| / max(p_i, p_floor), the relative pressure
+    update of a full step, is below ``tolerance`` and has stopped halving, or below 1e-3 of it, or after
+    max_iterations.  Returns (status: CONVERGED (the iterations ran), UNDEFINED (not at the start rho) or
+    SINGULAR; e of the first step (inf if it was damped): at rho = centre, the exact Newton update)."""
     n = rho.size
-    alpha, e = 1.0, 0.0
-    for i in range(n):
-        s = 0.0
-        for j in range(n):
-            s -= inverse[i, j] * r[j]
-        step[i] = s
-        dp = dp_drho[i] * s
-        if p[i] + dp < 0.1 * p[i]:
-            alpha = min(alpha, 0.9 * p[i] / -dp)
-        e = max(e, abs(dp) / max(p[i], p_floor))
-    for i in range(n):
-        step[i] *= alpha
-        rho[i] += step[i]
-    return alpha, e
+    eos = np.empty((n, EOS_COLUMNS))
+    step = np.zeros(n)
+    jac = np.empty((n, n))
+    r = np.empty((n, 1))
+    e_first = e_prev = math.inf
+    for iteration in range(max_iterations):
+        expanded_eos(centre, eos_centre, rho, eos)
+        defined = True
+        for i in range(n):
+            defined = defined and eos[i, 0] > 0.0
+        if defined:
+            v[:n] = rho
+            evaluate(program, eos, v, d, e)
+            for i in range(n):
+                r[i, 0] = v[residual_slot + i]
+                defined = defined and math.isfinite(r[i, 0])
+                for j in range(n):
+                    jac[i, j] = d[residual_slot + i, j]
+        if not defined:
+            if iteration == 0:
+                return UNDEFINED, e_first
+            for i in range(n):
+                step[i] *= 0.5
+                rho[i] -= step[i]
+            continue
+        x = solve(jac, r)
+        alpha, update = 1.0, 0.0
+        for i in range(n):
+            step[i] = -x[i, 0]
+            dp = eos[i, 1] * step[i]
+            if not math.isfinite(dp):
+                return SINGULAR, e_first
+            if eos[i, 0] + dp < 0.1 * eos[i, 0]:
+                alpha = min(alpha, 0.9 * eos[i, 0] / -dp)
+            update = max(update, abs(dp) / max(eos[i, 0], p_floor))
+        for i in range(n):
+            step[i] *= alpha
+            rho[i] += step[i]
+        if iteration == 0 and alpha == 1.0:
+            e_first = update
+        if alpha == 1.0 and (update <= 1e-3 * tolerance or tolerance >= update > 0.5 * e_prev):
+            break
+        e_prev = update
+    return CONVERGED, e_first
 
 
 @kernel
