@@ -19,7 +19,7 @@ def float64_signatures():
     return {
         'evaluate': [(M, M, V, M, T)],
         'implicit_tangents': [(M, T, i)],
-        'newton_on_expansion': [(M, V, M, V, M, T, i, V, t.float64, t.float64, i)],
+        'newton_on_expansion': [(M, V, M, V, M, T, i, V, t.float64, t.float64, i, t.float64)],
     }
 
 

@@ -119,8 +119,7 @@ class HydraulicCylinder:
         rho_l = self.circuit.liquid_densities([c.initial_pressure_p, c.initial_pressure_a, c.initial_pressure_b], c)
         m = self._solver.masses(rho_l, self._x)
         rho = [value(r) for r in rho_l]
-        self.state = CylinderState(time, np.array([value(mi) for mi in m]),
-                                   np.array([self._design_tangent(mi) for mi in m]), rho)
+        self.state = CylinderState(time, m.v, self._design_tangents(m), rho)
         stage = self._integrator.consistent(self._masses(), self._x, self._u, rho)
         self.state.expansion = stage.expansion
         return self._outputs(stage, self._x)
@@ -132,17 +131,16 @@ class HydraulicCylinder:
             if min(v) <= 0.0 or not np.isfinite(x):
                 raise StepError(f"stroke {x!r} m empties a chamber (volumes P, A, B = {v} m^3)")
 
-    def _design_tangent(self, y) -> np.ndarray:
-        """Design-direction part of a padded dual's tangent (zeros for a float)."""
-        if isinstance(y, Dual):
-            return y.d[N_UNKNOWNS:N_UNKNOWNS + self.ndir].copy()
-        return np.zeros(self.ndir)
+    def _design_tangents(self, y: Dual) -> np.ndarray:
+        """Design-direction part of the tangents of a vector of padded duals, (3, ndir)."""
+        return y.d[:, N_UNKNOWNS:N_UNKNOWNS + self.ndir].copy()
 
-    def _masses(self) -> list:
-        """State masses as padded duals; the interface slots start at zero each step."""
+    def _masses(self) -> Dual:
+        """State masses as a vector of padded duals; the interface slots start at zero each step."""
         s = self.state
-        pad = np.zeros(2)
-        return [padded(m, np.concatenate((dm, pad))) for m, dm in zip(s.mass, s.mass_tangent)]
+        d = np.zeros((len(s.mass), N_UNKNOWNS + self.ndir + 2))
+        d[:, N_UNKNOWNS:N_UNKNOWNS + self.ndir] = s.mass_tangent
+        return Dual(s.mass.copy(), d)
 
     def do_step(self, time: float, dt: float) -> CylinderOutputs:
         """Advance the state from time to time + dt; state unchanged if StepError is raised."""
@@ -155,8 +153,7 @@ class HydraulicCylinder:
         start = integ.consistent(self._masses(), self._x, self._u, self.state.rho_liquid, self.state.expansion)
         end = integ.advance(start, self._x, self._v, self._u, dt, self.params.substeps)
         out = self._outputs(end, self._x + self._v * dt)
-        self.state = CylinderState(time + dt, np.array([m.v for m in end.m_new]),
-                                   np.array([self._design_tangent(m) for m in end.m_new]), list(end.rho),
+        self.state = CylinderState(time + dt, end.m_new.v.copy(), self._design_tangents(end.m_new), list(end.rho),
                                    end.expansion)
         return out
 
@@ -176,15 +173,16 @@ class HydraulicCylinder:
         f, df, ef = self._force(p[1], p[2], x, self._v)
         flow_a, flow_b, flow_relief, flow_leakage = stage.flows
         nd = slice(N_UNKNOWNS, N_UNKNOWNS + self.ndir)
-        values = [f, p[0].v, p[1].v, p[2].v, *stage.flows, df[self._ix], df[self._iv]]
-        if not (np.isfinite(values).all() and np.isfinite(df).all() and all(np.isfinite(pi.d).all() for pi in p)
+        values = [f, *p.v, *stage.flows, df[self._ix], df[self._iv]]
+        if not (np.isfinite(values).all() and np.isfinite(df).all() and np.isfinite(p.d).all()
                 and (ef is None or np.isfinite(ef).all())):
             raise StepError(f"non-finite outputs at t={self.state.time:g} s")
+        p_p, p_a, p_b = p.v.tolist()
         return CylinderOutputs(
             force=f, force_tangent=df[nd].copy(),
-            pressure_p=p[0].v, pressure_a=p[1].v, pressure_b=p[2].v,
-            pressure_p_tangent=p[0].d[nd].copy(), pressure_a_tangent=p[1].d[nd].copy(),
-            pressure_b_tangent=p[2].d[nd].copy(),
+            pressure_p=p_p, pressure_a=p_a, pressure_b=p_b,
+            pressure_p_tangent=p.d[0, nd].copy(), pressure_a_tangent=p.d[1, nd].copy(),
+            pressure_b_tangent=p.d[2, nd].copy(),
             flow_a=flow_a, flow_b=flow_b, flow_relief=flow_relief, flow_leakage=flow_leakage,
             dforce_dstroke=df[self._ix], dforce_dvelocity=df[self._iv],
             dforce_dstroke_tangent=ef[0].copy() if ef is not None else np.zeros(self.ndir),

@@ -5,7 +5,9 @@ A :class:`Dual` ``a`` carries the value ``a.v`` (float), the derivatives ``a.d``
 second derivatives ``a.e[r, c] = ∂²a/∂s_r∂s_c`` between two groups of directions,
 the rows ``R`` and the columns ``C`` of a :class:`MixedPairs` layout (for the
 cylinder: the interface directions x_n, v_n against the design directions, so that
-the interface Jacobian carries its design tangent).
+the interface Jacobian carries its design tangent).  The value may also be an array of
+values (then ``d`` and ``e`` carry the same leading axis): a vector of duals, one per node,
+for the linear operations between the stages (``a[i]`` is its dual i).
 
 Duals compute the circuit constants once per parameter set (first order, through
 every operation here) and carry the stage data between the stages: masses, inflows,
@@ -47,6 +49,10 @@ class Dual:
 
     def __repr__(self) -> str:
         return f"Dual({self.v!r}, {self.d!r}{'' if self.e is None else f', e={self.e!r}'})"
+
+    def __getitem__(self, i: int) -> "Dual":
+        """Dual i of a vector of duals."""
+        return Dual(float(self.v[i]), self.d[i], None if self.e is None else self.e[i], self.pairs)
 
     def _first_order(self) -> "Dual":
         if self.e is not None:

@@ -77,10 +77,11 @@ class Fluid:
             d = d + y.d * s.first_partial_deriv(out, iy, ix)
         return r if isinstance(d, float) else Dual(r, d)
 
-    def eos(self, rho, temperature: float, order: int) -> np.ndarray:
+    def eos(self, rho, temperature: float, order: int, temperature_partials: bool = True) -> np.ndarray:
         """The equation of state at liquid densities rho (density-temperature inputs, no flash), one row per
         density: p, (dp/drho)_T, (dp/dT)_rho, d2p/drho2, d2p/drhodT, d2p/dT2 (order 0: p only, 1: and the first
-        partials, 2: and the second; the rest zero).  Raises ValueError where CoolProp has no state."""
+        partials, 2: and the second; the rest zero; the partials in T zero too unless ``temperature_partials``).
+        Raises ValueError where CoolProp has no state."""
         s = self._state
         rows = []
         for r in rho:
@@ -88,9 +89,11 @@ class Fluid:
             row = [s.p(), 0.0, 0.0, 0.0, 0.0, 0.0]
             if order > 0:
                 row[1] = s.first_partial_deriv(CP.iP, CP.iDmass, CP.iT)
-                row[2] = s.first_partial_deriv(CP.iP, CP.iT, CP.iDmass)
             if order > 1:
                 row[3] = s.second_partial_deriv(CP.iP, CP.iDmass, CP.iT, CP.iDmass, CP.iT)
+            if order > 0 and temperature_partials:
+                row[2] = s.first_partial_deriv(CP.iP, CP.iT, CP.iDmass)
+            if order > 1 and temperature_partials:
                 row[4] = s.second_partial_deriv(CP.iP, CP.iDmass, CP.iT, CP.iT, CP.iDmass)
                 row[5] = s.second_partial_deriv(CP.iP, CP.iT, CP.iDmass, CP.iT, CP.iDmass)
             rows.append(row)

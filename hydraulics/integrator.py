@@ -80,8 +80,9 @@ class Expansion:
 
 class Stage:
     """Converged stage: liquid densities, the flows (net valve flow into A, into B, relief, piston
-    leakage; floats), the node pressures and net mass inflows with their total tangents (padded
-    duals), the new masses and the equation of state at the solution (an `Expansion`)."""
+    leakage; floats), the node pressures and net mass inflows with their total tangents and the new
+    masses (vectors of padded duals over the nodes), and the equation of state at the solution (an
+    `Expansion`)."""
 
     def __init__(self, rho, flows, pressures, mdot, m_new, expansion):
         self.rho = rho
@@ -101,6 +102,8 @@ class StageSolver:
     def __init__(self, circuit, c_dual, ndir: int, tolerance: float, max_iterations: int):
         self.fluid = circuit.fluid
         self.temperature = value(c_dual.temperature)
+        #: the partials of the equation of state in T enter only with tangents of the temperature
+        self.temperature_partials = isinstance(c_dual.temperature, Dual)
         self.ndir = ndir
         n = N_UNKNOWNS + ndir + 2
         tape = self.tape = circuit.balance_tape
@@ -121,20 +124,20 @@ class StageSolver:
         self.max_iterations = max_iterations
         self.p_floor = value(c_dual.tank_pressure)
 
-    def masses(self, rho_l, x: Dual) -> list:
+    def masses(self, rho_l, x: Dual) -> Dual:
         """Node masses m_i = V_i(x) rho_mix,i at liquid densities rho_l (floats or padded duals) with their
-        tangents (padded duals, first order)."""
+        tangents (a vector of padded duals, first order)."""
         jets = self.first_order
         for row, r in enumerate(rho_l):
             jets.d[row] = r.d if isinstance(r, Dual) else 0.0
         jets.d[STROKE_INPUT] = x.d
         rho = [value(r) for r in rho_l]
         v, d, _ = self._evaluate(jets, rho, self._eos(rho, 1), x.v, (0.0, 0.0, 0.0), 0.0, 0.0)
-        return [Dual(mi, di.copy()) for mi, di in zip(v[MASSES], d[MASSES])]
+        return Dual(v[MASSES].copy(), d[MASSES].copy())
 
     def _eos(self, rho, order: int) -> np.ndarray:
         """`Fluid.eos` at the densities rho; ValueError if a pressure is not positive."""
-        eos = self.fluid.eos(rho, self.temperature, order)
+        eos = self.fluid.eos(rho, self.temperature, order, self.temperature_partials)
         if min(eos[0, 0], eos[1, 0], eos[2, 0]) <= 0.0:
             raise ValueError(f"non-positive node pressure {eos[:, 0].tolist()} Pa")
         return eos
@@ -185,10 +188,12 @@ class StageSolver:
                 expansion = self._expansion(rho)
         e_prev = math.inf
         for _ in range(self.max_iterations):
+            centred = (rho == expansion.rho).all()        # the first step is Newton's for CoolProp's equations
             reached = rho.copy()
             status, e = K.newton_on_expansion(self.tape.program, expansion.rho, expansion.eos, jets.v, jets.d,
                                               jets.e, self.residual_slot, reached, self.p_floor, self.tolerance,
-                                              self.max_iterations)
+                                              self.max_iterations, ACCEPTED_REMAINDER * self.tolerance if centred
+                                              else -1.0)
             if status == K.UNDEFINED:
                 if fallback is None:
                     raise StepError("circuit equations not defined at the initial guess")
@@ -196,7 +201,7 @@ class StageSolver:
                 continue
             if status == K.SINGULAR:
                 raise StepError("singular Newton matrix")
-            if (rho == expansion.rho).all():             # the first step is Newton's for CoolProp's equations
+            if centred:
                 stagnating = e > 0.5 * e_prev
                 if (e <= self.tolerance and (e <= ACCEPTED_REMAINDER * self.tolerance or stagnating)
                         or e <= STAGNATION * self.tolerance and stagnating):
@@ -207,32 +212,32 @@ class StageSolver:
         raise StepError(f"Newton did not converge in {self.max_iterations} iterations "
                         f"(pressures {expansion.eos[:, 0].tolist()} Pa)")
 
-    def solve(self, m_known, beta_h: float, x: Dual, u: float, rho_guess, expansion=None,
+    def solve(self, m_known: Dual, beta_h: float, x: Dual, u: float, rho_guess, expansion=None,
               fallback=None) -> Stage:
-        """Solve one stage; m_known and x are padded duals (value + tangents, optionally ``e``);
+        """Solve one stage; m_known (a vector over the nodes) and x are padded duals (value + tangents,
+        optionally ``e``);
         ``expansion``: a nearby stage's, for the first Newton iterations; ``fallback``: the guess
         if the equations are not defined at ``rho_guess``.
 
         The tangent pass: one evaluation of the balance at the solution with the unknowns seeded, every input
         carrying its tangents (and mixed second derivatives), then `kernels.implicit_tangents`."""
-        m_values = [mk.v for mk in m_known]
+        m_values = m_known.v.tolist()
         expansion = self._newton(m_values, beta_h, x.v, u, rho_guess, expansion, fallback)
         rho = expansion.rho.tolist()
         jets = self.tangents
         mixed_inputs = jets.e.shape[2] > 0
         jets.d[STROKE_INPUT] = x.d
-        jets.d[KNOWN_MASS_INPUTS] = [mk.d for mk in m_known]
+        jets.d[KNOWN_MASS_INPUTS] = m_known.d
         if mixed_inputs:
-            for row, y in zip((STROKE_INPUT, *range(KNOWN_MASS_INPUTS.start, KNOWN_MASS_INPUTS.stop)), (x, *m_known)):
-                jets.e[row, N_UNKNOWNS:, N_UNKNOWNS:] = 0.0 if y.e is None else y.e
+            for rows, y in ((STROKE_INPUT, x), (KNOWN_MASS_INPUTS, m_known)):
+                jets.e[rows, N_UNKNOWNS:, N_UNKNOWNS:] = 0.0 if y.e is None else y.e
         v, d, e = self._evaluate(jets, rho, expansion.eos, x.v, m_values, beta_h, u)
         tangents, mixed = K.implicit_tangents(d[:MASSES.stop], e[:MASSES.stop], self.ndir)
         pairs = x.pairs
-        totals = [Dual(y, dy, ey if mixed_inputs else None, pairs) for y, dy, ey in
-                  zip(v[PRESSURES.start:INFLOWS.stop].tolist(), tangents, mixed)]
-        p, mdot = totals[:3], totals[3:6]
-        return Stage(rho, v[FLOWS].tolist(), p, mdot, [mk + beta_h * md for mk, md in zip(m_known, mdot)],
-                     expansion)
+        p, mdot = (Dual(v[rows].copy(), tangents[rows.start - PRESSURES.start:rows.stop - PRESSURES.start],
+                        mixed[rows.start - PRESSURES.start:rows.stop - PRESSURES.start] if mixed_inputs else None,
+                        pairs) for rows in (PRESSURES, INFLOWS))
+        return Stage(rho, v[FLOWS].tolist(), p, mdot, m_known + beta_h * mdot, expansion)
 
 
 class TRBDF2:
@@ -257,10 +262,10 @@ class TRBDF2:
         guess = start.rho
         for j in range(substeps):
             m_n, mdot_n = stage.m_new, stage.mdot
-            m_tr = [mi + (0.5 * GAMMA * h) * md for mi, md in zip(m_n, mdot_n)]
+            m_tr = m_n + (0.5 * GAMMA * h) * mdot_n
             tr = solve(m_tr, 0.5 * GAMMA * h, x0 + v * ((j + GAMMA) * h), u, guess, stage.expansion,
                        stage.rho)
-            m_bdf = [a * mg - b * mi for mg, mi in zip(tr.m_new, m_n)]
+            m_bdf = a * tr.m_new - b * m_n
             rho_n = stage.rho
             stage = solve(m_bdf, beta2 * h, x0 + v * ((j + 1) * h), u,
                           _extrapolated(tr.rho, rho_n, (1.0 - GAMMA) / GAMMA), tr.expansion, tr.rho)

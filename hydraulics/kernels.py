@@ -215,7 +215,7 @@ def expanded_eos(centre, eos_centre, rho, eos):
 
 @kernel
 def newton_on_expansion(program, centre, eos_centre, v, d, e, residual_slot, rho, p_floor, tolerance,
-                        max_iterations):
+                        max_iterations, accepted):
     """Damped Newton iterations on a stage residual R(ρ_l) (rows residual_slot.. of the tape ``program``, on the
     jets v, d, e with the unknowns seeded and the other inputs filled) with the pressures from the expansion of
     the equation of state about ``centre`` (`expanded_eos`), in place on rho.
@@ -224,7 +224,7 @@ def newton_on_expansion(program, centre, eos_centre, v, d, e, residual_slot, rho
     pressure falls by more than 90 % (p_i + p_ρ,i s_i >= 0.1 p_i); a step to where the pressures are not positive
     or R is not finite is halved.  Stops when e = max |p_ρ,i s_i| / max(p_i, p_floor), the relative pressure
     update of a full step, is below ``tolerance`` and has stopped halving, or below 1e-3 of it, or after
-    max_iterations.  Returns (status: CONVERGED (the iterations ran), UNDEFINED (not at the start rho) or
+    max_iterations; before the first step if its e is below ``accepted`` (rho unchanged).  Returns (status: CONVERGED (the iterations ran), UNDEFINED (not at the start rho) or
     SINGULAR; e of the first step (inf if it was damped): at rho = centre, the exact Newton update)."""
     n = rho.size
     eos = np.empty((n, EOS_COLUMNS))
@@ -262,11 +262,13 @@ def newton_on_expansion(program, centre, eos_centre, v, d, e, residual_slot, rho
             if eos[i, 0] + dp < 0.1 * eos[i, 0]:
                 alpha = min(alpha, 0.9 * eos[i, 0] / -dp)
             update = max(update, abs(dp) / max(eos[i, 0], p_floor))
+        if iteration == 0 and alpha == 1.0:
+            e_first = update
+            if update <= accepted:
+                break
         for i in range(n):
             step[i] *= alpha
             rho[i] += step[i]
-        if iteration == 0 and alpha == 1.0:
-            e_first = update
         if alpha == 1.0 and (update <= 1e-3 * tolerance or tolerance >= update > 0.5 * e_prev):
             break
         e_prev = update
