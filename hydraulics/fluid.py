@@ -83,22 +83,22 @@ class Fluid:
         partials, 2: and the second; the rest zero; the partials in T zero too unless ``temperature_partials``).
         Raises ValueError where CoolProp has no state."""
         s = self._state
-        rows = []
-        for r in rho:
-            s.update(CP.DmassT_INPUTS, r, temperature)
-            row = [s.p(), 0.0, 0.0, 0.0, 0.0, 0.0]
+        update, first, second = s.update, s.first_partial_deriv, s.second_partial_deriv
+        rows = np.zeros((len(rho), 6))
+        for row, r in zip(rows, rho):
+            update(CP.DmassT_INPUTS, r, temperature)
+            row[0] = s.p()
             if order > 0:
-                row[1] = s.first_partial_deriv(CP.iP, CP.iDmass, CP.iT)
+                row[1] = first(CP.iP, CP.iDmass, CP.iT)
             if order > 1:
-                row[3] = s.second_partial_deriv(CP.iP, CP.iDmass, CP.iT, CP.iDmass, CP.iT)
+                row[3] = second(CP.iP, CP.iDmass, CP.iT, CP.iDmass, CP.iT)
             if order > 0 and temperature_partials:
-                row[2] = s.first_partial_deriv(CP.iP, CP.iT, CP.iDmass)
+                row[2] = first(CP.iP, CP.iT, CP.iDmass)
             if order > 1 and temperature_partials:
-                row[4] = s.second_partial_deriv(CP.iP, CP.iDmass, CP.iT, CP.iT, CP.iDmass)
-                row[5] = s.second_partial_deriv(CP.iP, CP.iT, CP.iDmass, CP.iT, CP.iDmass)
-            rows.append(row)
+                row[4] = second(CP.iP, CP.iDmass, CP.iT, CP.iT, CP.iDmass)
+                row[5] = second(CP.iP, CP.iT, CP.iDmass, CP.iT, CP.iDmass)
         self.property_calls += len(rho)
-        return np.array(rows)
+        return rows
 
     def pressure(self, rho, temperature):
         """Liquid pressure p(rho, T) from the EOS (density-temperature inputs, no flash)."""

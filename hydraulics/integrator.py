@@ -55,8 +55,6 @@ STAGNATION = 1e4
 #: Newton accepts a point whose update is below this fraction of the tolerance (its remainder is quadratically
 #: smaller), or below the tolerance and no longer halving.
 ACCEPTED_REMAINDER = 1e-2
-#: the balance's Newton jets before their first evaluation (the tape reads no equation of state then)
-_NO_EOS = np.zeros((N_UNKNOWNS, K.EOS_COLUMNS))
 
 
 class StepError(RuntimeError):
@@ -143,10 +141,14 @@ class StageSolver:
         return eos
 
     @staticmethod
-    def _evaluate(jets, rho, eos, x: float, m_known, beta_h: float, u: float):
+    def _inputs(jets, rho, x: float, m_known, beta_h: float, u: float) -> None:
+        """Fill the input values of the balance on ``jets``: the stage's inputs at liquid densities rho."""
+        jets.v[:BALANCE_INPUTS] = [*rho, x, *m_known, beta_h, *Circuit.openings(u)]
+
+    def _evaluate(self, jets, rho, eos, x: float, m_known, beta_h: float, u: float):
         """The balance on ``jets`` at the stage inputs and the equation of state ``eos`` at rho: views of the
         outputs (values, d, e)."""
-        jets.v[:BALANCE_INPUTS] = [*rho, x, *m_known, beta_h, *Circuit.openings(u)]
+        self._inputs(jets, rho, x, m_known, beta_h, u)
         return jets.evaluate(eos)
 
     def _expansion(self, rho: np.ndarray, towards: np.ndarray | None = None) -> Expansion:
@@ -176,7 +178,7 @@ class StageSolver:
         with no expansion, CoolProp's at ``rho``.
         """
         jets = self.seeded
-        self._evaluate(jets, (0.0, 0.0, 0.0), _NO_EOS, x, m_known, beta_h, u)
+        self._inputs(jets, (0.0, 0.0, 0.0), x, m_known, beta_h, u)       # the kernel sets the densities
         rho = np.array(rho, dtype=float)
         if expansion is None:
             try:
@@ -187,8 +189,8 @@ class StageSolver:
                 rho, fallback = np.array(fallback, dtype=float), None
                 expansion = self._expansion(rho)
         e_prev = math.inf
+        centred = rho.tolist() == expansion.rho.tolist()    # then the first step is Newton's for CoolProp's equations
         for _ in range(self.max_iterations):
-            centred = (rho == expansion.rho).all()        # the first step is Newton's for CoolProp's equations
             reached = rho.copy()
             status, e = K.newton_on_expansion(self.tape.program, expansion.rho, expansion.eos, jets.v, jets.d,
                                               jets.e, self.residual_slot, reached, self.p_floor, self.tolerance,
@@ -198,6 +200,7 @@ class StageSolver:
                 if fallback is None:
                     raise StepError("circuit equations not defined at the initial guess")
                 rho, fallback = np.array(fallback, dtype=float), None
+                centred = rho.tolist() == expansion.rho.tolist()
                 continue
             if status == K.SINGULAR:
                 raise StepError("singular Newton matrix")
@@ -208,7 +211,7 @@ class StageSolver:
                     return expansion
                 e_prev = e
             expansion = self._expansion(reached, rho)
-            rho = expansion.rho
+            rho, centred = expansion.rho, True
         raise StepError(f"Newton did not converge in {self.max_iterations} iterations "
                         f"(pressures {expansion.eos[:, 0].tolist()} Pa)")
 

@@ -222,8 +222,8 @@ def newton_on_expansion(program, centre, eos_centre, v, d, e, residual_slot, rho
 
     Each iteration: R and J = ∂R/∂ρ_l in one evaluation, the step s = -J⁻¹ R, scaled by alpha <= 1 so that no
     pressure falls by more than 90 % (p_i + p_ρ,i s_i >= 0.1 p_i); a step to where the pressures are not positive
-    or R is not finite is halved.  Stops when e = max |p_ρ,i s_i| / max(p_i, p_floor), the relative pressure
-    update of a full step, is below ``tolerance`` and has stopped halving, or below 1e-3 of it, or after
+    or R is not finite is halved.  Stops after a full step whose e = max |p_ρ,i s_i| / max(p_i, p_floor), the
+    relative pressure update, is below ``tolerance`` (Newton's remainder is quadratically smaller), or after
     max_iterations; before the first step if its e is below ``accepted`` (rho unchanged).  Returns (status: CONVERGED (the iterations ran), UNDEFINED (not at the start rho) or
     SINGULAR; e of the first step (inf if it was damped): at rho = centre, the exact Newton update)."""
     n = rho.size
@@ -231,7 +231,7 @@ def newton_on_expansion(program, centre, eos_centre, v, d, e, residual_slot, rho
     step = np.zeros(n)
     jac = np.empty((n, n))
     r = np.empty((n, 1))
-    e_first = e_prev = math.inf
+    e_first = math.inf
     for iteration in range(max_iterations):
         expanded_eos(centre, eos_centre, rho, eos)
         defined = True
@@ -269,9 +269,8 @@ def newton_on_expansion(program, centre, eos_centre, v, d, e, residual_slot, rho
         for i in range(n):
             step[i] *= alpha
             rho[i] += step[i]
-        if alpha == 1.0 and (update <= 1e-3 * tolerance or tolerance >= update > 0.5 * e_prev):
+        if alpha == 1.0 and update <= tolerance:
             break
-        e_prev = update
     return CONVERGED, e_first
 
 
