@@ -53,8 +53,8 @@ N_UNKNOWNS = K.N_UNKNOWNS
 #: pressures from density-temperature inputs are resolved to ~1e-4 Pa only).
 STAGNATION = 1e4
 #: Newton accepts a point whose update is below this fraction of the tolerance (its remainder is quadratically
-#: smaller), or below the tolerance and no longer halving.
-ACCEPTED_REMAINDER = 1e-2
+#: smaller) or moves the densities by round-off only, or when the update stagnates (see STAGNATION).
+ACCEPTED_REMAINDER = 1e-4
 
 
 class StepError(RuntimeError):
@@ -170,10 +170,11 @@ class StageSolver:
         iterations on the balance with the equation of state expanded to second order about that point
         (`kernels.newton_on_expansion`, compiled).  Its first step there is Newton's step for the true
         equations, and its size, the largest relative pressure update e = max |dp_i| / max(p_i, p_T), is the
-        test of convergence: the point is the solution when e is below the tolerance and either below 1e-2 of
-        it (Newton's remainder is quadratically smaller) or no longer halving since the last point (the
-        round-off level of the equation of state); or when e stagnates below STAGNATION * tolerance (water
-        pressures from density-temperature inputs are resolved only to ~1e-4 Pa).  The iterations start at
+        test of convergence: the point is the solution when e is below ACCEPTED_REMAINDER of the tolerance
+        (Newton's remainder is quadratically smaller) or the step moves the densities by round-off only
+        (`kernels.ROUNDOFF_ULPS`), or when e no longer halves since the last point and is below STAGNATION *
+        tolerance (water pressures from density-temperature inputs are resolved only to ~1e-4 Pa).  The
+        iterations start at
         ``rho`` on ``expansion`` (a nearby stage's), or at ``fallback`` if the equations are not defined there;
         with no expansion, CoolProp's at ``rho``.
         """
@@ -194,8 +195,7 @@ class StageSolver:
             reached = rho.copy()
             status, e = K.newton_on_expansion(self.tape.program, expansion.rho, expansion.eos, jets.v, jets.d,
                                               jets.e, self.residual_slot, reached, self.p_floor, self.tolerance,
-                                              self.max_iterations, ACCEPTED_REMAINDER * self.tolerance if centred
-                                              else -1.0)
+                                              self.max_iterations, ACCEPTED_REMAINDER * self.tolerance)
             if status == K.UNDEFINED:
                 if fallback is None:
                     raise StepError("circuit equations not defined at the initial guess")
@@ -206,8 +206,7 @@ class StageSolver:
                 raise StepError("singular Newton matrix")
             if centred:
                 stagnating = e > 0.5 * e_prev
-                if (e <= self.tolerance and (e <= ACCEPTED_REMAINDER * self.tolerance or stagnating)
-                        or e <= STAGNATION * self.tolerance and stagnating):
+                if status == K.ACCEPTED or e <= STAGNATION * self.tolerance and stagnating:
                     return expansion
                 e_prev = e
             expansion = self._expansion(reached, rho)

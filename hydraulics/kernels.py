@@ -196,9 +196,11 @@ def solve(a, b):
     return x
 
 
-#: what `newton_on_expansion` found: the iterations ran; the equations are not defined at the start (no step
-#: taken); the Newton matrix is singular
-CONVERGED, UNDEFINED, SINGULAR = range(3)
+#: what `newton_on_expansion` found: the iterations ran; the start is the solution (no step taken); the
+#: equations are not defined at the start (no step taken); the Newton matrix is singular
+CONVERGED, ACCEPTED, UNDEFINED, SINGULAR = range(4)
+#: a step of at most this many units in the last place of every density is round-off
+ROUNDOFF_ULPS = 4.0
 
 
 @kernel
@@ -223,15 +225,17 @@ def newton_on_expansion(program, centre, eos_centre, v, d, e, residual_slot, rho
     Each iteration: R and J = ∂R/∂ρ_l in one evaluation, the step s = -J⁻¹ R, scaled by alpha <= 1 so that no
     pressure falls by more than 90 % (p_i + p_ρ,i s_i >= 0.1 p_i); a step to where the pressures are not positive
     or R is not finite is halved.  Stops after a full step whose e = max |p_ρ,i s_i| / max(p_i, p_floor), the
-    relative pressure update, is below ``tolerance`` (Newton's remainder is quadratically smaller), or after
-    max_iterations; before the first step if its e is below ``accepted`` (rho unchanged).  Returns (status: CONVERGED (the iterations ran), UNDEFINED (not at the start rho) or
-    SINGULAR; e of the first step (inf if it was damped): at rho = centre, the exact Newton update)."""
+    relative pressure update, is below 1e-3 of ``tolerance``, or below it and no longer halving (round-off), or
+    after max_iterations.  Returns (status, e of the first step (inf if it was damped): at rho = centre, the
+    exact Newton update); status ACCEPTED (rho unchanged) if that step is full and its e below ``accepted`` or
+    it moves no density by more than ROUNDOFF_ULPS units in the last place, else CONVERGED (the iterations
+    ran), UNDEFINED (not at the start rho) or SINGULAR."""
     n = rho.size
     eos = np.empty((n, EOS_COLUMNS))
     step = np.zeros(n)
     jac = np.empty((n, n))
     r = np.empty((n, 1))
-    e_first = math.inf
+    e_first = e_prev = math.inf
     for iteration in range(max_iterations):
         expanded_eos(centre, eos_centre, rho, eos)
         defined = True
@@ -264,13 +268,17 @@ def newton_on_expansion(program, centre, eos_centre, v, d, e, residual_slot, rho
             update = max(update, abs(dp) / max(eos[i, 0], p_floor))
         if iteration == 0 and alpha == 1.0:
             e_first = update
-            if update <= accepted:
-                break
+            roundoff = True
+            for i in range(n):
+                roundoff = roundoff and abs(step[i]) <= ROUNDOFF_ULPS * np.spacing(abs(rho[i]))
+            if update <= accepted or roundoff:
+                return ACCEPTED, e_first
         for i in range(n):
             step[i] *= alpha
             rho[i] += step[i]
-        if alpha == 1.0 and update <= tolerance:
+        if alpha == 1.0 and (update <= 1e-3 * tolerance or tolerance >= update > 0.5 * e_prev):
             break
+        e_prev = update
     return CONVERGED, e_first
 
 
