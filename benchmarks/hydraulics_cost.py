@@ -36,11 +36,13 @@ from pathlib import Path
 import numpy as np
 from _common import RESULTS, ROOT, load_scene  # noqa: E402  (puts fmu_src on sys.path)
 
-#: hydraulics/ as on main before issue 13 (186e73a, the baseline) and on main before the compiled tape
-#: (77d275b: the difference matrix, the extrapolated guess, one tangent pass in Python duals).  Earlier
-#: versions to pass with --refs: 4b9f395 (chord Newton with the merged tangent pass) and 32d001c (the balance
-#: over node arrays in numpy, measured and reverted).
-REFS = ('186e73a', '77d275b')
+#: hydraulics/ as on main before issue 13 (186e73a, the baseline), on main before the compiled tape
+#: (77d275b: the difference matrix, the extrapolated guess, one tangent pass in Python duals) and on main
+#: before Newton on the expanded equation of state (682a616: the compiled tape, chord Newton with CoolProp at
+#: every iterate; the last ref, the "vs" column).  Earlier versions to pass with --refs: 4b9f395 (chord
+#: Newton with the merged tangent pass) and 32d001c (the balance over node arrays in numpy, measured and
+#: reverted).
+REFS = ('186e73a', '77d275b', '682a616')
 SCENES = {'tyrolean_weir_coarse': 8, 'lever_cylinder': 3}      # scene -> design directions k
 FLUID = 'n-Dodecane'
 TEMPERATURES = (303.15, 313.15, 323.15)                         # K

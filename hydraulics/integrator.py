@@ -13,12 +13,13 @@ L-stable, second order) is
 
 A stage with beta = 0 makes the pressures consistent with given masses and volumes.
 
-Newton: the iterations evaluate R in floats, from a guess extrapolated linearly in time
-through the last two stages; the matrix J = M - beta h Mdot (M = dm/drho_l,
-Mdot = dmdot/drho_l) starts as the previous stage's, from its converged point, is kept
-while the updates contract fast, and is re-evaluated at the iterate (the balance with the
-unknowns seeded) after an update that does not.  The matrix only steers the iteration: the
-tangents are taken at the converged point.
+Newton: CoolProp evaluates the equation of state at the three nodes to second order, and the compiled
+iterations (`kernels.newton_on_expansion`) run on the balance with the pressures from its expansion about
+that point, each with the exact matrix J = M - beta h Mdot (M = dm/drho_l, Mdot = dmdot/drho_l) of one
+seeded evaluation; CoolProp is then called at the point reached, where the first step is Newton's for the
+true equations and its size the test of convergence.  A stage starts on the expansion of the stage before,
+from a guess extrapolated linearly in time through the last two stages.  The expansion only steers the
+iteration: the solution is tested, and the tangents are taken, on CoolProp's values at that point.
 
 Tangents: with tangent vectors carried by every input of a stage (dual numbers with
 three extra leading slots for the unknowns), one evaluation at the converged point
@@ -32,9 +33,8 @@ second derivatives in the unknowns; the chain rule through drho_l gives every st
 quantity's total ``e`` except the term Y_rho e_rho, and R = 0 along the solution gives
 e_rho = -J^-1 e_R (`kernels.implicit_tangents`).
 
-Every evaluation of the balance (floats in the iterations, the seeded one for the Newton
-matrix, the tangent pass) is one call of the compiled tape of `Circuit.balance`
-(`kernels.evaluate`), after CoolProp's values and partials at the three nodes.
+Every evaluation of the balance (the seeded ones of the Newton iterations, the tangent pass) is one run of
+the compiled tape of `Circuit.balance` (`kernels.evaluate`).
 """
 from __future__ import annotations
 
