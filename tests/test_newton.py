@@ -5,7 +5,9 @@
   does not start again from the predictor;
 * with design tangents no Jacobian is evaluated besides the Newton iterations, and every step
   ends on a fresh iteration at a point within tol of the result (the matrix of the tangent solve);
-* a restored state continues the run bit-identically, the tangents too.
+* a restored state continues the run bit-identically, the tangents too;
+* the compiled iterations with a kept matrix (`kernels.modified_newton`, its own LU substitution) take
+  the steps of the Python iterations (System.residual and LAPACK getrs) to round-off.
 """
 import tomllib
 from pathlib import Path
@@ -21,13 +23,19 @@ MODELS = Path(__file__).resolve().parents[1] / 'models'
 
 
 class RecordingSystem:
-    """A System that records the z of every residual-only and every Jacobian evaluation."""
+    """A System that records the z of every residual-only and every Jacobian evaluation.  It offers no
+    tables for the compiled iterations (`System.residual_tables`), so every iteration goes through
+    `residual` or `evaluate` (the same rule, `kernels.newton_verdict`; the compiled iterations are
+    compared with these in `test_compiled_iterations_take_the_steps_of_the_python_ones`)."""
 
     def __init__(self, system):
         self._system, self.calls = system, []
 
     def __getattr__(self, name):
         return getattr(self._system, name)
+
+    def residual_tables(self, t):
+        return None
 
     def residual(self, t, q, qd, z):
         self.calls.append(('residual', z.copy()))
@@ -123,3 +131,26 @@ def test_dense_and_sparse_factorisations_give_the_same_steps_and_tangents():
     assert runs[0][0].shape == runs[1][0].shape
     for dense, sparse in zip(*runs):
         assert np.max(np.abs(dense - sparse)) <= 1e-9 * np.max(np.abs(sparse))
+
+
+def test_compiled_iterations_take_the_steps_of_the_python_ones():
+    """The weir with tangents (dense, N = 245) and the slider-crank without: the same Newton iterations in
+    every step and the same states, tangents included, to round-off amplified by the Newton tolerance."""
+    for name, with_tangents in (('tyrolean_weir', True), ('slider_crank', False)):
+        runs = []
+        for compiled in (True, False):
+            st, rec = recorded_stepper(name, with_tangents)
+            if compiled:
+                rec.residual_tables = rec._system.residual_tables
+            counts = []
+            for _ in range(25):
+                before = st.newton_iterations
+                st.step()
+                counts.append(st.newton_iterations - before)
+            runs.append((counts, st.q.copy(), st.lam.copy(),
+                         st.tangents.dq.copy() if with_tangents else np.zeros(1), len(rec.calls)))
+        (c_counts, *c_arrays, c_calls), (p_counts, *p_arrays, p_calls) = runs
+        assert c_counts == p_counts and sum(c_counts) > 2 * 25
+        assert c_calls < p_calls                        # the compiled run did iterate without `residual`
+        for a, b in zip(c_arrays, p_arrays):
+            assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b)), name

@@ -326,6 +326,11 @@ class BodySet:
         kernels.bodies_residual(q, qd, qdd, self.floats, self.indices, self.table, out)
         return self.add_geometric_forces(q, out)
 
+    @property
+    def geometric_stiffening(self):
+        """Whether a body of the set has geometric stiffening."""
+        return bool(self._geometric)
+
     def add_geometric_forces(self, q, out):
         """out[elastic coordinates] += Σ_e N_e K_G,e q_e of every body with geometric stiffening (numpy), the part
         of the residual the kernels leave out."""

@@ -21,13 +21,18 @@ SOURCE = Path(__file__).resolve().parent / 'kernels.py'
 def float64_signatures():
     """The float64 argument types of the kernels the engine calls from Python: state, packed bodies, state
     slices, dense invariants, marker jets and the tables of `System` C-contiguous (`bodies.BodySet`, `Body.motion`,
-    `Invariants.kernel_arrays`, `ConstraintSet`, `forces.ForceTables`), CSR, table and marker indices int64.
+    `Invariants.kernel_arrays`, `ConstraintSet`, `forces.ForceTables`), CSR, table and marker indices int64, the
+    iteration matrix's LU as LAPACK getrf gives it (Fortran order, int32 pivots).
     (numba types, not strings: numba files a kernel compiled for a string signature under another
     cache key than the same kernel compiled as a callee.)"""
     from numba import types as t
     V, M, T, I, I2 = t.float64[::1], t.float64[:, ::1], t.float64[:, :, ::1], t.int64[::1], t.int64[:, ::1]
     B = t.boolean[:, ::1]
+    MF, I32 = t.float64[::1, :], t.int32[::1]          # LAPACK getrf's LU (Fortran order) and pivots
     csr = (V, I, I)
+    #: the tables of `system_residual` between the state (q, q̇, q̈, λ) and F (`System.residual_tables`)
+    residual_tables = (V, I, I2, I2, I2, I2, V, M, T, B, I2, I, I, I, V, V, V, M, I2, I, t.float64, t.float64,
+                       I, M, I2, I2, M, I2, M)
     return {                 # the most expensive first (bodies_jacobian: about half of the compile)
         'bodies_jacobian': [(V, V, V, V, I, I2, V, V, V, V)],
         'body_terms': [(V,) * 8 + (t.float64, V, M, M, T) + csr * 3 + (M, M, t.float64, t.float64)],
@@ -41,8 +46,11 @@ def float64_signatures():
                               t.boolean)],
         'actuator_kinematics': [(M, M, T, T, t.int64, t.int64)],
         'actuator_length_hessian': [(M, T, M, M, T, B, t.int64, t.int64)],
-        'system_residual': [(V, V, V, V, V, I, I2, I2, I2, I2, V, M, T, B, I2, I, I, I, V, V, V, M, I2, I,
-                             t.float64, t.float64, I, M, I2, I2, M, I2, M, V)],
+        'system_residual': [(V, V, V, V) + residual_tables + (V,)],
+        'modified_newton': [(V, V, t.float64, t.float64, V, MF, I32, V, t.int64, t.int64, t.float64, t.boolean)
+                            + residual_tables],
+        'newton_verdict': [(V, t.int64, t.boolean, t.boolean, t.boolean, t.float64, t.int64)],
+        'lu_solve_into': [(MF, I32, V, V)],
         'actuator_force': [(t.float64,) * 6],
         'newton_update': [(V, V, V, t.int64)],
         'scaled_correction': [(V, V, t.int64)],

@@ -246,41 +246,40 @@ class GeneralizedAlpha:
 
         reuse: modified Newton — start from the factorised matrix of an earlier step, refresh it
         at the current iterate when it contracts slower than 0.2 per iteration or makes the
-        correction grow.  Otherwise full Newton.  With tangents the step
-        ends on an exact iteration (see the module doc)."""
-        n = self.sys.n
+        correction grow.  Otherwise full Newton.  With tangents the step ends on an exact iteration
+        (see the module doc).  The rule after each iteration is `kernels.newton_verdict`; the iterations
+        with a kept dense matrix run in one call (`kernels.modified_newton`) unless a body has geometric
+        stiffening, whose forces only `System.residual` adds."""
+        n, k = self.sys.n, kernels
         exact_wanted = self.tangents is not None
         z = z0.copy()
-        err_hist, refresh = [], self._factor is None or not reuse
-        for it in range(1, self.max_iter + 1):
-            q = q_pred + self.beta_p * z[:n]
-            qd = qd_pred + self.gamma_p * z[:n]
-            fresh = refresh
-            F = self._refresh_jacobian(t1, q, qd, z) if fresh else self.sys.residual(t1, q, qd, z)
-            err = self._factor.correct(F, z, n)
-            if not err == err:                     # NaN: F or the correction not finite
+        errors = np.zeros(self.max_iter)
+        tables = self.sys.residual_tables(t1) if self.dense else None
+        it, refresh = 0, self._factor is None or not reuse
+        while it < self.max_iter:
+            start, fresh = it, refresh
+            if fresh or tables is None:
+                q, qd = q_pred + self.beta_p * z[:n], qd_pred + self.gamma_p * z[:n]
+                F = self._refresh_jacobian(t1, q, qd, z) if fresh else self.sys.residual(t1, q, qd, z)
+                errors[it] = self._factor.correct(F, z, n)
+                it += 1
+                verdict = k.NEWTON_NONFINITE if np.isnan(errors[it - 1]) else \
+                    k.newton_verdict(errors, it, fresh, exact_wanted, reuse, self.tol, self.max_iter)
+            else:
+                verdict, it = k.modified_newton(q_pred, qd_pred, self.beta_p, self.gamma_p, z, *self._factor.lu,
+                                                errors, it, self.max_iter, self.tol, exact_wanted, *tables)
+            self.newton_iterations += it - start
+            if verdict == k.NEWTON_NONFINITE:          # z untouched: the residual or its correction at z
+                q, qd = q_pred + self.beta_p * z[:n], qd_pred + self.gamma_p * z[:n]
+                F = self.sys.residual(t1, q, qd, z)
                 self._check_finite(F, "residual", t1)
                 self._check_finite(-self._factor.solve(F), "Newton correction", t1)
-            self.newton_iterations += 1
-            err_hist.append(err)
-            # converged, or (exact Newton) stagnating at the round-off floor below √tol
-            converged = err <= self.tol
-            if (converged and (fresh or not exact_wanted or it == self.max_iter)) or \
-                    (fresh and it > 1 and err >= 0.5 * err_hist[-2] and err <= np.sqrt(self.tol)):
-                return z, err_hist, fresh and converged
-            if converged:                          # tangents: one more iteration, with S at z
-                refresh = True
-                continue
-            if not fresh and it > 1 and err > err_hist[-2]:
-                refresh = True                     # the kept matrix diverges: a fresh one at this iterate
-                continue
-            if it >= 4 and err > 1e3 * err_hist[0]:
+            if verdict == k.NEWTON_CONVERGED:
+                return z, errors[:it].tolist(), fresh and errors[it - 1] <= self.tol
+            if verdict == k.NEWTON_FAILED:
                 break
-            # modified Newton: a new Jacobian when the old one contracts too slowly; with tangents
-            # also for the iteration expected to be the last (correction err²/err_prev ≤ tol)
-            theta = err / err_hist[-2] if it > 1 else None
-            refresh = not reuse or (theta is not None and (theta > 0.2 or exact_wanted and theta * err <= self.tol))
-        return None, err_hist, False
+            refresh = verdict == k.NEWTON_REFRESH
+        return None, errors[:it].tolist(), False
 
     def _check_deformation(self):
         """Linear FFRF holds for small elastic deformation: warn once beyond 20 % of a body's

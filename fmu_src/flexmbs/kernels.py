@@ -28,7 +28,9 @@ its content digest (never import it directly: see `compiled.py`).
   forces, constraint rows and forces), on the tables the Python classes pack once;
 * `scatter_add`, `weighted_scatter`: sums into a vector and into the iteration matrix
   (`system.System`);
-* `scaled_correction`, `newton_update`: the Newton update and its convergence measure (`integrator.py`).
+* `scaled_correction`, `newton_update`: the Newton update and its convergence measure (`integrator.py`);
+* `newton_verdict`, `modified_newton`, `lu_solve_into`: the rule of the Newton iteration, and its iterations
+  with a kept matrix in one call (`integrator.py`).
 """
 import numba
 import numpy as np
@@ -872,3 +874,97 @@ def newton_update(F, dz, z, n):
         z[i] += dz[i]
     return scaled_correction(dz, z, n)
 
+
+
+@kernel
+def lu_solve_into(lu, piv, b, x):
+    """x = S⁻¹ b from LAPACK getrf's factors of S: `lu` Fortran-ordered with the unit lower L below the
+    diagonal and U on and above it, `piv` the 0-based row interchanges (S = P L U); forward and back
+    substitution column by column, skipping zero entries as the reference BLAS dtrsv does."""
+    N = len(b)
+    for i in range(N):
+        x[i] = b[i]
+    for i in range(N):
+        p = piv[i]
+        if p != i:
+            x[i], x[p] = x[p], x[i]
+    for j in range(N):
+        xj = x[j]
+        if xj != 0.0:
+            for i in range(j + 1, N):
+                x[i] -= lu[i, j] * xj
+    for j in range(N - 1, -1, -1):
+        if x[j] != 0.0:
+            x[j] /= lu[j, j]
+            xj = x[j]
+            for i in range(j):
+                x[i] -= lu[i, j] * xj
+
+
+#: what a Newton iteration leads to (`newton_verdict`)
+NEWTON_CONTINUE, NEWTON_REFRESH, NEWTON_CONVERGED, NEWTON_FAILED, NEWTON_NONFINITE = 0, 1, 2, 3, 4
+
+
+@kernel
+def newton_verdict(errors, it, fresh, exact_wanted, reuse, tol, max_iter):
+    """The rule of the generalized-α Newton iteration (`integrator.GeneralizedAlpha._newton`) after iteration
+    `it` (1-based) with scaled corrections errors[:it], made with a `fresh` matrix or a kept one:
+    CONVERGED if e ≤ tol (with tangents wanted, on a fresh iteration only, or at the last allowed one) or if a
+    fresh iteration stagnates (e ≥ e_prev/2) below √tol; REFRESH for one more iteration with a fresh matrix if
+    e ≤ tol on a kept one (tangents wanted), if a kept matrix makes e grow, without `reuse`, or if
+    θ = e/e_prev > 0.2 (contracting too slowly) or, with tangents wanted, θ e ≤ tol (the expected last
+    iteration); FAILED after max_iter iterations or if e > 1e3 e_1 from the 4th on; else CONTINUE."""
+    err = errors[it - 1]
+    previous = errors[it - 2] if it > 1 else np.inf
+    converged = err <= tol
+    if (converged and (fresh or not exact_wanted or it == max_iter)) or \
+            (fresh and it > 1 and err >= 0.5 * previous and err <= np.sqrt(tol)):
+        return NEWTON_CONVERGED
+    if converged or (not fresh and it > 1 and err > previous):
+        return NEWTON_REFRESH
+    if it == max_iter or (it >= 4 and err > 1e3 * errors[0]):
+        return NEWTON_FAILED
+    if not reuse:
+        return NEWTON_REFRESH
+    if it > 1:
+        theta = err / previous
+        if theta > 0.2 or (exact_wanted and theta * err <= tol):
+            return NEWTON_REFRESH
+    return NEWTON_CONTINUE
+
+
+@kernel
+def modified_newton(q_pred, qd_pred, beta_p, gamma_p, z, lu, piv, errors, it, max_iter, tol, exact_wanted,
+                    body_floats, body_indices, body_table, R_idx, p_idx, e_idx, delta, y0, L, valid, cols,
+                    eq, a, b, c, cd, cdd, offset, norm_p, constraint_rows, alpha, beta,
+                    point_marker, point_value, torque_p, torque_node, torque_value, act_markers, act_table):
+    """Newton iterations on z = [q̈, λ] with the kept factorised iteration matrix (lu, piv of getrf), from
+    iteration it + 1 on, until `newton_verdict` says other than CONTINUE: each one q = q_pred + β' q̈,
+    q̇ = q̇_pred + γ' q̈, F = `system_residual` (the tables after the state), z += −S⁻¹F (`newton_update`),
+    its scaled correction into errors.  Returns (verdict, it); NONFINITE (z untouched) if F or the
+    correction is not finite."""
+    n, N = len(q_pred), len(z)
+    q, qd, qdd, lam = np.empty(n), np.empty(n), np.empty(n), np.empty(N - n)
+    F, dz = np.empty(N), np.empty(N)
+    while True:
+        for i in range(n):
+            q[i] = q_pred[i] + beta_p * z[i]
+            qd[i] = qd_pred[i] + gamma_p * z[i]
+            qdd[i] = z[i]
+        for i in range(N - n):
+            lam[i] = z[n + i]
+        F[:] = 0.0
+        system_residual(q, qd, qdd, lam, body_floats, body_indices, body_table, R_idx, p_idx, e_idx, delta, y0, L,
+                        valid, cols, eq, a, b, c, cd, cdd, offset, norm_p, constraint_rows, alpha, beta,
+                        point_marker, point_value, torque_p, torque_node, torque_value, act_markers, act_table, F)
+        lu_solve_into(lu, piv, F, dz)
+        for i in range(N):
+            dz[i] = -dz[i]
+        err = newton_update(F, dz, z, n)
+        it += 1
+        if err != err:
+            return NEWTON_NONFINITE, it
+        errors[it - 1] = err
+        verdict = newton_verdict(errors, it, False, exact_wanted, True, tol, max_iter)
+        if verdict != NEWTON_CONTINUE:
+            return verdict, it

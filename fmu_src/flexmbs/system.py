@@ -129,14 +129,23 @@ class System:
         if jacobian:
             self._trip.start()
             self.bodyset.jacobian(q, qd, qdd, F, *(self._trip.slot(kind, *self.bodyset.pattern) for kind in KINDS))
-        bodies_markers_terms, constraint_rows = self._residual_tables[jacobian]
-        kernels.system_residual(q, qd, qdd, lam, *bodies_markers_terms, *self.constraints.coefficients(t),
-                                *constraint_rows, self.alpha_B, self.beta_B, *self.force_tables.at(t), F)
+        kernels.system_residual(q, qd, qdd, lam, *self._kernel_tables(t, jacobian), F)
         if jacobian:
             self._jacobian(t, q, qd, qdd, lam)
         else:
             self.bodyset.add_geometric_forces(q, F)
         return F
+
+    def _kernel_tables(self, t, jacobian):
+        bodies_markers_terms, constraint_rows = self._residual_tables[jacobian]
+        return (*bodies_markers_terms, *self.constraints.coefficients(t), *constraint_rows, self.alpha_B,
+                self.beta_B, *self.force_tables.at(t))
+
+    def residual_tables(self, t):
+        """The arguments of `kernels.system_residual` between the state (q, q̇, q̈, λ) and F at time t, for the
+        compiled Newton iterations (`kernels.modified_newton`); None if a body has geometric stiffening, whose
+        forces the kernel leaves out (`residual` adds them)."""
+        return None if self.bodyset.geometric_stiffening else self._kernel_tables(t, False)
 
     def _jacobian(self, t, q, qd, qdd, lam):
         """The Jacobian data of the markers' forces and of the constraints at (t, q, q̇, q̈, λ) into the triplets,
@@ -164,17 +173,19 @@ class System:
         csc_pos = np.empty_like(order)
         csc_pos[order] = np.arange(len(order))
         indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=N))])
+        # dense S column-major (Fortran order), as LAPACK's getrf factors it in place without a copy
+        column_major = np.concatenate([trip.cols[k] * N + trip.rows[k] for k in KINDS])
         self._structure = dict(pos=csc_pos[pos], indices=rows[order], indptr=indptr, nnz=len(uniq),
-                               flat=keys_all)
+                               flat=column_major)
 
     def iteration_matrix(self, beta_p, gamma_p, dense=False):
-        """S = J_z + γ' J_q̇ + β' J_q from the last `evaluate`."""
+        """S = J_z + γ' J_q̇ + β' J_q from the last `evaluate`: dense (Fortran-ordered) or CSC."""
         trip, st = self._trip, self._structure
         data = np.zeros(self.N * self.N if dense else st['nnz'])
         kernels.weighted_scatter(data, st['flat'] if dense else st['pos'], trip.values('q'), trip.values('qd'),
                                  trip.values('z'), float(beta_p), float(gamma_p))
         if dense:
-            return data.reshape(self.N, self.N)
+            return data.reshape((self.N, self.N), order='F')
         return sp.csc_matrix((data, st['indices'], st['indptr']), shape=(self.N, self.N))
 
     def state_jacobian_times(self, dq, dqd):
