@@ -3,7 +3,7 @@
 * `kernels.actuator_kinematics`: ℓ and ℓ̇ against |y2 − y1| and e·(ẏ2 − ẏ1) of the marker jets
   in numpy; ℓ_q, ℓ̇_q against complex-step derivatives of those values with respect to q
   (and ℓ_q against ∂ℓ̇/∂q̇); `kernels.actuator_length_hessian` against the complex-step
-  derivative of ℓ_q.
+  derivative of ℓ_q.  `Actuator.motion` (the jets of its two markers only) gives the same four results.
 * `kernels.scatter_add` against np.add.at; the iteration matrix of `System` (dense and sparse,
   `kernels.weighted_scatter`) against J_z + γ' J_q̇ + β' J_q from the dense Jacobians.
 * The residual (`kernels.system_residual` on the tables packed at build) follows an actuator's k, c and
@@ -58,6 +58,14 @@ def test_actuator_kinematics_match_the_marker_jets(state, actuator):
     np.testing.assert_allclose(summed(l_q), ref_l_q, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(summed(ld_q), ref_ld_q, rtol=1e-12, atol=1e-13)
     np.testing.assert_allclose(summed(l_q), ref_ld_qd, rtol=1e-12, atol=1e-14)
+
+
+def test_actuator_motion_from_its_own_markers_is_its_kinematics(state, actuator):
+    system, q, qd, _ = state
+    qdd = np.random.default_rng(3).standard_normal(system.n)
+    full = actuator.kinematics(system.jets(q, qd, qdd))
+    for a, b in zip(actuator.motion(q, qd, qdd), full):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_actuator_length_hessian_is_the_derivative_of_its_gradient(state, actuator):

@@ -51,6 +51,7 @@ def float64_signatures():
                             + residual_tables],
         'newton_verdict': [(V, t.int64, t.boolean, t.boolean, t.boolean, t.float64, t.int64)],
         'lu_solve_into': [(MF, I32, V, V)],
+        'stress_with_tangents': [(I, I, V, V, M, M, V, M, V, M)],
         'actuator_force': [(t.float64,) * 6],
         'newton_update': [(V, V, V, t.int64)],
         'scaled_correction': [(V, V, t.int64)],

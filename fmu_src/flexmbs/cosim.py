@@ -144,14 +144,14 @@ class MechanismStepper:
         if self.actuator is None:
             return 0.0, 0.0
         st = self.stepper
-        return self.actuator.kinematics(self.built.system.jets(st.q, st.qd, st.qdd))[:2]
+        return self.actuator.motion(st.q, st.qd, st.qdd)[:2]
 
     def kinematics_tangents(self):
         """∇ℓ, ∇ℓ̇ (k,) each."""
         if self.actuator is None or not self.k:
             return np.zeros(self.k), np.zeros(self.k)
         st, tg = self.stepper, self.tangents
-        return self.actuator.length_tangents(self.built.system.jets(st.q, st.qd, st.qdd), tg.dq, tg.dqd)
+        return self.actuator.length_tangents(self.actuator.motion(st.q, st.qd, st.qdd), tg.dq, tg.dqd)
 
     @property
     def stroke(self):

@@ -99,12 +99,19 @@ class Actuator:
         self.input_force = 0.0
 
     def bind(self, ms):
+        self.markerset = ms
         self.i1, self.i2 = ms.index[id(self.m1)], ms.index[id(self.m2)]
         self.idx = np.concatenate([ms.cols[self.i1], ms.cols[self.i2]])
 
     def kinematics(self, jets):
-        """ℓ, ℓ̇ and their partials ℓ_q (= ℓ̇_q̇), ℓ̇_q over `idx` (`kernels.actuator_kinematics`)."""
+        """ℓ, ℓ̇ and their partials ℓ_q (= ℓ̇_q̇), ℓ̇_q over `idx` from the jets of all markers
+        (`kernels.actuator_kinematics`)."""
         return kernels.actuator_kinematics(jets.y, jets.yd, jets.J, jets.yd_q, self.i1, self.i2)
+
+    def motion(self, q, qd, qdd):
+        """`kinematics` at global q, q̇, q̈ from the jets of the actuator's two markers only."""
+        jets = self.markerset.jets(q, qd, qdd, rows=(self.i1, self.i2))
+        return kernels.actuator_kinematics(jets.y, jets.yd, jets.J, jets.yd_q, 0, 1)
 
     def external_force(self, t):
         """u = input_force + force_function(t) (the function's value kept for the last t asked)."""
@@ -117,14 +124,15 @@ class Actuator:
         """F = −k(ℓ − ℓ0) − c ℓ̇ + u(t) (`kernels.actuator_force`)."""
         return kernels.actuator_force(self.k, self.c, self.l0, self.external_force(t), length, velocity)
 
-    def parameter_pseudo_load(self, jets, tangents):
-        """−∇F ∂ℓ/∂q over `idx` (k × len(idx)) for the tangents of u, k, c at fixed motion."""
-        length, velocity, l_q, _ = self.kinematics(jets)
+    def parameter_pseudo_load(self, motion, tangents):
+        """−∇F ∂ℓ/∂q over `idx` (k × len(idx)) for the tangents of u, k, c at fixed motion (`motion`, the
+        result of `kinematics`)."""
+        length, velocity, l_q, _ = motion
         return -np.outer(tangents.force(self, length, velocity), l_q)
 
-    def length_tangents(self, jets, dq, dqd):
-        """∇ℓ = ℓ_q ∇q and ∇ℓ̇ = ℓ̇_q ∇q + ℓ_q ∇q̇ for tangents dq, dqd (k × n)."""
-        _, _, l_q, ld_q = self.kinematics(jets)
+    def length_tangents(self, motion, dq, dqd):
+        """∇ℓ = ℓ_q ∇q and ∇ℓ̇ = ℓ̇_q ∇q + ℓ_q ∇q̇ for tangents dq, dqd (k × n) at `motion` (`kinematics`)."""
+        _, _, l_q, ld_q = motion
         return dq[:, self.idx] @ l_q, dq[:, self.idx] @ ld_q + dqd[:, self.idx] @ l_q
 
     def jacobian(self, t, jets, ms, q, qd):

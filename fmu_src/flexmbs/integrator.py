@@ -169,11 +169,9 @@ class GeneralizedAlpha:
         for j, bodies in enumerate(tg.body_sets(self.sys.bodies)):
             if bodies is not None:
                 bodies.residual(*state, P[j])
-        jets = None
         for act, at in tg.actuator_tangents.items():
             if at.nonzero():
-                jets = jets or self.sys.jets(q, qd, qdd)
-                np.add.at(P, (slice(None), act.idx), act.parameter_pseudo_load(jets, at))
+                np.add.at(P, (slice(None), act.idx), act.parameter_pseudo_load(act.motion(q, qd, qdd), at))
         return P
 
     # ----------------------------------------------------------------------------- initial values

@@ -30,7 +30,9 @@ its content digest (never import it directly: see `compiled.py`).
   (`system.System`);
 * `scaled_correction`, `newton_update`: the Newton update and its convergence measure (`integrator.py`);
 * `newton_verdict`, `modified_newton`, `lu_solve_into`: the rule of the Newton iteration, and its iterations
-  with a kept matrix in one call (`integrator.py`).
+  with a kept matrix in one call (`integrator.py`);
+* `stress_with_tangents`: the von Mises stress at the recovery points with its design tangents
+  (`responses.py`).
 """
 import numba
 import numpy as np
@@ -968,3 +970,27 @@ def modified_newton(q_pred, qd_pred, beta_p, gamma_p, z, lu, piv, errors, it, ma
         verdict = newton_verdict(errors, it, False, exact_wanted, True, tol, max_iter)
         if verdict != NEWTON_CONTINUE:
             return verdict, it
+
+
+@kernel
+def stress_with_tangents(indptr, indices, s_sigma, s_tau, ds_sigma, ds_tau, qf, dqf, seq, dseq):
+    """Von Mises stress at the recovery points p and its tangents in k directions, on one CSR pattern
+    (indptr, indices) of S_σ, S_τ (values s_sigma, s_tau) and of their design tangents (ds_sigma, ds_tau,
+    (k, nnz), zero rows for directions that leave the body's invariants unchanged):
+    σ = S_σ q_f, τ = S_τ q_f, σ_eq = √(σ² + 3τ²) into seq; ∇σ = S_σ ∇q_f + ∇S_σ q_f (∇τ alike),
+    ∇σ_eq = (σ∇σ + 3τ∇τ)/σ_eq (0 where σ_eq = 0) into dseq (k, P); ∇q_f = dqf (k, nf)."""
+    k = dqf.shape[0]
+    for p in range(len(indptr) - 1):
+        sig = tau = 0.0
+        for c in range(indptr[p], indptr[p + 1]):
+            sig += s_sigma[c] * qf[indices[c]]
+            tau += s_tau[c] * qf[indices[c]]
+        e = np.sqrt(sig * sig + 3.0 * tau * tau)
+        seq[p] = e
+        for d in range(k):
+            dsig = dtau = 0.0
+            for c in range(indptr[p], indptr[p + 1]):
+                i = indices[c]
+                dsig += s_sigma[c] * dqf[d, i] + ds_sigma[d, c] * qf[i]
+                dtau += s_tau[c] * dqf[d, i] + ds_tau[d, c] * qf[i]
+            dseq[d, p] = (sig * dsig + 3.0 * tau * dtau) / e if e > 0.0 else 0.0

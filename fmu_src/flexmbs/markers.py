@@ -82,6 +82,7 @@ class MarkerSet:
         self.L = np.zeros((M, 3, 3))
         self.cols = np.zeros((M, N_LOCAL), dtype=int)        # global columns (0 where unused)
         self.valid = np.zeros((M, N_LOCAL), dtype=bool)
+        self._subsets = {}
         for i, m in enumerate(self.markers):
             self.y0[i], self.L[i] = m.y0, m.L
             if m.body is None:
@@ -107,10 +108,15 @@ class MarkerSet:
         ext[0, :self.n], ext[1, :self.n], ext[2, :self.n] = q, qd, qdd
         return ext[0], ext[1], ext[2]
 
-    def jets(self, q, qd, qdd):
-        """Jets of all markers at global q, q̇, q̈."""
-        return Jets(*kernels.marker_jets(*self._extend(q, qd, qdd), self.R_idx, self.p_idx, self.e_idx, self.delta,
-                                         self.y0, self.L, self.valid))
+    def jets(self, q, qd, qdd, rows=None):
+        """Jets of all markers at global q, q̇, q̈, or of the markers `rows` (a tuple of indices) only, in that
+        order."""
+        tables = (self.R_idx, self.p_idx, self.e_idx, self.delta, self.y0, self.L, self.valid)
+        if rows is not None:
+            if rows not in self._subsets:
+                self._subsets[rows] = tuple(np.ascontiguousarray(a[list(rows)]) for a in tables)
+            tables = self._subsets[rows]
+        return Jets(*kernels.marker_jets(*self._extend(q, qd, qdd), *tables))
 
     def hessian(self, jets, i, f):
         """∂²(f · y_i)/∂q² (10, 10) of marker i for a vector f (3,) (`kernels.marker_hessian`)."""

@@ -123,15 +123,15 @@ class ActuatorState(Output):
         self.actuator = actuator
 
     def values(self, stepper, built):
-        length, velocity = self.actuator.kinematics(built.system.jets(stepper.q, stepper.qd, stepper.qdd))[:2]
+        length, velocity = self.actuator.motion(stepper.q, stepper.qd, stepper.qdd)[:2]
         return np.array([length, velocity, self.actuator.force(stepper.t, length, velocity)])
 
     def tangents(self, stepper, built):
         """∇ℓ = ℓ_q ∇q, ∇ℓ̇ = ℓ̇_q ∇q + ℓ_q ∇q̇, ∇F = −k∇ℓ − c∇ℓ̇ + ∇u − ∇k (ℓ − ℓ0) − ∇c ℓ̇."""
         a, tg = self.actuator, stepper.tangents
-        jets = built.system.jets(stepper.q, stepper.qd, stepper.qdd)
-        length, velocity = a.kinematics(jets)[:2]
-        dl, dld = a.length_tangents(jets, tg.dq, tg.dqd)
+        motion = a.motion(stepper.q, stepper.qd, stepper.qdd)
+        length, velocity = motion[:2]
+        dl, dld = a.length_tangents(motion, tg.dq, tg.dqd)
         dF = -a.k * dl - a.c * dld
         if a in tg.actuator_tangents:
             dF = dF + tg.actuator_tangents[a].force(a, length, velocity)

@@ -20,26 +20,48 @@ s = Σ w exp(ρ(g − m)), rescaled when m grows; KS = m + ln(s)/ρ and
 ∇KS = Σ w exp(ρ(g − m)) ∇g / s.
 """
 import numpy as np
+import scipy.sparse as sp
 
+from .compiled import kernels
 from .fe.beam import equivalent_stress
 
 
+class StressOperator:
+    """σ_eq at the recovery points of a flexible body with its design tangents (`kernels.stress_with_tangents`):
+    S_σ, S_τ and their invariant tangents ∇S_σ, ∇S_τ per direction (`dinvs[j]`, None: unchanged in j)
+    gathered once on the union of their nonzero patterns."""
+
+    def __init__(self, body, inv, dinvs):
+        self.f_idx, self.k = body.f_idx, len(dinvs)
+        dense = [_dense(inv.S_sigma), _dense(inv.S_tau)]
+        tangents = [(_dense(d.S_sigma), _dense(d.S_tau)) for d in dinvs if d is not None]
+        pattern = sp.csr_matrix(np.any([m != 0.0 for m in dense + [m for pair in tangents for m in pair]], axis=0))
+        self.indptr, self.indices = pattern.indptr.astype(np.int64), pattern.indices.astype(np.int64)
+        rows = np.repeat(np.arange(len(self.indptr) - 1), np.diff(self.indptr))
+        self.s_sigma, self.s_tau = (np.ascontiguousarray(m[rows, self.indices]) for m in dense)
+        self.ds_sigma, self.ds_tau = np.zeros((self.k, len(rows))), np.zeros((self.k, len(rows)))
+        for j, d in enumerate(dinvs):
+            if d is not None:
+                self.ds_sigma[j] = _dense(d.S_sigma)[rows, self.indices]
+                self.ds_tau[j] = _dense(d.S_tau)[rows, self.indices]
+
+    def __call__(self, q, dq):
+        """σ_eq (P,) and its tangents (k, P) at state q with the state tangents dq (k × n)."""
+        seq, dseq = np.empty(len(self.indptr) - 1), np.empty((self.k, len(self.indptr) - 1))
+        dqf = np.ascontiguousarray(dq[:, self.f_idx]) if self.k else np.zeros((0, len(self.f_idx)))
+        kernels.stress_with_tangents(self.indptr, self.indices, self.s_sigma, self.s_tau, self.ds_sigma,
+                                     self.ds_tau, np.ascontiguousarray(q[self.f_idx], dtype=float), dqf, seq, dseq)
+        return seq, dseq
+
+
+def _dense(matrix):
+    return matrix.toarray() if sp.issparse(matrix) else np.asarray(matrix)
+
+
 def equivalent_stress_with_tangents(body, inv, dinvs, q, dq):
-    """σ_eq at every recovery point (P,) and its tangents (k, P); `dinvs[j]` may be None."""
-    qf = q[body.f_idx]
-    sig, tau = inv.S_sigma @ qf, inv.S_tau @ qf
-    seq = np.sqrt(sig * sig + 3.0 * tau * tau)
-    k = len(dinvs)
-    if not k:
-        return seq, np.zeros((0, len(seq)))
-    dqf = np.ascontiguousarray(dq[:, body.f_idx].T)            # (nf, k): all directions in one product
-    dsig, dtau = (inv.S_sigma @ dqf).T, (inv.S_tau @ dqf).T
-    for j, dinv in enumerate(dinvs):
-        if dinv is not None:
-            dsig[j] += dinv.S_sigma @ qf
-            dtau[j] += dinv.S_tau @ qf
-    safe = np.where(seq > 0.0, seq, 1.0)
-    return seq, np.where(seq > 0.0, (sig * dsig + 3.0 * tau * dtau) / safe, 0.0)
+    """σ_eq at every recovery point (P,) and its tangents (k, P); `dinvs[j]` may be None (`StressOperator`,
+    for one evaluation)."""
+    return StressOperator(body, inv, dinvs)(q, dq)
 
 
 def element_groups(body):
@@ -100,14 +122,15 @@ class StressResponses:
         self.stress_limit, self.tangents, self.k = float(stress_limit), tangents, k
         self.flexible = [(i, b) for i, b in enumerate(bodies) if b.is_flexible]
         self.ks = {b.name: KSAggregate(element_groups(b), rho, form, self.k) for _, b in self.flexible}
-        #: each flexible body's invariant tangents per direction (fixed for the run: made once, not per sample)
-        self._dinvs = {i: [tangents.dinv[j][i] for j in range(k)] if k else [] for i, _ in self.flexible}
+        #: each flexible body's stress operator with its invariant tangents (fixed for the run: made once)
+        self._stress = {i: StressOperator(b, b.inv, [tangents.dinv[j][i] for j in range(k)] if k else [])
+                        for i, b in self.flexible}
 
     def normalised_stress(self, q):
         """{body: (σ_eq/σ_lim at every recovery point (P,), its tangents (k, P))} at state q."""
         dq, out = self.tangents.dq if self.k else np.zeros((0, 0)), {}
         for i, b in self.flexible:
-            seq, dseq = equivalent_stress_with_tangents(b, b.inv, self._dinvs[i], q, dq)
+            seq, dseq = self._stress[i](q, dq)
             out[b.name] = seq / self.stress_limit, dseq / self.stress_limit
         return out
 

@@ -189,19 +189,21 @@ class System:
         return sp.csc_matrix((data, st['indices'], st['indptr']), shape=(self.N, self.N))
 
     def state_jacobian_times(self, dq, dqd):
-        """J_q ∇q + J_q̇ ∇q̇ for k tangent rows (k × n each) at once, one sparse product -> (k × N)."""
+        """J_q ∇q + J_q̇ ∇q̇ for k tangent rows (k × n each) at once, one sparse product -> (k × N); the CSR
+        matrix [J_q J_q̇] is built once, later evaluations only rewrite its data."""
         trip, st = self._trip, self._structure
         if 'state' not in st:
             keys = np.concatenate([trip.rows['q'] * (2 * self.n) + trip.cols['q'],
                                    trip.rows['qd'] * (2 * self.n) + self.n + trip.cols['qd']])
             uniq, pos = np.unique(keys, return_inverse=True)
             rows = uniq // (2 * self.n)
-            st['state'] = dict(pos=pos, indices=uniq % (2 * self.n), nnz=len(uniq),
-                               indptr=np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.N))]))
+            indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.N))])
+            st['state'] = dict(pos=pos, matrix=sp.csr_matrix((np.zeros(len(uniq)), uniq % (2 * self.n), indptr),
+                                                             shape=(self.N, 2 * self.n)))
         s = st['state']
-        data = np.zeros(s['nnz'])
-        kernels.weighted_scatter(data, s['pos'], trip.values('q'), trip.values('qd'), np.zeros(0), 1.0, 1.0)
-        J = sp.csr_matrix((data, s['indices'], s['indptr']), shape=(self.N, 2 * self.n))
+        J = s['matrix']
+        J.data[:] = 0.0
+        kernels.weighted_scatter(J.data, s['pos'], trip.values('q'), trip.values('qd'), np.zeros(0), 1.0, 1.0)
         return (J @ np.hstack([dq, dqd]).T).T
 
     def jacobian_dense(self, kind):
