@@ -47,9 +47,9 @@ def float64_signatures():
         'actuator_kinematics': [(M, M, T, T, t.int64, t.int64)],
         'actuator_length_hessian': [(M, T, M, M, T, B, t.int64, t.int64)],
         'system_residual': [(V, V, V, V) + residual_tables + (V,)],
-        'modified_newton': [(V, V, t.float64, t.float64, V, MF, I32, V, t.int64, t.int64, t.float64, t.boolean)
-                            + residual_tables],
-        'newton_verdict': [(V, t.int64, t.boolean, t.boolean, t.boolean, t.float64, t.int64)],
+        'modified_newton': [(V, V, t.float64, t.float64, V, MF, I32, V, t.int64, t.int64, t.float64, t.boolean,
+                             t.float64) + residual_tables],
+        'newton_verdict': [(V, t.int64, t.boolean, t.boolean, t.boolean, t.float64, t.int64, t.float64)],
         'lu_solve_into': [(MF, I32, V, V)],
         'stress_with_tangents': [(I, I, V, V, M, M, V, M, V, M)],
         'actuator_force': [(t.float64,) * 6],

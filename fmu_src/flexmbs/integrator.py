@@ -113,6 +113,9 @@ class GeneralizedAlpha:
     bodies; with it, ∇q, ∇q̇, ∇q̈, ∇a, ∇λ are advanced with the values.
     """
 
+    #: a kept matrix is refreshed after an iteration that contracts the correction by less than this
+    SLOWEST_CONTRACTION = 0.2
+
     def __init__(self, system, q0, qd0, h, t0=0.0, rho_inf=0.8, tol=1e-10, max_iter=25,
                  dense_limit=250, tangents=None, jacobian_reuse=True):
         if not h > 0.0:
@@ -262,10 +265,12 @@ class GeneralizedAlpha:
                 errors[it] = self._factor.correct(F, z, n)
                 it += 1
                 verdict = k.NEWTON_NONFINITE if np.isnan(errors[it - 1]) else \
-                    k.newton_verdict(errors, it, fresh, exact_wanted, reuse, self.tol, self.max_iter)
+                    k.newton_verdict(errors, it, fresh, exact_wanted, reuse, self.tol, self.max_iter,
+                                     self.SLOWEST_CONTRACTION)
             else:
                 verdict, it = k.modified_newton(q_pred, qd_pred, self.beta_p, self.gamma_p, z, *self._factor.lu,
-                                                errors, it, self.max_iter, self.tol, exact_wanted, *tables)
+                                                errors, it, self.max_iter, self.tol, exact_wanted,
+                                                self.SLOWEST_CONTRACTION, *tables)
             self.newton_iterations += it - start
             if verdict == k.NEWTON_NONFINITE:          # z untouched: the residual or its correction at z
                 q, qd = q_pred + self.beta_p * z[:n], qd_pred + self.gamma_p * z[:n]

@@ -908,13 +908,13 @@ NEWTON_CONTINUE, NEWTON_REFRESH, NEWTON_CONVERGED, NEWTON_FAILED, NEWTON_NONFINI
 
 
 @kernel
-def newton_verdict(errors, it, fresh, exact_wanted, reuse, tol, max_iter):
+def newton_verdict(errors, it, fresh, exact_wanted, reuse, tol, max_iter, slowest):
     """The rule of the generalized-α Newton iteration (`integrator.GeneralizedAlpha._newton`) after iteration
     `it` (1-based) with scaled corrections errors[:it], made with a `fresh` matrix or a kept one:
     CONVERGED if e ≤ tol (with tangents wanted, on a fresh iteration only, or at the last allowed one) or if a
     fresh iteration stagnates (e ≥ e_prev/2) below √tol; REFRESH for one more iteration with a fresh matrix if
     e ≤ tol on a kept one (tangents wanted), if a kept matrix makes e grow, without `reuse`, or if
-    θ = e/e_prev > 0.2 (contracting too slowly) or, with tangents wanted, θ e ≤ tol (the expected last
+    θ = e/e_prev > `slowest` (contracting too slowly) or, with tangents wanted, θ e ≤ tol (the expected last
     iteration); FAILED after max_iter iterations or if e > 1e3 e_1 from the 4th on; else CONTINUE."""
     err = errors[it - 1]
     previous = errors[it - 2] if it > 1 else np.inf
@@ -930,13 +930,13 @@ def newton_verdict(errors, it, fresh, exact_wanted, reuse, tol, max_iter):
         return NEWTON_REFRESH
     if it > 1:
         theta = err / previous
-        if theta > 0.2 or (exact_wanted and theta * err <= tol):
+        if theta > slowest or (exact_wanted and theta * err <= tol):
             return NEWTON_REFRESH
     return NEWTON_CONTINUE
 
 
 @kernel
-def modified_newton(q_pred, qd_pred, beta_p, gamma_p, z, lu, piv, errors, it, max_iter, tol, exact_wanted,
+def modified_newton(q_pred, qd_pred, beta_p, gamma_p, z, lu, piv, errors, it, max_iter, tol, exact_wanted, slowest,
                     body_floats, body_indices, body_table, R_idx, p_idx, e_idx, delta, y0, L, valid, cols,
                     eq, a, b, c, cd, cdd, offset, norm_p, constraint_rows, alpha, beta,
                     point_marker, point_value, torque_p, torque_node, torque_value, act_markers, act_table):
@@ -967,7 +967,7 @@ def modified_newton(q_pred, qd_pred, beta_p, gamma_p, z, lu, piv, errors, it, ma
         if err != err:
             return NEWTON_NONFINITE, it
         errors[it - 1] = err
-        verdict = newton_verdict(errors, it, False, exact_wanted, True, tol, max_iter)
+        verdict = newton_verdict(errors, it, False, exact_wanted, True, tol, max_iter, slowest)
         if verdict != NEWTON_CONTINUE:
             return verdict, it
 
