@@ -4,6 +4,8 @@
   in numpy; ℓ_q, ℓ̇_q against complex-step derivatives of those values with respect to q
   (and ℓ_q against ∂ℓ̇/∂q̇); `kernels.actuator_length_hessian` against the complex-step
   derivative of ℓ_q.  `Actuator.motion` (the jets of its two markers only) gives the same four results.
+* `kernels.lu_solve_into` (the compiled Newton iterations' substitution on LAPACK getrf's LU) against
+  numpy's solve, for a matrix that needs row interchanges;
 * `kernels.scatter_add` against np.add.at; the iteration matrix of `System` (dense and sparse,
   `kernels.weighted_scatter`) against J_z + γ' J_q̇ + β' J_q from the dense Jacobians.
 * The residual (`kernels.system_residual` on the tables packed at build) follows an actuator's k, c and
@@ -130,3 +132,16 @@ def test_residual_follows_actuator_parameters_changed_after_the_build(state, act
     scale = np.max(np.abs(before))
     np.testing.assert_allclose(after - before, expected, rtol=0, atol=1e-12 * scale)
     np.testing.assert_array_equal(system.residual(t, q, qd, z), before)
+
+
+def test_lu_substitution_solves_with_the_getrf_factors():
+    from flexmbs.integrator import GETRF
+    rng = np.random.default_rng(5)
+    S = rng.standard_normal((40, 40))
+    S[0, 0] = 0.0                                     # a zero pivot: getrf must interchange rows
+    b = rng.standard_normal(40)
+    lu, piv, info = GETRF(np.asfortranarray(S), overwrite_a=False)
+    assert info == 0 and np.any(piv != np.arange(40))
+    x = np.empty(40)
+    kernels.lu_solve_into(lu, piv, b, x)
+    np.testing.assert_allclose(x, np.linalg.solve(S, b), rtol=1e-10, atol=1e-12)
