@@ -5,8 +5,9 @@ weir_mesh_convergence.py, and any other models/ scene as it is) over ``--end-tim
 its scene step, run twice each without and with 8 design directions (`simulate`,
 `simulate_with_sensitivities`; a scene with fewer design variables cycles its seeds through
 them); the second run of each is reported.  Per step: CPU time, Newton iterations,
-residual-only evaluations (`System.residual`), evaluations with the Jacobian (`System.evaluate`)
-and iteration matrices (`System.iteration_matrix`, each one LU); for the sensitivity run also the
+the iterations with a kept matrix (residual only: Newton iterations less Jacobian evaluations; they
+run compiled, `kernels.modified_newton`, so they are not `System.residual` calls), evaluations with
+the Jacobian (`System.evaluate`) and iteration matrices (`System.iteration_matrix`, each one LU); for the sensitivity run also the
 CPU time of the invariant partials (once per run, measured by a separate `DesignPartials`) and
 the wall time of the tangent part of the steps.  Then the median CPU time of one call of each at
 a state of the run, and of the LU of the iteration matrix and one solve with it, both dense
@@ -35,7 +36,7 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 ROOT = Path(__file__).resolve().parent.parent
-COUNTED = ('residual', 'evaluate', 'iteration_matrix')
+COUNTED = ('evaluate', 'iteration_matrix')
 DIRECTIONS = 8
 
 
@@ -124,12 +125,12 @@ def least(measurements):
 def table(label, scene_name, end_time, m):
     rows, c = m['rows'], m['costs']
     lines = [f'{label}: {scene_name}, {end_time} s; CPU per step (second run of each), counts per step', '',
-             f'{"run":14s} {"steps":>6s} {"CPU [s]":>8s} {"ms/step":>8s} {"Newton":>7s} {"residual":>9s} '
+             f'{"run":14s} {"steps":>6s} {"CPU [s]":>8s} {"ms/step":>8s} {"Newton":>7s} {"kept":>9s} '
              f'{"Jacobian":>9s} {"LU":>5s} {"partials [s CPU]":>16s} {"tangents [ms/step wall]":>24s}']
     for run, row in rows.items():
         s, k, n = row['stats'], row['calls'], row['stats']['steps']
         lines.append(f'{run:14s} {int(n):6d} {row["cpu"]:8.2f} {1e3 * row["cpu"] / n:8.1f} '
-                     f'{s["newton_iterations"] / n:7.2f} {k["residual"] / n:9.2f} {k["evaluate"] / n:9.2f} '
+                     f'{s["newton_iterations"] / n:7.2f} {(s["newton_iterations"] - k["evaluate"]) / n:9.2f} {k["evaluate"] / n:9.2f} '
                      f'{k["iteration_matrix"] / n:5.2f} {row.get("partials_cpu", 0.0):16.2f} '
                      f'{1e3 * s.get("tangent_time", 0.0) / n:24.1f}')
     sens, plain = rows[f'{DIRECTIONS} directions'], rows['plain']
