@@ -3,7 +3,8 @@
 Per scene (the stand-alone Tyrolean weir with the servo drive of weir_mesh_convergence.py, and
 any other models/ scene as it is), a plain run at the scene's step size and tolerance, with every
 Newton iterate z_k = [q̈, λ] logged from the calls of `System.residual` / `System.evaluate` (the
-latter: a fresh Jacobian).  Corrections Δz_k = z_{k+1} − z_k (the last one to the step's result)
+latter: a fresh Jacobian; the run takes the Python iterations, which take the steps of the compiled
+ones, tests/test_newton.py).  Corrections Δz_k = z_{k+1} − z_k (the last one to the step's result)
 are scaled like the stepper's convergence test (`integrator.scaled_correction`).  Reported:
 
 1. iterations and Jacobians per step, also per phase of the weir's cleaning cycle;
@@ -78,6 +79,7 @@ def logged_run(built, end_time, tol=None):
     st = new_stepper(built, built.solver['step_size']).initialize()
     calls = []
     residual, evaluate = system.residual, system.evaluate
+    system.residual_tables = lambda t: None                 # every iteration through `residual` / `evaluate`
     system.residual = lambda t, q, qd, z: calls.append((z.copy(), False)) or residual(t, q, qd, z)
     system.evaluate = lambda t, q, qd, z: calls.append((z.copy(), True)) or evaluate(t, q, qd, z)
     steps = []
@@ -88,7 +90,7 @@ def logged_run(built, end_time, tol=None):
             steps.append(dict(t=st.t, iterates=list(calls), z=np.concatenate([st.qdd, st.lam]), q=st.q.copy(),
                               qd=st.qd.copy()))
     finally:
-        del system.residual, system.evaluate
+        del system.residual, system.evaluate, system.residual_tables
     return st, steps
 
 

@@ -20,7 +20,8 @@ import numpy as np
 import _common as C
 from flexmbs import outputs
 from flexmbs.integrator import GeneralizedAlpha, _Factor
-from flexmbs.responses import KSAggregate, equivalent_stress_with_tangents
+from flexmbs.compiled import kernels
+from flexmbs.responses import KSAggregate, StressOperator
 from flexmbs.sensitivity import DesignPartials, simulate_with_sensitivities
 from flexmbs.simulation import simulate
 from flexmbs.system import System
@@ -88,12 +89,13 @@ def where_the_time_goes(scene, cfg, k_max):
         ('GeneralizedAlpha.step', [GeneralizedAlpha.step]),
         ('  evaluate F + Jacobian (System.evaluate)', [System.evaluate]),
         ('  residual only (System.residual)', [System.residual]),
+        ('  iterations with a kept matrix (kernels.modified_newton)', [kernels.modified_newton.py_func]),
         ('  LU factorisations', [_Factor.__init__]),
         ('  _step_tangents', [GeneralizedAlpha._step_tangents]),
         ('    _pseudo_load (integrator.py)', [GeneralizedAlpha._pseudo_load]),
         ('    J_q, J_qd times tangents (System.state_jacobian_times)', [System.state_jacobian_times]),
         ('    LU solves (all, incl. Newton)', [_Factor.solve]),
-        ('stress tangents (responses.py, KS and outputs)', [equivalent_stress_with_tangents]),
+        ('stress tangents (responses.py, KS and outputs)', [StressOperator.__call__]),
         ('KS aggregation (KSAggregate.add)', [KSAggregate.add]),
         ('output tangents (outputs.py, incl. stress outputs)', tangent_methods),
     ]
