@@ -102,6 +102,13 @@ def replay(recording: dict) -> dict:
     return dict(cpu=cpu, calls=calls, outputs=outputs, module=sys.modules['hydraulics.cylinder'].__file__)
 
 
+def relative_difference(outputs, reference) -> float:
+    """max over the outputs of max_steps |outputs - reference| / max_steps |reference|."""
+    outputs, reference = np.array(outputs), np.array(reference)
+    scale = np.abs(reference).max(axis=0)
+    return float((np.abs(outputs - reference).max(axis=0) / np.where(scale > 0, scale, 1.0)).max())
+
+
 def compile_time() -> dict:
     """CPU and wall seconds of this checkout's kernel import into an empty kernel cache, then from the warm cache
     (fresh interpreters; `hydraulics.compiled.LOAD_CPU_SECONDS`, `LOAD_SECONDS`)."""
@@ -204,7 +211,8 @@ def main():
              f"then over {repeats} repeats in turn; ratio = baseline ({args.refs[0]}) / variant", '']
     main_ref = args.refs[-1]
     header = (f"{'scene':<22} {'k':>2} {'H [s]':>6} {'steps':>6} {'variant':<32} {'CPU [ms]':>9} {'ratio':>7} "
-              f"{'vs ' + main_ref:>11} {'CoolProp calls':>14} {'ratio':>6} {'max rel. diff':>13}")
+              f"{'vs ' + main_ref:>11} {'CoolProp calls':>14} {'ratio':>6} {'max rel. diff':>13} "
+              f"{'vs ' + main_ref:>11}")
     lines += [header, '-' * len(header)]
     report = dict(head=this, refs=args.refs, repeats=repeats, scenes={})
     with tempfile.TemporaryDirectory() as tmp:
@@ -226,20 +234,20 @@ def main():
             calls = {n: float(np.mean(rs[0]['calls'])) for n, rs in runs.items()}
             base = args.refs[0]
             base_out = np.array(runs[base][0]['outputs'])
-            scale = np.abs(base_out).max(axis=0)
-            diff = {n: float((np.abs(np.array(rs[0]['outputs']) - base_out).max(axis=0)
-                              / np.where(scale > 0, scale, 1.0)).max()) for n, rs in runs.items()}
+            diff, diff_main = ({n: relative_difference(rs[0]['outputs'], runs[ref][0]['outputs'])
+                                for n, rs in runs.items()} for ref in (base, main_ref))
             for n in variants:
                 lines.append(f"{scene:<22} {k:>2} {rec['step']:>6g} {len(base_out):>6} {n:<32} {cpu[n]:>9.2f} "
                              f"{cpu[base] / cpu[n]:>6.2f}x {cpu[main_ref] / cpu[n]:>10.2f}x "
                              f"{calls[n]:>14.1f} {calls[base] / calls[n]:>5.2f}x "
-                             f"{diff[n]:>13.1e}")
+                             f"{diff[n]:>13.1e} {diff_main[n]:>11.1e}")
                 print(lines[-1], flush=True)
             report['scenes'][scene] = dict(k=k, step=rec['step'], steps=len(base_out), cpu_ms=cpu,
                                            coolprop_calls_per_step=calls, max_relative_output_difference=diff,
+                                           max_relative_output_difference_to_last_ref=diff_main,
                                            modules={n: rs[0]['module'] for n, rs in runs.items()})
     lines += ['', "max rel. diff: largest |variant - baseline| / max |baseline| over the steps of any output "
-                  "(F, F_x, F_v and their k tangents)", '']
+                  f"(F, F_x, F_v and their k tangents); vs {main_ref}: the same against {main_ref}'s outputs", '']
     compiled = compile_time()
     report['kernel_compile'] = compiled
     lines += [f"kernels of this checkout (hydraulics/compiled.py): {compiled['cold_cpu_s']:.1f} s CPU "
