@@ -36,11 +36,13 @@ from pathlib import Path
 import numpy as np
 from _common import RESULTS, ROOT, load_scene  # noqa: E402  (puts fmu_src on sys.path)
 
-#: hydraulics/ as on main before issue 13 (186e73a, the baseline) and on main before the compiled tape
-#: (77d275b: the difference matrix, the extrapolated guess, one tangent pass in Python duals).  Earlier
-#: versions to pass with --refs: 4b9f395 (chord Newton with the merged tangent pass) and 32d001c (the balance
-#: over node arrays in numpy, measured and reverted).
-REFS = ('186e73a', '77d275b')
+#: hydraulics/ as on main before issue 13 (186e73a, the baseline), on main before the compiled tape
+#: (77d275b: the difference matrix, the extrapolated guess, one tangent pass in Python duals) and on main
+#: before Newton on the expanded equation of state (682a616: the compiled tape, chord Newton with CoolProp at
+#: every iterate; the last ref, the "vs" column).  Earlier versions to pass with --refs: 4b9f395 (chord
+#: Newton with the merged tangent pass) and 32d001c (the balance over node arrays in numpy, measured and
+#: reverted).
+REFS = ('186e73a', '77d275b', '682a616')
 SCENES = {'tyrolean_weir_coarse': 8, 'lever_cylinder': 3}      # scene -> design directions k
 FLUID = 'n-Dodecane'
 TEMPERATURES = (303.15, 313.15, 323.15)                         # K
@@ -98,6 +100,13 @@ def replay(recording: dict) -> dict:
             outputs.append(np.concatenate([[o.force, o.dforce_dstroke, o.dforce_dvelocity], o.force_tangent,
                                            o.dforce_dstroke_tangent, o.dforce_dvelocity_tangent]).tolist())
     return dict(cpu=cpu, calls=calls, outputs=outputs, module=sys.modules['hydraulics.cylinder'].__file__)
+
+
+def relative_difference(outputs, reference) -> float:
+    """max over the outputs of max_steps |outputs - reference| / max_steps |reference|."""
+    outputs, reference = np.array(outputs), np.array(reference)
+    scale = np.abs(reference).max(axis=0)
+    return float((np.abs(outputs - reference).max(axis=0) / np.where(scale > 0, scale, 1.0)).max())
 
 
 def compile_time() -> dict:
@@ -202,7 +211,8 @@ def main():
              f"then over {repeats} repeats in turn; ratio = baseline ({args.refs[0]}) / variant", '']
     main_ref = args.refs[-1]
     header = (f"{'scene':<22} {'k':>2} {'H [s]':>6} {'steps':>6} {'variant':<32} {'CPU [ms]':>9} {'ratio':>7} "
-              f"{'vs ' + main_ref:>11} {'CoolProp calls':>14} {'ratio':>6} {'max rel. diff':>13}")
+              f"{'vs ' + main_ref:>11} {'CoolProp calls':>14} {'ratio':>6} {'max rel. diff':>13} "
+              f"{'vs ' + main_ref:>11}")
     lines += [header, '-' * len(header)]
     report = dict(head=this, refs=args.refs, repeats=repeats, scenes={})
     with tempfile.TemporaryDirectory() as tmp:
@@ -224,20 +234,20 @@ def main():
             calls = {n: float(np.mean(rs[0]['calls'])) for n, rs in runs.items()}
             base = args.refs[0]
             base_out = np.array(runs[base][0]['outputs'])
-            scale = np.abs(base_out).max(axis=0)
-            diff = {n: float((np.abs(np.array(rs[0]['outputs']) - base_out).max(axis=0)
-                              / np.where(scale > 0, scale, 1.0)).max()) for n, rs in runs.items()}
+            diff, diff_main = ({n: relative_difference(rs[0]['outputs'], runs[ref][0]['outputs'])
+                                for n, rs in runs.items()} for ref in (base, main_ref))
             for n in variants:
                 lines.append(f"{scene:<22} {k:>2} {rec['step']:>6g} {len(base_out):>6} {n:<32} {cpu[n]:>9.2f} "
                              f"{cpu[base] / cpu[n]:>6.2f}x {cpu[main_ref] / cpu[n]:>10.2f}x "
                              f"{calls[n]:>14.1f} {calls[base] / calls[n]:>5.2f}x "
-                             f"{diff[n]:>13.1e}")
+                             f"{diff[n]:>13.1e} {diff_main[n]:>11.1e}")
                 print(lines[-1], flush=True)
             report['scenes'][scene] = dict(k=k, step=rec['step'], steps=len(base_out), cpu_ms=cpu,
                                            coolprop_calls_per_step=calls, max_relative_output_difference=diff,
+                                           max_relative_output_difference_to_last_ref=diff_main,
                                            modules={n: rs[0]['module'] for n, rs in runs.items()})
     lines += ['', "max rel. diff: largest |variant - baseline| / max |baseline| over the steps of any output "
-                  "(F, F_x, F_v and their k tangents)", '']
+                  f"(F, F_x, F_v and their k tangents); vs {main_ref}: the same against {main_ref}'s outputs", '']
     compiled = compile_time()
     report['kernel_compile'] = compiled
     lines += [f"kernels of this checkout (hydraulics/compiled.py): {compiled['cold_cpu_s']:.1f} s CPU "

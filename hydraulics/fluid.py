@@ -77,25 +77,28 @@ class Fluid:
             d = d + y.d * s.first_partial_deriv(out, iy, ix)
         return r if isinstance(d, float) else Dual(r, d)
 
-    def eos(self, rho, temperature: float, order: int) -> np.ndarray:
+    def eos(self, rho, temperature: float, order: int, temperature_partials: bool = True) -> np.ndarray:
         """The equation of state at liquid densities rho (density-temperature inputs, no flash), one row per
         density: p, (dp/drho)_T, (dp/dT)_rho, d2p/drho2, d2p/drhodT, d2p/dT2 (order 0: p only, 1: and the first
-        partials, 2: and the second; the rest zero).  Raises ValueError where CoolProp has no state."""
+        partials, 2: and the second; the rest zero; the partials in T zero too unless ``temperature_partials``).
+        Raises ValueError where CoolProp has no state."""
         s = self._state
-        rows = []
-        for r in rho:
-            s.update(CP.DmassT_INPUTS, r, temperature)
-            row = [s.p(), 0.0, 0.0, 0.0, 0.0, 0.0]
+        update, first, second = s.update, s.first_partial_deriv, s.second_partial_deriv
+        rows = np.zeros((len(rho), 6))
+        for row, r in zip(rows, rho):
+            update(CP.DmassT_INPUTS, r, temperature)
+            row[0] = s.p()
             if order > 0:
-                row[1] = s.first_partial_deriv(CP.iP, CP.iDmass, CP.iT)
-                row[2] = s.first_partial_deriv(CP.iP, CP.iT, CP.iDmass)
+                row[1] = first(CP.iP, CP.iDmass, CP.iT)
             if order > 1:
-                row[3] = s.second_partial_deriv(CP.iP, CP.iDmass, CP.iT, CP.iDmass, CP.iT)
-                row[4] = s.second_partial_deriv(CP.iP, CP.iDmass, CP.iT, CP.iT, CP.iDmass)
-                row[5] = s.second_partial_deriv(CP.iP, CP.iT, CP.iDmass, CP.iT, CP.iDmass)
-            rows.append(row)
+                row[3] = second(CP.iP, CP.iDmass, CP.iT, CP.iDmass, CP.iT)
+            if order > 0 and temperature_partials:
+                row[2] = first(CP.iP, CP.iT, CP.iDmass)
+            if order > 1 and temperature_partials:
+                row[4] = second(CP.iP, CP.iDmass, CP.iT, CP.iT, CP.iDmass)
+                row[5] = second(CP.iP, CP.iT, CP.iDmass, CP.iT, CP.iDmass)
         self.property_calls += len(rho)
-        return np.array(rows)
+        return rows
 
     def pressure(self, rho, temperature):
         """Liquid pressure p(rho, T) from the EOS (density-temperature inputs, no flash)."""
