@@ -189,20 +189,24 @@ def test_ssp_in_ecospy_without_a_parameter_set_runs_the_systems_start_values(run
     np.testing.assert_array_equal(plain, ecos)
 
 
-def test_ssp_in_fmpy_fails_with_the_mechanisms_discard_as_the_master_does_with_its_first_inputs(ssp):
+def test_ssp_in_fmpy_fails_with_the_discard_the_master_meets_with_its_first_inputs(ssp):
     """fmpy.ssp (simulate_ssp: zero connectors, outputs passed on after all FMUs stepped) on the file: the
-    mechanism's Discard at the communication point where the master's Jacobi coupling with fmpy's first
+    Discard of the same FMU at the same communication point as the master's Jacobi coupling with fmpy's first
     inputs (`FirstInputsZero`: force and gains 0; stroke and velocity 0 at the cylinder's initialisation and first
-    step, the valve as set) Discards too."""
+    step, the valve as set).  (Which FMU gives up first on that run is incidental: the hydraulics since their
+    Newton iterations on the expanded equation of state, at 0.056 s with 58 Pa in chamber A; before, the
+    mechanism at 0.069 s, its lever bent by 21 %.)"""
     pair, path = ssp
     mechanism, hydraulics = open_pair(*pair, 0)
     try:
-        with pytest.raises(CoSimulationError, match=r"FMU 'mechanism': fmi2DoStep returned Discard") as failure:
+        with pytest.raises(CoSimulationError, match=r"FMU '(mechanism|hydraulics)': fmi2DoStep returned Discard") \
+                as failure:
             cosimulate(FirstInputsZero(mechanism), FirstInputsZero(hydraulics, kept=(2,), calls=2), H, T, 0,
                        lambda t: VALVE, scheme='jacobi', stabilise=True)
     finally:
         close_all((mechanism, hydraulics))
-    failed_at = float(re.search(r'Discard at t = ([\d.]+) s', str(failure.value)).group(1))
+    failed_fmu, failed_at = re.search(r"FMU '(\w+)': fmi2DoStep returned Discard at t = ([\d.]+) s",
+                                      str(failure.value)).groups()
     code = textwrap.dedent(f"""
         from fmpy.fmi1 import FMICallException
         from fmpy.ssp.simulation import simulate_ssp
@@ -218,8 +222,8 @@ def test_ssp_in_fmpy_fails_with_the_mechanisms_discard_as_the_master_does_with_i
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=600, cwd=ROOT)
     line = next(l for l in out.stdout.splitlines() if l.startswith('FAILED '))
     component, time, function, status = line.split()[1:]
-    assert (component, function, int(status)) == ('mechanism', 'fmi2DoStep', 2)
-    assert abs(float(time) - failed_at) < 1e-9, (time, failed_at)
+    assert (component, function, int(status)) == (failed_fmu, 'fmi2DoStep', 2)
+    assert abs(float(time) - float(failed_at)) < 1e-9, (time, failed_at)
 
 
 def test_ssp_in_libcosimpy_equals_ecospy(runs):
