@@ -1,7 +1,8 @@
 """One FMI 2.0 co-simulation FMU in fmpy behind the master's vector interface (`FmuSlave`), and
 the coupling ports of the two FMUs.
 
-The slave resolves its value references once and reuses its ctypes buffers; every call's
+The slave resolves its value references once and reuses its ctypes buffers (written and read through
+numpy views of them: one fmi2SetReal and one fmi2GetReal per communication step); every call's
 status is checked: Discard, Error and Fatal raise `CoSimulationError` naming the FMU, the
 call, the time and the FMU's last log lines.
 """
@@ -63,6 +64,7 @@ class FmuSlave:
         self._vr_in = self._refs(inputs)
         self._vr_out = self._refs([*outputs, *monitors])
         self._buf_in, self._buf_out = (fmi2Real * self.n_in)(), (fmi2Real * self.n_out)()
+        self._in, self._out = (np.frombuffer(b, dtype=np.float64) for b in (self._buf_in, self._buf_out))
         self.n_coupling, self.monitors = len(outputs), list(monitors)
         self._start(start or {})
 
@@ -114,7 +116,7 @@ class FmuSlave:
         return self.get()
 
     def set(self, values):
-        self._buf_in[:] = values
+        self._in[:] = values
         self._call('fmi2SetReal', self._vr_in, self.n_in, self._buf_in)
 
     def step(self, t, h):
@@ -125,7 +127,7 @@ class FmuSlave:
     def get(self):
         """Coupling outputs followed by the monitored ones."""
         self._call('fmi2GetReal', self._vr_out, self.n_out, self._buf_out)
-        return np.frombuffer(self._buf_out, dtype=np.float64).copy()
+        return self._out.copy()
 
     def get_state(self):
         """A copy of the FMU's state (fmi2GetFMUstate); release it with `free_state`."""

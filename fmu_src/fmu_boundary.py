@@ -34,6 +34,9 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
@@ -74,6 +77,22 @@ def check_runtime(resources: Path) -> None:
 
 _TYPES = {"real": Real, "integer": Integer, "boolean": Boolean, "string": String}
 _PHASES = ("instantiated", "initialisation mode", "stepping", "terminated")
+#: the phases in which a fixed parameter may be set
+_BEFORE_INITIALISATION = _PHASES[:2]
+
+
+class RealTable(NamedTuple):
+    """The Real variables of a slave by value reference, for the one-pass checks of fmi2SetReal / fmi2GetReal.
+    A Real parameter or input with a setter is settable; lower, upper are the closed range that
+    fmi2SetReal checks (inputs: their bounds, None sides and parameters: -inf, inf)."""
+    getters: dict          # value reference -> getter of every Real variable
+    setters: dict          # value reference -> setter of every settable Real
+    settable: np.ndarray   # (N,) bool by value reference
+    fixed: np.ndarray      # (N,) bool: a fixed parameter (settable only before fmi2ExitInitializationMode)
+    inputs: np.ndarray     # (N,) bool: an input (a changed value clears the discarded step)
+    lower: np.ndarray      # (N,)
+    upper: np.ndarray      # (N,)
+    outputs: list          # (name, getter) of every Real output
 
 
 class CheckedSlave(Fmi2Slave):
@@ -90,6 +109,7 @@ class CheckedSlave(Fmi2Slave):
         #: closed ranges of parameters and inputs, name -> (min, max) with None for an open side;
         #: written as min/max into the modelDescription (fmi_xml.set_bounds)
         self.bounds = {}
+        self._reals = None
 
     # ----------------------------------------------------------------------------- subclass interface
     def initialize(self):
@@ -157,13 +177,28 @@ class CheckedSlave(Fmi2Slave):
         """Names and values of the Real outputs that are NaN or infinite."""
         if self.outputs_finite():
             return []
-        bad = []
-        for var in self.vars.values():
-            if var.causality == Fmi2Causality.output and isinstance(var, Real):
-                value = var.getter()
-                if not math.isfinite(value):
-                    bad.append(f"{var.name} = {value!r}")
-        return bad
+        values = ((name, getter()) for name, getter in self.real_table().outputs)
+        return [f"{name} = {value!r}" for name, value in values if not math.isfinite(value)]
+
+    def real_table(self):
+        """The RealTable of this slave's variables (made on first use: every variable is registered by then)."""
+        if self._reals is None:
+            n = len(self.vars)
+            reals = {vr: var for vr, var in self.vars.items() if isinstance(var, Real)}
+            settable = {vr: var for vr, var in reals.items() if var.setter is not None
+                        and var.causality in (Fmi2Causality.parameter, Fmi2Causality.input)}
+            flag = lambda test: np.array([vr in settable and test(settable[vr]) for vr in range(n)], dtype=bool)
+            inputs = flag(lambda var: var.causality == Fmi2Causality.input)
+            lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
+            for vr in np.flatnonzero(inputs):
+                lo, hi = self.bounds.get(self.vars[vr].name, (None, None))
+                lower[vr], upper[vr] = -np.inf if lo is None else lo, np.inf if hi is None else hi
+            self._reals = RealTable({vr: var.getter for vr, var in reals.items()},
+                                    {vr: var.setter for vr, var in settable.items()}, flag(lambda var: True),
+                                    flag(lambda var: var.variability == Fmi2Variability.fixed), inputs, lower,
+                                    upper, [(var.name, var.getter) for var in reals.values()
+                                            if var.causality == Fmi2Causality.output])
+        return self._reals
 
     def _out_of_bounds(self, var, value):
         """'' or why value is outside the closed range of var."""
@@ -264,7 +299,7 @@ class CheckedSlave(Fmi2Slave):
             if var.causality not in (Fmi2Causality.parameter, Fmi2Causality.input) or var.setter is None:
                 self.refuse(f"{var.name} (causality {var.causality.name}) cannot be set; "
                             f"only parameters and inputs can")
-            if var.variability == Fmi2Variability.fixed and self.phase not in ("instantiated", "initialisation mode"):
+            if var.variability == Fmi2Variability.fixed and self.phase not in _BEFORE_INITIALISATION:
                 self.refuse(f"{var.name} is a fixed parameter: it can only be set before "
                             f"fmi2ExitInitializationMode (the FMU is {self.phase}; use fmi2Reset)")
             if check is not None:
@@ -282,7 +317,24 @@ class CheckedSlave(Fmi2Slave):
             self.refuse(why)
 
     def set_real(self, vrs, values):
-        self._set("real", vrs, values, self._check_real)
+        """All values checked in one pass (RealTable); if any check fails, the value-by-value path of `_set`
+        sets the values before the first bad one and refuses that one, naming it."""
+        table = self.real_table()
+        try:
+            refs, x = np.asarray(vrs), np.asarray(values, dtype=float)
+            good = (refs.dtype.kind in "iu" and refs.shape == x.shape == (len(refs),)
+                    and ((refs >= 0) & (refs < len(table.settable))).all() and table.settable[refs].all()
+                    and (self.phase in _BEFORE_INITIALISATION or not table.fixed[refs].any())
+                    and np.isfinite(x).all() and (x >= table.lower[refs]).all() and (x <= table.upper[refs]).all())
+        except (TypeError, ValueError):
+            good = False
+        if not good:
+            return self._set("real", vrs, values, self._check_real)
+        if self.discarded and any(table.getters[vr]() != value for vr, value in zip(vrs, values)
+                                  if table.inputs[vr]):
+            self.discarded = None
+        for vr, value in zip(vrs, values):
+            table.setters[vr](value)
 
     def set_integer(self, vrs, values):
         self._set("integer", vrs, values)
@@ -297,7 +349,11 @@ class CheckedSlave(Fmi2Slave):
         return [convert(self._variable(vr, kind).getter()) for vr in vrs]
 
     def get_real(self, vrs):
-        return self._get("real", vrs, float)
+        getters = self.real_table().getters
+        try:
+            return [float(getters[vr]()) for vr in vrs]
+        except (KeyError, TypeError):             # not a Real value reference: `_get` refuses it, naming it
+            return self._get("real", vrs, float)
 
     def get_integer(self, vrs):
         return self._get("integer", vrs, int)

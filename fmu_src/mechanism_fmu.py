@@ -10,7 +10,6 @@ Arrays use the structured names ``name[i]`` / ``name[e,i]`` (i: direction, e: el
 see docs/fmu_and_master.md for the full list.  Numerics live in MechanismStepper; the FMI
 boundary (call order, value checks, transactional steps) in fmu_boundary.CheckedSlave.
 """
-import copy
 import hashlib
 from pathlib import Path
 from typing import NamedTuple
@@ -126,7 +125,8 @@ class FlexibleMechanism(CheckedSlave):
         self.default_experiment = DefaultExperiment(0.0, base.solver["end_time"],
                                                     (base.cosimulation or {}).get("step") or base.solver["step_size"])
         self.stepper = None
-        self.out = self._initial_outputs(stroke, velocity, bodies, columns)
+        self.values, self.out = self._output_arrays(bodies, columns)      # before initialisation: the initial
+        self.out["stroke"][...], self.out["velocity"][...] = stroke, velocity       # motion (a host may propagate it)
         self._register_parameters(base)
         self._register_inputs()
         self._register_outputs(bodies, columns)
@@ -190,9 +190,10 @@ class FlexibleMechanism(CheckedSlave):
                                getter=lambda k=key, i=i: inp[k][i],
                                setter=lambda v, k=key, i=i: inp[k].__setitem__(i, v)), tangent_unit(unit))
 
-    def _output(self, name, unit, doc, key, index=None):
-        get = (lambda: float(self.out[key])) if index is None else (lambda: float(self.out[key][index]))
-        self._add(Real(name, causality=Fmi2Causality.output, description=doc, getter=get), unit)
+    def _output(self, name, unit, doc, key, index=()):
+        position = self.offsets[key] + int(np.ravel_multi_index(index, self.out[key].shape))
+        self._add(Real(name, causality=Fmi2Causality.output, description=doc,
+                       getter=lambda: self.values.item(position)), unit)
 
     def _register_outputs(self, bodies, columns):
         for key, unit, doc in (("stroke", "m", "actuator stroke, length minus retracted length [m]"),
@@ -216,16 +217,22 @@ class FlexibleMechanism(CheckedSlave):
         for c, (name, unit) in enumerate(columns):
             self._output(name, _SCENE_UNITS.get(unit, unit), f"recorded output {name} [{unit}]", "recorded", (c,))
 
-    def _initial_outputs(self, stroke, velocity, bodies, columns):
-        """Outputs before initialisation: stroke and velocity of the initial state (a host may propagate
-        them in initialisation mode), zeros otherwise."""
-        z = np.zeros(self.ndir)
-        out = dict(stroke=stroke, velocity=velocity, mass=0.0, stroke_tangent=z, velocity_tangent=z, mass_tangent=z,
-                   recorded=np.zeros(len(columns)))
+    def _output_arrays(self, bodies, columns):
+        """All Real outputs in one array `values` (zeros: the outputs before initialisation) and the named
+        views into it, {output: array}; `offsets`: {output: its first position}; `tangent_outputs`: the outputs
+        of shape (..., ndir)."""
+        n = self.ndir
+        shapes = dict(stroke=(), velocity=(), mass=(), stroke_tangent=(n,), velocity_tangent=(n,),
+                      mass_tangent=(n,), recorded=(len(columns),))
         for body, ne in bodies:
-            out |= {f"ks_{body}": np.zeros(ne), f"stress_{body}": np.zeros(ne),
-                    f"ks_{body}_tangent": np.zeros((ne, self.ndir))}
-        return out
+            shapes |= {f"ks_{body}": (ne,), f"stress_{body}": (ne,), f"ks_{body}_tangent": (ne, n)}
+        self.tangent_outputs = {"stroke_tangent", "velocity_tangent", "mass_tangent",
+                                *(f"ks_{body}_tangent" for body, _ in bodies)}
+        sizes = [int(np.prod(shape)) for shape in shapes.values()]
+        self.offsets = dict(zip(shapes, np.cumsum([0, *sizes[:-1]]).tolist()))
+        values = np.zeros(sum(sizes))
+        return values, {key: values[self.offsets[key]:self.offsets[key] + size].reshape(shape)
+                        for (key, shape), size in zip(shapes.items(), sizes)}
 
     def to_xml(self, model_options=None):
         """pythonfmu's description plus units, bounds, UnitDefinitions, InitialUnknowns and get/set FMU state."""
@@ -291,20 +298,24 @@ class FlexibleMechanism(CheckedSlave):
                                 inp["dstroke_tangent"], inp["dvelocity_tangent"])
 
     def _update(self):
-        """Snapshot of all outputs after initialisation or a step (the getters read it)."""
+        """All outputs after initialisation or a step, written into `values` (the getters read it); the
+        tangent columns past the stepper's k directions stay 0 (tangents off)."""
         m = self.stepper
-        pad = lambda a: np.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, self.ndir - m.k)])   # tangents off: zeros
-        (x, v), (dx, dv) = m.stroke, m.kinematics_tangents()
-        out = dict(stroke=x, velocity=v, mass=m.mass, stroke_tangent=pad(dx), velocity_tangent=pad(dv),
-                   mass_tangent=pad(m.mass_tangent), recorded=m.recorded())
+        stroke, velocity, stroke_tangent, velocity_tangent = m.interface_outputs()
+        computed = dict(stroke=stroke, velocity=velocity, mass=m.mass, stroke_tangent=stroke_tangent,
+                        velocity_tangent=velocity_tangent, mass_tangent=m.mass_tangent, recorded=m.recorded())
         stress = m.element_stress()
         for body, (ks, dks) in m.ks_values().items():
-            out |= {f"ks_{body}": ks, f"stress_{body}": stress[body], f"ks_{body}_tangent": pad(dks.T)}
-        self.out = out
+            computed |= {f"ks_{body}": ks, f"stress_{body}": stress[body], f"ks_{body}_tangent": dks.T}
+        for key, value in computed.items():
+            target = self.out[key]
+            if key in self.tangent_outputs:
+                target = target[..., :m.k]
+            target[...] = value
 
     def outputs_finite(self):
-        """Every Real output reads `self.out` (`_output`): all finite if its arrays are."""
-        return all(np.isfinite(value).all() for value in self.out.values())
+        """Every Real output reads `values` (`_output`): all finite if it is."""
+        return bool(np.isfinite(self.values).all())
 
     def step_limit(self, step_size):
         n = step_count(step_size, self.stepper.h)
@@ -319,10 +330,16 @@ class FlexibleMechanism(CheckedSlave):
         self._update()
 
     def save(self):
-        """Stepper state (incl. tangents and KS sums), outputs and inputs."""
-        return dict(stepper=self.stepper.get_state(), out=dict(self.out), inp=copy.deepcopy(self.inp))
+        """Stepper state (incl. tangents and KS sums), outputs and inputs, copied."""
+        return dict(stepper=self.stepper.get_state(), values=self.values.copy(),
+                    inp={key: value.copy() if isinstance(value, np.ndarray) else value
+                         for key, value in self.inp.items()})
 
     def restore(self, state):
         self.stepper.set_state(state["stepper"])
-        self.out = dict(state["out"])
-        self.inp.update(copy.deepcopy(state["inp"]))
+        self.values[:] = state["values"]                         # in place: `out` views it
+        for key, value in state["inp"].items():
+            if isinstance(value, np.ndarray):
+                self.inp[key][:] = value
+            else:
+                self.inp[key] = value

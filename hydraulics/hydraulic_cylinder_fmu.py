@@ -112,6 +112,7 @@ class HydraulicCylinderSlave(CheckedSlave):
                    ("flow_leakage", "m3/s", "piston leakage flow A to B [m^3/s]"),
                    ("dforce_dstroke", "N/m", "interface Jacobian dF(t+dt)/d stroke(t) [N/m]"),
                    ("dforce_dvelocity", "N.s/m", "interface Jacobian dF(t+dt)/d velocity(t) [N s/m]"))
+        self.output_fields = [name for name, _, _ in scalars]
         for name, unit, doc in scalars:
             self.register_variable(UnitReal(name, unit, causality=Fmi2Causality.output, description=doc,
                                             getter=lambda n=name: getattr(self.out, n) if self.out else 0.0))
@@ -120,11 +121,17 @@ class HydraulicCylinderSlave(CheckedSlave):
                                  ("dforce_dvelocity_tangent", "N.s/m", "interface Jacobian dforce_dvelocity"),
                                  ("pressure_a_tangent", "Pa", "chamber A pressure"),
                                  ("pressure_b_tangent", "Pa", "chamber B pressure")):
+            self.output_fields.append(name)
             for i in range(self.ndir):
                 self.register_variable(UnitReal(
                     f"{name}[{i}]", tangent_unit(unit), causality=Fmi2Causality.output,
                     description=f"derivative of the {what} w.r.t. design variable {i} [{unit} per design unit]",
                     getter=lambda n=name, i=i: getattr(self.out, n)[i] if self.out else 0.0))
+
+    def outputs_finite(self):
+        """Every Real output reads a field of `out` in `output_fields` (0 before initialisation): all
+        finite if those fields are."""
+        return self.out is None or all(np.isfinite(getattr(self.out, name)).all() for name in self.output_fields)
 
     def to_xml(self, model_options=None) -> Element:
         """pythonfmu's description plus bounds, UnitDefinitions, InitialUnknowns and get/set FMU state."""

@@ -429,3 +429,44 @@ def test_the_wrapper_makes_no_invalid_memory_access_up_to_process_exit(fmus, tmp
     assert run.returncode == 0 and json.loads(run.stdout.strip().splitlines()[-1]) == [0, 2, 0, 2], run.stderr[-3000:]
     errors = wrapper_errors(log.read_text())
     assert not errors, "\n\n".join(errors)
+
+
+def test_set_real_checks_a_batch_at_once_and_refuses_as_the_value_by_value_path(tmp_path):
+    """CheckedSlave.set_real checks a whole fmi2SetReal at once; any refusal takes the value-by-value path: the
+    values before the bad one are set, the error names the variable and the value, nothing after it is set.
+    (The slave class in this process, no FMU host: its calls are the ones the wrapper makes.)"""
+    from fmu_boundary import FmiCallError
+    from hydraulics.hydraulic_cylinder_fmu import HydraulicCylinderSlave
+    fmu = HydraulicCylinderSlave(instance_name="probe", resources=str(tmp_path))
+    fmu.bounds["valve_command"] = (-1.0, 1.0)            # an input range, as a subclass may declare it
+    vr = {v.name: r for r, v in fmu.vars.items()}
+    batch = [vr["stroke"], vr["velocity"], vr["stroke_tangent[3]"]]
+    fmu.set_real(batch, [0.1, 0.2, 0.3])
+    assert fmu.get_real(batch) == [0.1, 0.2, 0.3]
+    with pytest.raises(FmiCallError, match=r"^velocity: must be a finite number, got nan$"):
+        fmu.set_real(batch, [1.0, float("nan"), 2.0])
+    assert fmu.get_real(batch) == [1.0, 0.2, 0.3]
+    refused = {(vr["valve_command"], 2.0): r"^valve_command: must be in \[-1, 1\], got 2.0$",
+               (vr["force"], 1.0): r"^force \(causality output\) cannot be set; only parameters and inputs can$",
+               (vr["fluid"], 1.0): r"^fluid \(value reference \d+\) is not of type Real$",
+               (len(fmu.vars), 1.0): rf"^unknown value reference {len(fmu.vars)} \(this FMU has 0 \.\. ",
+               (-1, 1.0): r"^unknown value reference -1 "}
+    for (ref, value), message in refused.items():
+        with pytest.raises(FmiCallError, match=message):
+            fmu.set_real([vr["stroke"], ref], [0.5, value])
+        assert fmu.get_real([vr["stroke"]]) == [0.5]
+        fmu.set_real([vr["stroke"]], [0.1])
+    for ref, message in ((vr["fluid"], r"is not of type Real"), (-1, r"unknown value reference -1")):
+        with pytest.raises(FmiCallError, match=message):
+            fmu.get_real([vr["stroke"], ref])
+    fmu.set_real([vr["bore"]], [0.05])                   # a fixed parameter, before initialisation
+    fmu.setup_experiment(0.0)
+    fmu.enter_initialization_mode()
+    fmu.exit_initialization_mode()
+    with pytest.raises(FmiCallError, match=r"^bore is a fixed parameter: it can only be set before "):
+        fmu.set_real([vr["bore"]], [0.05])
+    fmu.discarded = (0.0, 1e-3)                          # a discarded step stays refused until an input changes
+    fmu.set_real(batch, fmu.get_real(batch))
+    assert fmu.discarded == (0.0, 1e-3)
+    fmu.set_real(batch, [0.1, 0.2, 0.4])
+    assert fmu.discarded is None

@@ -163,14 +163,49 @@ def test_instances_share_the_invariant_partials_of_one_design_and_only_of_that_d
 
 
 def test_the_array_finiteness_check_covers_every_real_output(tmp_path):
-    """CheckedSlave.do_step answers OK only with finite outputs; the mechanism checks its output arrays at once
-    (`outputs_finite`) instead of reading each output.  With every array NaN, every Real output reads NaN
-    and is named: no output escapes the array check."""
+    """CheckedSlave.do_step answers OK only with finite outputs; the mechanism checks its one output array at
+    once (`outputs_finite`) instead of reading each output.  Every Real output reads its own position of that
+    array and every position is read by one output: a NaN at any position is named, by exactly one output."""
     (tmp_path / 'scene.toml').write_text((ROOT / 'models' / 'slider_crank.toml').read_text())
     (tmp_path / 'models').symlink_to(ROOT / 'models')
     fmu = FlexibleMechanism(instance_name='probe', resources=str(tmp_path))
     assert fmu.outputs_finite() and fmu.non_finite_outputs() == []
-    fmu.out = {key: np.full_like(np.asarray(value, dtype=float), np.nan) for key, value in fmu.out.items()}
     outputs = [v for v in fmu.vars.values() if v.causality == Fmi2Causality.output and isinstance(v, Real)]
-    assert not fmu.outputs_finite()
-    assert len(outputs) > 10 and len(fmu.non_finite_outputs()) == len(outputs)
+    assert len(outputs) > 10 and len(outputs) == len(fmu.values)
+    named = []
+    for position in range(len(fmu.values)):
+        fmu.values[position] = np.nan
+        assert not fmu.outputs_finite()
+        named += fmu.non_finite_outputs()
+        fmu.values[position] = 0.0
+    assert sorted(named) == sorted(f'{v.name} = nan' for v in outputs)
+
+
+def test_stepper_state_restores_the_continuation_bit_for_bit():
+    """MechanismStepper.get_state copies everything that determines the continuation (incl. the KS sums):
+    stepping on, restoring and stepping again gives the same outputs bit for bit; the KS aggregates'
+    attributes other than the copied sums (KS_SUMS) do not change while stepping."""
+    scene = load_scene(ROOT / 'models' / 'lever_cylinder.toml')
+    stepper = MechanismStepper(scene)
+    k = stepper.k
+
+    def run(t0, n):
+        out = []
+        for i in range(n):
+            stepper.set_inputs(2500.0 + 100.0 * i, np.linspace(1.0, 2.0, k), 1e3, 10.0, np.ones(k), np.ones(k))
+            stepper.do_step(t0 + i * T, T)
+            ks = stepper.ks_values()
+            out.append(np.concatenate([np.ravel(a) for a in (*stepper.interface_outputs(), stepper.recorded(),
+                                                             *[np.ravel(part) for body in ks.values() for part in body])]))
+        return np.array(out)
+
+    run(0.0, 2)
+    fixed = {name: {key: value for key, value in vars(agg).items() if key not in MechanismStepper.KS_SUMS}
+             for name, agg in stepper.responses.ks.items()}
+    state = stepper.get_state()
+    first = run(2 * T, 3)
+    stepper.set_state(state)
+    np.testing.assert_array_equal(run(2 * T, 3), first)
+    for name, agg in stepper.responses.ks.items():
+        for key, value in fixed[name].items():
+            assert np.array_equal(getattr(agg, key), value), (name, key)

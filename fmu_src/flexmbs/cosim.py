@@ -109,11 +109,10 @@ class MechanismStepper:
             return
         K = self.gains[0]
         D = self.gains[1] - dt * K
-        length, velocity = self.kinematics()
+        length, velocity, dl, dv = self.actuator_motion()
         a.k, a.c = self._scene_kc[0] - K, self._scene_kc[1] - D
         a.input_force = self.force + K * (a.l0 - length) - D * velocity
         if self.k:
-            dl, dv = self.kinematics_tangents()
             dF, dK, dFv = self.input_tangents
             dD = dFv - dt * dK
             self.tangents.actuator_tangents[a] = ActuatorTangents(
@@ -139,25 +138,35 @@ class MechanismStepper:
         return self
 
     # ----------------------------------------------------------------------------- outputs
+    def actuator_motion(self):
+        """ℓ [m], ℓ̇ [m/s], ∇ℓ, ∇ℓ̇ (k,) of the input actuator from one evaluation of the marker jets
+        (0, 0 and zeros without an input actuator; zero tangents without directions)."""
+        if self.actuator is None:
+            return 0.0, 0.0, np.zeros(self.k), np.zeros(self.k)
+        st = self.stepper
+        jets = self.built.system.jets(st.q, st.qd, st.qdd)
+        length, velocity = self.actuator.kinematics(jets)[:2]
+        if not self.k:
+            return length, velocity, np.zeros(0), np.zeros(0)
+        return (length, velocity, *self.actuator.length_tangents(jets, self.tangents.dq, self.tangents.dqd))
+
     def kinematics(self):
         """Actuator length ℓ [m] and lengthening velocity ℓ̇ [m/s] (0, 0 without an input actuator)."""
-        if self.actuator is None:
-            return 0.0, 0.0
-        st = self.stepper
-        return self.actuator.kinematics(self.built.system.jets(st.q, st.qd, st.qdd))[:2]
+        return self.actuator_motion()[:2]
 
     def kinematics_tangents(self):
         """∇ℓ, ∇ℓ̇ (k,) each."""
-        if self.actuator is None or not self.k:
-            return np.zeros(self.k), np.zeros(self.k)
-        st, tg = self.stepper, self.tangents
-        return self.actuator.length_tangents(self.built.system.jets(st.q, st.qd, st.qdd), tg.dq, tg.dqd)
+        return self.actuator_motion()[2:]
+
+    def interface_outputs(self):
+        """Stroke x = ℓ − ℓ_r [m], velocity v = ℓ̇ [m/s] and their tangents ∇x = ∇ℓ, ∇v (k,)."""
+        length, velocity, dl, dv = self.actuator_motion()
+        return length - self.retracted_length, velocity, dl, dv
 
     @property
     def stroke(self):
         """Stroke x = ℓ − ℓ_r [m] and velocity v = ℓ̇ [m/s]."""
-        length, velocity = self.kinematics()
-        return length - self.retracted_length, velocity
+        return self.interface_outputs()[:2]
 
     @property
     def time(self):
@@ -193,15 +202,29 @@ class MechanismStepper:
         return [c for o in self.built.outputs for c in o.columns]
 
     # ----------------------------------------------------------------------------- state
+    #: what changes in a KSAggregate as samples are added (the rest is fixed at construction)
+    KS_SUMS = ('m', 's', 'ds', 'total_weight')
+
     def get_state(self):
-        """Deep copy of the stepper (incl. tangents; `GeneralizedAlpha.get_state` copies), KS sums and inputs."""
-        return dict(stepper=self.stepper.get_state(), h=self.stepper.h,
-                    **copy.deepcopy(dict(ks=self.responses.ks, inputs=(self.force, self.gains, self.input_tangents))))
+        """A copy of everything that determines the continuation: the stepper (incl. tangents;
+        `GeneralizedAlpha.get_state` copies), the running KS sums (KS_SUMS) of every body and the inputs."""
+        ks = {name: {key: _copied(getattr(agg, key)) for key in self.KS_SUMS}
+              for name, agg in self.responses.ks.items()}
+        return dict(stepper=self.stepper.get_state(), h=self.stepper.h, ks=ks,
+                    inputs=(self.force, self.gains, tuple(t.copy() for t in self.input_tangents)))
 
     def set_state(self, state):
         if not math.isclose(self.stepper.h, state['h'], rel_tol=1e-12):
             self.stepper = self._new_stepper(state['h'], 0.0)
         self.stepper.set_state(state['stepper'])                 # copies
-        self.responses.ks = copy.deepcopy(state['ks'])
-        force, gains, (dF, dK, dFv) = copy.deepcopy(state['inputs'])
-        self.set_inputs(force, dF, *gains, dK, dFv)
+        for name, sums in state['ks'].items():
+            agg = self.responses.ks[name]
+            for key, value in sums.items():
+                setattr(agg, key, _copied(value))
+        force, gains, (dF, dK, dFv) = state['inputs']
+        self.set_inputs(force, dF.copy(), *gains, dK.copy(), dFv.copy())
+
+
+def _copied(value):
+    """A copy of an array; a number as it is."""
+    return value.copy() if isinstance(value, np.ndarray) else value
