@@ -43,7 +43,28 @@ import cProfile, json, pstats, sys, time
 from pathlib import Path
 scene_file, end_time, fmi_calls, engine_steps, marker = json.loads(sys.argv[1])
 from flexmbs.scene import load_scene
+from flexmbs.cosim import MechanismStepper
+from hydraulics.cylinder import HydraulicCylinder
+from driver.fmu_slave import FmuSlave
 from driver.optimize import CoupledEvaluator
+seconds = {}
+
+def timed(cls, method, key=None):
+    """cls.method accumulating its wall time in seconds[key or its first argument] (the FMUs import these
+    modules from this tree's sys.path: the same classes)."""
+    plain = getattr(cls, method)
+    def wrapper(self, *args):
+        t0 = time.perf_counter()
+        try:
+            return plain(self, *args)
+        finally:
+            name = key or args[0]
+            seconds[name] = seconds.get(name, 0.0) + time.perf_counter() - t0
+    setattr(cls, method, wrapper)
+
+timed(FmuSlave, '_call')
+for cls, (end, method) in zip((MechanismStepper, HydraulicCylinder), engine_steps):
+    timed(cls, method, 'engines')
 scene = load_scene(scene_file)
 design = [d.start for d in scene.design]
 evaluate = CoupledEvaluator(scene, 100e6, 100.0, end_time=end_time)
@@ -51,9 +72,12 @@ last = None
 
 def run():
     global last
+    seconds.clear()
     t0 = time.perf_counter()
     last = evaluate(design)
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    return dict(total=wall, calls={name: seconds.get(name, 0.0) for name in fmi_calls},
+                engines=seconds.get('engines', 0.0))
 
 def cumulative(stats, test):
     return sum(entry[3] for key, entry in stats.stats.items() if test(*key))
@@ -61,7 +85,7 @@ def cumulative(stats, test):
 def profile():
     profiler = cProfile.Profile()
     profiler.enable()
-    wall = run()
+    wall = run()['total']
     profiler.disable()
     stats = pstats.Stats(profiler)
     calls = {name: cumulative(stats, lambda f, line, fn: f.endswith('fmpy/fmi2.py') and fn == name)
@@ -70,11 +94,12 @@ def profile():
                   for end, fn_name in engine_steps)
     return dict(total=wall, calls=calls, engines=engines)
 
-print(marker + json.dumps(dict(ready=run())), flush=True)
+run()
+print(marker + json.dumps('ready'), flush=True)
 for command in sys.stdin:
     command = command.strip()
     if command == 'eval':
-        answer = dict(wall=run())
+        answer = run()
     elif command == 'profile':
         answer = profile()
     else:
@@ -111,9 +136,27 @@ class Child:
         self.process.wait()
 
 
-def overhead(profile):
-    """Seconds in the per-step FMI calls outside the engines' steps."""
-    return sum(profile['calls'].values()) - profile['engines']
+def split(run):
+    """{quantity: seconds} of one evaluation: total, engines' steps, adapter overhead (the per-step FMI
+    calls outside the engines' steps) and its parts by FMI call."""
+    parts = dict(run['calls'], fmi2DoStep=run['calls']['fmi2DoStep'] - run['engines'])
+    return dict(total=run['total'], engines=run['engines'], overhead=sum(parts.values()), **parts)
+
+
+def table(title, before, after):
+    """Lines of the median split of the evaluations `before` and `after` (lists of runs)."""
+    medians = [{key: statistics.median(split(run)[key] for run in runs) for key in split(runs[0])}
+               for runs in (before, after)]
+    labels = dict(total=title, engines="  engines' steps", overhead='  adapter overhead',
+                  fmi2DoStep='    fmi2DoStep minus engines', **{c: f'    {c}' for c in FMI_CALLS[1:]})
+    lines = [f"{label:30s}{medians[0][key]:10.3f} s{medians[1][key]:12.3f} s{medians[1][key] / medians[0][key]:8.2f}"
+             for key, label in labels.items()]
+    share = [100 * m['overhead'] / m['total'] for m in medians]
+    return lines + [f"{'  overhead share of the total':30s}{share[0]:10.1f} %{share[1]:12.1f} %"]
+
+
+def listing(runs):
+    return ' '.join(f"{run['total']:.2f}" for run in runs)
 
 
 def main():
@@ -127,10 +170,10 @@ def main():
     trees = {'before': args.before.resolve(), 'this branch': ROOT}
     git = lambda tree, *a: subprocess.run(['git', '-C', str(tree), *a], capture_output=True, text=True).stdout.strip()
     children = {name: Child(tree, tree / args.scene, args.end_time) for name, tree in trees.items()}
-    walls = {name: [] for name in trees}
+    runs = {name: [] for name in trees}
     for _ in range(args.repeats):
         for name, child in children.items():
-            walls[name].append(child.ask('eval')['wall'])
+            runs[name].append(child.ask('eval'))
     results = {name: child.ask('result') for name, child in children.items()}
     profiles = {name: child.ask('profile') for name, child in children.items()}
     for child in children.values():
@@ -142,30 +185,17 @@ def main():
     end = f"{args.end_time:g} s" if args.end_time else "the scene's end time"
     lines = [f"coupled evaluation of {args.scene} to {end}, {args.repeats} evaluations per tree taken in turns",
              f"before: {trees['before']} ({git(trees['before'], 'rev-parse', '--short', 'HEAD') or 'no git'})",
-             f"this branch: {git(ROOT, 'rev-parse', '--short', 'HEAD')}",
-             "",
-             f"{'':28s}{'before':>12s}{'this branch':>14s}{'ratio':>8s}"]
-    row = lambda label, a, b, unit='s': lines.append(f"{label:28s}{a:11.3f}{unit}{b:13.3f}{unit}{b / a:8.2f}")
-    row('wall, median', statistics.median(walls['before']), statistics.median(walls['this branch']))
-    lines.append(f"{'  evaluations':28s}{' '.join(f'{w:.2f}' for w in walls['before']):>12s}"
-                 f"{' '.join(f'{w:.2f}' for w in walls['this branch']):>14s}")
-    p, q = profiles['before'], profiles['this branch']
-    row('profiled evaluation', p['total'], q['total'])
-    row('  engines\' steps', p['engines'], q['engines'])
-    row('  adapter overhead', overhead(p), overhead(q))
-    for call in FMI_CALLS:
-        a, b = p['calls'][call], q['calls'][call]
-        if call == 'fmi2DoStep':
-            a, b, call = a - p['engines'], b - q['engines'], 'fmi2DoStep minus engines'
-        row(f"    {call}", a, b)
-    lines.append(f"{'  overhead share of total':28s}{100 * overhead(p) / p['total']:11.1f}%"
-                 f"{100 * overhead(q) / q['total']:13.1f}%")
-    lines.append(f"max |difference| of mass, KS and their gradients: {difference:.3g}")
+             f"this branch: {git(ROOT, 'rev-parse', '--short', 'HEAD')}", "",
+             f"{'':30s}{'before':>12s}{'this branch':>14s}{'ratio':>8s}",
+             *table(f'evaluation, median of {args.repeats}', runs['before'], runs['this branch']),
+             f"{'  the evaluations [s]':30s}{listing(runs['before']):>12s}{listing(runs['this branch']):>14s}",
+             *table('under cProfile', [profiles['before']], [profiles['this branch']]),
+             f"max |difference| of mass, KS and their gradients: {difference:.3g}"]
     text = '\n'.join(lines)
     print(text)
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / 'fmu_overhead.txt').write_text(text + '\n')
-    (RESULTS / 'fmu_overhead.json').write_text(json.dumps(dict(walls=walls, profiles=profiles,
+    (RESULTS / 'fmu_overhead.json').write_text(json.dumps(dict(runs=runs, profiles=profiles,
                                                                max_difference=difference), indent=1))
 
 

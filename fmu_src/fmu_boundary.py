@@ -36,8 +36,6 @@ import sys
 from pathlib import Path
 from typing import NamedTuple
 
-import numpy as np
-
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
@@ -81,17 +79,24 @@ _PHASES = ("instantiated", "initialisation mode", "stepping", "terminated")
 _BEFORE_INITIALISATION = _PHASES[:2]
 
 
+#: the largest finite float: the default closed range [-LARGEST, LARGEST] of a settable Real refuses NaN and ±inf
+LARGEST = sys.float_info.max
+
+
+class Settable(NamedTuple):
+    """A settable Real (a parameter or an input with a setter) as fmi2SetReal checks it in one comparison
+    lower <= value <= upper (its bounds, else ±LARGEST: false for NaN and ±inf, TypeError for a non-number)."""
+    setter: object
+    lower: float
+    upper: float
+    input_getter: object   # the getter of an input (a changed value clears the discarded step), None otherwise
+
+
 class RealTable(NamedTuple):
-    """The Real variables of a slave by value reference, for the one-pass checks of fmi2SetReal / fmi2GetReal.
-    A Real parameter or input with a setter is settable; lower, upper are the closed range that
-    fmi2SetReal checks (inputs: their bounds, None sides and parameters: -inf, inf)."""
+    """The Real variables of a slave by value reference, for fmi2SetReal / fmi2GetReal without per-call lookups."""
     getters: dict          # value reference -> getter of every Real variable
-    setters: dict          # value reference -> setter of every settable Real
-    settable: np.ndarray   # (N,) bool by value reference
-    fixed: np.ndarray      # (N,) bool: a fixed parameter (settable only before fmi2ExitInitializationMode)
-    inputs: np.ndarray     # (N,) bool: an input (a changed value clears the discarded step)
-    lower: np.ndarray      # (N,)
-    upper: np.ndarray      # (N,)
+    settable: dict         # value reference -> Settable, every settable Real (before initialisation)
+    stepping: dict         # the same without the fixed parameters (after fmi2ExitInitializationMode)
     outputs: list          # (name, getter) of every Real output
 
 
@@ -183,21 +188,19 @@ class CheckedSlave(Fmi2Slave):
     def real_table(self):
         """The RealTable of this slave's variables (made on first use: every variable is registered by then)."""
         if self._reals is None:
-            n = len(self.vars)
             reals = {vr: var for vr, var in self.vars.items() if isinstance(var, Real)}
-            settable = {vr: var for vr, var in reals.items() if var.setter is not None
-                        and var.causality in (Fmi2Causality.parameter, Fmi2Causality.input)}
-            flag = lambda test: np.array([vr in settable and test(settable[vr]) for vr in range(n)], dtype=bool)
-            inputs = flag(lambda var: var.causality == Fmi2Causality.input)
-            lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
-            for vr in np.flatnonzero(inputs):
-                lo, hi = self.bounds.get(self.vars[vr].name, (None, None))
-                lower[vr], upper[vr] = -np.inf if lo is None else lo, np.inf if hi is None else hi
-            self._reals = RealTable({vr: var.getter for vr, var in reals.items()},
-                                    {vr: var.setter for vr, var in settable.items()}, flag(lambda var: True),
-                                    flag(lambda var: var.variability == Fmi2Variability.fixed), inputs, lower,
-                                    upper, [(var.name, var.getter) for var in reals.values()
-                                            if var.causality == Fmi2Causality.output])
+            settable = {}
+            for vr, var in reals.items():
+                if var.setter is not None and var.causality in (Fmi2Causality.parameter, Fmi2Causality.input):
+                    is_input = var.causality == Fmi2Causality.input
+                    lo, hi = self.bounds.get(var.name, (None, None)) if is_input else (None, None)
+                    settable[vr] = Settable(var.setter, -LARGEST if lo is None else lo, LARGEST if hi is None else hi,
+                                            var.getter if is_input else None)
+            self._reals = RealTable({vr: var.getter for vr, var in reals.items()}, settable,
+                                    {vr: entry for vr, entry in settable.items()
+                                     if self.vars[vr].variability != Fmi2Variability.fixed},
+                                    [(var.name, var.getter) for var in reals.values()
+                                     if var.causality == Fmi2Causality.output])
         return self._reals
 
     def _out_of_bounds(self, var, value):
@@ -317,24 +320,22 @@ class CheckedSlave(Fmi2Slave):
             self.refuse(why)
 
     def set_real(self, vrs, values):
-        """All values checked in one pass (RealTable); if any check fails, the value-by-value path of `_set`
-        sets the values before the first bad one and refuses that one, naming it."""
+        """Each value checked in one comparison (RealTable); from the first one that fails, the checks of
+        `_set` take over: they refuse it with the Error naming it, the values before it are set."""
         table = self.real_table()
-        try:
-            refs, x = np.asarray(vrs), np.asarray(values, dtype=float)
-            good = (refs.dtype.kind in "iu" and refs.shape == x.shape == (len(refs),)
-                    and ((refs >= 0) & (refs < len(table.settable))).all() and table.settable[refs].all()
-                    and (self.phase in _BEFORE_INITIALISATION or not table.fixed[refs].any())
-                    and np.isfinite(x).all() and (x >= table.lower[refs]).all() and (x <= table.upper[refs]).all())
-        except (TypeError, ValueError):
-            good = False
-        if not good:
-            return self._set("real", vrs, values, self._check_real)
-        if self.discarded and any(table.getters[vr]() != value for vr, value in zip(vrs, values)
-                                  if table.inputs[vr]):
-            self.discarded = None
-        for vr, value in zip(vrs, values):
-            table.setters[vr](value)
+        allowed = table.settable if self.phase in _BEFORE_INITIALISATION else table.stepping
+        vrs, values = list(vrs), list(values)
+        for i, (vr, value) in enumerate(zip(vrs, values)):
+            entry = allowed.get(vr) if isinstance(vr, int) else None
+            try:
+                good = entry is not None and entry.lower <= value <= entry.upper
+            except TypeError:
+                good = False
+            if not good:
+                return self._set("real", vrs[i:], values[i:], self._check_real)
+            if self.discarded and entry.input_getter is not None and value != entry.input_getter():
+                self.discarded = None
+            entry.setter(value)
 
     def set_integer(self, vrs, values):
         self._set("integer", vrs, values)
