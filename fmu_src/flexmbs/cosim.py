@@ -143,16 +143,19 @@ class MechanismStepper:
         (0, 0 and zeros without an input actuator; zero tangents without directions)."""
         if self.actuator is None:
             return 0.0, 0.0, np.zeros(self.k), np.zeros(self.k)
-        st = self.stepper
-        jets = self.built.system.jets(st.q, st.qd, st.qdd)
+        jets = self._jets()
         length, velocity = self.actuator.kinematics(jets)[:2]
         if not self.k:
             return length, velocity, np.zeros(0), np.zeros(0)
         return (length, velocity, *self.actuator.length_tangents(jets, self.tangents.dq, self.tangents.dqd))
 
+    def _jets(self):
+        st = self.stepper
+        return self.built.system.jets(st.q, st.qd, st.qdd)
+
     def kinematics(self):
         """Actuator length ℓ [m] and lengthening velocity ℓ̇ [m/s] (0, 0 without an input actuator)."""
-        return self.actuator_motion()[:2]
+        return (0.0, 0.0) if self.actuator is None else self.actuator.kinematics(self._jets())[:2]
 
     def kinematics_tangents(self):
         """∇ℓ, ∇ℓ̇ (k,) each."""
