@@ -302,9 +302,9 @@ class FlexibleMechanism(CheckedSlave):
         tangent columns past the stepper's k directions stay 0 (tangents off)."""
         m = self.stepper
         stroke, velocity, stroke_tangent, velocity_tangent = m.interface_outputs()
-        computed = dict(stroke=stroke, velocity=velocity, mass=m.mass, stroke_tangent=stroke_tangent,
-                        velocity_tangent=velocity_tangent, mass_tangent=m.mass_tangent, recorded=m.recorded())
         stress = m.element_stress()
+        computed = dict(stroke=stroke, velocity=velocity, mass=m.mass, stroke_tangent=stroke_tangent,
+                        velocity_tangent=velocity_tangent, mass_tangent=m.mass_tangent, recorded=m.recorded(stress))
         for body, (ks, dks) in m.ks_values().items():
             computed |= {f"ks_{body}": ks, f"stress_{body}": stress[body], f"ks_{body}_tangent": dks.T}
         for key, value in computed.items():

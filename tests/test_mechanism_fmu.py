@@ -209,3 +209,13 @@ def test_stepper_state_restores_the_continuation_bit_for_bit():
     for name, agg in stepper.responses.ks.items():
         for key, value in fixed[name].items():
             assert np.array_equal(getattr(agg, key), value), (name, key)
+
+
+def test_recorded_outputs_reuse_the_element_stresses_exactly():
+    """`recorded(element_stress())` (the FMU's outputs after a step) gives the scene's element_stress columns
+    from the stresses already computed: the same numbers as the outputs' own evaluation."""
+    scene = load_scene(ROOT / 'models' / 'slider_crank.toml')
+    stepper = MechanismStepper(scene, seeds=np.zeros((0, len(scene.design))))
+    stepper.do_step(0.0, T)
+    assert any(o.kind == 'element_stress' for o in stepper.built.outputs)
+    np.testing.assert_array_equal(stepper.recorded(stepper.element_stress()), stepper.recorded())

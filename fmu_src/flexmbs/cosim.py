@@ -195,10 +195,14 @@ class MechanismStepper:
         limit = self.responses.stress_limit
         return {name: (s / limit, np.zeros((self.k, len(s)))) for name, s in self.element_stress().items()}
 
-    def recorded(self):
-        """Values of the scene's recorded outputs, in the order of their columns."""
+    def recorded(self, element_stress=None):
+        """Values of the scene's recorded outputs, in the order of their columns; `element_stress`: the
+        current `element_stress()` if the caller has it (the scene's element_stress outputs are those values)."""
         b = self.built
-        return np.concatenate([o.values(self.stepper, b) for o in b.outputs]) if b.outputs else np.zeros(0)
+        if not b.outputs:
+            return np.zeros(0)
+        return np.concatenate([element_stress[o.body.name] if element_stress is not None and o.kind == 'element_stress'
+                               else o.values(self.stepper, b) for o in b.outputs])
 
     @property
     def columns(self):
