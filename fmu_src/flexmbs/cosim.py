@@ -139,23 +139,22 @@ class MechanismStepper:
 
     # ----------------------------------------------------------------------------- outputs
     def actuator_motion(self):
-        """ℓ [m], ℓ̇ [m/s], ∇ℓ, ∇ℓ̇ (k,) of the input actuator from one evaluation of the marker jets
+        """ℓ [m], ℓ̇ [m/s], ∇ℓ, ∇ℓ̇ (k,) of the input actuator from one evaluation of its motion
         (0, 0 and zeros without an input actuator; zero tangents without directions)."""
         if self.actuator is None:
             return 0.0, 0.0, np.zeros(self.k), np.zeros(self.k)
-        jets = self._jets()
-        length, velocity = self.actuator.kinematics(jets)[:2]
-        if not self.k:
-            return length, velocity, np.zeros(0), np.zeros(0)
-        return (length, velocity, *self.actuator.length_tangents(jets, self.tangents.dq, self.tangents.dqd))
-
-    def _jets(self):
         st = self.stepper
-        return self.built.system.jets(st.q, st.qd, st.qdd)
+        motion = self.actuator.motion(st.q, st.qd, st.qdd)
+        if not self.k:
+            return motion[0], motion[1], np.zeros(0), np.zeros(0)
+        return (*motion[:2], *self.actuator.length_tangents(motion, self.tangents.dq, self.tangents.dqd))
 
     def kinematics(self):
         """Actuator length ℓ [m] and lengthening velocity ℓ̇ [m/s] (0, 0 without an input actuator)."""
-        return (0.0, 0.0) if self.actuator is None else self.actuator.kinematics(self._jets())[:2]
+        if self.actuator is None:
+            return 0.0, 0.0
+        st = self.stepper
+        return self.actuator.motion(st.q, st.qd, st.qdd)[:2]
 
     def kinematics_tangents(self):
         """∇ℓ, ∇ℓ̇ (k,) each."""
