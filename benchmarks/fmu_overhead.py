@@ -1,6 +1,6 @@
 """Per-call overhead of the two FMUs and the master's FMU slave in one coupled evaluation, two trees side by side.
 
-    nice -n 10 python benchmarks/fmu_overhead.py --before DIR [--end-time T] [--repeats 3] [--scene FILE]
+    nice -n 10 python benchmarks/fmu_overhead.py --before DIR [--label TEXT] [--end-time T] [--repeats 3] [--scene FILE]
 
 DIR is a checkout of the code to compare with (e.g. ``git worktree add DIR main`` or
 ``git archive main | tar -x -C DIR``).  Each tree runs in its own child process (its own
@@ -166,6 +166,7 @@ def main():
                     help='scene file, relative to each tree (default: the weir)')
     ap.add_argument('--end-time', type=float, default=None, help="stop the master at T s (default: the scene's)")
     ap.add_argument('--repeats', type=int, default=3)
+    ap.add_argument('--label', help="what the tree --before is (default: its git HEAD)")
     args = ap.parse_args()
     trees = {'before': args.before.resolve(), 'this branch': ROOT}
     git = lambda tree, *a: subprocess.run(['git', '-C', str(tree), *a], capture_output=True, text=True).stdout.strip()
@@ -184,7 +185,7 @@ def main():
     difference = float(np.max(np.abs(flat['before'] - flat['this branch'])))
     end = f"{args.end_time:g} s" if args.end_time else "the scene's end time"
     lines = [f"coupled evaluation of {args.scene} to {end}, {args.repeats} evaluations per tree taken in turns",
-             f"before: {trees['before']} ({git(trees['before'], 'rev-parse', '--short', 'HEAD') or 'no git'})",
+             f"before: {trees['before']} ({args.label or git(trees['before'], 'rev-parse', '--short', 'HEAD')})",
              f"this branch: {git(ROOT, 'rev-parse', '--short', 'HEAD')}", "",
              f"{'':30s}{'before':>12s}{'this branch':>14s}{'ratio':>8s}",
              *table(f'evaluation, median of {args.repeats}', runs['before'], runs['this branch']),
