@@ -189,7 +189,7 @@ def main():
              f"this branch: {git(ROOT, 'rev-parse', '--short', 'HEAD')}", "",
              f"{'':30s}{'before':>12s}{'this branch':>14s}{'ratio':>8s}",
              *table(f'evaluation, median of {args.repeats}', runs['before'], runs['this branch']),
-             f"{'  the evaluations [s]':30s}{listing(runs['before']):>12s}{listing(runs['this branch']):>14s}",
+             *(f"  the evaluations, {name} [s]: {listing(runs[name])}" for name in trees),
              *table('under cProfile', [profiles['before']], [profiles['this branch']]),
              f"max |difference| of mass, KS and their gradients: {difference:.3g}"]
     text = '\n'.join(lines)
