@@ -182,7 +182,7 @@ class CheckedSlave(Fmi2Slave):
         """Names and values of the Real outputs that are NaN or infinite."""
         if self.outputs_finite():
             return []
-        values = ((name, getter()) for name, getter in self.real_table().outputs)
+        values = ((name, float(getter())) for name, getter in self.real_table().outputs)
         return [f"{name} = {value!r}" for name, value in values if not math.isfinite(value)]
 
     def real_table(self):

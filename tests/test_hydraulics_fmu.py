@@ -130,3 +130,26 @@ def test_failed_step_returns_discard_with_message_then_error_on_an_unchanged_ret
     assert len(discards) == 1 and "rejected" in discards[0] and "empties a chamber" in discards[0]
     assert isinstance(res, FMICallException) and res.function == "fmi2DoStep" and res.status == 3
     assert any(status == 3 and "repeats the step discarded before" in msg for status, msg in log), log
+
+
+def test_the_output_field_check_covers_every_real_output(tmp_path):
+    """CheckedSlave.do_step answers OK only with finite outputs; the hydraulic FMU checks the fields of its
+    outputs at once (`outputs_finite`) instead of reading each output.  A NaN in any of those fields fails the
+    check and is named by the outputs that read it: every Real output reads one of them."""
+    from pythonfmu import Fmi2Causality, Real
+
+    from hydraulics.hydraulic_cylinder_fmu import HydraulicCylinderSlave
+    fmu = HydraulicCylinderSlave(instance_name="probe", resources=str(tmp_path))
+    fmu.setup_experiment(0.0)
+    fmu.enter_initialization_mode()
+    fmu.exit_initialization_mode()
+    assert fmu.outputs_finite() and fmu.non_finite_outputs() == []
+    named = []
+    for field in fmu.output_fields:
+        value = getattr(fmu.out, field)
+        setattr(fmu.out, field, np.full_like(value, np.nan) if isinstance(value, np.ndarray) else float("nan"))
+        assert not fmu.outputs_finite()
+        named += fmu.non_finite_outputs()
+        setattr(fmu.out, field, value)
+    outputs = [v for v in fmu.vars.values() if v.causality == Fmi2Causality.output and isinstance(v, Real)]
+    assert len(outputs) > 10 and sorted(named) == sorted(f"{v.name} = nan" for v in outputs)
