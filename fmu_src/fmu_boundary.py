@@ -34,6 +34,7 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
@@ -74,6 +75,29 @@ def check_runtime(resources: Path) -> None:
 
 _TYPES = {"real": Real, "integer": Integer, "boolean": Boolean, "string": String}
 _PHASES = ("instantiated", "initialisation mode", "stepping", "terminated")
+#: the phases in which a fixed parameter may be set
+_BEFORE_INITIALISATION = _PHASES[:2]
+
+
+#: the largest finite float: the default closed range [-LARGEST, LARGEST] of a settable Real refuses NaN and ±inf
+LARGEST = sys.float_info.max
+
+
+class Settable(NamedTuple):
+    """A settable Real (a parameter or an input with a setter) as fmi2SetReal checks it in one comparison
+    lower <= value <= upper (its bounds, else ±LARGEST: false for NaN and ±inf, TypeError for a non-number)."""
+    setter: object
+    lower: float
+    upper: float
+    input_getter: object   # the getter of an input (a changed value clears the discarded step), None otherwise
+
+
+class RealTable(NamedTuple):
+    """The Real variables of a slave by value reference, for fmi2SetReal / fmi2GetReal without per-call lookups."""
+    getters: dict          # value reference -> getter of every Real variable
+    settable: dict         # value reference -> Settable, every settable Real (before initialisation)
+    stepping: dict         # the same without the fixed parameters (after fmi2ExitInitializationMode)
+    outputs: list          # (name, getter) of every Real output
 
 
 class CheckedSlave(Fmi2Slave):
@@ -90,6 +114,7 @@ class CheckedSlave(Fmi2Slave):
         #: closed ranges of parameters and inputs, name -> (min, max) with None for an open side;
         #: written as min/max into the modelDescription (fmi_xml.set_bounds)
         self.bounds = {}
+        self._reals = None
 
     # ----------------------------------------------------------------------------- subclass interface
     def initialize(self):
@@ -157,13 +182,26 @@ class CheckedSlave(Fmi2Slave):
         """Names and values of the Real outputs that are NaN or infinite."""
         if self.outputs_finite():
             return []
-        bad = []
-        for var in self.vars.values():
-            if var.causality == Fmi2Causality.output and isinstance(var, Real):
-                value = var.getter()
-                if not math.isfinite(value):
-                    bad.append(f"{var.name} = {value!r}")
-        return bad
+        values = ((name, float(getter())) for name, getter in self.real_table().outputs)
+        return [f"{name} = {value!r}" for name, value in values if not math.isfinite(value)]
+
+    def real_table(self):
+        """The RealTable of this slave's variables (made on first use: every variable is registered by then)."""
+        if self._reals is None:
+            reals = {vr: var for vr, var in self.vars.items() if isinstance(var, Real)}
+            settable = {}
+            for vr, var in reals.items():
+                if var.setter is not None and var.causality in (Fmi2Causality.parameter, Fmi2Causality.input):
+                    is_input = var.causality == Fmi2Causality.input
+                    lo, hi = self.bounds.get(var.name, (None, None)) if is_input else (None, None)
+                    settable[vr] = Settable(var.setter, -LARGEST if lo is None else lo, LARGEST if hi is None else hi,
+                                            var.getter if is_input else None)
+            self._reals = RealTable({vr: var.getter for vr, var in reals.items()}, settable,
+                                    {vr: entry for vr, entry in settable.items()
+                                     if self.vars[vr].variability != Fmi2Variability.fixed},
+                                    [(var.name, var.getter) for var in reals.values()
+                                     if var.causality == Fmi2Causality.output])
+        return self._reals
 
     def _out_of_bounds(self, var, value):
         """'' or why value is outside the closed range of var."""
@@ -264,7 +302,7 @@ class CheckedSlave(Fmi2Slave):
             if var.causality not in (Fmi2Causality.parameter, Fmi2Causality.input) or var.setter is None:
                 self.refuse(f"{var.name} (causality {var.causality.name}) cannot be set; "
                             f"only parameters and inputs can")
-            if var.variability == Fmi2Variability.fixed and self.phase not in ("instantiated", "initialisation mode"):
+            if var.variability == Fmi2Variability.fixed and self.phase not in _BEFORE_INITIALISATION:
                 self.refuse(f"{var.name} is a fixed parameter: it can only be set before "
                             f"fmi2ExitInitializationMode (the FMU is {self.phase}; use fmi2Reset)")
             if check is not None:
@@ -282,7 +320,22 @@ class CheckedSlave(Fmi2Slave):
             self.refuse(why)
 
     def set_real(self, vrs, values):
-        self._set("real", vrs, values, self._check_real)
+        """Each value checked in one comparison (RealTable); from the first one that fails, the checks of
+        `_set` take over: they refuse it with the Error naming it, the values before it are set."""
+        table = self.real_table()
+        allowed = table.settable if self.phase in _BEFORE_INITIALISATION else table.stepping
+        vrs, values = list(vrs), list(values)
+        for i, (vr, value) in enumerate(zip(vrs, values)):
+            entry = allowed.get(vr) if isinstance(vr, int) else None
+            try:
+                good = entry is not None and entry.lower <= value <= entry.upper
+            except TypeError:
+                good = False
+            if not good:
+                return self._set("real", vrs[i:], values[i:], self._check_real)
+            if self.discarded and entry.input_getter is not None and value != entry.input_getter():
+                self.discarded = None
+            entry.setter(value)
 
     def set_integer(self, vrs, values):
         self._set("integer", vrs, values)
@@ -297,7 +350,11 @@ class CheckedSlave(Fmi2Slave):
         return [convert(self._variable(vr, kind).getter()) for vr in vrs]
 
     def get_real(self, vrs):
-        return self._get("real", vrs, float)
+        getters = self.real_table().getters
+        try:
+            return [float(getters[vr]()) for vr in vrs]
+        except (KeyError, TypeError):             # not a Real value reference: `_get` refuses it, naming it
+            return self._get("real", vrs, float)
 
     def get_integer(self, vrs):
         return self._get("integer", vrs, int)
