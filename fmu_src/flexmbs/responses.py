@@ -34,16 +34,15 @@ class StressOperator:
     def __init__(self, body, inv, dinvs):
         self.f_idx, self.k = body.f_idx, len(dinvs)
         dense = [_dense(inv.S_sigma), _dense(inv.S_tau)]
-        tangents = [(_dense(d.S_sigma), _dense(d.S_tau)) for d in dinvs if d is not None]
-        pattern = sp.csr_matrix(np.any([m != 0.0 for m in dense + [m for pair in tangents for m in pair]], axis=0))
+        tangents = {j: (_dense(d.S_sigma), _dense(d.S_tau)) for j, d in enumerate(dinvs) if d is not None}
+        pattern = sp.csr_matrix(np.any([m != 0.0 for m in dense + [m for pair in tangents.values() for m in pair]],
+                                       axis=0))
         self.indptr, self.indices = pattern.indptr.astype(np.int64), pattern.indices.astype(np.int64)
         rows = np.repeat(np.arange(len(self.indptr) - 1), np.diff(self.indptr))
         self.s_sigma, self.s_tau = (np.ascontiguousarray(m[rows, self.indices]) for m in dense)
         self.ds_sigma, self.ds_tau = np.zeros((self.k, len(rows))), np.zeros((self.k, len(rows)))
-        for j, d in enumerate(dinvs):
-            if d is not None:
-                self.ds_sigma[j] = _dense(d.S_sigma)[rows, self.indices]
-                self.ds_tau[j] = _dense(d.S_tau)[rows, self.indices]
+        for j, (d_sigma, d_tau) in tangents.items():
+            self.ds_sigma[j], self.ds_tau[j] = d_sigma[rows, self.indices], d_tau[rows, self.indices]
 
     def __call__(self, q, dq):
         """σ_eq (P,) and its tangents (k, P) at state q with the state tangents dq (k × n)."""
