@@ -27,7 +27,8 @@ def mechanism_ports(k):
     return (['actuator_force'] + [f'actuator_force_tangent[{i}]' for i in range(k)]
             + ['actuator_force_dstroke', 'actuator_force_dvelocity']
             + [f'actuator_force_dstroke_tangent[{i}]' for i in range(k)]
-            + [f'actuator_force_dvelocity_tangent[{i}]' for i in range(k)],
+            + [f'actuator_force_dvelocity_tangent[{i}]' for i in range(k)]
+            + ['actuator_force_rate'] + [f'actuator_force_rate_tangent[{i}]' for i in range(k)],
             ['stroke', 'velocity'] + [f'stroke_tangent[{i}]' for i in range(k)]
             + [f'velocity_tangent[{i}]' for i in range(k)])
 
@@ -43,8 +44,8 @@ def hydraulic_ports(k):
 class FmuSlave:
     """An FMI 2.0 CS FMU in fmpy: start values, then `set(inputs)`, `step(t, H)`, `get()` as arrays."""
 
-    def __init__(self, path, name, inputs, outputs, start=None, monitors=()):
-        self.name, self.unzip = name, extract(path)
+    def __init__(self, path, name, inputs, outputs, start=None, monitors=(), directions=0):
+        self.name, self.unzip, self.k = name, extract(path), directions
         md = read_model_description(self.unzip)
         self.variables = {v.name: v for v in md.modelVariables}
         missing = [n for n in [*inputs, *outputs, *monitors, *(start or {})] if n not in self.variables]
@@ -129,6 +130,20 @@ class FmuSlave:
         self._call('fmi2GetReal', self._vr_out, self.n_out, self._buf_out)
         return self._out.copy()
 
+    def substeps(self, step):
+        """The mechanism FMU's substeps ⌈H/h⌉ of a communication step H (h: its parameter solver.step_size)."""
+        from flexmbs.simulation import step_count
+        return step_count(step, self.read(['solver.step_size'])[0])
+
+    def holding_force(self):
+        """The mechanism FMU's [holding_force, holding_force_tangent[0..k-1]] (after initialisation)."""
+        return self.read(['holding_force'] + [f'holding_force_tangent[{i}]' for i in range(self.k)])
+
+    def set_holding_force(self, values):
+        """The hydraulic FMU's inputs holding_force, holding_force_tangent[0..k-1] (before initialisation)."""
+        names = ['holding_force'] + [f'holding_force_tangent[{i}]' for i in range(self.k)]
+        self._call('fmi2SetReal', self._refs(names), len(names), (fmi2Real * len(names))(*values))
+
     def get_state(self):
         """A copy of the FMU's state (fmi2GetFMUstate); release it with `free_state`."""
         state = fmi2FMUstate()
@@ -162,8 +177,8 @@ def open_pair(hydraulic_fmu, mechanism_fmu, k, mechanism_start=None, hydraulic_s
     mi, mo = mechanism_ports(k)
     hi, ho = hydraulic_ports(k)
     start = dict({'sensitivities': k > 0}, **(mechanism_start or {}))
-    mechanism = FmuSlave(mechanism_fmu, 'mechanism', mi, mo, start)
-    return mechanism, FmuSlave(hydraulic_fmu, 'hydraulics', hi, ho, hydraulic_start, monitors)
+    mechanism = FmuSlave(mechanism_fmu, 'mechanism', mi, mo, start, directions=k)
+    return mechanism, FmuSlave(hydraulic_fmu, 'hydraulics', hi, ho, hydraulic_start, monitors, directions=k)
 
 
 def close_all(slaves):

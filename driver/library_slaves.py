@@ -16,10 +16,21 @@ class LibraryMechanism:
 
     def set(self, v):
         k = self.k
-        self.m.set_inputs(v[0], v[1:1 + k], v[1 + k], v[2 + k], v[3 + k:3 + 2 * k], v[3 + 2 * k:3 + 3 * k])
+        self.m.set_inputs(v[0], v[1:1 + k], v[1 + k], v[2 + k], v[3 + k:3 + 2 * k], v[3 + 2 * k:3 + 3 * k],
+                          v[3 + 3 * k], v[4 + 3 * k:4 + 4 * k])
 
     def step(self, t, h):
         self.m.do_step(t, h)
+
+    def substeps(self, step):
+        """Mechanism substeps ⌈H/h⌉ of a communication step H."""
+        from flexmbs.simulation import step_count
+        return step_count(step, self.m.h)
+
+    def holding_force(self):
+        """[F_hold, ∇F_hold (k)] of the static start (zeros for start = "given")."""
+        force, tangent = self.m.holding_force()
+        return np.concatenate([[force], tangent])
 
     def get(self):
         (x, v), (dx, dv) = self.m.stroke, self.m.kinematics_tangents()
@@ -49,6 +60,10 @@ class LibraryHydraulic:
     def set(self, v):
         k = self.k
         self.c.set_inputs(v[0], v[1], v[2], v[3:3 + k], v[3 + k:3 + 2 * k])
+
+    def set_holding_force(self, v):
+        """[F_hold, ∇F_hold (k)]: the force chamber A starts to balance (with `initial_force_balance`)."""
+        self.c.set_holding_force(v[0], v[1:1 + self.k])
 
     def step(self, t, h):
         self.out = self.c.do_step(t, h)

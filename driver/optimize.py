@@ -69,13 +69,14 @@ class CoupledEvaluator:
     `[cosimulation]` table (valve command, hydraulic parameters, communication step),
     or from a load case's scene (driver/load_cases.py), which the mechanism FMU built for
     `scene` runs through its `scene` parameter.  `end_time` [s] stops the master earlier
-    than the scene's `solver.end_time`.  `fmus`: the (hydraulic, mechanism) FMU pair built
+    than the scene's `solver.end_time`; `step` [s] replaces both the communication step and the
+    mechanism step (the FMU parameter `solver.step_size`) of the scene.  `fmus`: the (hydraulic, mechanism) FMU pair built
     for the scene file (default: built here).  With `keep_instances` the FMU instances stay
     instantiated between calls and are reset (fmi2Reset) before the next evaluation.
     """
 
     def __init__(self, scene, stress_limit, ks_rho, mechanism_start=None, hydraulic_start=None, end_time=None,
-                 fmus=None, keep_instances=False):
+                 fmus=None, keep_instances=False, step=None):
         from driver.fmus import build_pair
         from flexmbs.scene import SceneError
         self.scene, self.stress_limit, self.ks_rho = scene, stress_limit, ks_rho
@@ -89,6 +90,11 @@ class CoupledEvaluator:
             raise ValueError(f"end_time must be > 0 s, got {end_time!r}")
         self.hydraulic_fmu, self.mechanism_fmu = fmus or build_pair(scene.source, ndir=max(self.k, 1))
         self.end_time = end_time or scene.solver['end_time']
+        if step is not None and not step > 0.0:
+            raise ValueError(f"step must be > 0 s, got {step!r}")
+        self.step = step
+        if step is not None:
+            self.mechanism_start['solver.step_size'] = float(step)
         self.bodies = {n: len(scene.mesh(n).elements) for n, b in scene.bodies.items() if b.flexible}
         self.kept = {} if keep_instances else None          # directions -> (mechanism, hydraulics)
 
@@ -108,7 +114,7 @@ class CoupledEvaluator:
         k = self.k if directions else 0
         mechanism, hydraulics = self._instances(k, start, hydraulic_start)
         try:
-            cosimulate(mechanism, hydraulics, communication_step(case), self.end_time, k, valve_command(case),
+            cosimulate(mechanism, hydraulics, self.step or communication_step(case), self.end_time, k, valve_command(case),
                        stabilise=case.cosimulation['stabilise'], corrections=case.cosimulation['corrections'])
         except CoSimulationError:
             close_all((mechanism, hydraulics))          # a failed pair is freed, never kept
@@ -428,6 +434,10 @@ def add_arguments(parser):
                                                                  '(default 1e-3) ...')
     parser.add_argument('--ctol', type=float, default=5e-3, help='... with every KS within this of the limit '
                                                                  '(default 0.005)')
+    parser.add_argument('--step', type=float, default=None,
+                        help="communication and mechanism step H = h [s] of the coupled run (default: the scene's, "
+                             "chosen converged: docs/fmu_and_master.md); a coarser step optimises that coarser "
+                             "discretisation, and says so")
     parser.add_argument('--out', type=Path, default=Path('out/optimize'), help='output folder (default out/optimize)')
     parser.add_argument('--no-plot', action='store_true', help='skip the plots')
     parser.add_argument('--reduction', type=parse_reduction, metavar='BODY=MODES[,...]',
@@ -454,8 +464,23 @@ def make_evaluator(kind, scene, args):
         from driver.runner import make_runner
         return LoadCaseEvaluator(scene, args.stress_limit, args.ks_rho, make_runner(args.scheduler, args.workers))
     if kind == 'coupled':
-        return CoupledEvaluator(scene, args.stress_limit, args.ks_rho)
+        return CoupledEvaluator(scene, args.stress_limit, args.ks_rho, step=args.step)
     return InProcessEvaluator(scene, args.stress_limit, args.ks_rho)
+
+
+def step_refusal(scene, args):
+    """Check --step: > 0, only for a single coupled scene (SceneError otherwise); print a note if it is coarser
+    than the scene's own step, whose answer is the converged one."""
+    from driver.master import communication_step
+    from flexmbs.scene import SceneError
+    if not args.step > 0.0:
+        raise SceneError(f"--step must be > 0 s, got {args.step:g}")
+    if scene.load_cases or not has_cosimulation_input(scene):
+        raise SceneError("--step sets the coupled run's steps; it applies to a coupled scene without load cases")
+    own = communication_step(scene)
+    if args.step > own * (1 + 1e-9):
+        print(f"note: --step {args.step:g} s is coarser than the scene's {own:g} s, the step chosen as converged to "
+              f"the models (docs/fmu_and_master.md): this optimum is the optimum of the coarser discretisation")
 
 
 def run(args):
@@ -469,6 +494,8 @@ def run(args):
             scene = reduced_scene(scene, args.reduction, args.out)
             print(f"reduced bodies ({', '.join(f'{b}: {m} modes' for b, m in args.reduction.items())}): "
                   f"scene file {scene.source}")
+        if args.step is not None:
+            step_refusal(scene, args)
         evaluator = make_evaluator(args.evaluator, scene, args)
     except SceneError as exc:
         print(f'error: {exc}', file=sys.stderr)

@@ -27,6 +27,7 @@ from flexmbs.cosim import SOLVER_KEYS, MechanismStepper  # noqa: E402
 from flexmbs.integrator import SolverError  # noqa: E402
 from flexmbs.scene import Scene, SceneError, load_scene  # noqa: E402
 from flexmbs.sensitivity import DesignPartials  # noqa: E402
+from flexmbs.statics import StaticError  # noqa: E402
 from flexmbs.simulation import step_count  # noqa: E402
 
 #: the scene file this FMU is built for, in its resources (build.py)
@@ -118,7 +119,8 @@ class FlexibleMechanism(CheckedSlave):
                       sensitivities=True, **{k: base.solver[k] for k in SOLVER_KEYS})
         self.seed = np.eye(ndir, len(designs))
         self.inp = dict(force=0.0, tangent=np.zeros(ndir), dstroke=0.0, dvelocity=0.0,
-                        dstroke_tangent=np.zeros(ndir), dvelocity_tangent=np.zeros(ndir))
+                        dstroke_tangent=np.zeros(ndir), dvelocity_tangent=np.zeros(ndir), rate=0.0,
+                        rate_tangent=np.zeros(ndir))
         self.units = {}
         self.bounds = {f"design.{d.name}": (d.lower, d.upper) for d in base.design} | {
             "solver.rho_inf": (0.0, 1.0), "solver.baumgarte_alpha": (0.0, None), "solver.baumgarte_beta": (0.0, None)}
@@ -176,14 +178,18 @@ class FlexibleMechanism(CheckedSlave):
                 ("dstroke", "actuator_force_dstroke", "N/m",
                  "stabilised coupling: interface Jacobian dF/dstroke of the force source's last step (0 = hold) [N/m]"),
                 ("dvelocity", "actuator_force_dvelocity", "N.s/m",
-                 "stabilised coupling: interface Jacobian dF/dvelocity of the force source's last step [N s/m]")):
+                 "stabilised coupling: interface Jacobian dF/dvelocity of the force source's last step [N s/m]"),
+                ("rate", "actuator_force_rate", "N/s",
+                 "corrected coupling: drift rho of the force law over the step, F += rho (t - t_n) (0 = none) [N/s]")):
             self._add(Real(name, causality=Fmi2Causality.input, description=doc, start=0.0,
                            getter=lambda k=key: inp[k], setter=lambda v, k=key: inp.__setitem__(k, v)), unit)
         for key, name, unit, what in (("tangent", "actuator_force_tangent", "N", "the actuator force"),
                                       ("dstroke_tangent", "actuator_force_dstroke_tangent", "N/m",
                                        "actuator_force_dstroke (the design-dependent coupling gain)"),
                                       ("dvelocity_tangent", "actuator_force_dvelocity_tangent", "N.s/m",
-                                       "actuator_force_dvelocity (the design-dependent coupling gain)")):
+                                       "actuator_force_dvelocity (the design-dependent coupling gain)"),
+                                      ("rate_tangent", "actuator_force_rate_tangent", "N/s",
+                                       "actuator_force_rate (the corrected coupling's drift)")):
             for i in range(self.ndir):
                 self._add(Real(f"{name}[{i}]", causality=Fmi2Causality.input, start=0.0,
                                description=f"derivative of {what} in direction {i} [{unit} per design unit]",
@@ -198,7 +204,11 @@ class FlexibleMechanism(CheckedSlave):
     def _register_outputs(self, bodies, columns):
         for key, unit, doc in (("stroke", "m", "actuator stroke, length minus retracted length [m]"),
                                ("velocity", "m/s", "actuator stroke velocity [m/s]"),
-                               ("mass", "kg", "structural mass of the flexible bodies [kg]")):
+                               ("mass", "kg", "structural mass of the flexible bodies [kg]"),
+                               ("holding_force", "N", "force of the input actuator in the static start ([solver] start "
+                                                      "= \"static\", the actuator held at its initial length): the "
+                                                      "force source's initial force for a start at rest; 0 for start "
+                                                      "= \"given\" [N]")):
             self._output(key, unit, doc, key)
             for i in range(self.ndir):
                 self._output(f"{key}_tangent[{i}]", tangent_unit(unit), f"derivative of the {key} in direction "
@@ -222,11 +232,11 @@ class FlexibleMechanism(CheckedSlave):
         views into it, {output: array}; `offsets`: {output: its first position}; `tangent_outputs`: the outputs
         of shape (..., ndir)."""
         n = self.ndir
-        shapes = dict(stroke=(), velocity=(), mass=(), stroke_tangent=(n,), velocity_tangent=(n,),
-                      mass_tangent=(n,), recorded=(len(columns),))
+        shapes = dict(stroke=(), velocity=(), mass=(), holding_force=(), stroke_tangent=(n,), velocity_tangent=(n,),
+                      mass_tangent=(n,), holding_force_tangent=(n,), recorded=(len(columns),))
         for body, ne in bodies:
             shapes |= {f"ks_{body}": (ne,), f"stress_{body}": (ne,), f"ks_{body}_tangent": (ne, n)}
-        self.tangent_outputs = {"stroke_tangent", "velocity_tangent", "mass_tangent",
+        self.tangent_outputs = {"stroke_tangent", "velocity_tangent", "mass_tangent", "holding_force_tangent",
                                 *(f"ks_{body}_tangent" for body, _ in bodies)}
         sizes = [int(np.prod(shape)) for shape in shapes.values()]
         self.offsets = dict(zip(shapes, np.cumsum([0, *sizes[:-1]]).tolist()))
@@ -287,7 +297,7 @@ class FlexibleMechanism(CheckedSlave):
         try:
             self.stepper = MechanismStepper(scene, design, seeds, self.p["ks_rho"], self.p["stress_limit"], solver,
                                             partials=partials)
-        except SolverError as exc:
+        except (SolverError, StaticError) as exc:
             raise ValueError(f"(initial state) {exc}") from None
         self._set_inputs()
         self._update()
@@ -295,7 +305,7 @@ class FlexibleMechanism(CheckedSlave):
     def _set_inputs(self):
         inp = self.inp
         self.stepper.set_inputs(inp["force"], inp["tangent"], inp["dstroke"], inp["dvelocity"],
-                                inp["dstroke_tangent"], inp["dvelocity_tangent"])
+                                inp["dstroke_tangent"], inp["dvelocity_tangent"], inp["rate"], inp["rate_tangent"])
 
     def _update(self):
         """All outputs after initialisation or a step, written into `values` (the getters read it); the
@@ -303,8 +313,10 @@ class FlexibleMechanism(CheckedSlave):
         m = self.stepper
         stroke, velocity, stroke_tangent, velocity_tangent = m.interface_outputs()
         stress = m.element_stress()
-        computed = dict(stroke=stroke, velocity=velocity, mass=m.mass, stroke_tangent=stroke_tangent,
-                        velocity_tangent=velocity_tangent, mass_tangent=m.mass_tangent, recorded=m.recorded(stress))
+        holding_force, holding_force_tangent = m.holding_force()
+        computed = dict(stroke=stroke, velocity=velocity, mass=m.mass, holding_force=holding_force,
+                        stroke_tangent=stroke_tangent, velocity_tangent=velocity_tangent, mass_tangent=m.mass_tangent,
+                        holding_force_tangent=holding_force_tangent, recorded=m.recorded(stress))
         for body, (ks, dks) in m.ks_values().items():
             computed |= {f"ks_{body}": ks, f"stress_{body}": stress[body], f"ks_{body}_tangent": dks.T}
         for key, value in computed.items():

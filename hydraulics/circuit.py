@@ -87,6 +87,10 @@ class CircuitParameters:
     initial_pressure_p: float = _param(101325.0, "Pa", "initial pump line pressure [Pa]")
     initial_pressure_a: float = _param(101325.0, "Pa", "initial chamber A pressure [Pa]")
     initial_pressure_b: float = _param(101325.0, "Pa", "initial chamber B pressure [Pa]")
+    initial_force_balance: bool = _param(False, "", "chamber A starts at the pressure at which the rod force equals "
+                                                    "the input holding_force at the initial stroke and velocity "
+                                                    "(the mechanism's static start); initial_pressure_a is then "
+                                                    "not used [-]")
     substeps: int = _param(4, "", "implicit sub-steps per communication step [-]")
     newton_tolerance: float = _param(1.0e-10, "", "Newton pressure tolerance, relative [-]")
     max_newton_iterations: int = _param(30, "", "Newton iterations per stage [-]")
@@ -124,6 +128,8 @@ class CircuitParameters:
                                      f"dead_volume_{side} + line_volume_{side} must be > 0")
         if self.newton_tolerance >= 1e-3:
             raise ParameterError("newton_tolerance", f"must be < 1e-3, got {self.newton_tolerance!r}")
+        if not isinstance(self.initial_force_balance, bool):
+            raise ParameterError("initial_force_balance", f"must be true or false, got {self.initial_force_balance!r}")
         for name in ("substeps", "max_newton_iterations"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:

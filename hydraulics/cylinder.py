@@ -21,6 +21,7 @@ from typing import Mapping, Optional, Sequence
 import numpy as np
 
 from .circuit import DIFFERENTIABLE, FORCE_INPUTS, Circuit, CircuitParameters, ParameterError
+from .fluid import FluidError
 from .dual import Dual, MixedPairs, value
 from .integrator import N_UNKNOWNS, Expansion, StageSolver, StepError, TRBDF2, padded
 
@@ -93,6 +94,7 @@ class HydraulicCylinder:
         self._force_jets.v[FORCE_INPUTS:FORCE_INPUTS + len(constants)] = constants
         self._force_jets.d[FORCE_INPUTS:FORCE_INPUTS + len(constants)] = constants_d
         self.set_inputs(0.0, 0.0, 0.0)
+        self.set_holding_force(0.0)
         self.state: Optional[CylinderState] = None
 
     def set_inputs(self, stroke: float, velocity: float, command: float,
@@ -102,6 +104,41 @@ class HydraulicCylinder:
         self._x = self._input(stroke, stroke_tangent, self._ix)
         self._v = self._input(velocity, velocity_tangent, self._iv)
         self._u = float(command)
+
+    def set_holding_force(self, force: float, tangent: Optional[Sequence[float]] = None) -> None:
+        """Rod force [N] (and its design tangents) that chamber A's initial pressure balances when
+        `initial_force_balance` is set (the mechanism's static start); read by `initialize`."""
+        d = np.zeros(N_UNKNOWNS + self.ndir + 2)
+        if tangent is not None:
+            d[N_UNKNOWNS:N_UNKNOWNS + self.ndir] = tangent
+        self._holding_force = Dual(float(force), d)
+
+    def initial_pressures(self) -> list:
+        """Initial node pressures P, A, B [Pa] (floats or padded duals): the parameters', or with
+        `initial_force_balance` chamber A's from F(p_A, p_B, x0, v0) = F_hold, which is linear in p_A:
+        p_A = p_T + (F_hold − F(p_T, p_B, x0, v0)) / A_A."""
+        c = self._c
+        if not self.params.initial_force_balance:
+            return [c.initial_pressure_p, c.initial_pressure_a, c.initial_pressure_b]
+        tank = Dual(value(c.tank_pressure), np.zeros(N_UNKNOWNS + self.ndir + 2))
+        rest, d_rest, _ = self._force(tank, self._first_order(c.initial_pressure_b), self._first_order(self._x),
+                                      self._first_order(self._v))
+        p_a = tank + (self._holding_force - Dual(rest, d_rest)) / c.area_a
+        if not (np.isfinite(p_a.v) and p_a.v > 0.0):
+            raise StepError(f"holding_force: {self._holding_force.v!r} N needs chamber A at {p_a.v!r} Pa "
+                            f"(initial_force_balance), not a positive pressure")
+        try:
+            self.circuit.fluid.check_liquid(p_a.v, value(c.temperature))
+        except FluidError as exc:
+            raise StepError(f"holding_force: {self._holding_force.v!r} N needs chamber A at {p_a.v:g} Pa "
+                            f"(initial_force_balance): {exc}") from None
+        return [c.initial_pressure_p, p_a, c.initial_pressure_b]
+
+    def _first_order(self, y) -> Dual:
+        """A float or a dual as a padded first-order dual."""
+        if isinstance(y, Dual):
+            return Dual(y.v, y.d.copy())
+        return Dual(float(y), np.zeros(N_UNKNOWNS + self.ndir + 2))
 
     def _input(self, value: float, tangent, interface_slot: int) -> Dual:
         d = np.zeros(N_UNKNOWNS + self.ndir + 2)
@@ -116,7 +153,7 @@ class HydraulicCylinder:
         """Fill the chambers at the initial pressures for the current stroke input; outputs now."""
         self._check_volumes(self._x.v)
         c = self._c
-        rho_l = self.circuit.liquid_densities([c.initial_pressure_p, c.initial_pressure_a, c.initial_pressure_b], c)
+        rho_l = self.circuit.liquid_densities(self.initial_pressures(), c)
         m = self._solver.masses(rho_l, self._x)
         rho = [value(r) for r in rho_l]
         self.state = CylinderState(time, m.v, self._design_tangents(m), rho)

@@ -17,7 +17,7 @@ from fmu_boundary import CheckedSlave, check_runtime
 check_runtime(Path(__file__).parent)             # before the packages it names are imported
 
 import numpy as np  # noqa: E402
-from pythonfmu import Fmi2Causality, Fmi2Variability, Integer, Real, String  # noqa: E402
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real, String  # noqa: E402
 from pythonfmu.default_experiment import DefaultExperiment  # noqa: E402
 
 from fmi_xml import add_initial_unknowns, add_units, set_bounds, tangent_unit  # noqa: E402
@@ -62,6 +62,8 @@ class HydraulicCylinderSlave(CheckedSlave):
         self.stroke = self.velocity = self.valve_command = 0.0
         self.stroke_tangent = np.zeros(ndir)
         self.velocity_tangent = np.zeros(ndir)
+        self.holding_force = 0.0
+        self.holding_force_tangent = np.zeros(ndir)
         self.model = None
         self.out = None
         self.bounds = dict(BOUNDS)
@@ -72,7 +74,7 @@ class HydraulicCylinderSlave(CheckedSlave):
         self.apply_start_values()
 
     def _register_parameters(self):
-        kinds = {"float": UnitReal, "int": Integer, "str": String}
+        kinds = {"float": UnitReal, "int": Integer, "str": String, "bool": Boolean}
         for f in fields(CircuitParameters):
             meta = f.metadata
             extra = {"unit": meta["unit"]} if f.type == "float" else {}
@@ -91,10 +93,15 @@ class HydraulicCylinderSlave(CheckedSlave):
     def _register_inputs(self):
         for name, unit, doc in (("stroke", "m", "cylinder stroke, 0 = retracted [m]"),
                                 ("velocity", "m/s", "stroke velocity [m/s]"),
-                                ("valve_command", "", "proportional valve command, -1..1, > 0 extends [-]")):
+                                ("valve_command", "", "proportional valve command, -1..1, > 0 extends [-]"),
+                                ("holding_force", "N", "rod force that chamber A's initial pressure balances when "
+                                                       "initial_force_balance is true (the mechanism FMU's output "
+                                                       "holding_force); read at initialisation only [N]")):
             self.register_variable(UnitReal(name, unit, causality=Fmi2Causality.input, description=doc))
         for name, arr, unit, doc in (("stroke_tangent", self.stroke_tangent, "m", "stroke"),
-                                     ("velocity_tangent", self.velocity_tangent, "m/s", "velocity")):
+                                     ("velocity_tangent", self.velocity_tangent, "m/s", "velocity"),
+                                     ("holding_force_tangent", self.holding_force_tangent, "N",
+                                      "holding force (initialisation only)")):
             for i in range(self.ndir):
                 self.register_variable(UnitReal(
                     f"{name}[{i}]", tangent_unit(unit), causality=Fmi2Causality.input,
@@ -159,6 +166,7 @@ class HydraulicCylinderSlave(CheckedSlave):
         seeds = [{s: 1.0} if s else {} for s in self.parameter_seed]
         self.model = HydraulicCylinder(self.params, self.ndir, seeds)
         self._set_inputs()
+        self.model.set_holding_force(self.holding_force, self.holding_force_tangent)
         try:
             self.out = self.model.initialize()
         except StepError as exc:

@@ -22,7 +22,7 @@ LONGEST_FIRST = (
     'test_optimize.py::test_coarse_optimisation',
     'test_optimize.py::test_coupled_gradients_match_central_differences[default',
     'test_optimize.py::test_coupled_gradients_match_central_differences[moved',
-    'test_coupling_convergence.py::test_default_weir_coupling',
+    'test_coupling_convergence.py',
     'test_fmu_boundary.py',
     'test_hydraulics_tangents.py',
     'test_master.py',

@@ -13,6 +13,11 @@
 * A coarse optimisation converges to a feasible design lighter than a fully stressed
   start that violates the limit, which meets the first-order (KKT) conditions with the
   gradients of its last evaluation, and writes its history.
+
+Both run at H = h = 20 ms (`CoupledEvaluator(step=)`, the driver's `--step`), 8 times the scene's
+converged 2.5 ms: the gradients are the derivatives of whatever discretisation runs and the
+optimiser's machinery is the same, at an eighth of the cost; tests/test_coupling_convergence.py checks
+that the scene's own step is converged.
 """
 import json
 from pathlib import Path
@@ -28,6 +33,8 @@ TIGHT_HYDRAULICS = {'newton_tolerance': 1e-13}
 #: another oil: n-decane at 10 °C instead of n-dodecane at 40 °C
 OTHER_FLUID = {'fluid': 'n-Decane', 'temperature': 283.15}
 COARSE = Path(__file__).resolve().parent.parent / 'models' / 'tyrolean_weir_coarse.toml'
+#: the communication and mechanism step of these tests [s] (module doc)
+STEP = 0.02
 
 
 @pytest.fixture(scope='module')
@@ -71,7 +78,7 @@ def fd_case(coarse, request):
     else:
         d0, hydraulics = moved_design(coarse), OTHER_FLUID
         assert np.all(np.abs(d0 / coarse.start - 1.0) >= 0.199)
-    ev = CoupledEvaluator(coarse, 100e6, 100.0, TIGHT_MECHANISM, dict(TIGHT_HYDRAULICS, **hydraulics))
+    ev = CoupledEvaluator(coarse, 100e6, 100.0, TIGHT_MECHANISM, dict(TIGHT_HYDRAULICS, **hydraulics), step=STEP)
     return request.param, ev, d0, ev(d0)
 
 
@@ -109,7 +116,7 @@ def kkt_residual(scene, result, ctol=5e-3, at_bound=1e-3):
 
 
 def test_coarse_optimisation_reaches_a_lighter_feasible_design(coarse, tmp_path):
-    ev = CoupledEvaluator(coarse, 100e6, 100.0)
+    ev = CoupledEvaluator(coarse, 100e6, 100.0, step=STEP)
     lines = []
     result = optimise(coarse, ev, max_iter=20, out=tmp_path, report=lines.append)
     first, last = result.history[0], result.history[-1]

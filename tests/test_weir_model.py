@@ -119,7 +119,7 @@ def test_scene_size_design_and_input(path, elements, unknowns):
 def test_default_scene_runs_a_short_while():
     built = load_scene(W.standalone(W.load_data(DEFAULT))).build()
     r = simulate(built, end_time=0.2)
-    assert r.stats['steps'] == 10
+    assert r.stats['steps'] == round(0.2 / built.solver['step_size']) == 80
     assert np.all(np.isfinite(r.data))
 
 

@@ -2,27 +2,30 @@
 
 `MechanismStepper(scene, design, seeds)` builds the scene, its design partials and a
 generalized-α stepper with direct-differentiation tangents.  A master calls
-`set_inputs(force, force_tangent, F_x, F_v, F_x_tangent, F_v_tangent)` and then
+`set_inputs(force, force_tangent, F_x, F_v, F_x_tangent, F_v_tangent, rate, rate_tangent)` and then
 `do_step(t, H)`, which runs n = ⌈H/h⌉ substeps of h' = H/n.  F_x = ∂F/∂x_in,
 F_v = ∂F/∂v_in are the interface Jacobian of the force source's last step of length H
 (the hydraulic cylinder's dforce_dstroke, dforce_dvelocity): a perturbation a + bτ of
 its stroke path changes F by F_x a + F_v b, so a spring–damper has K = F_x,
 D = F_v − H F_x.  During the step the input actuator carries the linear force law
-(stabilised coupling; F_x = F_v = 0 gives the plain zero-order hold)
+(stabilised coupling; F_x = F_v = 0 and ρ = 0 give the plain zero-order hold)
 
-    F(t) = F_in + K (x(t) − x_n) + D (v(t) − v_n),   x = ℓ − ℓ_r,  v = ℓ̇
+    F(t) = F_in + ρ (t − t_n) + K (x(t) − x_n) + D (v(t) − v_n),   x = ℓ − ℓ_r,  v = ℓ̇
 
 about the stroke x_n and velocity v_n at the start of the step (ℓ_r = retracted
-length, the actuator's `free_length`).  With the scene's own spring–damper k_s, c_s,
-ℓ0 the actuator gets k = k_s − K, c = c_s − D and the external part
+length, the actuator's `free_length`); ρ [N/s] is the force source's drift that the law does not
+predict (the valve-driven pressure change: the master's correction passes set it, driver/master.py),
+a ramp in time, so that every substep sees the force of its own time.  With the scene's own
+spring–damper k_s, c_s, ℓ0 the actuator gets k = k_s − K, c = c_s − D and, at the end t of a substep,
+the external part
 
-    u = F_in + K (ℓ0 − ℓ_n) − D v_n
+    u(t) = F_in + ρ (t − t_n) + K (ℓ0 − ℓ_n) − D v_n
 
 so that the implicit integrator treats K, D exactly.  K and D depend on the design
 (the force source's state does), so their tangents ∇K = ∇F_x, ∇D = ∇F_v − H ∇F_x
 are inputs too, and the engine's pseudo-load −∇F ∂ℓ/∂q takes
 
-    ∇u = ∇F_in + ∇K (ℓ0 − ℓ_n) − K ∇ℓ_n − ∇D v_n − D ∇v_n,   ∇k = −∇K,   ∇c = −∇D:
+    ∇u = ∇F_in + ∇ρ (t − t_n) + ∇K (ℓ0 − ℓ_n) − K ∇ℓ_n − ∇D v_n − D ∇v_n,   ∇k = −∇K,   ∇c = −∇D:
 
 the tangents are the derivatives of the coupled scheme as it runs, gains included.
 
@@ -42,7 +45,7 @@ from .integrator import DesignTangents
 from .outputs import node_positions
 from .responses import StressResponses, element_peak_stress
 from .sensitivity import DesignPartials
-from .simulation import new_stepper, run_steps, step_count
+from .simulation import new_stepper, run_steps, start, step_count
 
 #: solver settings a master may override (keys of Scene.solver)
 SOLVER_KEYS = ('step_size', 'rho_inf', 'baumgarte_alpha', 'baumgarte_beta', 'newton_tol')
@@ -87,6 +90,11 @@ class MechanismStepper:
         self._scene_kc = (a.k, a.c) if a is not None else (0.0, 0.0)
         self.retracted_length = a.l0 if a is not None else 0.0
         self.set_inputs(0.0)
+        #: the static start (None for `start = "given"`): the input actuator is held at its length, and its
+        #: force, the holding force, is what the force source starts with (the hydraulic chamber pressure)
+        self.static = start(self.stepper, self.built, held=self.actuator)
+        if self.static is not None and self.actuator is not None:
+            self.set_inputs(self.static.holding_force, self.static.dforce)
         self.stepper.initialize()
 
     def _new_stepper(self, h, t0):
@@ -94,29 +102,43 @@ class MechanismStepper:
 
     # ----------------------------------------------------------------------------- inputs
     def set_inputs(self, force, force_tangent=None, dforce_dstroke=0.0, dforce_dvelocity=0.0,
-                   dforce_dstroke_tangent=None, dforce_dvelocity_tangent=None):
-        """Actuator force F_in [N], the interface Jacobian F_x [N/m], F_v [N s/m], and their tangents (k,)."""
+                   dforce_dstroke_tangent=None, dforce_dvelocity_tangent=None, force_rate=0.0, force_rate_tangent=None):
+        """Actuator force F_in [N], the interface Jacobian F_x [N/m], F_v [N s/m], the drift ρ [N/s], and their
+        tangents (k,)."""
         self.force = float(force)
         self.gains = (float(dforce_dstroke), float(dforce_dvelocity))
+        self.force_rate = float(force_rate)
         self.input_tangents = tuple(np.zeros(self.k) if t is None else np.asarray(t, float)[:self.k]
-                                    for t in (force_tangent, dforce_dstroke_tangent, dforce_dvelocity_tangent))
+                                    for t in (force_tangent, dforce_dstroke_tangent, dforce_dvelocity_tangent,
+                                              force_rate_tangent))
 
     def _apply_force_law(self, dt):
-        """Actuator k, c, u and the tangents of u, k, c for the linear force law about the current
-        state (see module doc)."""
+        """Actuator k, c and the part of u (and of the tangents of u, k, c) that is constant over the step, for
+        the linear force law about the current state (see module doc); returns (u_0, ∇u_0)."""
         a = self.actuator
         if a is None:
-            return
+            return 0.0, None
         K = self.gains[0]
         D = self.gains[1] - dt * K
         length, velocity, dl, dv = self.actuator_motion()
         a.k, a.c = self._scene_kc[0] - K, self._scene_kc[1] - D
-        a.input_force = self.force + K * (a.l0 - length) - D * velocity
-        if self.k:
-            dF, dK, dFv = self.input_tangents
-            dD = dFv - dt * dK
-            self.tangents.actuator_tangents[a] = ActuatorTangents(
-                du=dF + dK * (a.l0 - length) - K * dl - dD * velocity - D * dv, dk=-dK, dc=-dD)
+        u0 = self.force + K * (a.l0 - length) - D * velocity
+        if not self.k:
+            return u0, None
+        dF, dK, dFv, _ = self.input_tangents
+        dD = dFv - dt * dK
+        self.tangents.actuator_tangents[a] = ActuatorTangents(
+            du=dF + dK * (a.l0 - length) - K * dl - dD * velocity - D * dv, dk=-dK, dc=-dD)
+        return u0, self.tangents.actuator_tangents[a].du.copy()
+
+    def _ramp(self, u0, du0, elapsed):
+        """u = u_0 + ρ τ and ∇u = ∇u_0 + ∇ρ τ at τ = `elapsed` [s] into the step."""
+        a = self.actuator
+        if a is None:
+            return
+        a.input_force = u0 + self.force_rate * elapsed
+        if du0 is not None:
+            self.tangents.actuator_tangents[a].du = du0 + self.input_tangents[3] * elapsed
 
     # ----------------------------------------------------------------------------- stepping
     def do_step(self, t, dt):
@@ -131,13 +153,27 @@ class MechanismStepper:
             state = st.get_state()
             st = self.stepper = self._new_stepper(dt / n, st.t)
             st.set_state(state)
-        self._apply_force_law(dt)
+        u0, du0 = self._apply_force_law(dt)
         if st.n_steps == 0:
+            self._ramp(u0, du0, 0.0)
             st.initialize()                 # consistent q̈0, λ0 (and tangents) with the inputs of the first step
-        run_steps(st, n, lambda stepper, _: self.responses.sample(stepper.q, weight=stepper.h))
+        h = st.h
+        self._ramp(u0, du0, h)              # the force at the end of the first substep
+
+        def after_substep(stepper, j):
+            self.responses.sample(stepper.q, weight=stepper.h)
+            self._ramp(u0, du0, (j + 1) * h)
+        run_steps(st, n, after_substep)
         return self
 
     # ----------------------------------------------------------------------------- outputs
+    def holding_force(self):
+        """Force [N] the input actuator carries in the static start and its tangents (k,): what the force source
+        must start with for the mechanism to start at rest (0 and zeros for `start = "given"`)."""
+        if self.static is None or self.actuator is None:
+            return 0.0, np.zeros(self.k)
+        return self.static.holding_force, (self.static.dforce if self.k else np.zeros(0))
+
     def actuator_motion(self):
         """ℓ [m], ℓ̇ [m/s], ∇ℓ, ∇ℓ̇ (k,) of the input actuator from one evaluation of its motion
         (0, 0 and zeros without an input actuator; zero tangents without directions)."""
@@ -217,7 +253,7 @@ class MechanismStepper:
         ks = {name: {key: _copied(getattr(agg, key)) for key in self.KS_SUMS}
               for name, agg in self.responses.ks.items()}
         return dict(stepper=self.stepper.get_state(), h=self.stepper.h, ks=ks,
-                    inputs=(self.force, self.gains, tuple(t.copy() for t in self.input_tangents)))
+                    inputs=(self.force, self.gains, self.force_rate, tuple(t.copy() for t in self.input_tangents)))
 
     def set_state(self, state):
         if not math.isclose(self.stepper.h, state['h'], rel_tol=1e-12):
@@ -227,8 +263,8 @@ class MechanismStepper:
             agg = self.responses.ks[name]
             for key, value in sums.items():
                 setattr(agg, key, _copied(value))
-        force, gains, (dF, dK, dFv) = state['inputs']
-        self.set_inputs(force, dF.copy(), *gains, dK.copy(), dFv.copy())
+        force, gains, rate, (dF, dK, dFv, drate) = state['inputs']
+        self.set_inputs(force, dF.copy(), *gains, dK.copy(), dFv.copy(), rate, drate.copy())
 
 
 def _copied(value):

@@ -45,6 +45,7 @@ from .bodies import BodySet, common_state
 from .compiled import kernels
 from .forces import ActuatorTangents
 from .numerics import limit_blas_threads
+from .statics import static_equilibrium
 
 GETRF, GETRS = sla.get_lapack_funcs(('getrf', 'getrs'), dtype=np.float64)
 
@@ -133,6 +134,8 @@ class GeneralizedAlpha:
         self.qdd, self.a, self.lam = np.zeros(n), np.zeros(n), np.zeros(system.m)
         self.z_previous = None            # z_{n−1} of the predictor, None before the first step
         self.tangents = tangents
+        if tangents is not None:
+            tangents.reset(n, system.m)       # ∇q0 = ∇q̇0 = 0 unless a static start sets them
         self.newton_iterations = 0
         self.tangent_time = 0.0           # wall time [s] of the sensitivity part of the steps
         self.jacobian_reuse = bool(jacobian_reuse)
@@ -179,7 +182,8 @@ class GeneralizedAlpha:
 
     # ----------------------------------------------------------------------------- initial values
     def initialize(self):
-        """Consistent q̈0, λ0 from F(z; q0, q̇0, t0) = 0 (linear in z); a0 = q̈0."""
+        """Consistent q̈0, λ0 from F(z; q0, q̇0, t0) = 0 (linear in z); a0 = q̈0.  Tangents: S0 ∇z0 =
+        −(∇_d F + J_q ∇q0 + J_q̇ ∇q̇0) with S0 = J_z at the solution (∇q0, ∇q̇0: zero, or the static start's)."""
         n = self.sys.n
         z = np.zeros(self.sys.N)
         for _ in range(3):
@@ -195,12 +199,26 @@ class GeneralizedAlpha:
         self.z_previous = None
         if self.tangents is not None:
             tg = self.tangents
-            tg.reset(n, self.sys.m)
             rhs = -self._pseudo_load(self.q, self.qd, self.qdd)
+            if tg.dq.any() or tg.dqd.any():
+                self.sys.evaluate(self.t, self.q, self.qd, z)          # J_q, J_q̇ at the solution z0
+                rhs -= self.sys.state_jacobian_times(tg.dq, tg.dqd)
             dz = f.solve(rhs.T).T
             tg.dqdd, tg.dlam = dz[:, :n].copy(), dz[:, n:].copy()
             tg.da = tg.dqdd.copy()
         return self
+
+    def start_static(self, held=None):
+        """Replace q0, q̇0 by the static equilibrium at t0 (statics.py; `held`: an actuator kept at its length,
+        its force the unknown) and, with tangents, ∇q0 by its design tangents (∇q̇0 = 0).  Call before
+        `initialize`; returns the `StaticSolution`."""
+        zero = np.zeros(self.sys.n)
+        load = None if self.tangents is None else (lambda q: self._pseudo_load(q, zero, zero))
+        solution = static_equilibrium(self.sys, self.q, self.t, held, load, tol=self.tol)
+        self.q, self.qd = solution.q.copy(), zero
+        if self.tangents is not None:
+            self.tangents.dq, self.tangents.dqd = solution.dq.copy(), np.zeros_like(solution.dq)
+        return solution
 
     # ----------------------------------------------------------------------------- one step
     def step(self):

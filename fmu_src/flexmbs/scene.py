@@ -497,12 +497,16 @@ def _output(t, bodies, joints, actuators):
     return spec
 
 
+#: `[solver] start`: the scene's q0 as given, or the static equilibrium at t0 (flexmbs/statics.py)
+START_OPTIONS = ('given', 'static')
+
+
 def _solver(t):
     s = dict(step_size=t.get('step_size', positive), end_time=t.get('end_time', positive),
              rho_inf=t.get('rho_inf', number, 0.8), baumgarte_alpha=t.get('baumgarte_alpha', nonnegative, 10.0),
              baumgarte_beta=t.get('baumgarte_beta', nonnegative, 10.0),
              newton_tol=t.get('newton_tol', positive, 1e-10), max_iterations=t.get('max_iterations', count, 25),
-             output_every=t.get('output_every', count, 1))
+             output_every=t.get('output_every', count, 1), start=t.get('start', one_of(*START_OPTIONS), 'given'))
     t.close()
     if not 0.0 <= s['rho_inf'] <= 1.0:
         _fail(t.at('rho_inf'), "must be in [0, 1]", s['rho_inf'])
@@ -553,11 +557,11 @@ def _check_valve_command(u, end_time, path, samples=4001):
 
 
 def _hydraulic_parameters(t, check):
-    """Start values of the hydraulic cylinder FMU's parameters: numbers or strings; with `check`, checked as
-    that FMU checks them (hydraulics.circuit: known names, types, SI ranges, a liquid fluid state)."""
+    """Start values of the hydraulic cylinder FMU's parameters: numbers, booleans or strings; with `check`, checked
+    as that FMU checks them (hydraulics.circuit: known names, types, SI ranges, a liquid fluid state)."""
     for key, v in t.d.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float, str)):
-            _fail(t.at(key), "must be a number or a string (a hydraulic FMU parameter)", v)
+        if not isinstance(v, (bool, int, float, str)):
+            _fail(t.at(key), "must be a number, a boolean or a string (a hydraulic FMU parameter)", v)
     params = dict(t.d)
     if not check:
         return params

@@ -17,7 +17,7 @@ import numpy as np
 from .integrator import DesignTangents
 from .invariants import design_partials
 from .responses import StressResponses
-from .simulation import Recorder, new_stepper, run_steps, step_count
+from .simulation import Recorder, new_stepper, run_steps, start, step_count
 
 
 class DesignPartials:
@@ -103,6 +103,7 @@ def simulate_with_sensitivities(scene, design=None, seeds=None, ks_rho=100.0, ks
         responses.sample(stepper.q, weight=1.0 / n_steps)
         recorder.after_step(stepper, step)
 
+    start(st, built)
     st.initialize()
     recorder.record(st)
     wall = run_steps(st, n_steps, after_step, progress)

@@ -30,6 +30,13 @@ def new_stepper(built, h, tangents=None, t0=0.0):
                             max_iter=s['max_iterations'], tangents=tangents)
 
 
+def start(stepper, built, held=None):
+    """The scene's start (`[solver] start`): "static" solves the static equilibrium at t0 (statics.py; `held`:
+    the actuator kept at its length, whose force is the unknown) and returns its `StaticSolution`; "given"
+    keeps the scene's q0, q̇0 and returns None.  Then `stepper.initialize()` as before."""
+    return stepper.start_static(held) if built.solver['start'] == 'static' else None
+
+
 @dataclass
 class Progress:
     """State of a running simulation, handed to the progress callback."""
@@ -156,6 +163,7 @@ def simulate(built, end_time=None, step_size=None, progress=None, every=None, pr
     stepper = new_stepper(built, h)
     recorder = Recorder(built, n_steps, every)
     wall0 = time.perf_counter()
+    start(stepper, built)
     stepper.initialize()
     recorder.record(stepper)
     run_steps(stepper, n_steps, recorder.after_step, progress, progress_interval)

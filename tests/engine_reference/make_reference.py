@@ -35,6 +35,7 @@ def scene_data(name):
     with (MODELS / f'{name}.toml').open('rb') as fh:
         data = tomllib.load(fh)
     data.setdefault('scene', {}).setdefault('name', name)
+    data['solver'].pop('start', None)      # the tagged engine starts from the scene's q0 (start = "given")
     if name.startswith('tyrolean_weir'):
         spec = importlib.util.spec_from_file_location('weir_mesh_convergence',
                                                       ROOT / 'benchmarks' / 'weir_mesh_convergence.py')
