@@ -133,11 +133,16 @@ def _fmt(values, most=4):
 
 # ------------------------------------------------------------------------------------ entry point
 def main(argv=None):
+    """Parse the arguments and run the command; only the chosen command's module is imported (so that
+    `--help` and argument errors answer at once, before any kernel is compiled)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     parser = argparse.ArgumentParser(prog='python -m driver', description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest='command', required=True, metavar='command')
-    modules = {}
-    for name, (module, help_text) in COMMANDS.items():
-        modules[name] = importlib.import_module(module)
-        modules[name].add_arguments(sub.add_parser(name, help=help_text, description=help_text))
+    chosen = argv[0] if argv and argv[0] in COMMANDS else None
+    module = importlib.import_module(COMMANDS[chosen][0]) if chosen else None
+    for name, (_, help_text) in COMMANDS.items():
+        command_parser = sub.add_parser(name, help=help_text, description=help_text)
+        if name == chosen:
+            module.add_arguments(command_parser)
     args = parser.parse_args(argv)
-    return modules[args.command].run(args)
+    return module.run(args)

@@ -42,8 +42,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flexmbs.simulation import ProgressReporter, step_count
-
 
 def communication_step(scene):
     """The scene's `[cosimulation] step` H [s] (default: its solver step)."""
@@ -95,6 +93,7 @@ def cosimulate(mechanism, hydraulic, step, end_time, k, command=constant_command
         raise ValueError(f"scheme must be 'gauss-seidel' or 'jacobi', got {scheme!r}")
     if corrections and scheme != 'gauss-seidel':
         raise ValueError("corrections repeat Gauss–Seidel steps; the Jacobi scheme has none")
+    from flexmbs.simulation import ProgressReporter, step_count   # here: importing driver.master compiles nothing
     stabilise = stabilise or corrections > 0
     n_steps = step_count(end_time, step)
     report = ProgressReporter(progress, n_steps, end_time, progress_interval)

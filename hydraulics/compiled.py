@@ -13,7 +13,9 @@ SOURCE = Path(__file__).resolve().parent / 'kernels.py'
 
 def float64_signatures():
     """The argument types of the entry points as `tape.Jets` and `StageSolver` pass them: C-contiguous
-    float64 arrays and ints (numba types, not strings: see flexmbs/compiled.py)."""
+    float64 arrays and ints (numba types, not strings: numba files a kernel compiled for a string
+    signature under another cache key than the same kernel compiled for a call).  Every hydraulic run
+    calls all three, so they are compiled on import, shared by processes that start together."""
     from numba import types as t
     i, V, M, T = t.int64, t.float64[::1], t.float64[:, ::1], t.float64[:, :, ::1]
     return {
