@@ -11,25 +11,26 @@ import sys
 import time
 from pathlib import Path
 
-MODELS = Path(__file__).resolve().parent.parent / 'models'
+from driver.build_fmus import shipped
 
 COMMANDS = {
     'simulate': ('driver.cli', 'run a scene and write its outputs (CSV, NPZ) and a plot'),
     'cosim': ('driver.cosim', 'co-simulate the mechanism and hydraulic FMUs with sensitivities; CSV, plot, SSP'),
     'optimize': ('driver.optimize', 'minimise the structural mass under KS stress constraints with MMA'),
     'study': ('driver.study', 'design of experiments over design variables and loads: CSV table and plots'),
+    'build': ('driver.build_fmus', 'build the FMUs (into $FLEXDESIGN_BUILD_DIR or ~/.cache/flexdesign/fmus)'),
 }
 
 
 def resolve_scene(scene):
-    """A scene file path, or the name of a scene shipped in models/."""
+    """A scene file path, or the name of a scene shipped with the package (models/)."""
     path = Path(scene)
     if path.is_file():
         return path
-    shipped = MODELS / f'{scene}.toml'
-    if shipped.is_file():
-        return shipped
-    names = sorted(p.stem for p in MODELS.glob('*.toml'))
+    models = shipped('models')
+    if (models / f'{scene}.toml').is_file():
+        return models / f'{scene}.toml'
+    names = sorted(p.stem for p in models.glob('*.toml'))
     raise SystemExit(f"error: scene {scene!r} is neither a file nor a shipped scene (shipped: {', '.join(names)})")
 
 

@@ -2,7 +2,7 @@
 
 Builds the FMU pair for the scene (driver/fmus.py), runs the master (driver/master.py)
 with progress output, and writes out/<scene>_cosim.csv (interface histories with
-their tangents, pressures), out/<scene>_cosim.png, build/<scene>.ssp (when the valve
+their tangents, pressures), out/<scene>_cosim.png, out/<scene>.ssp (when the valve
 command is constant: an SSP start value is a number) and, with --cross-check DIR, the FMI
 cross-check folders of both FMUs.  The communication step and the valve command are the
 scene's `[cosimulation]` step and valve_command (driver.master.communication_step,
@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from driver.cli import print_progress, resolve_scene
-from driver.fmus import ROOT, build_pair
+from driver.fmus import build_pair
 from driver.fmu_slave import CoSimulationError, close_all, open_pair
 from driver.master import communication_step, constant_command, cosimulate, valve_command
 
@@ -191,7 +191,7 @@ def run(args):
         written.append(stem.with_suffix('.png'))
     commands = {command(t) for t in result.times}
     if len(commands) == 1:
-        written.append(write_ssp(ROOT / 'build' / f'{scene.name}.ssp', scene.name, mechanism_fmu, hydraulic_fmu,
+        written.append(write_ssp(args.out / f'{scene.name}.ssp', scene.name, mechanism_fmu, hydraulic_fmu,
                                  {'hydraulics.valve_command': commands.pop(),
                                   **{f'hydraulics.{name}': v for name, v in hydraulic_start.items()}},
                                  step, end_time))

@@ -21,7 +21,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from driver.fmus import ROOT
 
 
 @dataclass(frozen=True)
@@ -111,7 +110,7 @@ class SerialRunner:
 
 def _tree():
     """The flexdesign tree this process imports (checked on every worker)."""
-    return str(ROOT)
+    return str(Path(__file__).resolve().parent.parent)
 
 
 class DaskRunner:

@@ -9,6 +9,7 @@ when the other has finished.  pytest-xdist would sort the groups by their number
 instead (`--loadscope-reorder`, its default): this order replaces it.  Each module's tests
 stay together and in their order, so module fixtures are set up once per worker.
 """
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -16,6 +17,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
+# the FMUs of a test session go to this checkout's build/ (not the user's build folder, which other
+# checkouts and sessions on the machine share); subprocesses inherit it
+os.environ.setdefault('FLEXDESIGN_BUILD_DIR', str(ROOT / 'build'))
 
 #: node-id prefixes (relative to tests/), longest first (measured CPU times); the rest keeps the file order
 LONGEST_FIRST = (

@@ -74,8 +74,8 @@ def test_cosim_writes_histories_and_a_cross_check_that_reproduces_them(tmp_path,
     printed = float(re.search(r'structural mass ([\d.]+) kg', proc.stdout).group(1))
     mass = load_scene(ROOT / 'models' / 'lever_cylinder.toml').structural_mass()
     assert printed == float(f'{mass:.5g}')
-    assert ssp_settings(ROOT / 'build' / 'lever_xc.ssp') == (1.0, 4e-3)
-    root = ssd_root(ROOT / 'build' / 'lever_xc.ssp')
+    assert ssp_settings(tmp_path / 'lever_xc.ssp') == (1.0, 4e-3)
+    root = ssd_root(tmp_path / 'lever_xc.ssp')
     assert root.get('name') == root.find('ssd:System', {'ssd': SSD}).get('name') == 'lever_xc'
     folders = {p.name: p for p in (tmp_path / 'xc').glob('fmus/2.0/cs/linux64/*/*/*')}
     assert set(folders) == {'FlexibleMechanism', 'HydraulicCylinder'}
@@ -153,8 +153,8 @@ def test_cosim_runs_the_scene_cosimulation_settings_unless_flags_override_them(t
         np.testing.assert_allclose(table[:, 0], reference.times, rtol=1e-12)
         np.testing.assert_allclose(table[:, head.index('stroke [m]')], reference.stroke, rtol=1e-9)
         assert abs(table[0, head.index('hydraulics.pressure_a [Pa]')] - 3e5) <= 1.0
-        assert ssp_settings(ROOT / 'build' / 'lever_settings.ssp') == (valve, step)
-        assert ssp_parameter(ROOT / 'build' / 'lever_settings.ssp', 'hydraulics', 'initial_pressure_a') == 3e5
+        assert ssp_settings(tmp_path / 'lever_settings.ssp') == (valve, step)
+        assert ssp_parameter(tmp_path / 'lever_settings.ssp', 'hydraulics', 'initial_pressure_a') == 3e5
     proc = run_driver('cosim', '--scene', str(path), '--directions', '0', '--out', str(tmp_path), '--no-plot',
                       '--cross-check', str(tmp_path / 'xc'))
     assert proc.returncode == 2 and 'the cross-check runs each FMU with its default parameters' in proc.stderr

@@ -6,13 +6,13 @@ meets the hydraulic force to 1e-2 N).  And the `corrections` key is checked at l
 import numpy as np
 import pytest
 
-from driver.fmus import ROOT
+from driver.build_fmus import shipped
 from driver.library_slaves import library_pair
 from driver.master import communication_step, cosimulate, valve_command
 from driver.monolithic import monolithic
 from flexmbs.scene import SceneError, load_scene
 
-WEIR = ROOT / 'models' / 'tyrolean_weir_coarse.toml'
+WEIR = shipped("models") / "tyrolean_weir_coarse.toml"
 
 
 def coupled_run(scene, reference):

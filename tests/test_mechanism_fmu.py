@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 import textwrap
 
 import numpy as np
@@ -13,12 +14,14 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 from pythonfmu import Fmi2Causality, Real
 
-from driver.fmus import ROOT, build_mechanism, build_pair
+from driver.fmus import build_mechanism, build_pair
 from driver.fmu_slave import FmuSlave
 from flexmbs.cosim import MechanismStepper
 from flexmbs.scene import load_scene
 from flexmbs.sensitivity import DesignPartials, simulate_with_sensitivities
 from mechanism_fmu import FlexibleMechanism, scene_interface, shared_design_partials
+
+ROOT = Path(__file__).resolve().parents[1]          # the checkout
 
 H, T = 4e-3, 0.02
 

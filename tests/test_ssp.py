@@ -14,6 +14,7 @@ import os
 import re
 import subprocess
 import sys
+from pathlib import Path
 import textwrap
 import zipfile
 from xml.etree.ElementTree import fromstring
@@ -22,9 +23,11 @@ import numpy as np
 import pytest
 
 from driver.fmu_slave import CoSimulationError, close_all, open_pair
-from driver.fmus import ROOT, build_pair
+from driver.fmus import build_pair
 from driver.master import cosimulate
 from driver.ssp import PARAMETER_SET, SSD, SSV, write_ssp
+
+ROOT = Path(__file__).resolve().parents[1]          # the checkout
 
 #: the module's tests share an expensive fixture: one worker runs them all (pytest -n 2 --dist loadgroup)
 pytestmark = pytest.mark.xdist_group('ssp_hosts')
