@@ -113,7 +113,30 @@ def _prepare(source: Path, folder: Path, name: str) -> Path:
         _write_atomically(target, data)
     stamp = folder / LAST_USED
     _write_atomically(stamp, b'')             # also proves the folder writable (numba writes __pycache__ here)
+    discard_unreadable_numba_files(folder / '__pycache__')
     return target
+
+
+def discard_unreadable_numba_files(pycache: Path) -> list:
+    """Remove the numba cache index files (`.nbi`: the numba version, then the pickled source stamp and
+    index) in `pycache` that do not unpickle (truncated or overwritten), with their data files (`.nbc`):
+    numba would raise on them at the kernel's first call; without them it compiles again.  (The data
+    files unpickle only with the kernel module imported; numba writes both atomically.)"""
+    import pickle
+    removed = []
+    for index in sorted(pycache.glob('*.nbi')):
+        try:
+            with index.open('rb') as fh:
+                pickle.load(fh)
+                pickle.loads(fh.read())
+        except FileNotFoundError:
+            continue
+        except Exception:                     # noqa: BLE001  (any unreadable index is discarded)
+            stem = index.name.removesuffix('.nbi')          # <module>.<kernel>-<line>.py311
+            for related in (index, *pycache.glob(f'{stem}.*.nbc')):
+                related.unlink(missing_ok=True)
+                removed.append(related)
+    return removed
 
 
 def prune_stale(base: Path, name: str, keep: Path, days: float = STALE_DAYS) -> list:
