@@ -58,6 +58,8 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parent
 WRAPPER_VERSION = "pythonfmu-0.7.0"
 LOCK_FILE = ".build.lock"
+#: seconds between the lines that tell a long compile is still running
+HEARTBEAT = 4.0
 #: number of design directions of a build unless told otherwise
 DEFAULT_NDIR = 8
 #: the shipped scene of the default mechanism build (the scene the driver optimises)
@@ -238,9 +240,18 @@ def _compile_wrapper(wrapper: Path, command: list[str], library: Path):
         work = Path(tmp) / "wrapper"
         shutil.copytree(wrapper / WRAPPER_VERSION, work)
         apply_patch((wrapper / f"{WRAPPER_VERSION}-flexdesign.patch").read_text(), work)
-        compiled = subprocess.run(command, cwd=work, capture_output=True, text=True)
-        if compiled.returncode:
-            raise BuildError(f"g++ could not compile the FMU wrapper:\n{compiled.stderr[-3000:]}")
+        with tempfile.TemporaryFile("w+") as errors:
+            compiler = subprocess.Popen(command, cwd=work, stdout=subprocess.DEVNULL, stderr=errors, text=True)
+            t0 = time.perf_counter()
+            while True:
+                try:
+                    code = compiler.wait(timeout=HEARTBEAT)
+                    break
+                except subprocess.TimeoutExpired:
+                    print(f"  ... still compiling the FMU wrapper ({time.perf_counter() - t0:.0f} s)", flush=True)
+            if code:
+                errors.seek(0)
+                raise BuildError(f"g++ could not compile the FMU wrapper:\n{errors.read()[-3000:]}")
         library.parent.mkdir(parents=True, exist_ok=True)
         os.replace(work / "libpythonfmu-export.so", library)
 

@@ -184,10 +184,11 @@ def _import(path: Path, name: str) -> ModuleType:
 class CompileReport:
     """Announces on stderr every compile of a kernel of the loaded kernel files (numba's "numba:compile"
     event, fired on a cache miss only): one line per kernel and signature when it is compiled, with its
-    time and the total so far, and a line every `heartbeat` s while one compile lasts.  `cpu_seconds`:
+    time and the total so far, and a line every `heartbeat` s while one compile lasts (4 s: with the
+    thread's 1 s wake-up, never more than 5 s without a line).  `cpu_seconds`:
     the CPU time of all compiles in this process."""
 
-    def __init__(self, stream=None, heartbeat=5.0):
+    def __init__(self, stream=None, heartbeat=4.0):
         self.stream, self.heartbeat = stream, heartbeat
         self.labels = {}                      # kernel module name -> (label, folder)
         self.active = []                      # [(kernel name, start wall time)], callees last

@@ -4,11 +4,13 @@ and Jacobi, plain and stabilised, Gauss–Seidel with two correction passes per 
 its own interface-Jacobian gains, as a user's run does, and the gains' tangents travel with them); the
 coupling error against the reference coupling at the same step is first order in H (theory, on a smooth
 problem); an FMU's Discard stops the master."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from driver.fmu_slave import open_pair
-from driver.fmus import ROOT, build_pair
+from driver.fmus import build_pair
 from driver.fmu_slave import CoSimulationError
 from driver.library_slaves import LibraryHydraulic, LibraryMechanism
 from driver.master import cosimulate
@@ -17,6 +19,8 @@ from flexmbs.cosim import MechanismStepper
 from flexmbs.scene import load_scene
 from hydraulics.circuit import CircuitParameters
 from hydraulics.cylinder import HydraulicCylinder
+
+ROOT = Path(__file__).resolve().parents[1]          # the checkout
 
 H, T, K = 4e-3, 0.04, 3
 TIGHT = dict(mechanism={'solver.newton_tol': 1e-14}, hydraulics={'newton_tolerance': 1e-13})

@@ -6,12 +6,16 @@ The scenes are short copies (0.1 s) of the coarse weir written to a temporary fo
 `renamed` with a name that is not shipped.  Mass is linear in the density, so the FMU of `light`
 must report half the mass of `copy`, and `copy` the structural mass of its scene in process.
 """
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from driver.fmus import ROOT, build_mechanism, scene_build_folder
+from driver.fmus import build_mechanism, scene_build_folder
 from driver.optimize import CoupledEvaluator
 from flexmbs.scene import load_scene
+
+ROOT = Path(__file__).resolve().parents[1]          # the checkout
 
 SHIPPED = ROOT / 'models' / 'tyrolean_weir_coarse.toml'
 
