@@ -39,6 +39,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import hashlib
+import importlib.machinery
 import importlib.metadata
 import importlib.util
 import json
@@ -92,8 +93,14 @@ def default_scene() -> Path:
 
 
 def module_source(name: str) -> Path:
-    """The file (module) or folder (package) Python imports `name` from, without importing it."""
-    spec = importlib.util.find_spec(name)
+    """The file (module) or folder (package) Python imports top-level `name` from, without importing it and
+    never the copy in a loaded FMU's resources folder (on sys.path and in sys.modules once an FMU has run in
+    this process; the folder goes when the FMU is freed)."""
+    path = [p for p in sys.path if Path(p).name != "resources"]
+    spec = None
+    for finder in sys.meta_path:                 # the path finder and an editable install's finder
+        if spec is None and hasattr(finder, "find_spec"):
+            spec = finder.find_spec(name, path if finder is importlib.machinery.PathFinder else None)
     if spec is None or spec.origin is None:
         raise BuildError(f"cannot find the module {name!r} that the FMUs bundle; install flexdesign "
                          f"(pip install .) or run from a checkout with fmu_src on sys.path")
