@@ -20,11 +20,23 @@ from test_sensitivity import H, T_END, response_groups, scene_data, tangent_grou
 
 #: kept fixed-interface modes per body: the slider-crank's tubes have equal frequency pairs
 #: (the rod a fourfold cluster, two equal clamped halves), the counts keep whole clusters
-MODES = {'flexible_pendulum': {'beam': 4}, 'slider_crank': {'crank': 5, 'rod': 8}}
+MODES = {'flexible_pendulum': {'beam': 4}, 'flexible_pendulum+load': {'beam': 4}, 'slider_crank': {'crank': 5, 'rod': 9}}
+
+
+def loaded_pendulum(d):
+    """The pendulum with a point force at node 5 (x = 0.5 m) and a node output at node 3 (x = 0.25 m): the
+    translations of both nodes become coordinates of the reduction (static load modes), not their rotations."""
+    ramp = {'type': 'piecewise', 'times': [0.0, 0.05], 'values': [0.0, 40.0]}
+    d['forces'] = [dict(name='push', type='point', body='beam', point=[0.5, 0.0, 0.0],
+                        force=[{'type': 'constant', 'value': 0.0}, {'type': 'constant', 'value': 0.0}, ramp])]
+    d['outputs'].append(dict(type='node_position', name='quarter', body='beam', node=3))
+    return d
 
 
 def reduced_data(name, modes=None):
-    d = scene_data(name)
+    d = scene_data(name.removesuffix('+load'))
+    if name.endswith('+load'):
+        loaded_pendulum(d)
     for body, m in (modes or MODES[name]).items():
         d['bodies'][body]['reduction'] = {'method': 'craig_bampton', 'modes': m}
     return d
@@ -50,21 +62,50 @@ def test_scene_rejects_bad_reductions():
 
 def test_a_cut_inside_a_degenerate_cluster_is_refused_with_the_valid_counts():
     with pytest.raises(SceneError, match=r"bodies\.rod\.reduction\.modes: modes = 6 cuts between two \(nearly\) "
-                                         r"equal fixed-interface frequencies .* choose modes = 4 or 8"):
+                                         r"equal fixed-interface frequencies .* choose modes = 5 or 7"):
         load_scene(reduced_data('slider_crank', {'rod': 6}))
 
 
-def test_interface_nodes_are_coordinates_and_interior_nodes_are_refused():
+def test_interface_dofs_are_those_the_markers_read_and_the_others_are_refused():
+    """Pendulum: the pin (revolute) sits on the reference node, the tip mass's fixed joint keeps the tip's
+    6 DOFs; the loaded pendulum adds the point force's node 5 and the output node 3, translations only."""
     scene = load_scene(reduced_data('flexible_pendulum'))
-    assert scene.bodies['beam'].interface_nodes == (0, 1)           # reference node, pin ... tip outputs
-    built = scene.build()
-    body = built.system.bodies[0]
+    spec = scene.bodies['beam']
+    assert spec.interface_nodes == (0, 1) and spec.interface_dofs == tuple(range(6, 12))
+    body = scene.build().system.bodies[0]
     assert body.nf == 6 + 4                                          # tip node's 6 DOFs + 4 modes
     np.testing.assert_array_equal(body.node_elastic_idx(1), body.f_idx[:3])
     np.testing.assert_array_equal(body.node_elastic_idx(1, rotations=True), body.f_idx[3:6])
     assert body.node_elastic_idx(0) is None
-    with pytest.raises(ValueError, match="node 5 of reduced body 'beam' is not one of its interface nodes"):
+    with pytest.raises(ValueError, match="node 5 of reduced body 'beam': its translations are not coordinates"):
         body.node_elastic_idx(5)
+    loaded = load_scene(reduced_data('flexible_pendulum+load'))
+    spec = loaded.bodies['beam']
+    assert spec.interface_nodes == (0, 1, 3, 5) and spec.interface_dofs == (*range(6, 12), 18, 19, 20, 30, 31, 32)
+    body = loaded.build().system.bodies[0]
+    assert body.nf == 6 + 3 + 3 + 4
+    np.testing.assert_array_equal(body.node_elastic_idx(5), body.f_idx[9:12])
+    with pytest.raises(ValueError, match="node 5 of reduced body 'beam': its rotations are not coordinates"):
+        body.node_elastic_idx(5, rotations=True)
+
+
+def test_the_static_response_to_loads_at_the_interface_coordinates_is_exact():
+    """Loaded pendulum, 0 and 4 modes: for a force at the boundary coordinates (tip, node 3, node 5) the
+    Galerkin solution Φ(ΦᵀKΦ)⁻¹Φᵀf equals the full FE solution K⁻¹f (the static load modes); for a force
+    at an interior node (node 7) it does not."""
+    nodal = load_scene(scene_data('flexible_pendulum')).body_invariants('beam')
+    K = nodal.K.toarray()
+    for modes in (0, 4):
+        scene = load_scene(reduced_data('flexible_pendulum+load', {'beam': modes}))
+        Phi = scene.reduction_basis('beam').Phi
+        Kr = Phi.T @ K @ Phi
+        rng = np.random.default_rng(modes)
+        for node, exact in ((1, True), (3, True), (5, True), (7, False)):
+            f = np.zeros(K.shape[0])
+            f[6 * (node - 1) + np.arange(3)] = rng.standard_normal(3)      # DOF 6n+k is coordinate 6(n−1)+k
+            full = np.linalg.solve(K, f)
+            error = np.max(np.abs(Phi @ np.linalg.solve(Kr, Phi.T @ f) - full)) / np.max(np.abs(full))
+            assert (error < 1e-9) == exact, (modes, node, error)
 
 
 def test_fixed_interface_frequencies_match_the_clamped_clamped_beam():
@@ -117,9 +158,10 @@ def test_tracked_basis_is_continuous_in_the_design_through_a_degenerate_cluster(
     assert np.max(np.abs(moved - base)) / step < 1e3 * np.max(np.abs(base))
 
 
-@pytest.mark.parametrize('name', ['flexible_pendulum', 'slider_crank'])
+@pytest.mark.parametrize('name', ['flexible_pendulum', 'flexible_pendulum+load', 'slider_crank'])
 def test_direct_differentiation_of_the_reduced_body_matches_central_differences(name):
-    """As test_sensitivity.py: δ = 1e-5 d, every design variable, nodes, KS per body and mass."""
+    """As test_sensitivity.py: δ = 1e-5 d, every design variable, nodes, KS per body and mass; the loaded
+    pendulum through its static load modes (a force and an output at interior nodes of the nodal mesh)."""
     scene = load_scene(reduced_data(name))
     res = simulate_with_sensitivities(scene, end_time=T_END, step_size=H)
     x0, none = scene.start, np.zeros((0, len(scene.start)))
@@ -193,14 +235,14 @@ def test_direct_differentiation_of_the_reduced_stiffened_beam_matches_central_di
 
 # ------------------------------------------------------------------------------------ optimiser option
 #: counts the coarse weir accepts at its start and at test_optimize's moved design (no cluster cut at either)
-WEIR_MODES = {'trash_rack': 11, 'cleaning_rack': 14}
+WEIR_MODES = {'trash_rack': 11, 'cleaning_rack': 12}
 
 
 @pytest.mark.parametrize('value, message', [
     ('rod=3', r"--reduction: 'rod' is not a flexible body of 'tyrolean_weir_coarse' \(flexible: trash_rack, "
               r"cleaning_rack\)"),
-    ('trash_rack=37', r"bodies\.trash_rack\.reduction\.modes: modes = 37: the body has 36 fixed-interface modes .*"
-                      r"choose 0 to 36"),
+    ('trash_rack=49', r"bodies\.trash_rack\.reduction\.modes: modes = 49: the body has 48 fixed-interface modes .*"
+                      r"choose 0 to 48"),
 ])
 def test_the_optimiser_refuses_a_reduction_the_scene_does_not_have(value, message, tmp_path, capsys):
     from driver.cli import main
@@ -241,3 +283,32 @@ def test_the_reduced_coupled_evaluation_has_the_derivatives_of_what_it_evaluates
             assert np.abs(fd).max() > 0.0, (name, key)
             worst[(name, key)] = np.abs(dd - fd).max() / np.abs(fd).max()
     assert max(worst.values()) <= 1e-6, worst
+
+
+def test_direct_differentiation_of_the_reduced_stand_alone_weir_matches_central_differences():
+    """The shipped weir stand-alone (servo drive of tests/test_weir_model.py), both racks reduced to 10 modes
+    with interfaces at the joints, the actuator ends and the debris loads only, 0.7 s (the debris loads ramp
+    from 0.5 s): DDM of the tine-tip outputs, the KS of both bodies and the mass against central differences
+    of the whole run (δ = 1e-5 d) for every design variable, at test_optimize's design moved off the start
+    (the start has walls at their lower bound; the mode tracking is exercised)."""
+    from test_optimize import moved_design
+    from test_weir_model import DEFAULT, W
+    data = W.standalone(W.load_data(DEFAULT))
+    for body in ('trash_rack', 'cleaning_rack'):
+        data['bodies'][body]['reduction'] = {'method': 'craig_bampton', 'modes': 10}
+    scene, end = load_scene(data), 0.7
+    x0, none = moved_design(scene), np.zeros((0, len(scene.start)))
+    res = simulate_with_sensitivities(scene, x0, end_time=end)
+    _, node_cols = response_groups(res, scene)
+    worst = {}
+    for j, var in enumerate(scene.design):
+        delta = 1e-5 * x0[j]
+        at = [response_groups(simulate_with_sensitivities(scene, x0 + s * delta * np.eye(len(x0))[j], none,
+                                                          end_time=end), scene)[0] for s in (1, -1)]
+        dd = tangent_groups(res, node_cols, j)
+        for g in at[0]:
+            fd = (at[0][g] - at[1][g]) / (2.0 * delta)
+            if np.max(np.abs(fd)) > 0.0:
+                worst[(var.name, g)] = np.max(np.abs(dd[g] - fd)) / np.max(np.abs(fd))
+    assert len(worst) >= 3 * len(x0), sorted(worst)                 # nodes, mass and at least one KS each
+    assert max(worst.values()) < 1e-6, worst

@@ -108,13 +108,15 @@ class Body:
     def node_elastic_idx(self, node, rotations=False):
         """Global indices of a node's 3 translations (or rotations); None at the reference node.
         On a reduced body they are read through the node's rows of the basis, which must be unit
-        rows (an interface node of the Craig–Bampton basis)."""
+        rows (boundary coordinates of the Craig–Bampton basis: `scene.Scene._interfaces`)."""
         dofs = np.arange(self.mesh.n_dof)[self.mesh.node_dofs(node)]
         sel = dofs[3:6] if rotations else dofs[0:3]
         if self.basis is not None:
             cols = interface_columns(self.basis[sel])
             if cols is None:
-                raise ValueError(f"node {node} of reduced body '{self.name}' is not one of its interface nodes")
+                kind = 'rotations' if rotations else 'translations'
+                raise ValueError(f"node {node} of reduced body '{self.name}': its {kind} are not coordinates of the "
+                                 f"reduction (a joint, actuator end, force or output at the node keeps them)")
             return None if np.all(cols < 0) else self.offset + 7 + cols
         gi = self.elastic_map[sel]
         if np.all(gi < 0):

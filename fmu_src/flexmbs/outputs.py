@@ -9,7 +9,7 @@ stepper's direct-differentiation state (`stepper.tangents`: ∇q, ∇q̇, ∇λ)
 import numpy as np
 
 from .kinematics import d_rot_times, rotation_homogeneous
-from .responses import element_peak_stress, equivalent_stress_with_tangents
+from .responses import StressOperator, element_peak_stress
 
 _XYZ = ('x', 'y', 'z')
 
@@ -146,16 +146,19 @@ class ElementStress(Output):
         ne = len(body.mesh.elements)
         super().__init__(name, [(f'{name}.e{e}', 'Pa') for e in range(ne)])
         self.body, self.ne = body, ne
+        self._operator = None             # (the invariant tangents it was gathered for, StressOperator)
 
     def values(self, stepper, built):
         return element_peak_stress(self.body, stepper.q)
 
     def tangents(self, stepper, built):
-        """Tangent of the stress at each element's most stressed point (the max is piecewise smooth)."""
+        """Tangent of the stress at each element's most stressed point (the max is piecewise smooth); the
+        stress operator is gathered once per set of invariant tangents (they are fixed for a run)."""
         tg = stepper.tangents
-        bi = built.system.bodies.index(self.body)
-        seq, dseq = equivalent_stress_with_tangents(self.body, self.body.inv, [d[bi] for d in tg.dinv],
-                                                    stepper.q, tg.dq)
+        if self._operator is None or self._operator[0] is not tg.dinv:
+            bi = built.system.bodies.index(self.body)
+            self._operator = tg.dinv, StressOperator(self.body, self.body.inv, [d[bi] for d in tg.dinv])
+        seq, dseq = self._operator[1](stepper.q, tg.dq)
         arg = seq.reshape(self.ne, -1).argmax(axis=1) + np.arange(self.ne) * (len(seq) // self.ne)
         return dseq[:, arg]
 

@@ -70,10 +70,9 @@ class CraigBamptonBasis:
     frequencies: np.ndarray     # fixed-interface eigenfrequencies of the kept modes [Hz]
 
 
-def boundary_coordinates(keep, interface_nodes):
-    """Elastic coordinate indices (positions in `keep`, the kept FE DOFs) of the 6 DOFs of every
-    interface node, node by node; the reference node's DOFs are not in `keep`."""
-    dofs = [6 * n + k for n in interface_nodes for k in range(6)]
+def boundary_coordinates(keep, dofs):
+    """Elastic coordinate indices (positions in `keep`, the kept FE DOFs) of the FE DOFs `dofs`, in the
+    order of `keep`; DOFs not in `keep` (the clamped reference node's) are left out."""
     return np.flatnonzero(np.isin(keep, dofs))
 
 

@@ -256,7 +256,8 @@ class BodySpec:
     rayleigh: tuple = (0.0, 0.0)
     geometric_stiffening: bool = False
     reduction: Reduction = None         # component-mode reduction (None: the nodal body)
-    interface_nodes: tuple = ()         # nodes kept as coordinates by the reduction (reference first)
+    interface_nodes: tuple = ()         # nodes with DOFs kept as coordinates by the reduction (reference first)
+    interface_dofs: tuple = ()          # FE DOFs kept as coordinates by the reduction (`Scene._interface_dofs`)
     mass: float = 0.0
     inertia: np.ndarray = None
     com: np.ndarray = None
@@ -683,7 +684,8 @@ class Scene:
         self._reference_modes = {}
         for name, b in self.bodies.items():
             if b.reduction is not None:
-                b.interface_nodes = self._interface_nodes(b)
+                b.interface_dofs = self._interface_dofs(b)
+                b.interface_nodes = (b.reference_node, *sorted({d // 6 for d in b.interface_dofs}))
                 self.reduction_basis(name)            # the reference modes, and the checks of `modes`
         cases = root.tables('load_cases')
         self.load_cases = [_load_case(t, n, self, check_hydraulics)
@@ -764,20 +766,31 @@ class Scene:
         return self._reduced(body, mesh)[0]
 
     # ----------------------------------------------------------------------------- reduction
-    def _interface_nodes(self, body):
-        """The reference node and every node of `body` used by a joint, force, actuator or output."""
+    #: the DOFs the markers of an item read at its nodes: kind → (translations, rotations)
+    _MARKER_DOFS = {'spherical': (True, False), 'revolute': (True, True), 'fixed': (True, True),
+                    'prismatic': (True, True), 'actuator': (True, False), 'point': (True, False),
+                    'torque': (False, True)}
+
+    def _interface_dofs(self, body):
+        """The FE DOFs of `body` its reduction keeps as coordinates: those the markers of every joint,
+        actuator end and force read (the translations of the node, and its rotations where the item
+        carries axes: revolute, fixed and prismatic joints, torques), and the translations of every node
+        output's node; the reference node's are left out."""
         nodes = self._mesh(body, self.sections(self.start)).nodes
         p0 = body.placement['orientation'] / np.linalg.norm(body.placement['orientation'])
-        used = {body.reference_node}
+        dofs = set()
         for item in self.joints + self.forces:
+            translations, rotations = self._MARKER_DOFS[item.kind]
             for body_key, point_key in (('body1', 'point'), ('body2', 'point'), ('body1', 'point1'),
                                         ('body2', 'point2'), ('body', 'point')):
                 if item.kwargs.get(body_key) == body.name and item.kwargs.get(point_key) is not None:
                     with _at(item.path):
-                        used.add(node_at_point(nodes, body.placement['position'], p0, item.kwargs[point_key],
-                                               body.name))
-        used.update(o['node'] for o in self.outputs if o.get('body') == body.name and 'node' in o)
-        return (body.reference_node, *sorted(used - {body.reference_node}))
+                        n = node_at_point(nodes, body.placement['position'], p0, item.kwargs[point_key], body.name)
+                    dofs.update(6 * n + k for k in (0, 1, 2) * translations + (3, 4, 5) * rotations)
+        for o in self.outputs:
+            if o.get('body') == body.name and 'node' in o:
+                dofs.update(6 * o['node'] + k for k in (0, 1, 2))
+        return tuple(sorted(dofs - set(range(6 * body.reference_node, 6 * body.reference_node + 6))))
 
     def reduction_basis(self, body_name, design=None):
         """The Craig–Bampton basis (`reduction.CraigBamptonBasis`) of a reduced body for a design; its
@@ -794,7 +807,7 @@ class Scene:
 
     def _basis(self, body, nodal, keep):
         """Craig–Bampton basis from the nodal invariants; the first call (start design) sets the reference."""
-        boundary = boundary_coordinates(keep, body.interface_nodes[1:])
+        boundary = boundary_coordinates(keep, body.interface_dofs)
         reference = self._reference_modes.get(body.name)
         try:
             basis = craig_bampton(nodal.K, nodal.Mff, boundary, body.reduction.modes, reference)
