@@ -34,7 +34,8 @@ class ReducedOurs(Ours):
         self.tip = mesh.n_nodes - 1
         inv = compute_invariants(mesh, 0)
         keep = reduction_matrix(mesh.n_dof, mesh.node_dofs(0))[1]
-        Phi = craig_bampton(inv.K, inv.Mff, boundary_coordinates(keep, [self.tip]), modes).Phi
+        tip_dofs = np.arange(mesh.n_dof)[mesh.node_dofs(self.tip)]
+        Phi = craig_bampton(inv.K, inv.Mff, boundary_coordinates(keep, tip_dofs), modes).Phi
         full = full_basis(Phi, keep, mesh.n_dof)
         m = Model(gravity=GRAV)
         self.body = m.add_flexible_body('beam', mesh, reference_node=0, basis=full,

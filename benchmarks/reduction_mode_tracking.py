@@ -35,7 +35,7 @@ def fixed_interface_problem(scene, body, design):
     mesh = scene.mesh(body, design)
     nodal = compute_invariants(mesh, spec.reference_node)
     keep = reduction_matrix(mesh.n_dof, mesh.node_dofs(spec.reference_node))[1]
-    interior = np.setdiff1d(np.arange(nodal.nf), boundary_coordinates(keep, spec.interface_nodes[1:]))
+    interior = np.setdiff1d(np.arange(nodal.nf), boundary_coordinates(keep, spec.interface_dofs))
     pick = np.ix_(interior, interior)
     return nodal.K.toarray()[pick], nodal.Mff.toarray()[pick]
 
