@@ -12,10 +12,10 @@ translations of the output nodes: `Scene._interface_dofs`).  Per model:
 2. plain step: the median CPU time of one residual (`System.residual`), one evaluation with the Jacobian
    (`System.evaluate`), one LU of the iteration matrix (LAPACK getrf, as the stepper factors it), and of a
    whole plain step over the 3.2 s cycle (`simulate_with_sensitivities` without directions);
-3. the evaluation with 8 directions (every design variable, the whole 3.2 s cycle): its CPU time and where
-   it goes: the invariant partials (once per run, CPU), the tangent part of the steps (wall), the recorded
+3. the evaluation with 8 directions (every design variable, the whole 3.2 s cycle): its CPU time, and where
+   its wall time goes: the invariant partials (once per run), the tangent part of the steps, the recorded
    outputs with their tangents and the KS samples with theirs (`Recorder.record`, `StressResponses.sample`,
-   CPU, timed by wrapping them), the rest of the steps (Newton);
+   timed by wrapping them), the rest (Newton, the loop, the build);
 4. accuracy: the per-element KS of each flexible body against the nodal model, max over all elements of
    |KS − KS_nodal| / KS_nodal, and over the elements at ≥ 20 % of the limit.
 
@@ -51,23 +51,23 @@ def cpu_us(f, calls, repeats):
     return statistics.median(times)
 
 
-class CpuTimer:
-    """Wraps a method of a class and adds up the CPU time spent in it (`total` [s])."""
+class WallTimer:
+    """Wraps a method of a class and adds up the wall time spent in it (`total` [s])."""
 
     def __init__(self, cls, name):
         self.total, inner = 0.0, getattr(cls, name)
 
         def timed(*args, **kwargs):
-            t0 = time.process_time()
+            t0 = time.perf_counter()
             try:
                 return inner(*args, **kwargs)
             finally:
-                self.total += time.process_time() - t0
+                self.total += time.perf_counter() - t0
         setattr(cls, name, timed)
 
 
-RECORD = CpuTimer(simulation.Recorder, 'record')
-SAMPLE = CpuTimer(responses.StressResponses, 'sample')
+RECORD = WallTimer(simulation.Recorder, 'record')
+SAMPLE = WallTimer(responses.StressResponses, 'sample')
 
 
 def per_call(scene, repeats):
@@ -87,14 +87,15 @@ def per_call(scene, repeats):
 
 
 def evaluation(scene, directions):
-    """One run of the whole cycle with `directions` design directions (0: plain): CPU [s] and its parts."""
+    """One run of the whole cycle with `directions` design directions (0: plain): CPU and wall time [s] and
+    the wall time of its parts."""
     RECORD.total = SAMPLE.total = 0.0
     seeds = np.eye(len(scene.design))[:directions]
-    c0 = time.process_time()
+    c0, w0 = time.process_time(), time.perf_counter()
     res = simulate_with_sensitivities(scene, seeds=seeds, stress_limit=STRESS_LIMIT)
-    cpu = time.process_time() - c0
+    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
     s = res.stats
-    return dict(cpu=cpu, steps=s['steps'], newton=s['newton_iterations'] / s['steps'], partials=s['partials_time'],
+    return dict(cpu=cpu, wall=wall, steps=s['steps'], newton=s['newton_iterations'] / s['steps'], partials=s['partials_time'],
                 tangents=s['tangent_time'], record=RECORD.total, sample=SAMPLE.total, ks=res.ks)
 
 
@@ -135,17 +136,19 @@ def main():
                      f"{median(label, 'calls', 'residual'):>14.0f} {median(label, 'calls', 'evaluate'):>14.0f} "
                      f"{median(label, 'calls', 'lu'):>9.0f} {step:>10.0f} {runs[label]['plain'][0]['newton']:>11.2f} "
                      f"{median(ref, 'plain', 'cpu') / median(label, 'plain', 'cpu'):>10.2f}")
-    head = (f"{'model':>12} {'CPU [s]':>8} {'ratio':>6} {'partials [s]':>12} {'tangents [s]':>12} "
-            f"{'outputs [s]':>11} {'KS samples [s]':>14} {'rest [s]':>9} {'plain [s]':>9} {'/plain':>7}")
-    lines += ['', f"2. Evaluation with {directions} directions (the whole cycle): CPU and where it goes (partials: "
-                  f"invariant partials once per run, wall; tangents: the tangent part of the steps, wall; outputs: recorded "
-                  f"outputs with tangents; KS samples with tangents; rest: Newton and the loop)", head, '-' * len(head)]
+    head = (f"{'model':>12} {'CPU [s]':>8} {'ratio':>6} {'plain CPU [s]':>13} {'/plain':>7} {'wall [s]':>9} "
+            f"{'partials':>9} {'tangents':>9} {'outputs':>8} {'KS samples':>10} {'rest':>6}")
+    lines += ['', f"2. Evaluation with {directions} directions (the whole cycle): CPU, ratio nodal / model, against "
+                  "the plain run; and where the wall time goes [s] (partials: the invariant partials, once per run; "
+                  "tangents: the tangent part of the steps; outputs: recorded outputs with tangents; KS samples with "
+                  "tangents; rest: Newton, the loop and the build)", head, '-' * len(head)]
     for label, _ in models:
-        cpu = median(label, 'directed', 'cpu')
+        cpu, plain = median(label, 'directed', 'cpu'), median(label, 'plain', 'cpu')
+        wall = median(label, 'directed', 'wall')
         parts = [median(label, 'directed', k) for k in ('partials', 'tangents', 'record', 'sample')]
-        lines.append(f"{label:>12} {cpu:>8.2f} {median(ref, 'directed', 'cpu') / cpu:>6.2f} {parts[0]:>12.2f} "
-                     f"{parts[1]:>12.2f} {parts[2]:>11.2f} {parts[3]:>14.2f} {cpu - sum(parts):>9.2f} "
-                     f"{median(label, 'plain', 'cpu'):>9.2f} {cpu / median(label, 'plain', 'cpu'):>7.2f}")
+        lines.append(f"{label:>12} {cpu:>8.2f} {median(ref, 'directed', 'cpu') / cpu:>6.2f} {plain:>13.2f} "
+                     f"{cpu / plain:>7.2f} {wall:>9.2f} {parts[0]:>9.2f} {parts[1]:>9.2f} {parts[2]:>8.2f} "
+                     f"{parts[3]:>10.2f} {wall - sum(parts):>6.2f}")
     bodies = list(runs[ref]['directed'][0]['ks'])
     head = f"{'model':>12} " + ' '.join(f"{b + ' all':>18} {b + ' >= 20 %':>18} {'(element, nodal KS)':>20}"
                                         for b in bodies)

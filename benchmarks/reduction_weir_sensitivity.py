@@ -17,12 +17,11 @@ import numpy as np
 
 from _common import RESULTS, engine_state, table
 from flexmbs.scene import load_scene
-from flexmbs.sensitivity import simulate_with_sensitivities
 from reduction_convergence import reduced
 from weir_mesh_convergence import MODELS, load_data, standalone
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests'))
-from test_sensitivity import response_groups, tangent_groups  # noqa: E402
+from test_reduction import ddm_against_central_differences  # noqa: E402
 
 
 def main(end_time):
@@ -33,20 +32,10 @@ def main(end_time):
     scene = load_scene(data)
     lower, upper = (np.array([getattr(v, k) for v in scene.design]) for k in ('lower', 'upper'))
     x0 = np.clip(scene.start, lower + 0.01 * (upper - lower), upper - 0.01 * (upper - lower))
-    res = simulate_with_sensitivities(scene, x0, end_time=end_time)
-    _, node_cols = response_groups(res, scene)
-    none = np.zeros((0, len(x0)))
-    rows = []
-    for j, var in enumerate(scene.design):
-        delta = 1e-5 * x0[j]
-        at = [response_groups(simulate_with_sensitivities(scene, x0 + s * delta * np.eye(len(x0))[j], none,
-                                                          end_time=end_time), scene)[0] for s in (1, -1)]
-        dd = tangent_groups(res, node_cols, j)
-        for g in at[0]:
-            fd = (at[0][g] - at[1][g]) / (2.0 * delta)
-            error = np.max(np.abs(dd[g] - fd)) / np.max(np.abs(fd))
-            rows.append((var.name, g, f'{np.max(np.abs(fd)):.4g}', f'{error:.2e}'))
-    title = (f"Coarse weir stand-alone, reduced (modes {used}), {end_time} s, {res.stats['steps']} steps: "
+    errors = ddm_against_central_differences(scene, x0, end_time=end_time)
+    rows = [(var, g, f'{scale:.4g}', f'{error:.2e}') for (var, g), (scale, error) in errors.items()]
+    steps = round(end_time / scene.solver['step_size'])
+    title = (f"Coarse weir stand-alone, reduced (modes {used}), {end_time} s, {steps} steps: "
              f"DDM against central differences of the whole run, delta = 1e-5 d")
     print(title)
     text = table(['design variable', 'response', 'max |FD|', 'max |DDM - FD| / max |FD|'], rows)

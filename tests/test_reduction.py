@@ -20,7 +20,8 @@ from test_sensitivity import H, T_END, response_groups, scene_data, tangent_grou
 
 #: kept fixed-interface modes per body: the slider-crank's tubes have equal frequency pairs
 #: (the rod a fourfold cluster, two equal clamped halves), the counts keep whole clusters
-MODES = {'flexible_pendulum': {'beam': 4}, 'flexible_pendulum+load': {'beam': 4}, 'slider_crank': {'crank': 5, 'rod': 9}}
+MODES = {'flexible_pendulum': {'beam': 4}, 'flexible_pendulum+load': {'beam': 4},
+         'slider_crank': {'crank': 5, 'rod': 9}}
 
 
 def loaded_pendulum(d):
@@ -158,25 +159,34 @@ def test_tracked_basis_is_continuous_in_the_design_through_a_degenerate_cluster(
     assert np.max(np.abs(moved - base)) / step < 1e3 * np.max(np.abs(base))
 
 
+def ddm_against_central_differences(scene, x0, **run):
+    """{(design variable, response group): (max |FD|, max |DDM − FD| / max |FD|)} of one run of `scene` at
+    design x0 (`simulate_with_sensitivities(..., **run)`): DDM against central differences of the whole run,
+    δ = 1e-5 d_j, every design variable, the response groups of test_sensitivity.py."""
+    res = simulate_with_sensitivities(scene, x0, **run)
+    _, node_cols = response_groups(res, scene)
+    none = np.zeros((0, len(x0)))
+    errors = {}
+    for j, var in enumerate(scene.design):
+        delta = 1e-5 * x0[j]
+        at = [response_groups(simulate_with_sensitivities(scene, x0 + s * delta * np.eye(len(x0))[j], none, **run),
+                              scene)[0] for s in (1, -1)]
+        dd = tangent_groups(res, node_cols, j)
+        for g in at[0]:
+            fd = (at[0][g] - at[1][g]) / (2.0 * delta)
+            scale = np.max(np.abs(fd))
+            errors[(var.name, g)] = scale, np.max(np.abs(dd[g] - fd)) / scale if scale > 0.0 else np.inf
+    return errors
+
+
 @pytest.mark.parametrize('name', ['flexible_pendulum', 'flexible_pendulum+load', 'slider_crank'])
 def test_direct_differentiation_of_the_reduced_body_matches_central_differences(name):
     """As test_sensitivity.py: δ = 1e-5 d, every design variable, nodes, KS per body and mass; the loaded
     pendulum through its static load modes (a force and an output at interior nodes of the nodal mesh)."""
     scene = load_scene(reduced_data(name))
-    res = simulate_with_sensitivities(scene, end_time=T_END, step_size=H)
-    x0, none = scene.start, np.zeros((0, len(scene.start)))
-    _, node_cols = response_groups(res, scene)
-    worst = {}
-    for j, var in enumerate(scene.design):
-        delta = 1e-5 * x0[j]
-        at = [response_groups(simulate_with_sensitivities(scene, x0 + s * delta * np.eye(len(x0))[j], none,
-                                                          end_time=T_END, step_size=H), scene)[0] for s in (1, -1)]
-        dd = tangent_groups(res, node_cols, j)
-        for g in at[0]:
-            fd = (at[0][g] - at[1][g]) / (2.0 * delta)
-            assert np.max(np.abs(fd)) > 0.0, f'{name}: {g} does not depend on {var.name}'
-            worst[(var.name, g)] = np.max(np.abs(dd[g] - fd)) / np.max(np.abs(fd))
-    assert max(worst.values()) < 1e-6, worst
+    errors = ddm_against_central_differences(scene, scene.start, end_time=T_END, step_size=H)
+    assert all(scale > 0.0 for scale, _ in errors.values()), [k for k, (s, _) in errors.items() if s == 0.0]
+    assert max(e for _, e in errors.values()) < 1e-6, errors
 
 
 def test_tracking_to_an_orthogonal_reference_is_refused():
@@ -296,19 +306,8 @@ def test_direct_differentiation_of_the_reduced_stand_alone_weir_matches_central_
     data = W.standalone(W.load_data(DEFAULT))
     for body in ('trash_rack', 'cleaning_rack'):
         data['bodies'][body]['reduction'] = {'method': 'craig_bampton', 'modes': 10}
-    scene, end = load_scene(data), 0.7
-    x0, none = moved_design(scene), np.zeros((0, len(scene.start)))
-    res = simulate_with_sensitivities(scene, x0, end_time=end)
-    _, node_cols = response_groups(res, scene)
-    worst = {}
-    for j, var in enumerate(scene.design):
-        delta = 1e-5 * x0[j]
-        at = [response_groups(simulate_with_sensitivities(scene, x0 + s * delta * np.eye(len(x0))[j], none,
-                                                          end_time=end), scene)[0] for s in (1, -1)]
-        dd = tangent_groups(res, node_cols, j)
-        for g in at[0]:
-            fd = (at[0][g] - at[1][g]) / (2.0 * delta)
-            if np.max(np.abs(fd)) > 0.0:
-                worst[(var.name, g)] = np.max(np.abs(dd[g] - fd)) / np.max(np.abs(fd))
-    assert len(worst) >= 3 * len(x0), sorted(worst)                 # nodes, mass and at least one KS each
-    assert max(worst.values()) < 1e-6, worst
+    scene = load_scene(data)
+    errors = ddm_against_central_differences(scene, moved_design(scene), end_time=0.7)
+    errors = {k: e for k, (scale, e) in errors.items() if scale > 0.0}
+    assert len(errors) >= 3 * len(scene.design), sorted(errors)      # nodes, mass and at least one KS each
+    assert max(errors.values()) < 1e-6, errors

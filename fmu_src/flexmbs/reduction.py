@@ -1,8 +1,9 @@
 """Component-mode (Craig–Bampton) reduction of an FFRF beam body.
 
 The nodal elastic coordinates q_f (after the reference condition) are split into the
-boundary set b, every DOF of the interface nodes (the nodes used by joints, forces,
-actuators and outputs; the reference node is clamped already), and the interior set i.
+boundary set b, the FE DOFs the markers of joints, actuator ends and forces read and the
+translations of output nodes (`scene.Scene._interface_dofs`; the reference node is clamped
+already), and the interior set i.
 Craig & Bampton (1968):
 
     q_f = Φ η,   Φ = [[ I        0  ],      η = [u_b; η_n]
@@ -11,8 +12,9 @@ Craig & Bampton (1968):
 with the static constraint modes Ψ_c = −K_ii⁻¹ K_ib (unit displacement of one boundary
 DOF, the others held) and the first `modes` fixed-interface normal modes Ψ_n of
 K_ii ψ = ω² M_ii ψ (M_ii-orthonormal).  The boundary rows of Φ are unit rows, so the
-interface displacements stay coordinates: markers, forces and outputs at an interface
-node read η_b directly (`Body.node_elastic_idx` checks the rows).
+interface displacements stay coordinates: markers, forces and outputs read η_b directly
+(`Body.node_elastic_idx` checks the rows).  The constraint modes of a point load's DOFs are
+its static load modes, so the static response to loads at b is exact.
 
 The FFRF equations are linear in the invariants (`invariants.py`), so the reduced body
 is the nodal body with every invariant projected: S̄Φ, hΦ, ΦᵀS_klΦ, ΦᵀM_ffΦ, ΦᵀKΦ,
