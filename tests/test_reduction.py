@@ -218,9 +218,10 @@ SPIN_END, SPIN_H = 1.0, 5e-3
 
 
 def test_reduced_geometric_stiffening_with_every_mode_is_the_nodal_one():
-    """Φ_eᵀK_G,eΦ_e and ā_e = Φ_eᵀa_e with a basis spanning all 54 interior modes: the nodal run."""
+    """Φ_eᵀK_G,eΦ_e and ā_e = Φ_eᵀa_e with a basis spanning all 57 interior modes (the tip output keeps its
+    3 translations): the nodal run."""
     nodal, full = (simulate_with_sensitivities(load_scene(spin_up_data(m)), seeds=np.zeros((0, 1)),
-                                               end_time=SPIN_END, step_size=SPIN_H) for m in (None, 54))
+                                               end_time=SPIN_END, step_size=SPIN_H) for m in (None, 57))
     np.testing.assert_allclose(full.data, nodal.data, rtol=1e-7, atol=1e-10 * np.abs(nodal.data).max())
 
 
