@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / 'fmu_src'), str(ROOT)]
 
 from driver.library_slaves import library_pair  # noqa: E402
-from driver.master import cosimulate, valve_command  # noqa: E402
+from driver.master import CouplingDivergedError, cosimulate, valve_command  # noqa: E402
 from driver.monolithic import monolithic  # noqa: E402
 from flexmbs.scene import load_scene  # noqa: E402
 
@@ -46,11 +46,14 @@ def run(scene, H, h, corrections):
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter('ignore')
-        if corrections == 'ref':
-            r = monolithic(mechanism, hydraulics, H, scene.solver['end_time'], valve_command(scene))
-        else:
-            r = cosimulate(mechanism, hydraulics, H, scene.solver['end_time'], 0, valve_command(scene),
-                           'gauss-seidel', True, int(corrections), after_step=record)
+        try:
+            if corrections == 'ref':
+                r = monolithic(mechanism, hydraulics, H, scene.solver['end_time'], valve_command(scene))
+            else:
+                r = cosimulate(mechanism, hydraulics, H, scene.solver['end_time'], 0, valve_command(scene),
+                               'gauss-seidel', True, int(corrections), after_step=record)
+        except CouplingDivergedError as exc:
+            return dict(H=H, h=h, corrections=corrections, wall=time.perf_counter() - t0, failed=str(exc))
     wall = time.perf_counter() - t0
     ks = np.concatenate([v for v, _ in mechanism.m.ks_values().values()])
     return dict(H=H, h=h, corrections=corrections, wall=wall, ks=ks.tolist(), times=r.times.tolist(),
@@ -71,9 +74,14 @@ def table(rows, scene):
     lines += ['', '| H [ms] | h [ms] | scheme | max KS/limit | worst element ≥ 20 % | stroke [mm] | indicator | wall [s] |',
               '|---|---|---|---|---|---|---|---|']
     for r in rows:
+        scheme = 'reference' if r['corrections'] == 'ref' else f"{r['corrections']} corrections"
+        if 'failed' in r:
+            reason = r['failed'].splitlines()
+            lines.append(f"| {r['H'] * 1e3:g} | {r['h'] * 1e3:g} | {scheme} | failed: {reason[0][:90]} | – | – | "
+                         f"{reason[-1][:60]} | {r['wall']:.1f} |")
+            continue
         ks = np.array(r['ks'])
         stroke = np.abs(np.array(r['stroke']) - np.interp(r['times'], t_ref, x_ref)).max() * 1e3
-        scheme = 'reference' if r['corrections'] == 'ref' else f"{r['corrections']} corrections"
         lines.append(f"| {r['H'] * 1e3:g} | {r['h'] * 1e3:g} | {scheme} | {ks.max():.4f} | "
                      f"{np.abs(ks / ks_ref - 1)[loaded].max():.2%} | {stroke:.3f} | {r['indicator']:.3%} | "
                      f"{r['wall']:.1f} |")
@@ -84,7 +92,7 @@ def plot(rows, scene, path):
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    shown = [r for r in rows if r['corrections'] == '2' and r['h'] == r['H']]
+    shown = [r for r in rows if r['corrections'] == '2' and r['h'] == r['H'] and 'failed' not in r]
     if not shown:
         return
     finest = min(shown, key=lambda r: r['H'])
@@ -115,8 +123,9 @@ def main():
         H, h, c = spec.split(',')
         rows.append(run(scene, float(H), float(h), c))
         r = rows[-1]
-        print(f"H = {r['H'] * 1e3:g} ms, h = {r['h'] * 1e3:g} ms, {c}: max KS {max(r['ks']):.5f}, indicator "
-              f"{r['indicator']:.3%}, {r['wall']:.1f} s", flush=True)
+        print(f"H = {r['H'] * 1e3:g} ms, h = {r['h'] * 1e3:g} ms, {c}: " + (
+            f"failed: {r['failed']}" if 'failed' in r else
+            f"max KS {max(r['ks']):.5f}, indicator {r['indicator']:.3%}, {r['wall']:.1f} s"), flush=True)
         (results / f'coupling_convergence_{args.scene}.json').write_text(
             json.dumps([{k: v for k, v in x.items() if k != 'stress'} for x in rows]))
     text = table(rows, args.scene)

@@ -18,7 +18,7 @@ import numpy as np
 from driver.cli import print_progress, resolve_scene
 from driver.fmus import build_pair
 from driver.fmu_slave import CoSimulationError, close_all, open_pair
-from driver.master import communication_step, constant_command, cosimulate, valve_command
+from driver.master import CouplingDivergedError, communication_step, constant_command, cosimulate, valve_command
 
 #: the small coupled scene (1000 mechanism steps per second of motion); the weir's coupled cycle is
 #: what `python -m driver optimize` runs
@@ -92,10 +92,12 @@ def recorded_inputs(result, command):
     secant = np.append(np.diff(result.stroke) / H, np.diff(result.stroke)[-1] / H)
     gains = np.vstack([result.gains, result.gains[-1:]])
     force = np.append(result.force_input, result.force_input[-1])
+    rate = np.append(result.force_rate, result.force_rate[-1])
     return {'HydraulicCylinder': (result.times, {'stroke': result.stroke, 'velocity': secant,
                                                  'valve_command': np.array([command(t) for t in result.times])}),
             'FlexibleMechanism': (result.times, {'actuator_force': force, 'actuator_force_dstroke': gains[:, 0],
-                                                 'actuator_force_dvelocity': gains[:, 1]})}
+                                                 'actuator_force_dvelocity': gains[:, 1],
+                                                 'actuator_force_rate': rate})}
 
 
 def plot(result, k, path, title):
@@ -166,7 +168,7 @@ def run(args):
         result = cosimulate(mechanism, hydraulics, step, end_time, k, command,
                             args.scheme, not args.plain, corrections, progress=print_progress)
         responses = {n: mechanism.read([n])[0] for n in ('mass',)}
-    except CoSimulationError as exc:
+    except (CoSimulationError, CouplingDivergedError) as exc:
         print(f"error: the co-simulation failed: {exc}", file=sys.stderr)
         return 1
     finally:

@@ -58,7 +58,8 @@ run, the work of the end-force mismatch m_n over the actuator's work, Σ |m_n Δ
 single step's mismatch at a friction switch does little; a mismatch that persists while the cylinder
 moves is a wrong answer.  `cosimulate(..., warn_mismatch=tol)` warns (`CouplingWarning`) after the run
 when the indicator exceeds tol (default `COUPLING_WARNING` = 2 %), with the time and the size of the
-worst step.  It measures the coupling, not the time discretisation: on the weir it is below 0.3 % for
+worst step; a slave that fails after the indicator has passed tol (a diverged coupling: a chamber
+emptied, a Newton failure) raises `CouplingDivergedError` with the slave's message and the indicator.  It measures the coupling, not the time discretisation: on the weir it is below 0.3 % for
 2 corrections at H = h = 1.25–20 ms, about 1 % with mechanism substeps h = H/4 at the default 2.5 ms
 (KS within 0.7 %), 2.5–6 % for substeps at H = 10–20 ms and for 0–1 corrections at coarse steps, whose
 KS are 1.7–20 % off (benchmarks/results/coupling_convergence_<scene>.txt).
@@ -74,6 +75,11 @@ import numpy as np
 
 #: default tolerance of the coupling error indicator `CoupledResult.coupling_error` (module doc)
 COUPLING_WARNING = 0.02
+
+
+class CouplingDivergedError(RuntimeError):
+    """A slave failed after the coupling error indicator had exceeded its tolerance: the message is the slave's,
+    then the indicator and what to change."""
 
 
 class CouplingWarning(RuntimeWarning):
@@ -115,11 +121,8 @@ class CoupledResult:
 
     @property
     def coupling_error(self):
-        """The coupling error indicator: the work of the end-force mismatch over the actuator's work,
-        Σ |m_n (x_n+1 − x_n)| / Σ |F_n+1 (x_n+1 − x_n)| (0 for a run without motion)."""
-        dx = np.abs(np.diff(self.stroke))
-        work = np.sum(np.abs(self.force[1:]) * dx)
-        return float(np.sum(np.abs(self.mismatch) * dx) / work) if work > 0.0 else 0.0
+        """The coupling error indicator (`_partial_indicator` over the whole run)."""
+        return _partial_indicator(self.mismatch, self.stroke, self.force)
 
 
 def constant_command(u=1.0):
@@ -163,57 +166,67 @@ def cosimulate(mechanism, hydraulic, step, end_time, k, command=constant_command
     Fh[0] = h0[:3 + 3 * k]
     mon[0] = np.concatenate([x0[mechanism.n_coupling:], h0[hydraulic.n_coupling:]])
     rate = np.zeros((n_steps, 1 + k))                 # drift ρ [N/s] of the last pass, with tangents
-    for n in range(n_steps):
-        t = n * step
-        if stabilise and n > 0:
-            gains[n] = Fh[n, 1 + k:]
-        force = Fh[n, :1 + k]
-        passes_max = 1 + corrections if n > 0 else 1   # step 0 holds F_0: q̈_0 is consistent with F(t_0) = F_0
-        saved = (mechanism.get_state(), hydraulic.get_state()) if passes_max > 1 else None
-        for j in range(passes_max):
-            if j:
-                mechanism.set_state(saved[0])
-                hydraulic.set_state(saved[1])
-            mechanism.set(np.concatenate([force, gains[n], rate[n]]))
-            if scheme == 'jacobi':
-                hydraulic.set(_kinematics(X[n], X[n], step, command(t), k, interpolate=False))
-                hydraulic.step(t, step)
-                mechanism.step(t, step)
-                xo = mechanism.get()
-            else:
-                mechanism.step(t, step)
-                xo = mechanism.get()
-                hydraulic.set(_kinematics(X[n], xo, step, command(t), k, interpolate=True))
-                hydraulic.step(t, step)
-            ho = hydraulic.get()
-            end_mismatch = force + _law_increment(gains[n], X[n], xo, step, k) + step * rate[n] - ho[:1 + k]
-            if j == passes_max - 1 or (tolerance is not None and abs(end_mismatch[0]) <= tolerance):
-                break
-            if tolerance is not None and j >= 1:
-                # reference coupling: secant on the force at the step end (the input, or the drift's end value
-                # ρH), robust where the Newton step overshoots a stiff friction characteristic (values only)
-                point = (force[0] + step * rate[n, 0], end_mismatch[0])
-                slope = 1.0 if j == 1 or point[0] == last[0] else (point[1] - last[1]) / (point[0] - last[0])
-                last = point
-                if substeps == 1:
-                    force = np.concatenate([[force[0] - end_mismatch[0] / slope], force[1:]])
+    n = 0
+    try:
+        for n in range(n_steps):
+            t = n * step
+            if stabilise and n > 0:
+                gains[n] = Fh[n, 1 + k:]
+            force = Fh[n, :1 + k]
+            passes_max = 1 + corrections if n > 0 else 1   # step 0 holds F_0: q̈_0 is consistent with F(t_0) = F_0
+            saved = (mechanism.get_state(), hydraulic.get_state()) if passes_max > 1 else None
+            for j in range(passes_max):
+                if j:
+                    mechanism.set_state(saved[0])
+                    hydraulic.set_state(saved[1])
+                mechanism.set(np.concatenate([force, gains[n], rate[n]]))
+                if scheme == 'jacobi':
+                    hydraulic.set(_kinematics(X[n], X[n], step, command(t), k, interpolate=False))
+                    hydraulic.step(t, step)
+                    mechanism.step(t, step)
+                    xo = mechanism.get()
                 else:
-                    rate[n, 0] -= end_mismatch[0] / slope / step
-                continue
-            if substeps == 1:
-                gains[n] = _end_consistent_gains(ho[1 + k:3 + 3 * k], step, k)
-                force = ho[:1 + k] - _law_increment(gains[n], X[n], xo, step, k)
-            else:
-                rate[n] -= end_mismatch / step
-        passes[n], mismatch[n], force_input[n] = j + 1, 0.0 if n == 0 else end_mismatch[0], force[0]
-        if saved is not None:
-            mechanism.free_state(saved[0])
-            hydraulic.free_state(saved[1])
-        X[n + 1], Fh[n + 1] = xo[:2 + 2 * k], ho[:3 + 3 * k]
-        mon[n + 1] = np.concatenate([xo[mechanism.n_coupling:], ho[hydraulic.n_coupling:]])
-        if after_step is not None:
-            after_step(n + 1)
-        report(n + 1, (n + 1) * step)
+                    mechanism.step(t, step)
+                    xo = mechanism.get()
+                    hydraulic.set(_kinematics(X[n], xo, step, command(t), k, interpolate=True))
+                    hydraulic.step(t, step)
+                ho = hydraulic.get()
+                end_mismatch = force + _law_increment(gains[n], X[n], xo, step, k) + step * rate[n] - ho[:1 + k]
+                if j == passes_max - 1 or (tolerance is not None and abs(end_mismatch[0]) <= tolerance):
+                    break
+                if tolerance is not None and j >= 1:
+                    # reference coupling: secant on the force at the step end (the input, or the drift's end value
+                    # ρH), robust where the Newton step overshoots a stiff friction characteristic (values only)
+                    point = (force[0] + step * rate[n, 0], end_mismatch[0])
+                    slope = 1.0 if j == 1 or point[0] == last[0] else (point[1] - last[1]) / (point[0] - last[0])
+                    last = point
+                    if substeps == 1:
+                        force = np.concatenate([[force[0] - end_mismatch[0] / slope], force[1:]])
+                    else:
+                        rate[n, 0] -= end_mismatch[0] / slope / step
+                    continue
+                if substeps == 1:
+                    gains[n] = _end_consistent_gains(ho[1 + k:3 + 3 * k], step, k)
+                    force = ho[:1 + k] - _law_increment(gains[n], X[n], xo, step, k)
+                else:
+                    rate[n] -= end_mismatch / step
+            passes[n], mismatch[n], force_input[n] = j + 1, 0.0 if n == 0 else end_mismatch[0], force[0]
+            if saved is not None:
+                mechanism.free_state(saved[0])
+                hydraulic.free_state(saved[1])
+            X[n + 1], Fh[n + 1] = xo[:2 + 2 * k], ho[:3 + 3 * k]
+            mon[n + 1] = np.concatenate([xo[mechanism.n_coupling:], ho[hydraulic.n_coupling:]])
+            if after_step is not None:
+                after_step(n + 1)
+            report(n + 1, (n + 1) * step)
+    except Exception as exc:
+        indicator, tol = _partial_indicator(mismatch[:n], X[:n + 1, 0], Fh[:n + 1, 0]), warn_mismatch or COUPLING_WARNING
+        if indicator > tol:
+            raise CouplingDivergedError(
+                f"{exc}\nthe coupling error indicator had reached {indicator:.2%} by t = {n * step:.4g} s (tolerance "
+                f"{tol:.2%}): the coupled run diverged; reduce the communication step H = {step:g} s, add "
+                f"corrections, or step the mechanism with h = H ({substeps} substeps now)") from exc
+        raise
     result = CoupledResult(step * np.arange(n_steps + 1), X[:, 0], X[:, 1], Fh[:, 0], X[:, 2:2 + k],
                            X[:, 2 + k:], Fh[:, 1:1 + k], gains[:, :2], dict(zip(monitors, mon.T)), passes, mismatch,
                            force_input, holding[0], rate[:, 0])
@@ -236,6 +249,14 @@ def _law_increment(gains, start, end, step, k):
     dx, dv = end[0] - start[0], end[1] - start[1]
     ddx, ddv = end[2:2 + k] - start[2:2 + k], end[2 + k:2 + 2 * k] - start[2 + k:2 + 2 * k]
     return np.concatenate([[K * dx + D * dv], dK * dx + K * ddx + dD * dv + D * ddv])
+
+
+def _partial_indicator(mismatch, stroke, force):
+    """The work of the end-force mismatch over the actuator's work, Σ |m_n (x_n+1 − x_n)| / Σ |F_n+1 (x_n+1 − x_n)|,
+    over the steps of `mismatch` (0 for a run without motion)."""
+    dx = np.abs(np.diff(stroke))
+    work = np.sum(np.abs(force[1:]) * dx)
+    return float(np.sum(np.abs(mismatch) * dx) / work) if work > 0.0 else 0.0
 
 
 def _end_consistent_gains(jacobian, step, k):

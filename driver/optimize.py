@@ -103,7 +103,7 @@ class CoupledEvaluator:
         given): the derivatives of exactly this evaluation (the stabilisation gains carry their
         tangents through the master)."""
         from driver.fmu_slave import CoSimulationError, close_all
-        from driver.master import communication_step, cosimulate, valve_command
+        from driver.master import CouplingDivergedError, communication_step, cosimulate, valve_command
         t0 = time.perf_counter()
         case = load_case or self.scene
         start = {f'design.{v.name}': float(x) for v, x in zip(self.scene.design, design)}
@@ -116,7 +116,7 @@ class CoupledEvaluator:
         try:
             cosimulate(mechanism, hydraulics, self.step or communication_step(case), self.end_time, k, valve_command(case),
                        stabilise=case.cosimulation['stabilise'], corrections=case.cosimulation['corrections'])
-        except CoSimulationError:
+        except (CoSimulationError, CouplingDivergedError):
             close_all((mechanism, hydraulics))          # a failed pair is freed, never kept
             raise
         mass = mechanism.read(['mass'] + [f'mass_tangent[{i}]' for i in range(k)])
@@ -485,6 +485,7 @@ def step_refusal(scene, args):
 
 def run(args):
     from driver.fmu_slave import CoSimulationError
+    from driver.master import CouplingDivergedError
     from flexmbs.integrator import SolverError
     from flexmbs.scene import SceneError, load_scene
 
@@ -507,7 +508,7 @@ def run(args):
     try:
         result = optimise(scene, evaluator, max_iter=args.max_iter, xtol=args.xtol, ftol=args.ftol, ctol=args.ctol,
                           move=args.move, out=args.out)
-    except (SolverError, CoSimulationError, LoadCaseError) as exc:
+    except (SolverError, CoSimulationError, CouplingDivergedError, LoadCaseError) as exc:
         print(f'error: the evaluation of a design failed: {exc}\nthe history so far is in {args.out}',
               file=sys.stderr)
         return 1
