@@ -1,17 +1,10 @@
 #!/usr/bin/env python3
-"""Co-simulation work-precision: plain vs Jacobian-stabilised Gauss–Seidel (lever_cylinder, weir).
+"""Co-simulation work-precision: plain vs Jacobian-stabilised Gauss–Seidel (lever_cylinder).
 
     python benchmarks/cosim_work_precision.py [--end-time 0.2]
-    python benchmarks/cosim_work_precision.py --weir tyrolean_weir [--steps 20e-3 10e-3 5e-3]
 
---weir SCENE: the whole cleaning cycle of a weir scene, values only, in process, with the
-scene's valve command and hydraulic start values, mechanism step h = H: per-element KS
-(σ_eq/σ_lim, ρ = 100) and the stroke history of plain, stabilised, and stabilised Gauss–Seidel
-with 1 and 2 correction passes per step, each against the reference coupling of the same
-models at the same H (driver.master.monolithic: steps corrected until the force law meets the
-hydraulic force at the step end, to --tolerance N), the wall times, and the step error of the
-reference itself against the reference at the smallest H (stroke at the common points of the
-largest H).  Writes benchmarks/results/cosim_work_precision_<scene>.{json,txt}.
+(The weir's coupled cycle against a fine reference, which replaced this script's former `--weir` mode
+that compared each scheme with the reference at its own step: benchmarks/coupling_convergence.py.)
 
 For communication steps H = 0.5 .. 32 ms: error of the stroke at the common points
 (every 32 ms) against the reference coupling at 0.5 ms (driver.master.monolithic),
@@ -36,8 +29,8 @@ sys.path[:0] = [str(ROOT), str(ROOT / 'fmu_src')]
 
 from driver.fmu_slave import open_pair  # noqa: E402
 from driver.fmus import build_pair  # noqa: E402
-from driver.library_slaves import LibraryHydraulic, LibraryMechanism, library_pair  # noqa: E402
-from driver.master import cosimulate, valve_command  # noqa: E402
+from driver.library_slaves import LibraryHydraulic, LibraryMechanism  # noqa: E402
+from driver.master import cosimulate  # noqa: E402
 from driver.monolithic import monolithic  # noqa: E402
 from flexmbs.cosim import MechanismStepper  # noqa: E402
 from flexmbs.scene import load_scene  # noqa: E402
@@ -66,88 +59,10 @@ def in_process(scene, step, end_time, stabilise, k=0):
     return r, time.perf_counter() - t0, ''
 
 
-def weir(args):
-    """Coupling and step errors of the coupled weir (see module doc)."""
-    scene = load_scene(ROOT / 'models' / f'{args.weir}.toml')
-    T, command = scene.solver['end_time'], valve_command(scene)
-
-    def run(step, scheme):
-        mech, hyd = library_pair(scene, mechanism_solver={'step_size': step})
-        t0 = time.perf_counter()
-        try:
-            if scheme == 'reference':
-                r = monolithic(mech, hyd, step, T, command, tolerance=args.tolerance)
-            else:
-                r = cosimulate(mech, hyd, step, T, 0, command, stabilise=scheme != 'plain',
-                               corrections=SCHEMES[scheme])
-        except Exception as exc:                   # a diverging coupling ends in a solver or step failure
-            return dict(step=step, scheme=scheme, wall=time.perf_counter() - t0, failure=str(exc).splitlines()[0])
-        ks = np.concatenate([v for v, _ in mech.m.ks_values().values()])
-        return dict(step=step, scheme=scheme, wall=time.perf_counter() - t0, ks=ks, times=r.times, stroke=r.stroke,
-                    passes=float(r.passes.mean()))
-
-    def error(r, ref):
-        every = round(common / r['step']), round(common / ref['step'])
-        loaded = ref['ks'] > 0.2
-        return dict(ks=float(np.max(np.abs(r['ks'] / ref['ks'] - 1.0))),
-                    ks_loaded=float(np.max(np.abs(r['ks'][loaded] / ref['ks'][loaded] - 1.0))),
-                    stroke=float(np.abs(r['stroke'][::every[0]] - ref['stroke'][::every[1]]).max()))
-
-    common = max(args.steps)
-    rows, references = [], {}
-    for step in sorted(args.steps, reverse=True):
-        references[step] = ref = run(step, 'reference')
-        if 'failure' in ref:
-            raise SystemExit(f"reference at H = {step:g} s failed: {ref['failure']}")
-        print(f"H = {step * 1e3:5.2f} ms  reference: max KS {ref['ks'].max():.4f}, {ref['passes']:.2f} passes per "
-              f"step, {ref['wall']:.1f} s", flush=True)
-        for scheme in SCHEMES:
-            r = run(step, scheme)
-            row = dict(step=step, scheme=scheme, wall=r['wall'], reference_wall=ref['wall'])
-            if 'failure' in r:
-                row['failure'] = r['failure']
-            else:
-                row |= dict(max_ks=float(r['ks'].max()), passes=r['passes'], coupling=error(r, ref))
-            rows.append(row)
-            print(f"H = {step * 1e3:5.2f} ms {scheme:>13}: " + (
-                f"FAILED ({row['failure'][:90]})" if 'failure' in row else
-                f"against the reference at the same H: KS error {row['coupling']['ks']:.2e}, stroke error "
-                f"{row['coupling']['stroke']:.2e} m; max KS {row['max_ks']:.4f}") + f", {row['wall']:.1f} s", flush=True)
-    finest = references[min(args.steps)]
-    step_errors = {step: error(ref, finest) for step, ref in references.items() if step != min(args.steps)}
-    res = ROOT / 'benchmarks' / 'results'
-    res.mkdir(parents=True, exist_ok=True)
-    out = dict(scene=args.weir, end_time=T, tolerance=args.tolerance, rows=rows,
-               references={str(h): dict(max_ks=float(r['ks'].max()), passes=r['passes'], wall=r['wall'])
-                           for h, r in references.items()},
-               step_error_against_finest=step_errors)
-    (res / f'cosim_work_precision_{args.weir}.json').write_text(json.dumps(out, indent=1))
-    lines = [f"{args.weir}: coupling error against the reference coupling at the same H = h (steps corrected "
-             f"until |F_law - F| <= {args.tolerance:g} N); mechanism step h = H",
-             f"{'H [ms]':>7} {'scheme':>13} {'passes':>6} {'KS err (all)':>12} {'KS err (>20%)':>13} "
-             f"{'stroke err [m]':>14} {'wall [s]':>8} {'ref wall [s]':>12}"]
-    for e in rows:
-        lines.append(f"{e['step'] * 1e3:7.2f} {e['scheme']:>13} " + (
-            f"{'failed':>6}" if 'failure' in e else
-            f"{e['passes']:6.2f} {e['coupling']['ks']:12.2e} {e['coupling']['ks_loaded']:13.2e} "
-            f"{e['coupling']['stroke']:14.2e}") + f" {e['wall']:8.1f} {e['reference_wall']:12.1f}")
-    lines.append(f"step error of the reference against the reference at H = {min(args.steps) * 1e3:g} ms:")
-    lines += [f"  H = {h * 1e3:g} ms: KS {e['ks']:.2e} (loaded {e['ks_loaded']:.2e}), stroke {e['stroke']:.2e} m"
-              for h, e in step_errors.items()]
-    (res / f'cosim_work_precision_{args.weir}.txt').write_text('\n'.join(lines) + '\n')
-    print('\n'.join(lines))
-    return 0
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--end-time', type=float, default=0.192)
-    ap.add_argument('--weir', help='a weir scene name: its whole cycle (see module doc)')
-    ap.add_argument('--steps', type=float, nargs='+', default=[20e-3, 10e-3])
-    ap.add_argument('--tolerance', type=float, default=1e-2, help='force mismatch of the reference coupling [N]')
     args = ap.parse_args(argv)
-    if args.weir:
-        return weir(args)
     T = args.end_time
     scene = load_scene(ROOT / 'models' / 'lever_cylinder.toml')
     t0 = time.perf_counter()

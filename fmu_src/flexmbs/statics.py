@@ -72,6 +72,9 @@ def static_equilibrium(system, q0, t0, held=None, pseudo_load=None, tol=1e-10, m
     the unknown u), None for none; `pseudo_load(q) -> (k × N)` the design pseudo-load ∇_d R at q (q̇ = q̈ = 0)
     for the tangents, None for none.  Raises StaticError."""
     n, N = system.n, system.N
+    if system.m and not system.beta_B > 0.0:
+        raise StaticError("static start: needs solver.baumgarte_beta > 0 (the static constraint rows are β_B² Φ), "
+                          f"got {system.beta_B!r}")
     q = np.array(q0, dtype=float)
     zero = np.zeros(n)
     z = np.zeros(N)                                        # [q̈ = 0, λ]
