@@ -84,11 +84,21 @@ def static_equilibrium(system, q0, t0, held=None, pseudo_load=None, tol=1e-10, m
         held.k = held.c = 0.0                              # u is the whole actuator force
         target = held.motion(q, zero, zero)[0]
     try:
-        for iteration in range(1, max_iter + 1):
-            A, r = _linearised(system, held, t0, q, z, u, target if held is not None else None)
+        dy = None
+        for iteration in range(max_iter + 1):
+            A, M, r = _linearised(system, held, t0, q, z, u, target if held is not None else None)
             if not np.all(np.isfinite(r)):
-                raise StaticError(f"static start: non-finite residual at iteration {iteration}")
-            dy = _stabilised_factor(A, system)(-r)
+                raise StaticError(f"static start: non-finite residual after {iteration} Newton iterations")
+            first = np.max(np.abs(r)) if dy is None else first
+            if dy is not None and (_scaled(dy, q, z[n:], u, n, N) <= tol
+                                   or np.max(np.abs(r)) <= RESIDUAL_TOL * max(1.0, first)):
+                break
+            if iteration == max_iter:
+                raise StaticError(f"static start: no equilibrium found: Newton did not converge in {max_iter} "
+                                  f"iterations (last correction {np.max(np.abs(dy)):.2e}, {_moving(dy, system)} "
+                                  f"moving most): a mechanism that its loads drive needs a joint or an actuator to "
+                                  f"hold it, or [solver] start = \"given\"")
+            dy = _stabilised_factor(A, M)(-r)
             q += dy[:n]
             z[n:] += dy[n:N]
             u += dy[N] if held is not None else 0.0
@@ -96,24 +106,13 @@ def static_equilibrium(system, q0, t0, held=None, pseudo_load=None, tol=1e-10, m
                 raise StaticError(f"static start: no equilibrium: the iteration runs away ({_moving(dy, system)} "
                                   f"move most); a mechanism that its loads drive needs a joint or an actuator "
                                   f"to hold it, or [solver] start = \"given\"")
-            first = np.max(np.abs(r)) if iteration == 1 else first
-            if (_scaled(dy, q, z[n:], u, n, N) <= tol
-                    or np.max(np.abs(_linearised(system, held, t0, q, z, u, target if held is not None else None)[1]))
-                    <= RESIDUAL_TOL * max(1.0, first)):
-                break
-        else:
-            raise StaticError(f"static start: no equilibrium found: Newton did not converge in {max_iter} "
-                              f"iterations (last correction "
-                              f"{np.max(np.abs(dy)):.2e}, {_moving(dy, system)} moving most): a mechanism that its "
-                              f"loads drive needs a joint or an actuator to hold it, or [solver] start = \"given\"")
-        A, r = _linearised(system, held, t0, q, z, u, target if held is not None else None)
         deformation, body = _largest_deformation(system, q)
         solution = StaticSolution(q, z[n:].copy(), u if held is not None else None, iteration,
                                   float(np.max(np.abs(r))), deformation, body)
         if pseudo_load is not None:
             P = pseudo_load(q)                                          # (k × N)
             rhs = -np.hstack([P, np.zeros((len(P), len(A) - N))]).T
-            dy = _refined(A, _stabilised_factor(A, system), rhs)
+            dy = _refined(A, _stabilised_factor(A, M), rhs)
             solution.dq, solution.dlam = dy[:n].T.copy(), dy[n:N].T.copy()
             solution.dforce = dy[N].copy() if held is not None else np.zeros(len(P))
         return solution
@@ -123,7 +122,7 @@ def static_equilibrium(system, q0, t0, held=None, pseudo_load=None, tol=1e-10, m
 
 
 def _linearised(system, held, t0, q, z, u, target):
-    """Static matrix A = [[J_q, J_λ, −ℓ_qᵀ], [ℓ_q, 0, 0]] (dense; with mass matrix M as `A.mass`) and the
+    """Static matrix A = [[J_q, J_λ, −ℓ_qᵀ], [ℓ_q, 0, 0]] (dense), the mass matrix M = ∂R/∂q̈ (n × n) and the
     residual [R; ℓ − ℓ(q0)] at (q, λ, u); without a held actuator the last row and column are left out."""
     n, N = system.n, system.N
     zero = np.zeros(n)
@@ -136,27 +135,18 @@ def _linearised(system, held, t0, q, z, u, target):
     Jz = system.jacobian_dense('z')
     A[:N, n:N] = Jz[:, n:]
     if held is None:
-        return _Linear(A, Jz[:n, :n]), R
+        return A, Jz[:n, :n], R
     length, _, l_q, _ = held.motion(q, zero, zero)
     A[held.idx, N] = -l_q
     A[N, held.idx] = l_q
-    return _Linear(A, Jz[:n, :n]), np.append(R, length - target)
+    return A, Jz[:n, :n], np.append(R, length - target)
 
 
-class _Linear(np.ndarray):
-    """The static matrix with the mass matrix it is stabilised with (`_stabilised_factor`)."""
-
-    def __new__(cls, A, mass):
-        obj = np.asarray(A).view(cls)
-        obj.mass = mass
-        return obj
-
-
-def _stabilised_factor(A, system):
+def _stabilised_factor(A, M):
     """Solver b -> A_s⁻¹ b of A_s = A + ω_s² [M 0; 0 0] (module doc)."""
-    n = system.n
-    S = np.array(A)
-    S[:n, :n] += STABILISER ** 2 * A.mass
+    n = len(M)
+    S = A.copy()
+    S[:n, :n] += STABILISER ** 2 * M
     try:
         lu = sla.lu_factor(S, check_finite=True)
     except (ValueError, sla.LinAlgError) as exc:
@@ -175,7 +165,7 @@ def _refined(A, solve, b):
     x = solve(b)
     target = REFINEMENT_TOL * max(1.0, float(np.max(np.abs(b))))
     for _ in range(REFINEMENTS):
-        r = b - np.asarray(A) @ x
+        r = b - A @ x
         if np.max(np.abs(r)) <= target:
             return x
         x += solve(r)
