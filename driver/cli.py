@@ -146,4 +146,9 @@ def main(argv=None):
         if name == chosen:
             module.add_arguments(command_parser)
     args = parser.parse_args(argv)
-    return module.run(args)
+    from driver.build_fmus import BuildError
+    try:
+        return module.run(args)
+    except BuildError as exc:              # a missing prerequisite or a failed FMU build: the message says which
+        print(f'error: {exc}', file=sys.stderr)
+        return 2

@@ -28,7 +28,7 @@ RUN = """
         slave.exit_init()
         t, rows = 0.0, []
         for h in steps:
-            slave.set([{force!r}, 0.0, 0.0])
+            slave.set([{force!r}] + [0.0] * (slave.n_in - 1))
             slave.step(t, h)
             t += h
             rows.append(slave.get().tolist())

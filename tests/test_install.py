@@ -1,5 +1,5 @@
 """flexdesign as a user installs it: a wheel (`pip wheel --no-deps` of this checkout) installed into a fresh
-`python -m venv --system-site-packages` (the dependencies come from the system site), every command run
+`python -m venv` (the dependencies come from the test's own environment's site-packages), every command run
 from another directory, with no PYTHONPATH and the FMUs built into a build folder of their own.
 
 The installed package must not need the checkout: its modules, the shipped scenes and the FMU wrapper
@@ -39,8 +39,15 @@ def venv(tmp_path_factory):
             shutil.copy2(ROOT / name, source / name)
     subprocess.run([sys.executable, '-m', 'pip', 'wheel', '--no-deps', '-q', '-w', str(tmp / 'wheel'), str(source)],
                    check=True, capture_output=True, cwd=tmp)
-    subprocess.run([sys.executable, '-m', 'venv', '--system-site-packages', str(tmp / 'venv')], check=True)
+    subprocess.run([sys.executable, '-m', 'venv', str(tmp / 'venv')], check=True)
     python = tmp / 'venv' / 'bin' / 'python'
+    # the dependencies come from this test's own environment, which may itself be a venv (.ci/run): its
+    # site-packages on the new venv's path, as a path line (the .pth files there, the checkout's editable
+    # install among them, are not processed)
+    site = subprocess.run([str(python), '-c', 'import sysconfig; print(sysconfig.get_paths()["purelib"])'],
+                          check=True, capture_output=True, text=True).stdout.strip()
+    parent = {sysconfig.get_paths()[key] for key in ('purelib', 'platlib')}
+    Path(site, '_dependencies_of_the_test_environment.pth').write_text('\n'.join(sorted(parent)) + '\n')
     wheel = next((tmp / 'wheel').glob('flexdesign-*.whl'))
     subprocess.run([str(python), '-m', 'pip', 'install', '-q', '--no-deps', '--ignore-installed', str(wheel)],
                    check=True, capture_output=True)     # --ignore-installed: a system-wide flexdesign stays shadowed

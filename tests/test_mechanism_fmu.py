@@ -134,7 +134,7 @@ def test_bad_parameter_gives_an_error_naming_it(pair, name, value):
         # interpreter's garbage collector later (pythonfmu 0.7.0; see docs/fmu_and_master.md)
         good = FmuSlave({str(pair[1])!r}, 'good', *mechanism_ports(8))
         good.exit_init()
-        good.set([2500.0] + [0.0] * 26)
+        good.set([2500.0] + [0.0] * (good.n_in - 1))
         good.step(0.0, {H})
         print(json.dumps(dict(message=message, finite=bool(np.isfinite(good.get()).all()))))""")
     # pythonfmu turns the raised exception into Fatal after our Error log line

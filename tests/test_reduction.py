@@ -301,14 +301,16 @@ def test_direct_differentiation_of_the_reduced_stand_alone_weir_matches_central_
     with interfaces at the joints, the actuator ends and the debris loads only, 0.7 s (the debris loads ramp
     from 0.5 s): DDM of the tine-tip outputs, the KS of both bodies and the mass against central differences
     of the whole run (δ = 1e-5 d) for every design variable, at test_optimize's design moved off the start
-    (the start has walls at their lower bound; the mode tracking is exercised)."""
+    (the start has walls at their lower bound; the mode tracking is exercised).  At h = 20 ms (the scene's
+    converged coupled step is 2.5 ms: the derivatives are those of whatever step runs, and 20 ms keeps the 17
+    runs at 35 steps each), from the scene's static start."""
     from test_optimize import moved_design
     from test_weir_model import DEFAULT, W
     data = W.standalone(W.load_data(DEFAULT))
     for body in ('trash_rack', 'cleaning_rack'):
         data['bodies'][body]['reduction'] = {'method': 'craig_bampton', 'modes': 10}
     scene = load_scene(data)
-    errors = ddm_against_central_differences(scene, moved_design(scene), end_time=0.7)
+    errors = ddm_against_central_differences(scene, moved_design(scene), end_time=0.7, step_size=0.02)
     errors = {k: e for k, (scale, e) in errors.items() if scale > 0.0}
     assert len(errors) >= 3 * len(scene.design), sorted(errors)      # nodes, mass and at least one KS each
     assert max(errors.values()) < 1e-6, errors

@@ -260,6 +260,8 @@ def test_messages_show_plain_numbers_not_numpy_reprs():
     ({'hydraulics': {'initial_pressure_a': '7 bar'}}, "cosimulation.hydraulics.initial_pressure_a: must be a finite number, got '7 bar'"),
     ({'hydraulics': {'fluid': 'Wasser'}}, "cosimulation.hydraulics.fluid: unknown CoolProp fluid 'Wasser'"),
     ({'hydraulics': {'substeps': 0}}, 'cosimulation.hydraulics.substeps: must be an integer >= 1, got 0'),
+    ({'hydraulics': {'initial_force_balance': 'yes'}},
+     "cosimulation.hydraulics.initial_force_balance: must be true or false, got 'yes'"),
     ({'valve_command': {'type': 'sine', 'amplitude': 1.2, 'frequency': 1.0}},
      'cosimulation.valve_command: the valve command must stay in [-1, 1], got 1.0'),
     ({'step': 10.0}, 'cosimulation.step: must not exceed solver.end_time = 2.4 s, got 10.0'),
@@ -270,7 +272,7 @@ def test_cosimulation_table_is_checked_at_load(change, message):
     import tomllib
     with open(MODELS / 'tyrolean_weir_coarse.toml', 'rb') as fh:
         d = tomllib.load(fh)
-    assert load_scene(d).cosimulation['hydraulics'] == {'initial_pressure_a': 7.1e5}
+    assert load_scene(d).cosimulation['hydraulics'] == {'initial_force_balance': True}
     d['cosimulation'].update(change)
     with pytest.raises(SceneError) as err:
         load_scene(d)
@@ -290,4 +292,4 @@ def test_the_mechanism_fmus_load_keeps_hydraulic_values_unchecked_and_never_load
             "print(load_scene(d, check_hydraulics=False).cosimulation['hydraulics'], 'CoolProp' in sys.modules)")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True,
                          cwd=MODELS.parent, env=dict(os.environ, PYTHONPATH=f'{MODELS.parent}:{MODELS.parent / "fmu_src"}'))
-    assert out.stdout.split() == ["{'initial_pressure_a':", "710000.0,", "'initial_presure_a':", "1.0}", 'False']
+    assert out.stdout.split() == ["{'initial_force_balance':", "True,", "'initial_presure_a':", "1.0}", 'False']

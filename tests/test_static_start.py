@@ -114,14 +114,19 @@ def in_process_run(scene, design, k, end_time):
 
 
 def test_coupled_cycle_gradients_with_static_start_equal_central_differences(coarse):
-    """Through the extension's start (0.4 s: the valve opens, the debris loads begin), every column."""
+    """Through the extension's start (0.4 s: the valve opens, the debris loads begin), every column, against the
+    Richardson extrapolation (4 D(δ/2) − D(δ)) / 3 of central differences D at δ = 2e-6 d_j and 1e-6 d_j: the KS
+    with ρ = 100 is strongly curved, and plain central differences carry a truncation error δ² (measured on the
+    first column: 4.3e-6, 1.0e-6, 2.9e-7 of max |FD| at δ = 4e-6, 2e-6, 1e-6 d_j, a factor 4 per halving)."""
     lower = np.array([v.lower for v in coarse.design])
     d0 = np.maximum(coarse.start, lower * (1.0 + 1e-5))
     _, dks = in_process_run(coarse, d0, len(d0), 0.4)
-    for j in range(len(d0)):
-        delta = 2e-6 * d0[j]
+
+    def central(j, delta):
         plus, minus = (in_process_run(coarse, d0 + s * delta * np.eye(len(d0))[j], 0, 0.4)[0] for s in (1, -1))
-        fd = (plus - minus) / (2 * delta)
+        return (plus - minus) / (2 * delta)
+    for j in range(len(d0)):
+        fd = (4.0 * central(j, 1e-6 * d0[j]) - central(j, 2e-6 * d0[j])) / 3.0
         assert np.abs(dks[j] - fd).max() <= 1e-6 * np.abs(fd).max(), j
 
 

@@ -158,7 +158,9 @@ def test_cleaning_rack_rotates_through_its_working_angle(cycle):
     z = _col(res, names, 'tip_middle.z')
     angle = np.degrees(_comb_angle(res, names))
     assert angle.max() == pytest.approx(12.0, abs=0.6)
-    assert z[0] == pytest.approx(-0.12, abs=1e-3)       # tips below the screen top at rest
+    # tips below the screen top at rest: 0.12 m in the undeformed geometry, lower in the static start by the
+    # sag of the comb and of its supports under the comb's weight (6.8 mm at the start design)
+    assert -0.13 < z[0] < -0.12
     assert z.max() > 0.25                               # ... lifted ~0.27 m above it
     assert abs(z[-1] - z[0]) < 0.01                     # ... and back at rest after the retraction
     stroke = _col(res, names, 'cylinder.length') - RETRACTED

@@ -92,7 +92,7 @@ class MechanismStepper:
         self.set_inputs(0.0)
         #: the static start (None for `start = "given"`): the input actuator is held at its length, and its
         #: force, the holding force, is what the force source starts with (the hydraulic chamber pressure)
-        self.static = start(self.stepper, self.built, held=self.actuator)
+        self.static = start(self.stepper, self.built)
         if self.static is not None and self.actuator is not None:
             self.set_inputs(self.static.holding_force, self.static.dforce)
         self.stepper.initialize()

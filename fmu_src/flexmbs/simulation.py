@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .integrator import GeneralizedAlpha
+from .statics import StaticError
 
 
 def step_count(end_time, h):
@@ -30,11 +31,16 @@ def new_stepper(built, h, tangents=None, t0=0.0):
                             max_iter=s['max_iterations'], tangents=tangents)
 
 
-def start(stepper, built, held=None):
-    """The scene's start (`[solver] start`): "static" solves the static equilibrium at t0 (statics.py; `held`:
-    the actuator kept at its length, whose force is the unknown) and returns its `StaticSolution`; "given"
-    keeps the scene's q0, q̇0 and returns None.  Then `stepper.initialize()` as before."""
-    return stepper.start_static(held) if built.solver['start'] == 'static' else None
+def start(stepper, built):
+    """The scene's start (`[solver] start`): "static" solves the static equilibrium at t0 (statics.py) with the
+    scene's input actuator (`input = true`, whose force a co-simulation partner sets) held at its length, its
+    force the holding force, and returns the `StaticSolution`; "given" keeps the scene's q0, q̇0 and returns
+    None.  Then `stepper.initialize()` as before."""
+    if built.solver['start'] != 'static':
+        return None
+    if len(built.inputs) > 1:
+        raise StaticError(f"static start: holds one input actuator, the scene has {len(built.inputs)}")
+    return stepper.start_static(built.inputs[0] if built.inputs else None)
 
 
 @dataclass

@@ -37,6 +37,8 @@ def scene_data(name):
     data.setdefault('scene', {}).setdefault('name', name)
     data['solver'].pop('start', None)      # the tagged engine starts from the scene's q0 (start = "given")
     if name.startswith('tyrolean_weir'):
+        data['solver']['step_size'] = 0.02     # the weir scenes' step when the reference was recorded
+    if name.startswith('tyrolean_weir'):
         spec = importlib.util.spec_from_file_location('weir_mesh_convergence',
                                                       ROOT / 'benchmarks' / 'weir_mesh_convergence.py')
         weir = importlib.util.module_from_spec(spec)
