@@ -401,7 +401,9 @@ def test_the_wrapper_makes_no_invalid_memory_access_up_to_process_exit(fmus, tmp
     """memcheck over a whole fmpy host: instantiate, a good and a discarded step, free, the same again and the
     process exit, where the library destructor runs (pythonfmu 0.7 released its PyState there a second time:
     "corrupted double-linked list" in 1 of about 30 fresh-clone CI runs).  The FMU is HydraulicCylinder.fmu as built, with
-    its slave module replaced by PROBE_SLAVE: the wrapper binary is the same in both FMUs."""
+    its slave module replaced by PROBE_SLAVE: the wrapper binary is the same in both FMUs.  valgrind runs
+    sys.executable as it is named, not its target: a venv's interpreter finds the venv's site-packages by
+    that path (pyvenv.cfg beside it), the base interpreter it links to would not import fmpy (issue 29)."""
     import shutil
     import zipfile
     valgrind = shutil.which("valgrind")
@@ -414,6 +416,7 @@ def test_the_wrapper_makes_no_invalid_memory_access_up_to_process_exit(fmus, tmp
             dst.writestr(item, data)
     script = tmp_path / "host.py"
     script.write_text(PRELUDE + textwrap.dedent(f"""
+        assert sys.prefix == {sys.prefix!r}, f'the child runs in {{sys.prefix}}, not in this environment'
         steps = []
         for k in range(2):
             fmu, md = initialised({str(probe)!r}, f'probe{{k}}')
@@ -424,7 +427,7 @@ def test_the_wrapper_makes_no_invalid_memory_access_up_to_process_exit(fmus, tmp
     log = tmp_path / "memcheck.log"
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"} | {"PYTHONMALLOC": "malloc"}
     run = subprocess.run([valgrind, "--undef-value-errors=no", f"--log-file={log}", "--num-callers=20",
-                          os.path.realpath(sys.executable), str(script)],
+                          sys.executable, str(script)],
                          capture_output=True, text=True, timeout=1200, cwd="/", env=env)
     assert run.returncode == 0 and json.loads(run.stdout.strip().splitlines()[-1]) == [0, 2, 0, 2], run.stderr[-3000:]
     errors = wrapper_errors(log.read_text())

@@ -1,5 +1,6 @@
 """Record the shipped scenes' results of one engine version, for the regression guard
-`tests/test_engine_regression.py` (issue 13: a rewritten engine must reproduce them to 1e-10).
+`tests/test_engine_regression.py` (issue 13: a rewritten engine must reproduce them to the bounds
+there, set from their measured spread between machines, issue 29).
 
 Every `models/*.toml` runs a short horizon (HORIZON) with design tangents in every design
 direction (the weir scenes with the stand-alone servo drive of benchmarks/weir_mesh_convergence.py);
