@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from driver.cli import resolve_scene
+from driver.cli import print_progress, resolve_scene
 
 
 @dataclass
@@ -70,13 +70,14 @@ class CoupledEvaluator:
     or from a load case's scene (driver/load_cases.py), which the mechanism FMU built for
     `scene` runs through its `scene` parameter.  `end_time` [s] stops the master earlier
     than the scene's `solver.end_time`; `step` [s] replaces both the communication step and the
-    mechanism step (the FMU parameter `solver.step_size`) of the scene.  `fmus`: the (hydraulic, mechanism) FMU pair built
+    mechanism step (the FMU parameter `solver.step_size`) of the scene; `progress(Progress)` is called every
+    4 s of an evaluation and at its end (`cosimulate`'s protocol).  `fmus`: the (hydraulic, mechanism) FMU pair built
     for the scene file (default: built here).  With `keep_instances` the FMU instances stay
     instantiated between calls and are reset (fmi2Reset) before the next evaluation.
     """
 
     def __init__(self, scene, stress_limit, ks_rho, mechanism_start=None, hydraulic_start=None, end_time=None,
-                 fmus=None, keep_instances=False, step=None):
+                 fmus=None, keep_instances=False, step=None, progress=None):
         from driver.fmus import build_pair
         from flexmbs.scene import SceneError
         self.scene, self.stress_limit, self.ks_rho = scene, stress_limit, ks_rho
@@ -92,7 +93,7 @@ class CoupledEvaluator:
         self.end_time = end_time or scene.solver['end_time']
         if step is not None and not step > 0.0:
             raise ValueError(f"step must be > 0 s, got {step!r}")
-        self.step = step
+        self.step, self.progress = step, progress
         if step is not None:
             self.mechanism_start['solver.step_size'] = float(step)
         self.bodies = {n: len(scene.mesh(n).elements) for n, b in scene.bodies.items() if b.flexible}
@@ -115,7 +116,8 @@ class CoupledEvaluator:
         mechanism, hydraulics = self._instances(k, start, hydraulic_start)
         try:
             cosimulate(mechanism, hydraulics, self.step or communication_step(case), self.end_time, k, valve_command(case),
-                       stabilise=case.cosimulation['stabilise'], corrections=case.cosimulation['corrections'])
+                       stabilise=case.cosimulation['stabilise'], corrections=case.cosimulation['corrections'],
+                       progress=self.progress, progress_interval=4.0)
         except (CoSimulationError, CouplingDivergedError):
             close_all((mechanism, hydraulics))          # a failed pair is freed, never kept
             raise
@@ -464,7 +466,7 @@ def make_evaluator(kind, scene, args):
         from driver.runner import make_runner
         return LoadCaseEvaluator(scene, args.stress_limit, args.ks_rho, make_runner(args.scheduler, args.workers))
     if kind == 'coupled':
-        return CoupledEvaluator(scene, args.stress_limit, args.ks_rho, step=args.step)
+        return CoupledEvaluator(scene, args.stress_limit, args.ks_rho, step=args.step, progress=print_progress)
     return InProcessEvaluator(scene, args.stress_limit, args.ks_rho)
 
 
