@@ -33,7 +33,7 @@ sys.path[:0] = [str(ROOT), str(ROOT / 'fmu_src')]
 
 from driver.fmus import build_pair  # noqa: E402
 from driver.load_cases import case_scene  # noqa: E402
-from driver.runner import DaskRunner, Request, SerialRunner  # noqa: E402
+from driver.runner import DaskRunner, Payload, Request, SerialRunner  # noqa: E402
 from flexmbs.scene import load_scene  # noqa: E402
 
 SCENE = ROOT / 'models' / 'tyrolean_weir_coarse_cases.toml'
@@ -56,9 +56,9 @@ def main():
     args = ap.parse_args()
 
     scene = load_scene(SCENE)
-    fmus = tuple(str(p) for p in build_pair(scene.source))
-    base = [Request(c.name, str(scene.source), fmus, tuple(scene.start), 100e6, 100.0,
-                    str(case_scene(scene, c).source), args.end_time) for c in scene.load_cases]
+    fmus = tuple(Payload.of(p) for p in build_pair(scene.source))
+    base = [Request(c.name, Payload.of(scene.source), fmus, tuple(scene.start), 100e6, 100.0,
+                    Payload.of(case_scene(scene, c).source), args.end_time) for c in scene.load_cases]
     requests = [dataclasses.replace(r, name=f'{r.name} #{i}') for i in range(args.repeats) for r in base]
     quiet = lambda *a: None                      # noqa: E731
     print(f'{len(requests)} requests ({len(base)} load cases x {args.repeats}), end time {args.end_time:g} s, '

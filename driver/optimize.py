@@ -170,12 +170,12 @@ class LoadCaseEvaluator:
     def __init__(self, scene, stress_limit, ks_rho, runner, end_time=None):
         from driver.fmus import build_pair
         from driver.load_cases import case_scene
-        from driver.runner import Request
+        from driver.runner import Payload, Request
         self.scene, self.runner = scene, runner
-        fmus = tuple(str(p) for p in build_pair(scene.source, ndir=max(len(scene.design), 1)))
+        fmus = tuple(Payload.of(p) for p in build_pair(scene.source, ndir=max(len(scene.design), 1)))
         self.scenes = {c.name: case_scene(scene, c) for c in scene.load_cases}
-        self.requests = [Request(name, str(scene.source), fmus, (), stress_limit, ks_rho, str(s.source), end_time)
-                         for name, s in self.scenes.items()]
+        self.requests = [Request(name, Payload.of(scene.source), fmus, (), stress_limit, ks_rho, Payload.of(s.source),
+                                 end_time) for name, s in self.scenes.items()]
 
     def __call__(self, design):
         t0 = time.perf_counter()

@@ -114,21 +114,24 @@ def samples(parameters, method, n_samples, levels, seed):
 
 
 def requests(scene, fmus, parameters, values, base, stress_limit, ks_rho, end_time):
-    """One runner Request per sample row (load-case scene files written for samples with loads)."""
+    """One runner Request per sample row, with the scene's text and the FMU pair `fmus` (Payloads), and the
+    text of the load-case scene written for a sample with loads."""
     from driver.load_cases import case_scene
-    from driver.runner import Request
+    from driver.runner import Payload, Request
     names = [v.name for v in scene.design]
     loads = any(p.kind != 'design' for p in parameters)
-    shared = case_scene(scene, base) if base is not None and not loads else None
+    shared = Payload.of(case_scene(scene, base).source) if base is not None and not loads else None
+    scene_payload = Payload.of(scene.source)
     out = []
     for i, row in enumerate(values):
         design = scene.start.copy()
         for p, x in zip(parameters, row):
             if p.kind == 'design':
                 design[names.index(p.name)] = x
-        case = case_scene(scene, load_table(scene, base, parameters, row, f'sample{i:04d}')) if loads else shared
-        out.append(Request(f'sample {i}', str(scene.source), fmus, tuple(design), stress_limit, ks_rho,
-                           case_file=None if case is None else str(case.source), end_time=end_time))
+        case = (Payload.of(case_scene(scene, load_table(scene, base, parameters, row, f'sample{i:04d}')).source)
+                if loads else shared)
+        out.append(Request(f'sample {i}', scene_payload, fmus, tuple(design), stress_limit, ks_rho, case=case,
+                           end_time=end_time))
     return out
 
 
@@ -202,8 +205,8 @@ def run_study(scene, parameters, values, base, runner, stress_limit=100e6, ks_rh
               report=None):
     """Evaluate every sample row on the runner; the runner's outcomes in row order."""
     from driver.fmus import build_pair
-    from driver.runner import report_outcome
-    fmus = tuple(str(p) for p in build_pair(scene.source, ndir=max(len(scene.design), 1)))
+    from driver.runner import Payload, report_outcome
+    fmus = tuple(Payload.of(p) for p in build_pair(scene.source, ndir=max(len(scene.design), 1)))
     return runner.map(requests(scene, fmus, parameters, values, base, stress_limit, ks_rho, end_time),
                       report or report_outcome)
 
