@@ -4,10 +4,14 @@ the coupling ports of the two FMUs.
 The slave resolves its value references once and reuses its ctypes buffers (written and read through
 numpy views of them: one fmi2SetReal and one fmi2GetReal per communication step); every call's
 status is checked: Discard, Error and Fatal raise `CoSimulationError` naming the FMU, the
-call, the time and the FMU's last log lines.
+call, the time and the FMU's last log lines.  Instances still open when the host exits are freed then
+(`atexit`): an instance left to the interpreter's teardown keeps the slave's objects alive past their
+extension modules (CoolProp's nanobind reports them as leaked on stderr).
 """
+import atexit
 import ctypes
 import shutil
+import weakref
 
 import numpy as np
 from fmpy import calloc, extract, free, read_model_description
@@ -60,6 +64,15 @@ class FmuSlave:
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
         self.component = self.fmu.component
+        _OPEN.add(self)
+        try:
+            self._wire(inputs, outputs, monitors, start)
+        except BaseException:
+            close_all([self])                     # a slave that failed to start is freed, not left behind
+            raise
+
+    def _wire(self, inputs, outputs, monitors, start):
+        """The value references and buffers of the coupling ports, then the start sequence."""
         self.t = 0.0
         self.n_in, self.n_out = len(inputs), len(outputs) + len(monitors)
         self._vr_in = self._refs(inputs)
@@ -168,8 +181,13 @@ class FmuSlave:
         objects may outlive the instance in this interpreter, and unloading it under them crashes."""
         if terminate:
             self._call('fmi2Terminate')
+        _OPEN.discard(self)
         self.fmu.fmi2FreeInstance(self.component)
         shutil.rmtree(self.unzip, ignore_errors=True)
+
+
+#: the slaves whose instances are not freed yet (freed at host exit)
+_OPEN = weakref.WeakSet()
 
 
 def open_pair(hydraulic_fmu, mechanism_fmu, k, mechanism_start=None, hydraulic_start=None, monitors=()):
@@ -178,7 +196,11 @@ def open_pair(hydraulic_fmu, mechanism_fmu, k, mechanism_start=None, hydraulic_s
     hi, ho = hydraulic_ports(k)
     start = dict({'sensitivities': k > 0}, **(mechanism_start or {}))
     mechanism = FmuSlave(mechanism_fmu, 'mechanism', mi, mo, start, directions=k)
-    return mechanism, FmuSlave(hydraulic_fmu, 'hydraulics', hi, ho, hydraulic_start, monitors, directions=k)
+    try:
+        return mechanism, FmuSlave(hydraulic_fmu, 'hydraulics', hi, ho, hydraulic_start, monitors, directions=k)
+    except BaseException:
+        close_all([mechanism])
+        raise
 
 
 def close_all(slaves):
@@ -188,3 +210,6 @@ def close_all(slaves):
             slave.close()
         except CoSimulationError:
             slave.close(terminate=False)
+
+
+atexit.register(lambda: close_all(list(_OPEN)))
