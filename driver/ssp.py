@@ -1,16 +1,27 @@
 """Exports of the coupled system: an SSP 1.0 file and the FMI cross-check layout.
 
-`write_ssp(path, ...)` packs both FMUs (resources/*.fmu) and a SystemStructure.ssd
-connecting mechanism.stroke → hydraulics.stroke, mechanism.velocity →
-hydraulics.velocity, hydraulics.force → mechanism.actuator_force and the interface
-Jacobian dforce_dstroke, dforce_dvelocity → actuator_force_dstroke, _dvelocity
-(values only; a fixed-step host runs them as Jacobi, stabilised), the system named after
-the scene, the start values as inline parameter sets of the components, all named
-`PARAMETER_SET`, and the default experiment (stop time, and the step as an OSP annotation).
-The start values are also the system's defaults: each FMU copy in the file carries them
-(`with_start_values`: resources/start_values.json, applied by the FMU at instantiation, and
-the same start attributes in its modelDescription), so a host that applies no parameter set
-starts the system as the file says.
+`write_ssp(path, ...)` packs both FMUs (resources/*.fmu) and a SystemStructure.ssd with every
+coupling signal and its design tangents (`connections(ndir)`, for the ndir directions both FMUs
+are built with):
+
+    mechanism.stroke, velocity, stroke_tangent[i], velocity_tangent[i]  → hydraulics.(same names)
+    hydraulics.force, force_tangent[i]                                  → mechanism.actuator_force(_tangent[i])
+    hydraulics.dforce_dstroke, dforce_dvelocity (+ _tangent[i])         → mechanism.actuator_force_dstroke,
+                                                                           _dvelocity (+ _tangent[i])
+
+the interface Jacobian (the stabilisation gains) with its tangents included, so that a fixed-step
+host runs the master's stabilised Jacobi scheme (driver/master.py) on values and tangents alike and
+the mechanism's outputs `mass_tangent[i]`, `ks_<body>_tangent[e,i]` are the design gradients of the
+host's own run.  Direction i is fixed by parameters the file sets (`direction_parameters`):
+the mechanism's `sensitivities = true` and `seed[i,j]` (direction i = design variable i, the
+identity), the hydraulics' `parameter_seed[i] = ''` (no circuit parameter moves with direction i:
+the cylinder's tangents are those of its stroke and velocity inputs, as in the master's runs).
+The system is named after the scene, the start values are inline parameter sets of the
+components, all named `PARAMETER_SET`, and the default experiment carries the stop time and the
+step (an OSP annotation).  The start values are also the system's defaults: each FMU copy in the
+file carries them (`with_start_values`: resources/start_values.json, applied by the FMU at
+instantiation, and the same start attributes in its modelDescription), so a host that applies no
+parameter set starts the system as the file says.
 
 Hosts: libcosimpy (OSP) applies the components' parameter sets and the step; ecospy applies
 the set it is told at `init(parameter_set='start')`, and without one starts from the FMU
@@ -37,24 +48,48 @@ import numpy as np
 from fmpy import read_model_description, simulate_fmu
 from fmpy.util import read_csv, write_csv
 
+from driver.fmu_slave import hydraulic_ports, mechanism_ports
+
 SSD = 'http://ssp-standard.org/SSP1/SystemStructureDescription'
 SSC = 'http://ssp-standard.org/SSP1/SystemStructureCommon'
 SSV = 'http://ssp-standard.org/SSP1/SystemStructureParameterValues'
 OSP = 'http://opensimulationplatform.com/SSP/OSPAnnotations'
-CONNECTIONS = (('mechanism', 'stroke', 'hydraulics', 'stroke'),
-               ('mechanism', 'velocity', 'hydraulics', 'velocity'),
-               ('hydraulics', 'force', 'mechanism', 'actuator_force'),
-               ('hydraulics', 'dforce_dstroke', 'mechanism', 'actuator_force_dstroke'),
-               ('hydraulics', 'dforce_dvelocity', 'mechanism', 'actuator_force_dvelocity'))
 TOOL, VERSION = 'flexdesign', '0.1.0'
 PARAMETER_SET = 'start'
 
 
+def connections(ndir):
+    """(start element, connector, end element, connector) of every coupling signal for ndir directions: the
+    hydraulic outputs feed the mechanism inputs of the same position (driver.fmu_slave ports), the
+    mechanism outputs the hydraulic inputs but the valve command."""
+    mechanism_in, mechanism_out = mechanism_ports(ndir)
+    hydraulic_in, hydraulic_out = hydraulic_ports(ndir)
+    kinematics = [name for name in hydraulic_in if name != 'valve_command']
+    return ([('mechanism', a, 'hydraulics', b) for a, b in zip(mechanism_out, kinematics, strict=True)]
+            + [('hydraulics', a, 'mechanism', b) for a, b in zip(hydraulic_out, mechanism_in, strict=True)])
+
+
+def directions(model_description):
+    """ndir of an FMU of the pair: the number of its `stroke_tangent[i]` variables."""
+    return sum(v.name.startswith('stroke_tangent[') for v in model_description.modelVariables)
+
+
+def direction_parameters(ndir, n_design):
+    """Start values that fix what direction i means for both FMUs: the mechanism's tangents on and
+    direction i = design variable i (seed = identity, zero rows past the design), the hydraulics'
+    parameter_seed[i] = '' (no circuit parameter moves with the design)."""
+    seeds = {f'mechanism.seed[{i},{j}]': float(i == j) for i in range(ndir) for j in range(n_design)}
+    return ({'mechanism.sensitivities': True} | seeds
+            | {f'hydraulics.parameter_seed[{i}]': '' for i in range(ndir)})
+
+
 def _parameter_value(value):
-    """(SSV element, value text) of a start value: ssv:String, ssv:Integer or ssv:Real."""
+    """(SSV element, value text) of a start value: ssv:String, ssv:Boolean, ssv:Integer or ssv:Real."""
     if isinstance(value, str):
         return 'ssv:String', value
-    if isinstance(value, int) and not isinstance(value, bool):
+    if isinstance(value, bool):
+        return 'ssv:Boolean', 'true' if value else 'false'
+    if isinstance(value, int):
         return 'ssv:Integer', str(value)
     return 'ssv:Real', repr(float(value))
 
@@ -91,10 +126,20 @@ def with_start_values(fmu, values):
 
 
 def write_ssp(path, scene, mechanism_fmu, hydraulic_fmu, start=None, step=4e-3, end_time=1.0):
-    """SSP archive of the pair coupled for `scene` (its name names the system); `start` =
-    {'mechanism.x': value, ...} start values: in each component's parameter set `PARAMETER_SET` and in
-    its FMU copy (`with_start_values`), so that a host that applies no parameter set runs them too."""
+    """SSP archive of the pair coupled for `scene` (its name names the system), values and tangents
+    connected (`connections`); `start` = {'mechanism.x': value, ...} start values on top of
+    `direction_parameters`: in each component's parameter set `PARAMETER_SET` and in its FMU copy
+    (`with_start_values`), so that a host that applies no parameter set runs them too.  FMUs built for
+    different numbers of directions are refused (ValueError naming both)."""
     fmus = {'mechanism': Path(mechanism_fmu), 'hydraulics': Path(hydraulic_fmu)}
+    descriptions = {name: read_model_description(fmu) for name, fmu in fmus.items()}
+    ndir = {name: directions(md) for name, md in descriptions.items()}
+    if ndir['mechanism'] != ndir['hydraulics']:
+        raise ValueError(f"the FMUs are built for different numbers of directions: {fmus['mechanism']} has "
+                         f"{ndir['mechanism']}, {fmus['hydraulics']} has {ndir['hydraulics']}")
+    n_design = sum(v.name.startswith('design.') for v in descriptions['mechanism'].modelVariables)
+    start = direction_parameters(ndir['mechanism'], n_design) | dict(start or {})
+    links = connections(ndir['mechanism'])
     root = Element('ssd:SystemStructureDescription', {'xmlns:ssd': SSD, 'xmlns:ssc': SSC, 'xmlns:ssv': SSV,
                                                       'xmlns:osp': OSP, 'name': scene, 'version': '1.0'})
     system = SubElement(root, 'ssd:System', name=scene)
@@ -102,17 +147,17 @@ def write_ssp(path, scene, mechanism_fmu, hydraulic_fmu, start=None, step=4e-3, 
     for name, fmu in fmus.items():
         comp = SubElement(elements, 'ssd:Component', name=name, type='application/x-fmu-sharedlibrary',
                           source=f'resources/{name}.fmu')
-        ports = [c[1] for c in CONNECTIONS if c[0] == name] + [c[3] for c in CONNECTIONS if c[2] == name]
-        _connectors(comp, ports, read_model_description(fmu))
+        ports = [c[1] for c in links if c[0] == name] + [c[3] for c in links if c[2] == name]
+        _connectors(comp, ports, descriptions[name])
         binding = SubElement(SubElement(comp, 'ssd:ParameterBindings'), 'ssd:ParameterBinding')
         params = SubElement(SubElement(SubElement(binding, 'ssd:ParameterValues'), 'ssv:ParameterSet',
                                        version='1.0', name=PARAMETER_SET), 'ssv:Parameters')
-        for key, value in (start or {}).items():
+        for key, value in start.items():
             if key.startswith(f'{name}.'):
                 kind, text = _parameter_value(value)
                 SubElement(SubElement(params, 'ssv:Parameter', name=key.removeprefix(f'{name}.')), kind, value=text)
     conns = SubElement(system, 'ssd:Connections')
-    for a, ca, b, cb in CONNECTIONS:
+    for a, ca, b, cb in links:
         SubElement(conns, 'ssd:Connection', startElement=a, startConnector=ca, endElement=b, endConnector=cb)
     experiment = SubElement(root, 'ssd:DefaultExperiment', startTime='0', stopTime=repr(end_time))
     annotation = SubElement(SubElement(experiment, 'ssd:Annotations'), 'ssc:Annotation',
@@ -124,7 +169,7 @@ def write_ssp(path, scene, mechanism_fmu, hydraulic_fmu, start=None, step=4e-3, 
     with zipfile.ZipFile(path, 'w', zipfile.ZIP_DEFLATED) as z:
         z.writestr('SystemStructure.ssd', b"<?xml version='1.0' encoding='UTF-8'?>\n" + tostring(root))
         for name, fmu in fmus.items():
-            values = {k.removeprefix(f'{name}.'): v for k, v in (start or {}).items() if k.startswith(f'{name}.')}
+            values = {k.removeprefix(f'{name}.'): v for k, v in start.items() if k.startswith(f'{name}.')}
             z.writestr(f'resources/{name}.fmu', with_start_values(fmu, values))
     return path
 
