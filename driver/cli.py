@@ -46,7 +46,9 @@ def add_arguments(parser):
     parser.add_argument('--step-size', type=float, help='step size [s] (default: the scene\'s solver.step_size)')
     parser.add_argument('--every', type=int, help='record every k-th step (default: solver.output_every)')
     parser.add_argument('--out', type=Path, default=Path('out'), help='output directory (default: out/)')
-    parser.add_argument('--no-plot', action='store_true', help='skip the PNG plot')
+    parser.add_argument('--no-plot', action='store_true', help='skip the PNG plot (and with --vtk the GIF)')
+    parser.add_argument('--vtk', action='store_true', help='also write the flexible bodies\' motion, OUT/<scene>_motion.pvd '
+                        '(VTK series for ParaView, element stress and displacement) and .gif: re-runs the scene')
     parser.add_argument('--open-inputs', action='store_true',
                         help='run actuators marked `input = true` with zero input force (by default such a scene '
                              'is refused: its force comes from a co-simulation master)')
@@ -114,6 +116,12 @@ def run(args):
     if not args.no_plot:
         plot(result, stem.with_suffix('.png'))
         written.append(stem.with_suffix('.png'))
+    if args.vtk:
+        from driver.paraview import record_motion, write_motion
+        print(f"re-running {name} for the motion of its flexible bodies (VTK series{'' if args.no_plot else ', GIF'})")
+        every = built.solver['output_every'] if args.every is None else args.every
+        motion = record_motion(built.scene, None, args.end_time, args.step_size, every, coupled=False)
+        written += write_motion(args.out, motion, animation=not args.no_plot)
     s = result.stats
     print(f"{s['steps']} steps of h = {s['step_size']:g} s to t = {result.times[-1]:g} s in {s['wall_time']:.2f} s "
           f"({s['steps_per_second']:.0f} steps/s, {s['newton_iterations'] / s['steps']:.2f} Newton iterations/step); "

@@ -47,7 +47,9 @@ def add_arguments(parser):
     parser.add_argument('--cross-check', type=Path,
                         help='also export the FMI cross-check layout below this folder (the FMUs at their default '
                              'parameters: not for a scene whose [cosimulation] hydraulics table sets any)')
-    parser.add_argument('--no-plot', action='store_true', help='skip the PNG plot')
+    parser.add_argument('--no-plot', action='store_true', help='skip the PNG plot (and with --vtk the GIF)')
+    parser.add_argument('--vtk', action='store_true', help="also write the flexible bodies' motion, "
+                        "OUT/<scene>_cosim_motion.pvd (VTK series for ParaView) and .gif: re-runs the coupling in process")
 
 
 def positive_step(text):
@@ -189,6 +191,12 @@ def run(args):
     if not args.no_plot:
         plot(result, k, stem.with_suffix('.png'), f'{scene.name}: co-simulation, H = {step:g} s')
         written.append(stem.with_suffix('.png'))
+    if args.vtk:
+        from driver.paraview import record_motion, write_motion
+        print(f"re-running the coupling in process (values only) for the motion (VTK series{'' if args.no_plot else ', GIF'})")
+        motion = record_motion(scene, None, end_time, coupled=True, coupling=dict(
+            step=step, command=command, scheme=args.scheme, stabilise=not args.plain, corrections=corrections))
+        written += write_motion(args.out, motion, animation=not args.no_plot, stem=f'{stem.name}_motion')
     commands = {command(t) for t in result.times}
     if len(commands) == 1:
         written.append(write_ssp(ROOT / 'build' / f'{scene.name}.ssp', scene.name, mechanism_fmu, hydraulic_fmu,

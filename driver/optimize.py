@@ -348,48 +348,14 @@ def plot_results(out, scene, result, stress_limit):
     plt.close(fig)
 
 
-def most_loaded_state(scene, design):
-    """Re-run the design (values only) and return (t, {body: (node positions, elements, element σ_eq)}) at
-    the instant of the peak element stress (`MechanismStepper.deformed_bodies`).
-
-    Scenes with a hydraulic input run the same coupling in process (the mechanism and
-    cylinder libraries behind the master's algorithm, the evaluator's step and scheme);
-    others run stand-alone.
-    """
-    from flexmbs.cosim import MechanismStepper
-    from driver.library_slaves import LibraryMechanism, library_pair
-    from driver.master import communication_step, cosimulate, valve_command
-
-    if has_cosimulation_input(scene):
-        mech, hyd = library_pair(scene, design)
-    else:
-        mech, hyd = LibraryMechanism(MechanismStepper(scene, design, seeds=np.zeros((0, len(scene.design))))), None
-    mechanism = mech.m
-    peak = [-1.0, None]
-
-    def watch(*_):
-        s = max(s.max() for s in mechanism.element_stress().values())
-        if s > peak[0]:
-            peak[:] = [s, (mechanism.time, mechanism.deformed_bodies())]
-
-    if hyd is None:
-        while mechanism.time < scene.solver['end_time'] - 1e-12:
-            mech.step(mechanism.time, mechanism.h)
-            watch()
-    else:
-        cosimulate(mech, hyd, communication_step(scene), scene.solver['end_time'], 0, valve_command(scene),
-                   stabilise=scene.cosimulation['stabilise'], corrections=scene.cosimulation['corrections'],
-                   after_step=watch)
-    return peak[1]
-
-
-def plot_mechanism(out, scene, design, stress_limit):
-    """The mechanism at its most loaded instant, beams coloured by their equivalent stress."""
+def plot_mechanism(out, scene, motion, stress_limit):
+    """The mechanism at the most loaded instant of `motion` (driver.paraview.record_motion: the design re-run,
+    values only), beams coloured by their equivalent stress."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    t, bodies = most_loaded_state(scene, design)
+    t, bodies = motion.most_loaded()
     fig = plt.figure(figsize=(7.5, 5.5))
     ax = fig.add_subplot(projection='3d')
     cmap = plt.get_cmap('viridis')
@@ -429,7 +395,7 @@ def add_arguments(parser):
     parser.add_argument('--ctol', type=float, default=5e-3, help='... with every KS within this of the limit '
                                                                  '(default 0.005)')
     parser.add_argument('--out', type=Path, default=Path('out/optimize'), help='output folder (default out/optimize)')
-    parser.add_argument('--no-plot', action='store_true', help='skip the plots')
+    parser.add_argument('--no-plot', action='store_true', help='skip the plots and the motion (VTK series, GIF)')
     parser.add_argument('--reduction', type=parse_reduction, metavar='BODY=MODES[,...]',
                         help='run these flexible bodies Craig-Bampton reduced to MODES fixed-interface modes, '
                              'e.g. trash_rack=11,cleaning_rack=10 (docs/reduction.md); the scene is written with '
@@ -504,7 +470,11 @@ def run(args):
     if not args.no_plot:
         plot_results(args.out, scene, result, args.stress_limit)
         shown = evaluator.most_loaded_case(result.evaluation) if isinstance(evaluator, LoadCaseEvaluator) else scene
-        plot_mechanism(args.out, shown, result.design, args.stress_limit)
+        from driver.paraview import record_motion, write_motion
+        print(f"re-running the optimum of {shown.name} (values only) for the motion: VTK series and animation")
+        motion = record_motion(shown, result.design)
+        plot_mechanism(args.out, shown, motion, args.stress_limit)
+        write_motion(args.out, motion, args.stress_limit)
     lighter = summary['mass_reduction']
     print(f"mass {summary['initial_mass']:.3f} kg -> {summary['optimal_mass']:.3f} kg "
           f"({100 * abs(lighter):.1f} % {'lighter' if lighter >= 0 else 'heavier'}), "
