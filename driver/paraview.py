@@ -28,7 +28,7 @@ VTK_LINE = 3
 #: σ_lim [Pa] of `sigma_eq_over_limit` and of the colours when the caller has none (`simulate`, `cosim`): the
 #: default of `optimize --stress-limit` and of the mechanism FMU's `stress_limit`
 DEFAULT_STRESS_LIMIT = 100e6
-#: frames of an animation at most (the motion is subsampled evenly, first and last frame kept)
+#: frames of an animation at most (the motion is subsampled evenly, the first, last and most loaded frame kept)
 ANIMATION_FRAMES = 48
 
 
@@ -48,9 +48,13 @@ class Motion:
     times: np.ndarray
     bodies: dict
 
+    def most_loaded_frame(self):
+        """The index of the frame with the peak element stress."""
+        return int(np.argmax(np.max([b.stress.max(axis=1) for b in self.bodies.values()], axis=0)))
+
     def most_loaded(self):
         """(t, {body: (node positions, elements, element σ_eq)}) at the frame of the peak element stress."""
-        n = int(np.argmax(np.max([b.stress.max(axis=1) for b in self.bodies.values()], axis=0)))
+        n = self.most_loaded_frame()
         return self.times[n], {name: (b.positions[n], b.elements, b.stress[n]) for name, b in self.bodies.items()}
 
 
@@ -149,14 +153,17 @@ def write_vtk(folder, stem, motion, stress_limit):
     return path
 
 
-def animation_frames(n_frames, most=ANIMATION_FRAMES):
-    """Indices of at most `most` frames, evenly spaced, the first and the last included."""
-    return np.unique(np.round(np.linspace(0, n_frames - 1, min(n_frames, most))).astype(int))
+def animation_frames(motion, most=ANIMATION_FRAMES):
+    """Indices of at most `most` frames of `motion`, evenly spaced, the first, the last and the most loaded
+    (`Motion.most_loaded`) included."""
+    n = len(motion.times)
+    even = np.round(np.linspace(0, n - 1, min(n, most - 1))).astype(int)
+    return np.unique(np.append(even, motion.most_loaded_frame()))
 
 
 def write_animation(path, motion, stress_limit, fps=12):
     """The motion as an animated GIF at `path` (matplotlib, off-screen; Pillow writer), the beams coloured by
-    σ_eq / σ_lim (viridis, clipped at 1), at most ANIMATION_FRAMES frames; returns the path."""
+    σ_eq / σ_lim (viridis, clipped at 1), at most ANIMATION_FRAMES frames (`animation_frames`); returns the path."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -189,7 +196,7 @@ def write_animation(path, motion, stress_limit, fps=12):
         return list(lines.values()) + [title]
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    FuncAnimation(fig, draw, frames=animation_frames(len(motion.times)), blit=False).save(
+    FuncAnimation(fig, draw, frames=animation_frames(motion), blit=False).save(
         path, writer=PillowWriter(fps=fps), dpi=80)
     plt.close(fig)
     return path

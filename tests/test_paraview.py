@@ -14,7 +14,8 @@ from driver.cli import main
 from driver.fmu_slave import close_all, open_pair
 from driver.fmus import ROOT, build_pair
 from driver.master import communication_step, cosimulate, valve_command
-from driver.paraview import ANIMATION_FRAMES, DEFAULT_STRESS_LIMIT, record_motion, write_animation, write_motion
+from driver.paraview import (ANIMATION_FRAMES, DEFAULT_STRESS_LIMIT, BodyMotion, Motion, animation_frames, record_motion,
+                             write_animation, write_motion)
 from flexmbs.scene import load_scene
 
 LIMIT = DEFAULT_STRESS_LIMIT
@@ -84,3 +85,13 @@ def test_animation_is_refused_unless_it_is_a_gif(tmp_path):
     motion = record_motion(load_scene(ROOT / 'models' / 'flexible_pendulum.toml'), end_time=2e-3)
     with pytest.raises(ValueError, match=r'name it \*\.gif'):
         write_animation(tmp_path / 'cycle.mp4', motion, LIMIT)
+
+
+def test_animation_frames_are_evenly_spaced_with_the_most_loaded_one():
+    times = np.arange(161) * 0.015
+    stress = np.zeros((161, 2))
+    stress[57, 1] = 1.0
+    motion = Motion('m', times, {'b': BodyMotion(np.array([[0, 1], [1, 2]]), np.zeros((161, 3, 3)), stress)})
+    frames = animation_frames(motion)
+    assert len(frames) == ANIMATION_FRAMES and {0, 57, 160} <= set(frames)
+    assert np.ptp(np.diff([f for f in frames if f != 57])) <= 1
