@@ -348,7 +348,7 @@ def relative_error(a, b):
     return np.abs(a - b).max() / np.abs(b).max()
 
 
-def assert_host_is_the_masters_jacobi_run(exported, run):
+def assert_host_is_the_masters_jacobi_run(exported, host, run):
     mine, responses = exported.master_jacobi()
     k = exported.layout.k
     assert np.all(run.valve == exported.case.valve)          # the valve command of the file, not the FMU default
@@ -360,11 +360,11 @@ def assert_host_is_the_masters_jacobi_run(exported, run):
               'force_tangent': relative_error(run.force_tangent, mine.force_tangent[1:, :k]),
               'mass_tangent': relative_error(run.mass_tangent, responses.mass_tangent),
               'ks_tangent': relative_error(run.ks_tangent, responses.ks_tangent)}
-    print(exported.case.scene, 'host vs master Jacobi, relative tangent errors', errors)
+    print(f'{exported.case.scene} in {host} vs the master\'s Jacobi run, relative tangent errors', errors)
     assert max(errors.values()) <= 1e-9, errors
 
 
-def assert_host_gradients_are_central_differences_of_its_runs(exported, runs):
+def assert_host_gradients_are_central_differences_of_its_runs(exported, host, runs):
     """∇r · p of the nominal run against (r(d0 + δ p) − r(d0 − δ p)) / 2δ of the host's runs, relative to
     max |FD|, for the stroke history, the mass and the KS of every element."""
     nominal, worst = runs['nominal'], {}
@@ -376,7 +376,7 @@ def assert_host_gradients_are_central_differences_of_its_runs(exported, runs):
                 ('ks', p @ nominal.ks_tangent, (plus.ks - minus.ks) / (2 * delta))):
             assert np.abs(fd).max() > 0.0, (label, key)
             worst[f'{label} {key}'] = relative_error(dd, fd)
-    print(exported.case.scene, 'host vs its central differences, relative errors', worst)
+    print(f'{exported.case.scene} in {host} vs central differences of its runs, relative errors', worst)
     assert max(worst.values()) <= 1e-6, worst
 
 
@@ -384,14 +384,14 @@ def assert_host_gradients_are_central_differences_of_its_runs(exported, runs):
 @pytest.mark.parametrize('host', list(HOSTS))
 def test_gradients_in_the_host_are_the_masters_jacobi_gradients(request, runs, host, case):
     exported = request.getfixturevalue(case)
-    assert_host_is_the_masters_jacobi_run(exported, case_runs(runs, host, exported)['nominal'])
+    assert_host_is_the_masters_jacobi_run(exported, host, case_runs(runs, host, exported)['nominal'])
 
 
 @pytest.mark.parametrize('case', ['lever', 'weir'])
 @pytest.mark.parametrize('host', list(HOSTS))
 def test_gradients_in_the_host_are_central_differences_of_its_runs(request, runs, host, case):
     exported = request.getfixturevalue(case)
-    assert_host_gradients_are_central_differences_of_its_runs(exported, case_runs(runs, host, exported))
+    assert_host_gradients_are_central_differences_of_its_runs(exported, host, case_runs(runs, host, exported))
 
 
 def test_ssp_in_ecospy_without_a_parameter_set_runs_the_systems_start_values(runs):
