@@ -25,7 +25,7 @@ import sys
 import textwrap
 import zipfile
 from dataclasses import dataclass
-from xml.etree.ElementTree import fromstring
+from xml.etree.ElementTree import fromstring, tostring
 
 import numpy as np
 import pytest
@@ -317,11 +317,28 @@ def test_ssp_names_the_scene_and_carries_its_settings_and_directions(lever):
     assert float(start) == LEVER.valve
 
 
-def test_ssp_refuses_fmus_built_for_different_numbers_of_directions(tmp_path):
-    hydraulic = build_pair(LEVER.scene_file, ndir=2)[0]
-    mechanism = build_pair(LEVER.scene_file)[1]
-    with pytest.raises(ValueError, match='different numbers of directions.*has 8.*has 2'):
-        write_ssp(tmp_path / 'x.ssp', 'lever_cylinder', mechanism, hydraulic)
+def fewer_directions(fmu, ndir, path):
+    """A copy of the FMU archive whose modelDescription declares the tangents of directions < ndir only: those of the
+    others renamed `<name>_beyond[i]` (removing them would break the model structure's variable indices); read,
+    never run."""
+    with zipfile.ZipFile(fmu) as source, zipfile.ZipFile(path, 'w') as copy:
+        for item in source.infolist():
+            data = source.read(item)
+            if item.filename == 'modelDescription.xml':
+                md = fromstring(data)
+                for v in md.iter('ScalarVariable'):
+                    index = re.fullmatch(r'(\w+_tangent)\[(\d+)\]', v.get('name'))
+                    if index and int(index[2]) >= ndir:
+                        v.set('name', f'{index[1]}_beyond[{index[2]}]')
+                data = tostring(md)
+            copy.writestr(item, data)
+    return path
+
+
+def test_ssp_refuses_fmus_built_for_different_numbers_of_directions(lever, tmp_path):
+    hydraulic = fewer_directions(lever.pair[0], 2, tmp_path / 'HydraulicCylinder.fmu')
+    with pytest.raises(ValueError, match=r'different numbers of directions: .*FlexibleMechanism.fmu has 8, .*HydraulicCylinder.fmu has 2'):
+        write_ssp(tmp_path / 'x.ssp', 'lever_cylinder', lever.pair[1], hydraulic)
 
 
 #: what each host runs: every file of both cases with the parameter set, and ecospy the lever's nominal file without
