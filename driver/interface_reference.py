@@ -18,8 +18,10 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-from driver.fmus import ROOT, build_mechanism, build_pair
+from driver.fmus import build_mechanism, build_pair
 
+#: the checkout whose docs/ this generator writes (a development tool: an installed package has no docs/)
+ROOT = Path(__file__).resolve().parent.parent
 FOLDER = ROOT / 'docs' / 'interface'
 #: index symbols of the arrays whose indices are not (element e, ..., direction i) of a `*_tangent` array
 #: or (element e) of any other
@@ -166,6 +168,10 @@ def document(reference, fmu):
         '[docs/fmu_and_master.md](../fmu_and_master.md#connecting-a-master-for-design-gradients)). '
         'An input left unconnected stays 0 and gives wrong gradients without any error.', '',
         connection_table(ndir), '',
+        'Not connected: the valve command (the master\'s input) and the mechanism\'s `actuator_force_rate`, '
+        '`actuator_force_rate_tangent[i]`, the drift of the master\'s correction passes (driver/master.py), which '
+        'a host that repeats no step leaves at 0. `holding_force` is read by the cylinder at initialisation, '
+        'when its `initial_force_balance` is true.', '',
         '## Variables', '',
         variable_table(md), ''])
 

@@ -61,7 +61,7 @@ class Motion:
 def record_motion(scene, design=None, end_time=None, step_size=None, every=1, coupled=None, coupling=None):
     """The motion of `scene` at `design` (default: its start), values only (module doc): a frame at t = 0, after
     every `every`-th step and after the last.  `end_time` [s] (default: the scene's); `step_size` [s]: the
-    stand-alone solver step (default: the scene's); `coupled`: run with the hydraulic cylinder (default: if the
+    mechanism's solver step (default: the scene's); `coupled`: run with the hydraulic cylinder (default: if the
     scene has a co-simulation input; False: its input actuators at zero force); `coupling`: keyword arguments of
     driver.master.cosimulate that replace the scene's (step, command, scheme, stabilise, corrections)."""
     from flexmbs.cosim import MechanismStepper
@@ -72,15 +72,15 @@ def record_motion(scene, design=None, end_time=None, step_size=None, every=1, co
 
     end_time = scene.solver['end_time'] if end_time is None else float(end_time)
     coupled = has_cosimulation_input(scene) if coupled is None else coupled
+    solver = None if step_size is None else {'step_size': float(step_size)}
     if coupled:
-        mechanism, hydraulics = library_pair(scene, design)
+        mechanism, hydraulics = library_pair(scene, design, mechanism_solver=solver)
         stepper = mechanism.m
         settings = dict(step=communication_step(scene), command=valve_command(scene),
                         stabilise=scene.cosimulation['stabilise'], corrections=scene.cosimulation['corrections'])
         settings |= coupling or {}
         n_steps = step_count(end_time, settings['step'])
     else:
-        solver = None if step_size is None else {'step_size': float(step_size)}
         stepper = MechanismStepper(scene, design, seeds=np.zeros((0, len(scene.design))), solver=solver)
         n_steps = step_count(end_time, stepper.h)                 # the steps of flexmbs.simulation.simulate
     times, frames = [], []

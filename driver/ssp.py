@@ -5,11 +5,14 @@ coupling signal and its design tangents (`connections(ndir)`, for the ndir direc
 are built with):
 
     mechanism.stroke, velocity, stroke_tangent[i], velocity_tangent[i]  → hydraulics.(same names)
+    mechanism.holding_force, holding_force_tangent[i]                   → hydraulics.(same names), read at
+                                                                           initialisation (initial_force_balance)
     hydraulics.force, force_tangent[i]                                  → mechanism.actuator_force(_tangent[i])
     hydraulics.dforce_dstroke, dforce_dvelocity (+ _tangent[i])         → mechanism.actuator_force_dstroke,
                                                                            _dvelocity (+ _tangent[i])
 
-the interface Jacobian (the stabilisation gains) with its tangents included, so that a fixed-step
+the interface Jacobian (the stabilisation gains) with its tangents included (the mechanism's
+`actuator_force_rate` inputs, the drift of the master's correction passes, stay at 0), so that a fixed-step
 host runs the master's stabilised Jacobi scheme (driver/master.py) on values and tangents alike and
 the mechanism's outputs `mass_tangent[i]`, `ks_<body>_tangent[e,i]` are the design gradients of the
 host's own run.  Direction i is fixed by parameters the file sets (`direction_parameters`):
@@ -60,13 +63,18 @@ PARAMETER_SET = 'start'
 
 def connections(ndir):
     """(start element, connector, end element, connector) of every coupling signal for ndir directions: the
-    hydraulic outputs feed the mechanism inputs of the same position (driver.fmu_slave ports), the
-    mechanism outputs the hydraulic inputs but the valve command."""
+    mechanism outputs feed the hydraulic inputs of the same names (the kinematics, and the static start's
+    holding force, which the cylinder reads at initialisation), the hydraulic outputs the mechanism inputs of
+    the same position (driver.fmu_slave ports) but `actuator_force_rate`, the drift of the master's correction
+    passes, which a host that repeats no step leaves at 0."""
     mechanism_in, mechanism_out = mechanism_ports(ndir)
     hydraulic_in, hydraulic_out = hydraulic_ports(ndir)
+    holding = ['holding_force'] + [f'holding_force_tangent[{i}]' for i in range(ndir)]
     kinematics = [name for name in hydraulic_in if name != 'valve_command']
-    return ([('mechanism', a, 'hydraulics', b) for a, b in zip(mechanism_out, kinematics, strict=True)]
-            + [('hydraulics', a, 'mechanism', b) for a, b in zip(hydraulic_out, mechanism_in, strict=True)])
+    fed = [name for name in mechanism_in if not name.startswith('actuator_force_rate')]
+    return ([('mechanism', a, 'hydraulics', b) for a, b in zip(mechanism_out + holding, kinematics + holding,
+                                                               strict=True)]
+            + [('hydraulics', a, 'mechanism', b) for a, b in zip(hydraulic_out, fed, strict=True)])
 
 
 def directions(model_description):

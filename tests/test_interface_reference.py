@@ -38,7 +38,8 @@ def row_pattern(row):
 @pytest.mark.parametrize('reference', REFERENCES, ids=lambda r: r.stem)
 def test_reference_names_every_variable_and_connects_every_coupling_input(reference, fmus):
     """Each variable of the modelDescription is in a row of the variable table (an array row stands for its
-    members); every input of the FMU but the valve command is the end of a row of the connection table."""
+    members); every input of the FMU is the end of a row of the connection table but the valve command and
+    `actuator_force_rate[_tangent]`, the drift of the master's correction passes (driver.ssp.connections)."""
     text = document(reference, fmus[reference.stem])
     rows = [row_pattern(r) for r in re.findall(r'^\| `([^`]+)` \| (?:parameter|input|output|local) \|', text, re.M)]
     ends = set(re.findall(r'^\| \w+ \| `[^`]+` \| (\w+) \| `([^`]+)` \|$', text, re.M))
@@ -46,6 +47,6 @@ def test_reference_names_every_variable_and_connects_every_coupling_input(refere
     variables = read_model_description(fmus[reference.stem]).modelVariables
     for v in variables:
         assert any(p.fullmatch(v.name) for p in rows), v.name
-        if v.causality == 'input' and v.name != 'valve_command':
+        if v.causality == 'input' and v.name != 'valve_command' and not v.name.startswith('actuator_force_rate'):
             assert (component, re.sub(r'\[\d+\]', '[i]', v.name)) in ends, v.name
     assert sum(v.causality == 'input' for v in variables) >= 5

@@ -3,6 +3,7 @@ the .vtu files, the XML of the .pvd collection, Pillow for the GIF) and checked 
 outputs: stand-alone, the flexible pendulum's recorded tip position and element stresses of
 `python -m driver simulate --vtk` (its NPZ); coupled, the lever_cylinder mechanism FMU's `tip.*` and `stress_lever[e]`
 outputs in the master's run through both FMUs (the motion is re-run in process: equal to round-off)."""
+from pathlib import Path
 from xml.etree.ElementTree import parse
 
 import meshio
@@ -12,12 +13,13 @@ from PIL import Image
 
 from driver.cli import main
 from driver.fmu_slave import close_all, open_pair
-from driver.fmus import ROOT, build_pair
+from driver.fmus import build_pair
 from driver.master import communication_step, cosimulate, valve_command
 from driver.paraview import (ANIMATION_FRAMES, DEFAULT_STRESS_LIMIT, BodyMotion, Motion, animation_frames, record_motion,
                              write_animation, write_motion)
 from flexmbs.scene import load_scene
 
+ROOT = Path(__file__).resolve().parents[1]          # the checkout
 LIMIT = DEFAULT_STRESS_LIMIT
 
 

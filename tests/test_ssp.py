@@ -8,7 +8,8 @@ holds the force.  With that first step (`FirstStepStabilised`) the master gives 
 force histories to round-off, and the two hosts agree to round-off.  The file connects every tangent
 too, the gains' included, so the hosts compute design gradients: on lever_cylinder (0.1 s, valve 0.8)
 and on the coarse weir (valve 1 from the start, the first 0.2 s of its 2.4 s cycle: 10 communication
-steps of 20 ms, to keep the suite short) the stroke, force, mass and KS tangents of each host equal
+steps of 20 ms, 8 mechanism substeps each, to keep the suite short; at H = h = 2.5 ms the uncorrected
+Jacobi run of the weir goes unstable within 0.2 s, and the central differences with it) the stroke, force, mass and KS tangents of each host equal
 the master's Jacobi run to 1e-9, and central differences of the host's own runs (the design moved in
 the file's parameter set) to 1e-6: every design variable of the lever, and on the weir the direction
 that moves all 8 variables at once (p_j = ±d0_j, as tests/test_optimize.py), which a wrong column
@@ -22,7 +23,9 @@ import os
 import re
 import subprocess
 import sys
+from pathlib import Path
 import textwrap
+import warnings
 import zipfile
 from dataclasses import dataclass
 from xml.etree.ElementTree import fromstring, tostring
@@ -32,9 +35,11 @@ import pytest
 from fmpy import read_model_description
 
 from driver.fmu_slave import CoSimulationError, close_all, open_pair
-from driver.fmus import ROOT, build_pair
-from driver.master import cosimulate
+from driver.fmus import build_pair
+from driver.master import CouplingWarning, cosimulate
 from driver.ssp import PARAMETER_SET, SSD, SSV, connections, direction_parameters, write_ssp
+
+ROOT = Path(__file__).resolve().parents[1]          # the checkout
 
 #: the module's tests share expensive fixtures: one worker runs them all (pytest -n 2 --dist loadgroup)
 pytestmark = pytest.mark.xdist_group('ssp_hosts')
@@ -236,22 +241,15 @@ class HostFirstInputs:
 
     def __init__(self, slave, calls=1):
         self.slave, self.calls = slave, calls
-        self.monitors, self.n_coupling = slave.monitors, slave.n_coupling
 
-    def exit_init(self):
-        return self.slave.exit_init()
+    def __getattr__(self, name):
+        return getattr(self.slave, name)
 
     def set(self, values):
         if self.calls:
             values = self.first_inputs(values)
             self.calls -= 1
         self.slave.set(values)
-
-    def step(self, t, h):
-        self.slave.step(t, h)
-
-    def get(self):
-        return self.slave.get()
 
 
 class FirstStepStabilised(HostFirstInputs):
@@ -264,8 +262,8 @@ class FirstStepStabilised(HostFirstInputs):
         self.hydraulics, self.k = hydraulics, k
 
     def first_inputs(self, values):
-        k = self.k                                          # [F, ∇F, K, D, ∇K, ∇D] at k = 0
-        return np.concatenate([values[:1 + k], self.hydraulics.get()[1 + k:3 + 3 * k]])
+        k = self.k                                          # [F, ∇F, K, D, ∇K, ∇D, ρ, ∇ρ] at k = 0
+        return np.concatenate([values[:1 + k], self.hydraulics.get()[1 + k:3 + 3 * k], values[3 + 3 * k:]])
 
 
 class FirstInputsZero(HostFirstInputs):
@@ -299,7 +297,8 @@ def test_ssp_names_the_scene_and_carries_its_settings_and_directions(lever):
     assert parameter('hydraulics', 'parameter_seed[7]').get('value') == ''
     assert [float(parameter('mechanism', f'seed[1,{j}]').get('value')) for j in range(3)] == [0.0, 1.0, 0.0]
     assert float(root.find('ssd:DefaultExperiment', ns).get('stopTime')) == LEVER.T
-    # every tangent of the coupling is connected, the gains' included, each input once
+    # every tangent of the coupling is connected, the gains' included, each input once; not the valve command (a
+    # parameter set value) nor the drift actuator_force_rate of the master's correction passes (0 without them)
     links = {(c.get('startElement'), c.get('startConnector'), c.get('endElement'), c.get('endConnector'))
              for c in root.iter(f'{{{SSD}}}Connection')}
     assert links == set(connections(8))
@@ -308,7 +307,8 @@ def test_ssp_names_the_scene_and_carries_its_settings_and_directions(lever):
     ends = [(b, cb) for _, _, b, cb in links]
     inputs = {(component, v.name) for component, fmu in (('mechanism', lever.pair[1]), ('hydraulics', lever.pair[0]))
               for v in read_model_description(fmu).modelVariables if v.causality == 'input'}
-    assert len(ends) == len(set(ends)) and set(ends) == inputs - {('hydraulics', 'valve_command')}
+    unfed = {('hydraulics', 'valve_command')} | {('mechanism', n) for _, n in inputs if n.startswith('actuator_force_rate')}
+    assert len(ends) == len(set(ends)) and set(ends) == inputs - unfed        # the rate: the master's corrections
     # the FMU copies start at the system's values: resources/start_values.json and their modelDescription
     with zipfile.ZipFile(path) as z, zipfile.ZipFile(io.BytesIO(z.read('resources/hydraulics.fmu'))) as fmu:
         assert json.loads(fmu.read('resources/start_values.json'))['valve_command'] == LEVER.valve
@@ -366,7 +366,9 @@ def relative_error(a, b):
 
 
 def assert_host_is_the_masters_jacobi_run(exported, host, run):
-    mine, responses = exported.master_jacobi()
+    with warnings.catch_warnings():               # the uncorrected scheme an SSP host runs: its coupling error is
+        warnings.simplefilter('ignore', CouplingWarning)                  # printed below (docs/fmu_and_master.md)
+        mine, responses = exported.master_jacobi()
     k = exported.layout.k
     assert np.all(run.valve == exported.case.valve)          # the valve command of the file, not the FMU default
     assert np.ptp(mine.stroke) > 1e-3                         # the mechanism moves
@@ -377,7 +379,8 @@ def assert_host_is_the_masters_jacobi_run(exported, host, run):
               'force_tangent': relative_error(run.force_tangent, mine.force_tangent[1:, :k]),
               'mass_tangent': relative_error(run.mass_tangent, responses.mass_tangent),
               'ks_tangent': relative_error(run.ks_tangent, responses.ks_tangent)}
-    print(f'{exported.case.scene} in {host} vs the master\'s Jacobi run, relative tangent errors', errors)
+    print(f'{exported.case.scene} in {host} vs the master\'s Jacobi run (its coupling error indicator '
+          f'{mine.coupling_error:.1%}), relative tangent errors', errors)
     assert max(errors.values()) <= 1e-9, errors
 
 
