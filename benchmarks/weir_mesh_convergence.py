@@ -1,6 +1,11 @@
 """Mesh convergence of the Tyrolean weir scene: refine every member once (element count x 2).
 
     PYTHONPATH=fmu_src python benchmarks/weir_mesh_convergence.py [scene.toml ...]
+    PYTHONPATH=fmu_src python benchmarks/weir_mesh_convergence.py --coupled [--factors 1 2 4] [--reuse]
+    PYTHONPATH=fmu_src python benchmarks/weir_mesh_convergence.py --start-transient
+
+`--coupled` (issue 24): the coupled cleaning cycle of models/tyrolean_weir.toml, see `coupled_main`.
+`--start-transient`: the x4 stand-alone start transient of docs/reduction.md, see `start_transient_main`.
 
 For each scene (default: models/tyrolean_weir.toml and models/tyrolean_weir_coarse.toml)
 one cleaning cycle is run stand-alone (the position-servo drive below replaces the
@@ -192,6 +197,239 @@ def main(paths):
     return 0 if all_ok else 1
 
 
+# ----------------------------------------------------------------------------- coupled mode (issue 24)
+#: refinement factors of the coupled table: each element of the shipped mesh becomes `factor` elements
+COUPLED_FACTORS = (1, 2, 4)
+RESULTS = ROOT / 'benchmarks' / 'results'
+
+
+def coupled_run(data, log=print):
+    """One coupled cleaning cycle of the scene dict as `python -m driver optimize` evaluates it, values only:
+    the library slaves (`driver.library_slaves.library_pair`) under `driver.master.cosimulate` with the
+    scene's communication step, stabilisation, corrections and valve command.  Per flexible body the KS and
+    the peak σ_eq over the run of every element [Pa]; the stroke history [m]; wall time [s]."""
+    from driver.library_slaves import library_pair
+    from driver.master import communication_step, cosimulate, valve_command
+    scene = load_scene(data)
+    mechanism, hydraulics = library_pair(scene)
+    peak = {body: np.zeros(len(s)) for body, s in mechanism.m.element_stress().items()}
+
+    def record_peak(n):
+        for body, s in mechanism.m.element_stress().items():
+            np.maximum(peak[body], s, out=peak[body])
+
+    def report(p):
+        log(f"  t = {p.t:.3f} / {p.end_time:g} s, {p.steps}/{p.n_steps} steps, {p.wall_time:.0f} s, "
+            f"about {p.eta:.0f} s left")
+    wall = time.perf_counter()
+    r = cosimulate(mechanism, hydraulics, communication_step(scene), scene.solver['end_time'], 0,
+                   valve_command(scene), stabilise=scene.cosimulation['stabilise'],
+                   corrections=scene.cosimulation['corrections'], after_step=record_peak, progress=report,
+                   progress_interval=30.0)
+    wall = time.perf_counter() - wall
+    ks = {body: (v * STRESS_LIMIT).tolist() for body, (v, _) in mechanism.m.ks_values().items()}
+    return dict(N=mechanism.m.built.system.N, elements={b: len(v) for b, v in ks.items()}, ks=ks,
+                peak={b: v.tolist() for b, v in peak.items()}, times=r.times.tolist(), stroke=r.stroke.tolist(),
+                step=communication_step(scene), corrections=scene.cosimulation['corrections'],
+                indicator=r.coupling_error, wall=wall)
+
+
+def on_original_elements(values, factor):
+    """Per element of the unrefined mesh, the max over the `factor` elements it became: `refine` splits every
+    member's elements in order along the member and members stay in order, so refined element r lies in
+    original element r // factor."""
+    return np.asarray(values).reshape(-1, factor).max(axis=1)
+
+
+def richardson(coarse, medium, fine):
+    """Per element, for a refinement ratio 2: the observed order p = log2((K_m − K_c)/(K_f − K_m)) and the
+    extrapolated K_∞ = K_f + (K_f − K_m)/(2^p − 1) where the differences have one sign and shrink (p > 0);
+    elsewhere p = NaN and K_∞ = K_f (no asymptotic range)."""
+    d1, d2 = medium - coarse, fine - medium
+    ok = (d1 * d2 > 0) & (np.abs(d2) < np.abs(d1))
+    p = np.full(len(fine), np.nan)
+    p[ok] = np.log2(d1[ok] / d2[ok])
+    limit = fine.copy()
+    limit[ok] = fine[ok] + d2[ok] / (2.0 ** p[ok] - 1.0)
+    return p, limit
+
+
+def coupled_table(runs, base_data):
+    """The mesh table of the coupled cycle: per refinement KS against the finest mesh (and Richardson), on the
+    original elements; per element the elements ≥ 20 % of the limit."""
+    scene = load_scene(base_data)
+    factors = sorted(runs)
+    finest = factors[-1]
+    bodies = list(runs[finest]['ks'])
+    ks = {f: {b: on_original_elements(runs[f]['ks'][b], f) for b in bodies} for f in factors}
+    peak = {f: {b: on_original_elements(runs[f]['peak'][b], f) for b in bodies} for f in factors}
+    ref = ks[finest]
+    loaded = {b: ref[b] >= RELEVANT * STRESS_LIMIT for b in bodies}
+    triple = len(factors) >= 3 and factors[-3:] == [factors[-1] // 4, factors[-1] // 2, factors[-1]]
+    extrap = {b: richardson(*(ks[f][b] for f in factors[-3:])) for b in bodies} if triple else None
+    r0 = runs[finest]
+    lines = [f"Coupled cleaning cycle of {scene.name} (driver.master.cosimulate, library slaves, values only): "
+             f"H = h = {r0['step'] * 1e3:g} ms, {r0['corrections']} corrections, the scene's static start; "
+             f"every member's element count x 1, 2, 4.  KS (integral, rho = 100) per element of the shipped mesh "
+             f"(max over the elements it became); reference: the x{finest} mesh"
+             + (", and the Richardson limit of x1, x2, x4 where the sequence allows it" if triple else "")
+             + f"; {sum(int(v.sum()) for v in loaded.values())} elements with KS >= {RELEVANT:.0%} of the "
+             f"{STRESS_LIMIT / 1e6:g} MPa limit.", '',
+             '| mesh | N | elements | max KS [MPa] (body e) | worst element >= 20 % vs x4 | worst vs Richardson '
+             '| max peak-stress change | stroke vs x4 [mm] | coupling indicator | wall [s] |',
+             '|---|---|---|---|---|---|---|---|---|---|']
+
+    def worst(values, against):
+        rel = {b: np.where(loaded[b], np.abs(values[b] / against[b] - 1), 0.0) for b in bodies}
+        b = max(bodies, key=lambda b: rel[b].max())
+        return rel[b].max(), b, int(rel[b].argmax())
+    t_ref, x_ref = np.array(r0['times']), np.array(r0['stroke'])
+    for f in factors:
+        r = runs[f]
+        top = max(bodies, key=lambda b: ks[f][b].max())
+        w = worst(ks[f], ref)
+        wr = worst(ks[f], {b: extrap[b][1] for b in bodies}) if triple else None
+        wp = worst(peak[f], peak[finest])
+        stroke = np.abs(np.array(r['stroke']) - np.interp(r['times'], t_ref, x_ref)).max() * 1e3
+        lines.append(f"| x{f} | {r['N']} | {sum(r['elements'].values())} | {ks[f][top].max() / 1e6:.2f} ({top} "
+                     f"e{int(ks[f][top].argmax())}) | {w[0]:.2%} ({w[1]} e{w[2]}) | "
+                     + (f"{wr[0]:.2%} ({wr[1]} e{wr[2]})" if triple else '–')
+                     + f" | {wp[0]:.2%} ({wp[1]} e{wp[2]}) | {stroke:.3f} | {r['indicator']:.3%} | {r['wall']:.0f} |")
+    head = ' | '.join(f'KS x{f} [MPa]' for f in factors)
+    lines += ['', f'Elements with KS >= {RELEVANT:.0%} of the limit (shipped-mesh numbering; member, group):', '',
+              f"| body | e | member | group | {head} | x1 vs x{finest} |"
+              + (' order p | K_inf [MPa] | x1 vs K_inf |' if triple else ''),
+              '|---|---|---|---|' + '---|' * len(factors) + '---|' + ('---|---|---|' if triple else '')]
+    for b in bodies:
+        members, groups = element_members(scene, b), element_groups(scene, b)
+        for e in np.flatnonzero(loaded[b]):
+            row = (f"| {b} | {e} | {members[e]} | {groups[e]} | "
+                   + ' | '.join(f'{ks[f][b][e] / 1e6:.2f}' for f in factors)
+                   + f" | {ks[factors[0]][b][e] / ref[b][e] - 1:+.2%} |")
+            if triple:
+                p, lim = extrap[b][0][e], extrap[b][1][e]
+                row += (f" {p:.2f} | {lim / 1e6:.2f} | {ks[factors[0]][b][e] / lim - 1:+.2%} |" if np.isfinite(p)
+                        else ' – | – | – |')
+            lines.append(row)
+    return '\n'.join(lines)
+
+
+def coupled_main(factors, reuse):
+    """Run (or, with `reuse`, read back from the JSON) the coupled cycle at each refinement, write
+    benchmarks/results/weir_mesh_convergence_coupled.{json,txt} after every run and print the table."""
+    import json
+    path = RESULTS / 'weir_mesh_convergence_coupled.json'
+    runs = {int(f): r for f, r in json.loads(path.read_text()).items()} if reuse and path.exists() else {}
+    base = load_data(MODELS / 'tyrolean_weir.toml')
+    for f in factors:
+        if f in runs:
+            print(f"x{f}: reused from {path.name} ({runs[f]['wall']:.0f} s)", flush=True)
+            continue
+        print(f"x{f}: coupled cycle ...", flush=True)
+        runs[f] = coupled_run(refine(base, f), log=lambda m: print(m, flush=True))
+        print(f"x{f}: N = {runs[f]['N']}, max KS {max(max(v) for v in runs[f]['ks'].values()) / 1e6:.2f} MPa, "
+              f"wall {runs[f]['wall']:.0f} s", flush=True)
+        path.write_text(json.dumps({str(k): v for k, v in sorted(runs.items())}))
+    text = coupled_table({f: runs[f] for f in factors}, base)
+    print(text)
+    (RESULTS / 'weir_mesh_convergence_coupled.txt').write_text(text + '\n')
+    return 0
+
+
+# ----------------------------------------------------------------------------- the x4 start transient
+#: (factor, step h [s], [solver] start, LU) of the start-transient table; LU 'sparse' is what the stepper
+#: picks above its dense limit (N > 250: the x2 and x4 meshes), 'dense' forces LAPACK for the same model
+START_TRANSIENT_CASES = ([(f, 0.02, s, 'auto') for f in (1, 2, 4) for s in ('given', 'static')]
+                         + [(4, 0.02, s, 'dense') for s in ('given', 'static')]
+                         + [(f, 0.0025, 'given', 'auto') for f in (1, 4)] + [(4, 0.0025, 'given', 'dense'),
+                                                                              (4, 0.0025, 'static', 'auto')])
+#: the time windows [s] of the support elements' peak stress: before the valve opens (0.1 s), the next 0.4 s,
+#: and the rest of the cycle
+TRANSIENT_WINDOWS = (0.1, 0.5)
+
+
+def support_elements(scene):
+    """The two trash-rack elements at the corner supports of the upstream cross member (members 4 = node 0 ->
+    4 and 6 = node 5 -> 1): the first element of member 4, next to the reference node 0, and the last of
+    member 6, next to the support node 1."""
+    members = element_members(scene, 'trash_rack')
+    return int(np.flatnonzero(members == 4)[0]), int(np.flatnonzero(members == 6)[-1])
+
+
+def start_transient_run(factor, h, start_mode, lu):
+    """The stand-alone cycle of the x`factor` mesh at step h with `[solver] start = start_mode`, stepped by
+    GeneralizedAlpha directly so that the LU can be forced dense (`lu` = 'dense') or left to the stepper's
+    dense limit ('auto').  KS of every element [Pa] and the peak σ_eq [Pa] of the two support elements in each
+    of the windows split at TRANSIENT_WINDOWS."""
+    from flexmbs.integrator import GeneralizedAlpha
+    from flexmbs.responses import StressResponses, element_peak_stress
+    from flexmbs.simulation import start, step_count
+    data = refine(standalone(load_data(MODELS / 'tyrolean_weir.toml')), factor)
+    data['solver'].update(start=start_mode, step_size=h)
+    scene = load_scene(data)
+    built = scene.build()
+    s = built.solver
+    stepper = GeneralizedAlpha(built.system, built.q0, built.qd0, h, rho_inf=s['rho_inf'],
+                               tol=s['newton_tol'], max_iter=s['max_iterations'],
+                               **({'dense_limit': built.system.N} if lu == 'dense' else {}))
+    responses = StressResponses(built.system.bodies, STRESS_LIMIT)
+    trash = next(b for _, b in responses.flexible if b.name == 'trash_rack')
+    elements = support_elements(scene)
+    wall = time.perf_counter()
+    start(stepper, built)
+    stepper.initialize()
+    n = step_count(s['end_time'], h)
+    peaks = np.zeros((len(TRANSIENT_WINDOWS) + 1, 2))
+    for _ in range(n):
+        stepper.step()
+        responses.sample(stepper.q, weight=1.0 / n)
+        sigma = element_peak_stress(trash, stepper.q)[list(elements)]
+        window = np.searchsorted(TRANSIENT_WINDOWS, stepper.t - 1e-12)
+        np.maximum(peaks[window], sigma, out=peaks[window])
+    ks = {b: v * STRESS_LIMIT for b, (v, _) in responses.ks_values().items()}
+    return dict(factor=factor, h=h, start=start_mode, lu='dense' if stepper.dense else 'sparse', N=built.system.N,
+                elements=elements, ks=ks, peaks=peaks, wall=time.perf_counter() - wall)
+
+
+def start_transient_main():
+    """The start-transient table (benchmarks/results/weir_mesh_start_transient.txt), row by row."""
+    head = ('| mesh | h [ms] | start | LU | N | support elements | KS [MPa] | peak sigma_eq [MPa], t <= 0.1 s | '
+            '0.1-0.5 s | > 0.5 s | max KS trash / cleaning [MPa] | max abs. KS change vs auto LU [MPa] | wall [s] |')
+    lines = [f"Stand-alone cycle of tyrolean_weir (servo drive), every member's element count x factor, "
+             f"the support elements of the upstream cross member (next to node 0, the reference node, and "
+             f"next to node 1).  One run each, loaded machine.", '', head, '|' + '---|' * 13]
+    path = RESULTS / 'weir_mesh_start_transient.txt'
+    runs = {}
+    for case in START_TRANSIENT_CASES:
+        r = runs[case] = start_transient_run(*case)
+        auto = runs.get(case[:3] + ('auto',))
+        change = (max(np.abs(r['ks'][b] - auto['ks'][b]).max() for b in r['ks']) / 1e6
+                  if case[3] == 'dense' and auto else None)
+        lines.append(f"| x{r['factor']} | {r['h'] * 1e3:g} | {r['start']} | {r['lu']} | {r['N']} | "
+                     f"e{r['elements'][0]}, e{r['elements'][1]} | "
+                     + ', '.join(f"{r['ks']['trash_rack'][e] / 1e6:.2f}" for e in r['elements'])
+                     + ''.join(f" | {', '.join(f'{v / 1e6:.1f}' for v in window)}" for window in r['peaks'])
+                     + " | "
+                     f"{r['ks']['trash_rack'].max() / 1e6:.2f} / {r['ks']['cleaning_rack'].max() / 1e6:.2f} | "
+                     + ('–' if change is None else f'{change:.1e}') + f" | {r['wall']:.0f} |")
+        print(lines[-1], flush=True)
+        path.write_text('\n'.join(lines) + '\n')
+    return 0
+
+
 if __name__ == '__main__':
-    args = sys.argv[1:] or [MODELS / 'tyrolean_weir.toml', MODELS / 'tyrolean_weir_coarse.toml']
-    sys.exit(main(args))
+    import argparse
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('scenes', nargs='*', default=[MODELS / 'tyrolean_weir.toml', MODELS / 'tyrolean_weir_coarse.toml'],
+                    help='stand-alone mode: the scene files (default: the full and the coarse weir)')
+    ap.add_argument('--coupled', action='store_true', help='the coupled mesh table of tyrolean_weir (issue 24)')
+    ap.add_argument('--factors', type=int, nargs='+', default=COUPLED_FACTORS, help='--coupled: refinements')
+    ap.add_argument('--reuse', action='store_true', help='--coupled: keep the runs already in the JSON')
+    ap.add_argument('--start-transient', action='store_true',
+                    help='the x4 start transient of docs/reduction.md: start given/static, dense/sparse LU')
+    args = ap.parse_args()
+    if args.coupled:
+        sys.exit(coupled_main(args.factors, args.reuse))
+    if args.start_transient:
+        sys.exit(start_transient_main())
+    sys.exit(main(args.scenes))
