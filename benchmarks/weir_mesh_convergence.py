@@ -91,13 +91,19 @@ def standalone(data, k=SERVO_K, c=SERVO_C, preload=SERVO_PRELOAD, cycle=None):
     raise KeyError("scene has no actuator named 'cylinder'")
 
 
-def refine(data, factor=2):
-    """A copy of the scene dict with every member's element count multiplied by `factor`."""
+def refine(data, factor=2, sections=None):
+    """A copy of the scene dict with every member's element count multiplied by `factor` (only the members of
+    the named `sections`, if given)."""
     data = copy.deepcopy(data)
     for body in data['bodies'].values():
         for m in body.get('members', []):
-            m['elements'] = factor * m.get('elements', 1)
+            m['elements'] = member_factor(m, factor, sections) * m.get('elements', 1)
     return data
+
+
+def member_factor(member, factor, sections):
+    """How many elements each element of a member (a scene-dict table) becomes under `refine`."""
+    return factor if sections is None or member['section'] in sections else 1
 
 
 def element_groups(scene, body):
@@ -200,18 +206,21 @@ def main(paths):
 # ----------------------------------------------------------------------------- coupled mode (issue 24)
 #: refinement factors of the coupled table: each element of the shipped mesh becomes `factor` elements
 COUPLED_FACTORS = (1, 2, 4)
+#: the extra coupled run: only the tines refined x2 (the elements the x1 mesh misses by > 1 %)
+TINES_ONLY = (2, ('cr_tine',))
 RESULTS = ROOT / 'benchmarks' / 'results'
 
 
-def coupled_run(data, log=print):
-    """One coupled cleaning cycle of the scene dict as `python -m driver optimize` evaluates it, values only:
-    the library slaves (`driver.library_slaves.library_pair`) under `driver.master.cosimulate` with the
-    scene's communication step, stabilisation, corrections and valve command.  Per flexible body the KS and
-    the peak σ_eq over the run of every element [Pa]; the stroke history [m]; wall time [s]."""
+def coupled_run(data, log=print, design=None):
+    """One coupled cleaning cycle of the scene dict at `design` (default: the scene's start values) as
+    `python -m driver optimize` evaluates it, values only: the library slaves
+    (`driver.library_slaves.library_pair`) under `driver.master.cosimulate` with the scene's communication
+    step, stabilisation, corrections and valve command.  Per flexible body the KS and the peak σ_eq over the
+    run of every element [Pa]; the stroke history [m]; wall time [s]."""
     from driver.library_slaves import library_pair
     from driver.master import communication_step, cosimulate, valve_command
     scene = load_scene(data)
-    mechanism, hydraulics = library_pair(scene)
+    mechanism, hydraulics = library_pair(scene, design)
     peak = {body: np.zeros(len(s)) for body, s in mechanism.m.element_stress().items()}
 
     def record_peak(n):
@@ -234,11 +243,16 @@ def coupled_run(data, log=print):
                 indicator=r.coupling_error, wall=wall)
 
 
-def on_original_elements(values, factor):
-    """Per element of the unrefined mesh, the max over the `factor` elements it became: `refine` splits every
-    member's elements in order along the member and members stay in order, so refined element r lies in
-    original element r // factor."""
-    return np.asarray(values).reshape(-1, factor).max(axis=1)
+def element_splits(data, body, factor, sections=None):
+    """Per element of a body of the unrefined scene dict, how many elements `refine` makes of it."""
+    return np.concatenate([np.full(m.get('elements', 1), member_factor(m, factor, sections))
+                           for m in data['bodies'][body]['members']])
+
+
+def on_original_elements(values, splits):
+    """Per element of the unrefined mesh, the max over the elements it became (`splits`: their counts):
+    `refine` splits every member's elements in order along the member and members stay in order."""
+    return np.maximum.reduceat(np.asarray(values), np.concatenate([[0], np.cumsum(splits)[:-1]]))
 
 
 def richardson(coarse, medium, fine):
@@ -254,15 +268,24 @@ def richardson(coarse, medium, fine):
     return p, limit
 
 
-def coupled_table(runs, base_data):
-    """The mesh table of the coupled cycle: per refinement KS against the finest mesh (and Richardson), on the
-    original elements; per element the elements ≥ 20 % of the limit."""
+def run_key(factor, sections=None):
+    """The JSON key of a coupled run: '2', or '2:cr_tine' for a refinement of some sections only."""
+    return str(factor) if sections is None else f"{factor}:{','.join(sections)}"
+
+
+def coupled_table(runs, base_data, extra=()):
+    """The mesh table of the coupled cycle: per uniform refinement (`runs`: {factor: run}) and per `extra`
+    ((factor, sections, run), partial refinements) KS against the finest uniform mesh (and Richardson), on
+    the original elements; per element the elements ≥ 20 % of the limit."""
     scene = load_scene(base_data)
     factors = sorted(runs)
     finest = factors[-1]
     bodies = list(runs[finest]['ks'])
-    ks = {f: {b: on_original_elements(runs[f]['ks'][b], f) for b in bodies} for f in factors}
-    peak = {f: {b: on_original_elements(runs[f]['peak'][b], f) for b in bodies} for f in factors}
+    rows = [(f, None, runs[f]) for f in factors] + list(extra)
+    on_base = lambda f, sec, r, q: {b: on_original_elements(r[q][b], element_splits(base_data, b, f, sec))
+                                    for b in bodies}
+    ks = {f: on_base(f, None, runs[f], 'ks') for f in factors}
+    peak = {f: on_base(f, None, runs[f], 'peak') for f in factors}
     ref = ks[finest]
     loaded = {b: ref[b] >= RELEVANT * STRESS_LIMIT for b in bodies}
     triple = len(factors) >= 3 and factors[-3:] == [factors[-1] // 4, factors[-1] // 2, factors[-1]]
@@ -270,13 +293,13 @@ def coupled_table(runs, base_data):
     r0 = runs[finest]
     lines = [f"Coupled cleaning cycle of {scene.name} (driver.master.cosimulate, library slaves, values only): "
              f"H = h = {r0['step'] * 1e3:g} ms, {r0['corrections']} corrections, the scene's static start; "
-             f"every member's element count x 1, 2, 4.  KS (integral, rho = 100) per element of the shipped mesh "
-             f"(max over the elements it became); reference: the x{finest} mesh"
+             f"every member's element count x {', '.join(map(str, factors))}.  KS (integral, rho = 100) per element "
+             f"of the shipped mesh (max over the elements it became); reference: the x{finest} mesh"
              + (", and the Richardson limit of x1, x2, x4 where the sequence allows it" if triple else "")
              + f"; {sum(int(v.sum()) for v in loaded.values())} elements with KS >= {RELEVANT:.0%} of the "
              f"{STRESS_LIMIT / 1e6:g} MPa limit.", '',
-             '| mesh | N | elements | max KS [MPa] (body e) | worst element >= 20 % vs x4 | worst vs Richardson '
-             '| max peak-stress change | stroke vs x4 [mm] | coupling indicator | wall [s] |',
+             f'| mesh | N | elements | max KS [MPa] (body e) | worst element >= 20 % vs x{finest} | worst vs Richardson '
+             f'| worst peak-stress change vs x{finest} | stroke vs x{finest} [mm] | coupling indicator | wall [s] |',
              '|---|---|---|---|---|---|---|---|---|---|']
 
     def worst(values, against):
@@ -284,22 +307,26 @@ def coupled_table(runs, base_data):
         b = max(bodies, key=lambda b: rel[b].max())
         return rel[b].max(), b, int(rel[b].argmax())
     t_ref, x_ref = np.array(r0['times']), np.array(r0['stroke'])
-    for f in factors:
-        r = runs[f]
-        top = max(bodies, key=lambda b: ks[f][b].max())
-        w = worst(ks[f], ref)
-        wr = worst(ks[f], {b: extrap[b][1] for b in bodies}) if triple else None
-        wp = worst(peak[f], peak[finest])
+    for f, sections, r in rows:
+        k, pk = on_base(f, sections, r, 'ks'), on_base(f, sections, r, 'peak')
+        top = max(bodies, key=lambda b: k[b].max())
+        w = worst(k, ref)
+        wr = worst(k, {b: extrap[b][1] for b in bodies}) if triple else None
+        wp = worst(pk, peak[finest])
         stroke = np.abs(np.array(r['stroke']) - np.interp(r['times'], t_ref, x_ref)).max() * 1e3
-        lines.append(f"| x{f} | {r['N']} | {sum(r['elements'].values())} | {ks[f][top].max() / 1e6:.2f} ({top} "
-                     f"e{int(ks[f][top].argmax())}) | {w[0]:.2%} ({w[1]} e{w[2]}) | "
+        label = f"x{f}" + ('' if sections is None else f" ({', '.join(sections)} only)")
+        lines.append(f"| {label} | {r['N']} | {sum(r['elements'].values())} | {k[top].max() / 1e6:.2f} ({top} "
+                     f"e{int(k[top].argmax())}) | {w[0]:.2%} ({w[1]} e{w[2]}) | "
                      + (f"{wr[0]:.2%} ({wr[1]} e{wr[2]})" if triple else '–')
                      + f" | {wp[0]:.2%} ({wp[1]} e{wp[2]}) | {stroke:.3f} | {r['indicator']:.3%} | {r['wall']:.0f} |")
     head = ' | '.join(f'KS x{f} [MPa]' for f in factors)
+    extra_ks = [(f"x{f} {'+'.join(sec)} only", on_base(f, sec, r, 'ks')) for f, sec, r in extra]
+    extra_head = ''.join(f' KS {label} [MPa] | vs x{finest} |' for label, _ in extra_ks)
     lines += ['', f'Elements with KS >= {RELEVANT:.0%} of the limit (shipped-mesh numbering; member, group):', '',
               f"| body | e | member | group | {head} | x1 vs x{finest} |"
-              + (' order p | K_inf [MPa] | x1 vs K_inf |' if triple else ''),
-              '|---|---|---|---|' + '---|' * len(factors) + '---|' + ('---|---|---|' if triple else '')]
+              + (' order p | K_inf [MPa] | x1 vs K_inf |' if triple else '') + extra_head,
+              '|---|---|---|---|' + '---|' * len(factors) + '---|' + ('---|---|---|' if triple else '')
+              + '---|---|' * len(extra_ks)]
     for b in bodies:
         members, groups = element_members(scene, b), element_groups(scene, b)
         for e in np.flatnonzero(loaded[b]):
@@ -310,29 +337,50 @@ def coupled_table(runs, base_data):
                 p, lim = extrap[b][0][e], extrap[b][1][e]
                 row += (f" {p:.2f} | {lim / 1e6:.2f} | {ks[factors[0]][b][e] / lim - 1:+.2%} |" if np.isfinite(p)
                         else ' – | – | – |')
+            row += ''.join(f' {k[b][e] / 1e6:.2f} | {k[b][e] / ref[b][e] - 1:+.2%} |' for _, k in extra_ks)
             lines.append(row)
     return '\n'.join(lines)
 
 
-def coupled_main(factors, reuse):
-    """Run (or, with `reuse`, read back from the JSON) the coupled cycle at each refinement, write
-    benchmarks/results/weir_mesh_convergence_coupled.{json,txt} after every run and print the table."""
+def optimum_design(scene, path):
+    """The design vector (the scene's variable order) of an optimum.json of `python -m driver optimize`."""
     import json
-    path = RESULTS / 'weir_mesh_convergence_coupled.json'
-    runs = {int(f): r for f, r in json.loads(path.read_text()).items()} if reuse and path.exists() else {}
+    design = json.loads(Path(path).read_text())['design']
+    return np.array([design[v.name]['optimal'] for v in scene.design])
+
+
+def coupled_main(factors, reuse, optimum=None, step=None):
+    """Run (or, with `reuse`, read back from the JSON) the coupled cycle at each refinement (and, at the start
+    design, the tines-only refinement TINES_ONLY), write benchmarks/results/weir_mesh_convergence_coupled
+    {,_optimum}.{json,txt} after every run and print the table.  `optimum`: an optimum.json whose design is
+    run instead of the start design (issue 24, item 6: the optimum on the refined mesh); `step` [s]: H = h
+    instead of the scene's step (files ..._H<step in ms>ms)."""
+    import json
+    name = ('weir_mesh_convergence_coupled' + ('' if optimum is None else '_optimum')
+            + ('' if step is None else f'_H{step * 1e3:g}ms'))
+    path = RESULTS / f'{name}.json'
+    runs = json.loads(path.read_text()) if reuse and path.exists() else {}
     base = load_data(MODELS / 'tyrolean_weir.toml')
-    for f in factors:
-        if f in runs:
-            print(f"x{f}: reused from {path.name} ({runs[f]['wall']:.0f} s)", flush=True)
+    if step is not None:
+        base['solver']['step_size'] = step
+        base['cosimulation'].pop('step', None)
+    design = None if optimum is None else optimum_design(load_scene(base), optimum)
+    extra = [TINES_ONLY] if optimum is None else []
+    for f, sections in [(f, None) for f in factors] + extra:
+        key = run_key(f, sections)
+        if key in runs:
+            print(f"x{key}: reused from {path.name} ({runs[key]['wall']:.0f} s)", flush=True)
             continue
-        print(f"x{f}: coupled cycle ...", flush=True)
-        runs[f] = coupled_run(refine(base, f), log=lambda m: print(m, flush=True))
-        print(f"x{f}: N = {runs[f]['N']}, max KS {max(max(v) for v in runs[f]['ks'].values()) / 1e6:.2f} MPa, "
-              f"wall {runs[f]['wall']:.0f} s", flush=True)
-        path.write_text(json.dumps({str(k): v for k, v in sorted(runs.items())}))
-    text = coupled_table({f: runs[f] for f in factors}, base)
+        print(f"x{key}: coupled cycle ...", flush=True)
+        r = runs[key] = coupled_run(refine(base, f, sections), lambda m: print(m, flush=True), design)
+        print(f"x{key}: N = {r['N']}, max KS {max(max(v) for v in r['ks'].values()) / 1e6:.2f} MPa, "
+              f"wall {r['wall']:.0f} s", flush=True)
+        path.write_text(json.dumps(runs))
+    text = coupled_table({f: runs[run_key(f)] for f in factors}, base, [(*e, runs[run_key(*e)]) for e in extra])
+    if optimum is not None:
+        text = f"At the design of {optimum}: {dict(zip((v.name for v in load_scene(base).design), design))}\n\n" + text
     print(text)
-    (RESULTS / 'weir_mesh_convergence_coupled.txt').write_text(text + '\n')
+    (RESULTS / f'{name}.txt').write_text(text + '\n')
     return 0
 
 
@@ -425,11 +473,13 @@ if __name__ == '__main__':
     ap.add_argument('--coupled', action='store_true', help='the coupled mesh table of tyrolean_weir (issue 24)')
     ap.add_argument('--factors', type=int, nargs='+', default=COUPLED_FACTORS, help='--coupled: refinements')
     ap.add_argument('--reuse', action='store_true', help='--coupled: keep the runs already in the JSON')
+    ap.add_argument('--optimum', help='--coupled: the optimum.json whose design to run (default: the start design)')
+    ap.add_argument('--step', type=float, help="--coupled: H = h [s] instead of the scene's")
     ap.add_argument('--start-transient', action='store_true',
                     help='the x4 start transient of docs/reduction.md: start given/static, dense/sparse LU')
     args = ap.parse_args()
     if args.coupled:
-        sys.exit(coupled_main(args.factors, args.reuse))
+        sys.exit(coupled_main(args.factors, args.reuse, args.optimum, args.step))
     if args.start_transient:
         sys.exit(start_transient_main())
     sys.exit(main(args.scenes))
