@@ -2,6 +2,7 @@
 
     PYTHONPATH=fmu_src python benchmarks/weir_mesh_convergence.py [scene.toml ...]
     PYTHONPATH=fmu_src python benchmarks/weir_mesh_convergence.py --coupled [--factors 1 2 4] [--reuse]
+        [--optimum docs/optimize_history/optimum.json] [--step H]
     PYTHONPATH=fmu_src python benchmarks/weir_mesh_convergence.py --start-transient
 
 `--coupled` (issue 24): the coupled cleaning cycle of models/tyrolean_weir.toml, see `coupled_main`.
