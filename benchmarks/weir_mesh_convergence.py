@@ -444,9 +444,9 @@ def start_transient_main():
     """The start-transient table (benchmarks/results/weir_mesh_start_transient.txt), row by row."""
     head = ('| mesh | h [ms] | start | LU | N | support elements | KS [MPa] | peak sigma_eq [MPa], t <= 0.1 s | '
             '0.1-0.5 s | > 0.5 s | max KS trash / cleaning [MPa] | max abs. KS change vs auto LU [MPa] | wall [s] |')
-    lines = [f"Stand-alone cycle of tyrolean_weir (servo drive), every member's element count x factor, "
-             f"the support elements of the upstream cross member (next to node 0, the reference node, and "
-             f"next to node 1).  One run each, loaded machine.", '', head, '|' + '---|' * 13]
+    lines = ["Stand-alone cycle of tyrolean_weir (servo drive), every member's element count x factor, "
+             "the support elements of the upstream cross member (next to node 0, the reference node, and "
+             "next to node 1).  One run each, loaded machine.", '', head, '|' + '---|' * 13]
     path = RESULTS / 'weir_mesh_start_transient.txt'
     runs = {}
     for case in START_TRANSIENT_CASES:
