@@ -210,8 +210,38 @@ class OptimisationResult:
     evaluation: Evaluation
 
 
-def optimise(scene, evaluator, max_iter=30, xtol=2e-2, ftol=1e-3, ctol=5e-3, move=0.2, out=None, report=print):
-    """MMA loop; returns the last design (feasible within `ctol` when converged)."""
+def scaled_responses(evaluation, span, mass0):
+    """The optimiser's responses in the scaled design x = (d − d_min)/span: f0 = m/m0, ∂f0/∂x = ∇m·span/m0,
+    g = KS − 1, ∂g/∂x = ∇KS·span."""
+    return (evaluation.mass / mass0, evaluation.mass_grad * span / mass0, evaluation.ks - 1.0,
+            evaluation.ks_grad * span[None, :])
+
+
+def settled(g, change, f0, f_prev, xtol, ftol, ctol):
+    """Stopping rule (1) of the module doc: max g ≤ ctol, max |Δx| < xtol and |f0 − f0_prev| ≤ ftol |f0_prev|."""
+    return g.max() <= ctol and change < xtol and abs(f0 - f_prev) <= ftol * abs(f_prev)
+
+
+def kkt_residual(scene, design, evaluation, ctol=5e-3, at_bound=1e-3):
+    """First-order optimality of `design` in the optimiser's scaled design x ∈ [0, 1], with the gradients of
+    `evaluation` (at that design): ∇f + Σ_A λ_i ∇g_i − Σ_L μ_j e_j + Σ_U μ_j e_j = 0 with λ, μ ≥ 0, A the
+    constraints within `ctol` of the limit (KS ≥ 1 − ctol), L, U the variables within `at_bound` of their
+    lower, upper bound.  The multipliers by non-negative least squares (scipy.optimize.nnls), independent of
+    MMA's own; returns the residual relative to |∇f|."""
+    from scipy.optimize import nnls
+    lower, upper = (np.array([getattr(v, side) for v in scene.design]) for side in ('lower', 'upper'))
+    span = upper - lower
+    x = (np.asarray(design) - lower) / span
+    df, dg = evaluation.mass_grad * span, evaluation.ks_grad[evaluation.ks >= 1.0 - ctol] * span
+    normals = [dg.T, -np.eye(len(x))[:, x <= at_bound], np.eye(len(x))[:, x >= 1.0 - at_bound]]
+    _, residual = nnls(np.hstack(normals), -df)
+    return residual / np.linalg.norm(df)
+
+
+def optimise(scene, evaluator, max_iter=30, xtol=2e-2, ftol=1e-3, ctol=5e-3, move=0.2, asyinit=0.5, asyincr=1.2,
+             asydecr=0.7, out=None, report=print):
+    """MMA loop; returns the last design (feasible within `ctol` when converged).  `move`, `asyinit`, `asyincr`,
+    `asydecr`: mmasub's move limit and asymptote factors (initial distance, widening, narrowing)."""
     from mmapy import mmasub
 
     lower = np.array([v.lower for v in scene.design])
@@ -229,8 +259,7 @@ def optimise(scene, evaluator, max_iter=30, xtol=2e-2, ftol=1e-3, ctol=5e-3, mov
         t0 = time.perf_counter()
         ev = evaluator(lower + x * span)
         mass0 = ev.mass if mass0 is None else mass0
-        f0, df0 = ev.mass / mass0, ev.mass_grad * span / mass0
-        g, dg = ev.ks - 1.0, ev.ks_grad * span[None, :]
+        f0, df0, g, dg = scaled_responses(ev, span, mass0)
         change = np.max(np.abs(x - xold1)) if it > 1 else np.nan
         entry = dict(iteration=it, design=(lower + x * span).tolist(), mass=ev.mass, max_constraint=float(ev.ks.max()),
                      change=None if np.isnan(change) else float(change), time=time.perf_counter() - t0,
@@ -239,8 +268,7 @@ def optimise(scene, evaluator, max_iter=30, xtol=2e-2, ftol=1e-3, ctol=5e-3, mov
         report(f"{it:3d} {ev.mass:11.4f} {ev.ks.max():10.4f} {change:8.4f} {entry['time']:8.2f}")
         if out is not None:
             write_history(out, scene, history)
-        feasible = g.max() <= ctol
-        if it > 1 and feasible and change < xtol and abs(f0 - f_prev) <= ftol * abs(f_prev):
+        if it > 1 and settled(g, change, f0, f_prev, xtol, ftol, ctol):
             converged, reason = True, 'design and objective changes below tolerance, constraints satisfied'
             break
         if it == max_iter:
@@ -250,7 +278,7 @@ def optimise(scene, evaluator, max_iter=30, xtol=2e-2, ftol=1e-3, ctol=5e-3, mov
             len(g), n, it, x[:, None], np.zeros((n, 1)), np.ones((n, 1)), xold1[:, None], xold2[:, None],
             f0, df0[:, None], g[:, None], dg, low[:, None] if low.ndim == 1 else low,
             upp[:, None] if upp.ndim == 1 else upp, 1.0, np.zeros((len(g), 1)), 1000.0 * np.ones((len(g), 1)),
-            np.ones((len(g), 1)), move=move)
+            np.ones((len(g), 1)), move=move, asyinit=asyinit, asyincr=asyincr, asydecr=asydecr)
         xold2, xold1, x = xold1, x, np.clip(xnew.ravel(), 0.0, 1.0)
     report(f"{'converged' if converged else 'stopped'} after {len(history)} iterations ({reason}); "
            f"wall time {time.perf_counter() - t_start:.1f} s")

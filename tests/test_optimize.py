@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from driver.optimize import CoupledEvaluator, optimise, write_history
+from driver.optimize import CoupledEvaluator, kkt_residual, optimise, write_history
 from flexmbs.scene import load_scene
 
 TIGHT_MECHANISM = {'solver.newton_tol': 1e-14}
@@ -99,22 +99,6 @@ def test_coupled_gradients_match_central_differences(fd_case, label):
     assert max(worst.values()) <= 1e-6, worst
 
 
-def kkt_residual(scene, result, ctol=5e-3, at_bound=1e-3):
-    """First-order optimality of result.design in the optimiser's scaled design x ∈ [0, 1]:
-    ∇f + Σ_A λ_i ∇g_i − Σ_L μ_j e_j + Σ_U μ_j e_j = 0 with λ, μ ≥ 0, A the constraints within `ctol`
-    of the limit (KS ≥ 1 − ctol), L, U the variables within `at_bound` of their lower, upper bound.
-    The multipliers by non-negative least squares (scipy.optimize.nnls), independent of MMA's own;
-    returns the residual relative to |∇f|."""
-    from scipy.optimize import nnls
-    lower, upper = (np.array([getattr(v, side) for v in scene.design]) for side in ('lower', 'upper'))
-    span, ev = upper - lower, result.evaluation
-    x = (result.design - lower) / span
-    df, dg = ev.mass_grad * span, ev.ks_grad[ev.ks >= 1.0 - ctol] * span
-    normals = [dg.T, -np.eye(len(x))[:, x <= at_bound], np.eye(len(x))[:, x >= 1.0 - at_bound]]
-    _, residual = nnls(np.hstack(normals), -df)
-    return residual / np.linalg.norm(df)
-
-
 def test_coarse_optimisation_reaches_a_lighter_feasible_design(coarse, tmp_path):
     ev = CoupledEvaluator(coarse, 100e6, 100.0, step=STEP)
     lines = []
@@ -124,7 +108,7 @@ def test_coarse_optimisation_reaches_a_lighter_feasible_design(coarse, tmp_path)
     assert last['max_constraint'] <= 1.005                       # KS ≤ 100 MPa within 0.5 %
     assert first['max_constraint'] > 1.05                        # the start violates the limit ...
     assert last['mass'] < first['mass']                          # ... and the optimum is lighter
-    assert kkt_residual(coarse, result) <= 1e-6                  # a first-order optimum
+    assert kkt_residual(coarse, result.design, result.evaluation) <= 1e-6   # a first-order optimum
     bodies = {b for (b, _), k in zip(result.evaluation.labels, result.evaluation.ks) if k > 0.99}
     assert bodies == {'trash_rack', 'cleaning_rack'}             # active in both flexible bodies
     hist = json.loads((tmp_path / 'history.json').read_text())
