@@ -56,11 +56,17 @@ MAX_ITERATES, LATE_VIOLATION, FINAL_VIOLATION = 12, 0.01, 0.005
 A0, C, D = 1.0, 1000.0, 1.0
 
 
+class NotCached(RuntimeError):
+    """--cached-only: the method asked for a design the cache does not hold."""
+
+
 class CachedEvaluator:
     """The coupled evaluator behind a cache keyed by the exact design vector (in memory and, with `folder`,
-    one .npz per design); `tally(method)` counts the distinct designs a method asks for."""
+    one .npz per design); `tally(method)` counts the distinct designs a method asks for.  With `cached_only`
+    a design that is not cached raises NotCached (the method is reported cut there)."""
 
-    def __init__(self, scene, folder=None):
+    def __init__(self, scene, folder=None, cached_only=False):
+        self.cached_only = cached_only
         self.evaluator = CoupledEvaluator(scene, STRESS_LIMIT, KS_RHO, keep_instances=True)
         self.salt = hashlib.sha1(Path(scene.source).read_bytes()).hexdigest()
         self.folder, self.memory, self.asked = folder, {}, None
@@ -76,6 +82,8 @@ class CachedEvaluator:
         design = np.ascontiguousarray(design, dtype=float)
         key = hashlib.sha1(self.salt.encode() + design.tobytes()).hexdigest()
         ev = self.memory.get(key) or self._load(key)
+        if ev is None and self.cached_only:
+            raise NotCached(f'design {design} is not in the cache')
         if ev is None:
             print(f'    evaluating {np.array2string(design, precision=5)} ...', flush=True)
             ev = self.evaluator(design)
@@ -105,15 +113,15 @@ class CachedEvaluator:
 
 class ScaledProblem:
     """The optimiser's problem in x ∈ [0, 1]: d = d_min + x span, responses by `scaled_responses` (m0 the start's
-    mass); `iterate(x)` records x as an iterate of the method."""
+    mass); `iterate(x)` appends x to `history` as an iterate of the method."""
 
-    def __init__(self, scene, evaluate):
+    def __init__(self, scene, evaluate, history):
         self.scene, self.evaluate = scene, evaluate
         self.lower = np.array([v.lower for v in scene.design])
         self.span = np.array([v.upper for v in scene.design]) - self.lower
         self.x0 = (scene.check_design() - self.lower) / self.span
         self.mass0 = evaluate(scene.check_design()).mass
-        self.history = []
+        self.history = history
 
     def design(self, x):
         return self.lower + np.asarray(x) * self.span
@@ -125,24 +133,32 @@ class ScaledProblem:
 
     def iterate(self, x):
         ev = self.evaluate(self.design(x))
-        self.history.append(dict(iteration=len(self.history) + 1, design=self.design(x).tolist(), mass=ev.mass,
-                                 max_constraint=float(ev.ks.max())))
+        self.history.append(iterate_entry(len(self.history) + 1, self.design(x), ev))
         return ev
 
 
-def run_mma(scene, evaluate, **mma):
-    """driver.optimize.optimise with these mmasub settings: (history, final design, reason)."""
-    result = optimise(scene, evaluate, max_iter=MAX_ITER, xtol=XTOL, ftol=FTOL, ctol=CTOL, report=print, **mma)
-    history = [{k: e[k] for k in ('iteration', 'design', 'mass', 'max_constraint')} for e in result.history]
-    return history, result.design, result.reason
+def iterate_entry(number, design, ev):
+    return dict(iteration=number, design=list(map(float, design)), mass=ev.mass, max_constraint=float(ev.ks.max()))
 
 
-def run_gcmma(scene, evaluate):
+def run_mma(scene, evaluate, iterates, **mma):
+    """driver.optimize.optimise with these mmasub settings (each of its evaluations is an iterate, appended to
+    `iterates`): (final design, reason)."""
+    def evaluate_iterate(design):
+        ev = evaluate(design)
+        iterates.append(iterate_entry(len(iterates) + 1, design, ev))
+        return ev
+
+    result = optimise(scene, evaluate_iterate, max_iter=MAX_ITER, xtol=XTOL, ftol=FTOL, ctol=CTOL, report=print, **mma)
+    return result.design, result.reason
+
+
+def run_gcmma(scene, evaluate, iterates):
     """GCMMA outer iterations (mmapy asymp, gcmmasub, concheck, raaupdate) as in mmapy's GCMMA example, stopped
     by the driver's rule; every trial point is an evaluation (with gradients: an accepted trial point is the next
     iterate, whose evaluation the cache returns)."""
     from mmapy import asymp, concheck, gcmmasub, raaupdate
-    problem = ScaledProblem(scene, evaluate)
+    problem = ScaledProblem(scene, evaluate, iterates)
     n, x = len(problem.x0), problem.x0.copy()
     xmin, xmax = np.zeros((n, 1)), np.ones((n, 1))
     epsimin, raa0eps = 1e-7, 1e-6
@@ -177,14 +193,14 @@ def run_gcmma(scene, evaluate):
         if settled(g, np.abs(x - xold1).max(), f0, f_prev, XTOL, FTOL, CTOL):
             reason = 'design and objective changes below tolerance, constraints satisfied'
             break
-    return problem.history, problem.design(x), f'{reason}; {trials} trial points in {outer} outer iterations'
+    return problem.design(x), f'{reason}; {trials} trial points in {outer} outer iterations'
 
 
-def run_slsqp(scene, evaluate):
+def run_slsqp(scene, evaluate, iterates):
     """scipy SLSQP on the scaled problem (bounds [0, 1], 1 − KS_e ≥ 0), stopped by the driver's rule in its
     callback or after MAX_ITER iterates."""
     from scipy.optimize import minimize
-    problem = ScaledProblem(scene, evaluate)
+    problem = ScaledProblem(scene, evaluate, iterates)
     problem.iterate(problem.x0)
     last = dict(x=problem.x0.copy(), f0=problem.responses(problem.x0)[0])
     stop = dict(reason=None)
@@ -207,13 +223,13 @@ def run_slsqp(scene, evaluate):
                    callback=callback, options=dict(maxiter=MAX_ITER - 1, ftol=1e-12))
     if not np.array_equal(res.x, last['x']):                # SLSQP ended on a point its callback did not see
         problem.iterate(res.x)
-    return problem.history, problem.design(res.x), stop['reason'] or f'scipy: {res.message}'
+    return problem.design(res.x), stop['reason'] or f'scipy: {res.message}'
 
 
 METHODS = {
-    'mma': ('mmasub, move 0.2 (today)', lambda s, e: run_mma(s, e, move=0.2)),
-    'mma_move01': ('mmasub, move 0.1', lambda s, e: run_mma(s, e, move=0.1)),
-    'mma_asyinit02': ('mmasub, move 0.2, asyinit 0.2', lambda s, e: run_mma(s, e, move=0.2, asyinit=0.2)),
+    'mma': ('mmasub, move 0.2 (today)', lambda s, e, i: run_mma(s, e, i, move=0.2)),
+    'mma_move01': ('mmasub, move 0.1', lambda s, e, i: run_mma(s, e, i, move=0.1)),
+    'mma_asyinit02': ('mmasub, move 0.2, asyinit 0.2', lambda s, e, i: run_mma(s, e, i, move=0.2, asyinit=0.2)),
     'gcmma': ('gcmmasub', run_gcmma),
     'slsqp': ('scipy SLSQP', run_slsqp),
 }
@@ -244,9 +260,10 @@ def summary(scene, name, label, history, design, reason, asked, evaluate):
                kktcheck=float(mma_kkt_norm(scene, design, ev, history[0]['mass'])),
                kkt_nnls=float(kkt_residual(scene, design, ev, ctol=CTOL)), design=list(map(float, design)),
                history=history)
-    row['meets'] = bool(row['iterations'] <= MAX_ITERATES and reason.startswith('design and objective')
-                        and (row['late_violation'] is None or row['late_violation'] <= LATE_VIOLATION)
-                        and row['final_max_ks'] - 1.0 <= FINAL_VIOLATION)
+    row['meets'] = None if reason.startswith('cut') else bool(
+        row['iterations'] <= MAX_ITERATES and reason.startswith('design and objective')
+        and (row['late_violation'] is None or row['late_violation'] <= LATE_VIOLATION)
+        and row['final_max_ks'] - 1.0 <= FINAL_VIOLATION)
     return row
 
 
@@ -260,7 +277,7 @@ def table(rows):
         late = '–' if r['late_violation'] is None else f"{100 * r['late_violation']:+.2f} %"
         lines.append(f"| {r['label']} | {r['iterations']} | {r['evaluations']} | {late} | {r['final_mass']:.4f} | "
                      f"{r['final_max_ks']:.4f} | {r['kktcheck']:.2e} | {r['kkt_nnls']:.2e} | "
-                     f"{'yes' if r['meets'] else 'no'} | {r['reason']} |")
+                     f"{ {True: 'yes', False: 'no', None: 'not finished'}[r['meets']]} | {r['reason']} |")
     lines += ['', f'rules for the default: at most {MAX_ITERATES} iterates (converged), no iterate after the fifth more '
               f'than {100 * LATE_VIOLATION:g} % infeasible, the final design feasible within {100 * FINAL_VIOLATION:g} %.',
               'evaluations: distinct designs the method asked for (each one coupled run with 8 directions); '
@@ -317,18 +334,23 @@ def main():
     ap.add_argument('--cache', type=Path, default=None,
                     help='folder of cached evaluations (one .npz per design and scene file; delete it after a change '
                          'of the code)')
+    ap.add_argument('--cached-only', action='store_true',
+                    help='run no new evaluation: a method that needs one is reported cut at its last cached iterate')
     args = ap.parse_args()
     scene = load_scene(SCENE)
-    evaluate = CachedEvaluator(scene, args.cache)
+    evaluate = CachedEvaluator(scene, args.cache, args.cached_only)
     print(f'{SCENE.stem}: {len(scene.design)} design variables; methods {", ".join(args.methods)}; '
-          f'one coupled evaluation takes ~15-40 s here', flush=True)
+          f'every coupled evaluation prints its wall time', flush=True)
     rows = []
     for name in args.methods:
         label, run = METHODS[name]
         print(f'== {name}: {label}', flush=True)
         t0 = time.perf_counter()
-        asked = evaluate.tally()
-        history, design, reason = run(scene, evaluate)
+        asked, history = evaluate.tally(), []
+        try:
+            design, reason = run(scene, evaluate, history)
+        except NotCached:
+            design, reason = np.array(history[-1]['design']), f'cut after {len(history)} iterates (--cached-only)'
         rows.append(summary(scene, name, label, history, design, reason, asked, evaluate))
         print(f'== {name}: {len(history)} iterates, {len(asked)} evaluations, {time.perf_counter() - t0:.0f} s',
               flush=True)
