@@ -36,7 +36,7 @@ from fmpy import read_model_description
 
 from driver.fmu_slave import CoSimulationError, close_all, open_pair
 from driver.fmus import build_pair
-from driver.master import CouplingWarning, cosimulate
+from driver.master import CouplingDivergedError, CouplingWarning, cosimulate
 from driver.ssp import PARAMETER_SET, SSD, SSV, connections, direction_parameters, write_ssp
 
 ROOT = Path(__file__).resolve().parents[1]          # the checkout
@@ -434,15 +434,16 @@ def test_ssp_in_fmpy_fails_with_the_discard_the_master_meets_with_its_first_inpu
     """fmpy.ssp (simulate_ssp: zero connectors, outputs passed on after all FMUs stepped) on the file: the
     Discard of the same FMU at the same communication point as the master's Jacobi coupling with fmpy's first
     inputs (`FirstInputsZero`: force and gains 0; stroke and velocity 0 at the cylinder's initialisation and first
-    step, the valve as set), values only.  (Which FMU gives up first on that run is incidental: the hydraulics
+    step, the valve as set), values only; the master reports it as CouplingDivergedError once its coupling error
+    indicator has passed its tolerance.  (Which FMU gives up first on that run is incidental: the hydraulics
     since their Newton iterations on the expanded equation of state, at 0.056 s with 58 Pa in chamber A; before,
     the mechanism at 0.069 s, its lever bent by 21 %.)"""
     path, start = lever.paths['nominal'], lever.start(lever.layout.d0)
     prefixed = lambda component: {k.removeprefix(component): v for k, v in start.items() if k.startswith(component)}
     mechanism, hydraulics = open_pair(*lever.pair, 0, prefixed('mechanism.'), prefixed('hydraulics.'))
     try:
-        with pytest.raises(CoSimulationError, match=r"FMU '(mechanism|hydraulics)': fmi2DoStep returned Discard") \
-                as failure:
+        with pytest.raises((CoSimulationError, CouplingDivergedError),     # the latter: the slave's message first
+                           match=r"FMU '(mechanism|hydraulics)': fmi2DoStep returned Discard") as failure:
             cosimulate(FirstInputsZero(mechanism), FirstInputsZero(hydraulics, kept=(2,), calls=2), LEVER.H, LEVER.T,
                        0, lambda t: LEVER.valve, scheme='jacobi', stabilise=True)
     finally:

@@ -1,5 +1,6 @@
 """Record the shipped scenes' results of one engine version, for the regression guard
-`tests/test_engine_regression.py` (issue 13: a rewritten engine must reproduce them to 1e-10).
+`tests/test_engine_regression.py` (issue 13: a rewritten engine must reproduce them to the bounds
+there, set from their measured spread between machines, issue 29).
 
 Every `models/*.toml` runs a short horizon (HORIZON) with design tangents in every design
 direction (the weir scenes with the stand-alone servo drive of benchmarks/weir_mesh_convergence.py);
@@ -36,6 +37,8 @@ def scene_data(name):
         data = tomllib.load(fh)
     data.setdefault('scene', {}).setdefault('name', name)
     data['solver'].pop('start', None)      # the tagged engine starts from the scene's q0 (start = "given")
+    if name.startswith('tyrolean_weir'):
+        data['solver']['step_size'] = 0.02     # the weir scenes' step when the reference was recorded
     if name.startswith('tyrolean_weir'):
         spec = importlib.util.spec_from_file_location('weir_mesh_convergence',
                                                       ROOT / 'benchmarks' / 'weir_mesh_convergence.py')
