@@ -19,12 +19,16 @@ after 20 iterates (the start included):
 
 Evaluations are cached by the exact design vector (and, with --cache, on disk: a restarted run repeats
 none), so a design two methods share (the start) runs once; `evaluations` counts the distinct designs a
-method asked for, as if it ran alone.  KKT residual of the final design: mmapy `kktcheck` with the
-multipliers of the MMA subproblem solved at that design with its gradients (the same for every method),
+method asked for, as if it ran alone.  A replay from the disk cache (--cached-only) needs the same designs
+bit for bit: the MMA and GCMMA runs replay, SLSQP's iterates differ in the last bits between processes (its
+replay is cut; a second live run gave the same row).  KKT residual of the final design: mmapy `kktcheck` with
+the multipliers of the MMA subproblem solved at that design with its gradients (the same for every method),
 and the NNLS residual of driver/optimize.py::kkt_residual (relative to |∇f|).
 
-Writes benchmarks/results/optimizer_comparison.{txt,json} after every method and the convergence plot
-docs/img/optimizer_comparison.png.  Timings are on a shared, loaded 2-core machine.
+Writes benchmarks/results/optimizer_comparison.{txt,json} after every method (rows of earlier runs of other
+methods kept; two runs with different --methods may share the machine) and the convergence plot
+docs/img/optimizer_comparison.png; --report-only writes both again from the json.  Timings are on a shared,
+loaded 2-core machine.
 """
 import argparse
 import hashlib
@@ -274,14 +278,15 @@ def table(rows):
              'final max KS/limit | kktcheck norm | NNLS KKT residual | meets the rules | stop |',
              '|---|---|---|---|---|---|---|---|---|---|']
     for r in rows:
-        late = '–' if r['late_violation'] is None else f"{100 * r['late_violation']:+.2f} %"
+        late = '–' if r['late_violation'] is None else f"{100 * r['late_violation']:+.3f} %"
         lines.append(f"| {r['label']} | {r['iterations']} | {r['evaluations']} | {late} | {r['final_mass']:.4f} | "
                      f"{r['final_max_ks']:.4f} | {r['kktcheck']:.2e} | {r['kkt_nnls']:.2e} | "
                      f"{ {True: 'yes', False: 'no', None: 'not finished'}[r['meets']]} | {r['reason']} |")
-    lines += ['', f'rules for the default: at most {MAX_ITERATES} iterates (converged), no iterate after the fifth more '
-              f'than {100 * LATE_VIOLATION:g} % infeasible, the final design feasible within {100 * FINAL_VIOLATION:g} %.',
+    lines += ['', f'rules for the default: at most {MAX_ITERATES} iterates (converged), no iterate after the fifth '
+              f'more than {100 * LATE_VIOLATION:g} % infeasible, the final design feasible within '
+              f'{100 * FINAL_VIOLATION:g} %.',
               'evaluations: distinct designs the method asked for (each one coupled run with 8 directions); '
-              'the time of these runs (shared, loaded 2-core machine; two methods ran at once): ' +
+              'the time of these runs (a shared, loaded 2-core machine): ' +
               ', '.join(f"{r['method']} {r['evaluation_time']:.0f} s" for r in rows) + '.']
     return '\n'.join(lines)
 
@@ -290,6 +295,7 @@ def plot(rows, path):
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
     fig, (ax_ks, ax_m) = plt.subplots(1, 2, figsize=(11, 4))
     for r in rows:
         it = [h['iteration'] for h in r['history']]
@@ -302,6 +308,7 @@ def plot(rows, path):
     ax_ks.set_ylabel('max KS / limit')
     ax_m.set_ylabel('structural mass [kg]')
     for ax in (ax_ks, ax_m):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel('iterate')
         ax.grid(alpha=0.3)
     ax_ks.legend(fontsize=8)
@@ -336,7 +343,12 @@ def main():
                          'of the code)')
     ap.add_argument('--cached-only', action='store_true',
                     help='run no new evaluation: a method that needs one is reported cut at its last cached iterate')
+    ap.add_argument('--report-only', action='store_true',
+                    help='run nothing: write the table and the plot again from the json of benchmarks/results')
     args = ap.parse_args()
+    if args.report_only:
+        print(write([]))
+        return
     scene = load_scene(SCENE)
     evaluate = CachedEvaluator(scene, args.cache, args.cached_only)
     print(f'{SCENE.stem}: {len(scene.design)} design variables; methods {", ".join(args.methods)}; '
