@@ -14,9 +14,9 @@ The move limit 0.2 (`--move`) and mmapy's asymptote factors (asyinit 0.5, asyinc
 asydecr 0.7) are chosen from a measured comparison on the coarse weir at its converged
 coupled settings (benchmarks/optimizer_comparison.py, table in
 benchmarks/results/optimizer_comparison.txt): 9 iterates, no iterate after the fifth
-infeasible, the final design at KS/limit 1.0000; move 0.1 also converges in 9 (+0.86 %
-after the fifth), gcmmasub in 10 iterates but 16 evaluations, SLSQP in 7 but +1.0 %
-after the fifth, initial asymptotes at 0.2 takes 20.
+more than 0.001 % infeasible, the final design at KS/limit 1.0000; move 0.1 also converges
+in 9 (+0.86 % after the fifth), gcmmasub in 10 iterates but 16 evaluations, SLSQP in 7 but
++1.0 % after the fifth, initial asymptotes at 0.2 takes 20; all end at the same design.
 
 Stopping: (1) max |Δx| (scaled) < `--xtol` (0.02) and the relative change of the
 mass < `--ftol` (1e-3) while every constraint is satisfied within `--ctol` (0.5 % of
