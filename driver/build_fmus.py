@@ -303,6 +303,23 @@ def requirements(spec: FmuSpec) -> dict:
                 packages={p: importlib.metadata.version(p) for p in spec.requirements})
 
 
+@contextlib.contextmanager
+def _script_importable(script: Path):
+    """The FMU script importable under its module name from its own file while pythonfmu builds: its `newargs`
+    rewrite imports the module by name and cuts the script's source at the line numbers of what it imported, so
+    a copy of the module from a loaded FMU's resources folder (in sys.modules and on sys.path once an FMU ran in
+    this process, with pythonfmu's own rewrite of its defaults) would corrupt the script."""
+    name, folder = script.stem, str(script.parent)
+    loaded = sys.modules.get(name)
+    if loaded is not None and Path(getattr(loaded, "__file__", "") or "").resolve() != script.resolve():
+        del sys.modules[name]
+    sys.path.insert(0, folder)
+    try:
+        yield
+    finally:
+        sys.path.remove(folder)
+
+
 def build_fmu(spec: FmuSpec, fmu: Path, newargs: dict | None = None, scene: Path | None = None) -> Path:
     """Build one FMU to the path ``fmu`` (bundling the scene file ``scene`` as resources/scene.toml):
     pythonfmu, then the corrected wrapper, requirements.json and guid.txt."""
@@ -314,8 +331,9 @@ def build_fmu(spec: FmuSpec, fmu: Path, newargs: dict | None = None, scene: Path
         if scene is not None:
             files.append(Path(tmp) / BUNDLED_SCENE)
             shutil.copyfile(scene, files[-1])
-        stock = FmuBuilder.build_FMU(spec.script_path(), dest=Path(tmp) / fmu.name, project_files=files,
-                                     newargs=newargs or None)
+        with _script_importable(spec.script_path()):
+            stock = FmuBuilder.build_FMU(spec.script_path(), dest=Path(tmp) / fmu.name, project_files=files,
+                                         newargs=newargs or None)
         out = Path(tmp) / "fmu.zip"
         with zipfile.ZipFile(stock) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
             for name in src.namelist():

@@ -126,7 +126,10 @@ def test_a_worker_without_the_project_files_equals_serial(tmp_path):
     assert not np.array_equal(serial[0].evaluation.ks, serial[1].evaluation.ks)      # the winter case differs
 
     opened = set(log.read_text().splitlines())
-    forbidden = sorted(p for p in opened if (under(p, REPO) and Path(p).suffix not in ('.py', '.pyc'))
+    # the code it imports (Python sources, and the package metadata an editable install keeps in the tree)
+    code = lambda p: Path(p).suffix in ('.py', '.pyc') or any(part.endswith(('.egg-info', '.dist-info'))
+                                                            for part in Path(p).parts)
+    forbidden = sorted(p for p in opened if (under(p, REPO) and not code(p))
                        or under(p, build_folder()) or under(p, kernel_loader.cache_base()) or under(p, client))
     assert forbidden == [], forbidden
     tasks = folders['build'] / 'tasks'
