@@ -124,13 +124,15 @@ class HydraulicCylinder:
         rest, d_rest, _ = self._force(tank, self._first_order(c.initial_pressure_b), self._first_order(self._x),
                                       self._first_order(self._v))
         p_a = tank + (self._holding_force - Dual(rest, d_rest)) / c.area_a
-        if not (np.isfinite(p_a.v) and p_a.v > 0.0):
-            raise StepError(f"holding_force: {self._holding_force.v!r} N needs chamber A at {p_a.v!r} Pa "
-                            f"(initial_force_balance), not a positive pressure")
+        pressure, p_max = float(p_a.v), self.circuit.fluid.limits()[2]
+        if not (np.isfinite(pressure) and 0.0 < pressure <= p_max):
+            raise StepError(f"holding_force: {self._holding_force.v!r} N needs chamber A at {pressure:g} Pa "
+                            f"(initial_force_balance), not a pressure in (0, {p_max:g}] Pa, the range of the "
+                            f"'{self.params.fluid}' equation of state")
         try:
-            self.circuit.fluid.check_liquid(p_a.v, value(c.temperature))
+            self.circuit.fluid.check_liquid(pressure, value(c.temperature))
         except FluidError as exc:
-            raise StepError(f"holding_force: {self._holding_force.v!r} N needs chamber A at {p_a.v:g} Pa "
+            raise StepError(f"holding_force: {self._holding_force.v!r} N needs chamber A at {pressure:g} Pa "
                             f"(initial_force_balance): {exc}") from None
         return [c.initial_pressure_p, p_a, c.initial_pressure_b]
 

@@ -146,3 +146,18 @@ def test_without_force_balance_the_hydraulics_start_at_the_given_pressure(coarse
     r = cosimulate(m, h, coarse.solver['step_size'], 0.02, 0, valve_command(coarse))
     assert r.force[0] == pytest.approx((3.0e5 - 101325.0) * np.pi / 4 * 0.05 ** 2, rel=1e-6)
     assert abs(r.force[0] - r.holding_force) > 500.0
+
+
+@pytest.mark.parametrize('force, message', [(-1e9, r'not a pressure in \(0, '), (1e12, 'range of the'),
+                                            (1e300, 'range of the')])
+def test_a_holding_force_no_chamber_pressure_can_carry_is_refused_naming_it(force, message):
+    """initial_force_balance with a holding force that needs a non-positive chamber pressure or one beyond the
+    equation of state: refused at initialisation, naming `holding_force` (the FMU answers Error with it)."""
+    from hydraulics.circuit import CircuitParameters
+    from hydraulics.cylinder import HydraulicCylinder
+    from hydraulics.integrator import StepError
+    cylinder = HydraulicCylinder(CircuitParameters(initial_force_balance=True), 2)
+    cylinder.set_inputs(0.01, 0.0, 0.0)
+    cylinder.set_holding_force(force, [0.0, 0.0])
+    with pytest.raises(StepError, match=rf'^holding_force: .*{message}'):
+        cylinder.initialize()
