@@ -2,6 +2,7 @@
 against the reference coupling at a fine step (issue 24), values only, in process (library slaves).
 
     python benchmarks/coupling_convergence.py [--scene tyrolean_weir_coarse] [--runs SPEC ...]
+                                              [--optimum docs/optimize_history/optimum.json]
 
 Each run is `cosimulate` as `python -m driver optimize` runs it (the scene's static start, stabilised
 Gauss–Seidel) with H, h and the corrections c of its SPEC "H,h,c" [s, s, -]; SPEC "H,h,ref" is the
@@ -12,7 +13,8 @@ element, the worst element among those with KS ≥ 20 % of the limit (|KS/KS_ref
 and the wall time (one run, on whatever else the machine did).  A Richardson estimate of the reference's
 own error, KS_ref(h) − KS_ref(h/2) for first order, is printed too.  Writes
 benchmarks/results/coupling_convergence_<scene>.{txt,json} and a plot of the most loaded element's
-stress against time at several steps, docs/img/<scene>_stress_vs_step.png.
+stress against time at several steps, docs/img/<scene>_stress_vs_step.png.  `--optimum`: run the design of
+an optimum.json of `python -m driver optimize` instead of the start design (files <scene>_optimum).
 """
 import argparse
 import json
@@ -30,6 +32,7 @@ from driver.library_slaves import library_pair  # noqa: E402
 from driver.master import CouplingDivergedError, cosimulate, valve_command  # noqa: E402
 from driver.monolithic import monolithic  # noqa: E402
 from flexmbs.scene import load_scene  # noqa: E402
+from weir_mesh_convergence import design_text, optimum_design  # noqa: E402  (benchmarks/, the script's folder)
 
 #: the measured table: H = h from 20 to 1.25 ms with 1 and 2 corrections, mechanism substeps h = H/4, the
 #: reference coupling down to 0.625 ms
@@ -38,9 +41,10 @@ DEFAULT_RUNS = ([f'{H},{H},{c}' for H in (0.02, 0.01, 0.005, 0.0025, 0.00125) fo
                 + [f'{H},{H},ref' for H in (0.02, 0.005, 0.0025, 0.00125, 0.000625)])
 
 
-def run(scene, H, h, corrections):
-    """One coupled cycle: KS per element, the stroke history, the element stresses per step, the result."""
-    mechanism, hydraulics = library_pair(scene, mechanism_solver={'step_size': h})
+def run(scene, H, h, corrections, design=None):
+    """One coupled cycle at `design` (default: the start design): KS per element, the stroke history, the
+    element stresses per step, the result."""
+    mechanism, hydraulics = library_pair(scene, design, mechanism_solver={'step_size': h})
     stresses = []
     record = lambda n: stresses.append(np.concatenate(list(mechanism.m.element_stress().values())))
     t0 = time.perf_counter()
@@ -115,23 +119,28 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--scene', default='tyrolean_weir_coarse')
     ap.add_argument('--runs', nargs='+', default=DEFAULT_RUNS, help='H,h,corrections or H,h,ref [s, s, -]')
+    ap.add_argument('--optimum', help='an optimum.json whose design to run (default: the start design)')
     args = ap.parse_args()
     scene = load_scene(ROOT / 'models' / f'{args.scene}.toml')
+    design = None if args.optimum is None else optimum_design(scene, args.optimum)
+    name = args.scene + ('' if design is None else '_optimum')
     results = ROOT / 'benchmarks' / 'results'
     rows = []
     for spec in args.runs:
         H, h, c = spec.split(',')
-        rows.append(run(scene, float(H), float(h), c))
+        rows.append(run(scene, float(H), float(h), c, design))
         r = rows[-1]
         print(f"H = {r['H'] * 1e3:g} ms, h = {r['h'] * 1e3:g} ms, {c}: " + (
             f"failed: {r['failed']}" if 'failed' in r else
             f"max KS {max(r['ks']):.5f}, indicator {r['indicator']:.3%}, {r['wall']:.1f} s"), flush=True)
-        (results / f'coupling_convergence_{args.scene}.json').write_text(
+        (results / f'coupling_convergence_{name}.json').write_text(
             json.dumps([{k: v for k, v in x.items() if k != 'stress'} for x in rows]))
     text = table(rows, args.scene)
+    if design is not None:
+        text = f"At the design of {args.optimum}: {design_text(scene, design)}\n" + text
     print(text)
-    (results / f'coupling_convergence_{args.scene}.txt').write_text(text + '\n')
-    plot(rows, args.scene, ROOT / 'docs' / 'img' / f'{args.scene}_stress_vs_step.png')
+    (results / f'coupling_convergence_{name}.txt').write_text(text + '\n')
+    plot(rows, args.scene, ROOT / 'docs' / 'img' / f'{name}_stress_vs_step.png')
 
 
 if __name__ == '__main__':

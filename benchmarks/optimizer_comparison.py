@@ -1,6 +1,7 @@
 """Optimisers on the coarse weir at its converged settings (issue 24, item 5): which one settles.
 
-    nice -n 10 python benchmarks/optimizer_comparison.py [--methods mma mma_move01 ...] [--cache DIR]
+    nice -n 10 python benchmarks/optimizer_comparison.py [--scene tyrolean_weir_coarse] [--methods mma ...]
+                                                         [--cache DIR]
 
 Every method minimises m(d)/m(d0) subject to KS_e(d)/σ_lim − 1 ≤ 0 for every element, on the design scaled
 to [0, 1] (driver/optimize.py::scaled_responses), from the scene's start design, with the values and gradients
@@ -25,7 +26,8 @@ replay is cut; a second live run gave the same row).  KKT residual of the final 
 the multipliers of the MMA subproblem solved at that design with its gradients (the same for every method),
 and the NNLS residual of driver/optimize.py::kkt_residual (relative to |∇f|).
 
-Writes benchmarks/results/optimizer_comparison.{txt,json} after every method (rows of earlier runs of other
+`--scene` names the shipped scene (default the coarse weir; the full weir's files carry its name:
+optimizer_comparison_tyrolean_weir.*).  Writes benchmarks/results/optimizer_comparison.{txt,json} after every method (rows of earlier runs of other
 methods kept; two runs with different --methods may share the machine) and the convergence plot
 docs/img/optimizer_comparison.png; --report-only writes both again from the json.  Timings are on a shared,
 loaded 2-core machine.
@@ -47,7 +49,7 @@ from driver.optimize import (CoupledEvaluator, Evaluation, kkt_residual, optimis
                              settled)
 from flexmbs.scene import load_scene  # noqa: E402
 
-SCENE = ROOT / 'models' / 'tyrolean_weir_coarse.toml'
+DEFAULT_SCENE = 'tyrolean_weir_coarse'
 RESULTS = ROOT / 'benchmarks' / 'results'
 STRESS_LIMIT, KS_RHO = 100e6, 100.0
 #: iterates per method, the start included
@@ -271,8 +273,13 @@ def summary(scene, name, label, history, design, reason, asked, evaluate):
     return row
 
 
-def table(rows):
-    lines = [f'{SCENE.stem}: coupled FMUs at the scene\'s settings (H = h = 2.5 ms, 2 corrections, static start), '
+def output_name(stem):
+    """The file stem of the results: optimizer_comparison for the default scene, else with the scene's name."""
+    return 'optimizer_comparison' + ('' if stem == DEFAULT_SCENE else f'_{stem}')
+
+
+def table(rows, stem):
+    lines = [f'{stem}: coupled FMUs at the scene\'s settings (H = h = 2.5 ms, 2 corrections, static start), '
              f'stress limit {STRESS_LIMIT / 1e6:g} MPa, KS rho {KS_RHO:g}, at most {MAX_ITER} iterates', '',
              '| method | iterates | evaluations | max KS/limit − 1 after iterate 5 | final mass [kg] | '
              'final max KS/limit | kktcheck norm | NNLS KKT residual | meets the rules | stop |',
@@ -291,7 +298,7 @@ def table(rows):
     return '\n'.join(lines)
 
 
-def plot(rows, path):
+def plot(rows, path, stem):
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -312,31 +319,33 @@ def plot(rows, path):
         ax.set_xlabel('iterate')
         ax.grid(alpha=0.3)
     ax_ks.legend(fontsize=8)
-    fig.suptitle(f'{SCENE.stem}: optimisers at the converged coupled settings (benchmarks/optimizer_comparison.py)')
+    fig.suptitle(f'{stem}: optimisers at the converged coupled settings (benchmarks/optimizer_comparison.py)')
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
 
-def write(rows):
+def write(rows, stem):
     """The table and the rows of every method run so far (this run's and earlier runs' in the json)."""
-    path = RESULTS / 'optimizer_comparison.json'
+    name = output_name(stem)
+    path = RESULTS / f'{name}.json'
     done = {r['method']: r for r in json.loads(path.read_text())['methods']} if path.exists() else {}
     done.update({r['method']: r for r in rows})
     ordered = [done[m] for m in METHODS if m in done]
     RESULTS.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f'.{os.getpid()}.tmp')
-    tmp.write_text(json.dumps(dict(scene=f'models/{SCENE.name}', methods=ordered), indent=1))
+    tmp.write_text(json.dumps(dict(scene=f'models/{stem}.toml', methods=ordered), indent=1))
     tmp.replace(path)
-    text = table(ordered)
-    (RESULTS / 'optimizer_comparison.txt').write_text(text + '\n')
-    plot(ordered, ROOT / 'docs' / 'img' / 'optimizer_comparison.png')
+    text = table(ordered, stem)
+    (RESULTS / f'{name}.txt').write_text(text + '\n')
+    plot(ordered, ROOT / 'docs' / 'img' / f'{name}.png', stem)
     return text
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--scene', default=DEFAULT_SCENE, help='a shipped scene (models/<scene>.toml)')
     ap.add_argument('--methods', nargs='+', choices=list(METHODS), default=list(METHODS))
     ap.add_argument('--cache', type=Path, default=None,
                     help='folder of cached evaluations (one .npz per design and scene file; delete it after a change '
@@ -347,11 +356,11 @@ def main():
                     help='run nothing: write the table and the plot again from the json of benchmarks/results')
     args = ap.parse_args()
     if args.report_only:
-        print(write([]))
+        print(write([], args.scene))
         return
-    scene = load_scene(SCENE)
+    scene = load_scene(ROOT / 'models' / f'{args.scene}.toml')
     evaluate = CachedEvaluator(scene, args.cache, args.cached_only)
-    print(f'{SCENE.stem}: {len(scene.design)} design variables; methods {", ".join(args.methods)}; '
+    print(f'{args.scene}: {len(scene.design)} design variables; methods {", ".join(args.methods)}; '
           f'every coupled evaluation prints its wall time', flush=True)
     rows = []
     for name in args.methods:
@@ -366,7 +375,7 @@ def main():
         rows.append(summary(scene, name, label, history, design, reason, asked, evaluate))
         print(f'== {name}: {len(history)} iterates, {len(asked)} evaluations, {time.perf_counter() - t0:.0f} s',
               flush=True)
-        text = write(rows)
+        text = write(rows, args.scene)
     print(text)
 
 

@@ -343,6 +343,11 @@ def coupled_table(runs, base_data, extra=()):
     return '\n'.join(lines)
 
 
+def design_text(scene, design):
+    """`name = value m, ...` of a design vector in the scene's variable order."""
+    return ', '.join(f'{v.name} = {x:.6g} m' for v, x in zip(scene.design, design))
+
+
 def optimum_design(scene, path):
     """The design vector (the scene's variable order) of an optimum.json of `python -m driver optimize`."""
     import json
@@ -379,7 +384,7 @@ def coupled_main(factors, reuse, optimum=None, step=None):
         path.write_text(json.dumps(runs))
     text = coupled_table({f: runs[run_key(f)] for f in factors}, base, [(*e, runs[run_key(*e)]) for e in extra])
     if optimum is not None:
-        text = f"At the design of {optimum}: {dict(zip((v.name for v in load_scene(base).design), design))}\n\n" + text
+        text = f"At the design of {optimum}: {design_text(load_scene(base), design)}\n\n" + text
     print(text)
     (RESULTS / f'{name}.txt').write_text(text + '\n')
     return 0
