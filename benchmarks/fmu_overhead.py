@@ -46,7 +46,7 @@ from flexmbs.scene import load_scene
 from flexmbs.cosim import MechanismStepper
 from hydraulics.cylinder import HydraulicCylinder
 from driver.fmu_slave import FmuSlave
-from driver.optimize import CoupledEvaluator
+from driver.evaluators import CoupledEvaluator
 seconds = {}
 
 def timed(cls, method, key=None):

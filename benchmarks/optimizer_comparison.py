@@ -43,8 +43,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / 'fmu_src'), str(ROOT)]
 
-from driver.optimize import (CoupledEvaluator, Evaluation, kkt_residual, optimise, scaled_responses,  # noqa: E402
-                             settled)
+from driver.evaluators import CoupledEvaluator, Evaluation  # noqa: E402
+from driver.mma_loop import kkt_residual, optimise, scaled_responses, settled  # noqa: E402
 from flexmbs.scene import load_scene  # noqa: E402
 
 SCENE = ROOT / 'models' / 'tyrolean_weir_coarse.toml'

@@ -25,8 +25,8 @@ from flexmbs.reduction import MIN_GAP, MIN_OVERLAP, boundary_coordinates
 from flexmbs.scene import load_scene
 
 sys.path.insert(0, str(ROOT))
-from driver.cli import resolve_scene  # noqa: E402
 from driver.optimize import reduced_scene  # noqa: E402
+from driver.scenes import resolve_scene  # noqa: E402
 
 
 def fixed_interface_problem(scene, body, design):

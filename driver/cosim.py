@@ -15,10 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from driver.cli import print_progress, resolve_scene
 from driver.fmus import build_pair
 from driver.fmu_slave import CoSimulationError, close_all, open_pair
 from driver.master import CouplingDivergedError, communication_step, constant_command, cosimulate, valve_command
+from driver.progress import print_progress
+from driver.scenes import resolve_scene
 
 #: the small coupled scene (1000 mechanism steps per second of motion); the weir's coupled cycle is
 #: what `python -m driver optimize` runs

@@ -68,7 +68,7 @@ def record_motion(scene, design=None, end_time=None, step_size=None, every=1, co
     from flexmbs.simulation import step_count
     from driver.library_slaves import library_pair
     from driver.master import communication_step, cosimulate, valve_command
-    from driver.optimize import has_cosimulation_input
+    from driver.scenes import has_cosimulation_input
 
     end_time = scene.solver['end_time'] if end_time is None else float(end_time)
     coupled = has_cosimulation_input(scene) if coupled is None else coupled

@@ -7,7 +7,7 @@ shared file system, runs it.  `evaluate(request)` writes each payload once per c
 this process's task folder (`task_folder()`: ``<build folder>/tasks/content-<sha256[:16]>/
 <file name>``, the build folder being ``$FLEXDESIGN_BUILD_DIR`` or ``~/.cache/flexdesign/fmus``;
 a copy is checked against its digest once per process), runs the request there through
-`driver.optimize.CoupledEvaluator` and returns an `Outcome` (the Evaluation, or the error as
+`driver.evaluators.CoupledEvaluator` and returns an `Outcome` (the Evaluation, or the error as
 text: a failed case never raises out of a task).  Each process keeps one evaluator per scene,
 FMU pair and settings, whose FMU instances stay instantiated and are reset (fmi2Reset) between
 evaluations; a process-wide lock runs one evaluation at a time (pythonfmu instances share the
@@ -134,7 +134,7 @@ def _scene(payload):
 def evaluate(request, shipped=None):
     """Run a request in this process (kept, reset FMU instances); the FMU bytes are in the request's payloads
     or in `shipped` (digest -> bytes); every exception becomes the Outcome's error."""
-    from driver.optimize import CoupledEvaluator
+    from driver.evaluators import CoupledEvaluator
     t0 = time.perf_counter()
     worker = f'{os.uname().nodename}:{os.getpid()}'
     with _LOCK:

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from driver.cli import resolve_scene
+from driver.scenes import has_cosimulation_input, resolve_scene
 
 KINDS = ('design', 'force_scale', 'hydraulics')
 
@@ -234,7 +234,6 @@ def add_arguments(parser):
 
 
 def run(args):
-    from driver.optimize import has_cosimulation_input
     from driver.runner import make_runner
     from flexmbs.scene import SceneError, load_scene
     try:

@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from driver.optimize import CoupledEvaluator, kkt_residual, optimise, write_history
+from driver.evaluators import CoupledEvaluator
+from driver.mma_loop import kkt_residual, optimise, write_history
 from flexmbs.scene import load_scene
 
 TIGHT_MECHANISM = {'solver.newton_tol': 1e-14}

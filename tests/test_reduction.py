@@ -276,7 +276,8 @@ def test_the_reduced_coupled_evaluation_has_the_derivatives_of_what_it_evaluates
     the KS of every element equal central differences of the coupled evaluation (δ = 2e-6 d_j, as
     tests/test_optimize.py) for a trash-rack and a cleaning-rack variable, at a design moved off
     the start (the mode tracking is exercised)."""
-    from driver.optimize import CoupledEvaluator, reduced_scene
+    from driver.evaluators import CoupledEvaluator
+    from driver.optimize import reduced_scene
     from test_optimize import COARSE, TIGHT_HYDRAULICS, TIGHT_MECHANISM, moved_design
     scene = reduced_scene(load_scene(COARSE), WEIR_MODES, tmp_path)
     assert scene.source == tmp_path / 'tyrolean_weir_coarse_reduced.toml'

@@ -19,8 +19,10 @@ import numpy as np
 import pytest
 
 from driver.cli import main
+from driver.evaluators import CoupledEvaluator
+from driver.load_case_evaluator import LoadCaseEvaluator
 from driver.load_cases import case_scene
-from driver.optimize import CoupledEvaluator, LoadCaseEvaluator, optimise
+from driver.mma_loop import optimise
 from driver.runner import DaskRunner, SerialRunner
 from driver.study import parse_parameter, run_study, samples
 from flexmbs.scene import SceneError, load_scene

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from driver.fmus import build_mechanism, scene_build_folder
-from driver.optimize import CoupledEvaluator
+from driver.evaluators import CoupledEvaluator
 from flexmbs.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]          # the checkout
