@@ -28,7 +28,8 @@ import scipy.linalg as sla
 from _common import RESULTS, configuration, position_columns, position_error, table
 from flexmbs.invariants import compute_invariants
 from flexmbs.reduction import craig_bampton, reduce_invariants
-from flexmbs.scene import SceneError, load_scene
+from flexmbs.scene import load_scene
+from flexmbs.scene_schema import SceneError
 from flexmbs.sensitivity import simulate_with_sensitivities
 from weir_mesh_convergence import MODELS, STRESS_LIMIT, load_data, refine, standalone
 

@@ -88,7 +88,8 @@ def plot(result, path):
 
 def run(args):
     from flexmbs.integrator import SolverError
-    from flexmbs.scene import SceneError, load_scene
+    from driver.scene_loading import load_scene
+    from flexmbs.scene_schema import SceneError
     from flexmbs.simulation import simulate
 
     path = resolve_scene(args.scene)

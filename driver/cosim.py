@@ -70,7 +70,7 @@ def constant_valve_command(text):
 
 def corrections_refusal(args):
     """Why --corrections cannot apply, '' if it can (checked before the scene is loaded)."""
-    from flexmbs.scene import MAX_COUPLING_CORRECTIONS
+    from flexmbs.scene_schema import MAX_COUPLING_CORRECTIONS
     if args.corrections is None:
         return ''
     if not 0 <= args.corrections <= MAX_COUPLING_CORRECTIONS:
@@ -129,7 +129,8 @@ def plot(result, k, path, title):
 
 
 def run(args):
-    from flexmbs.scene import SceneError, load_scene
+    from driver.scene_loading import load_scene
+    from flexmbs.scene_schema import SceneError
     from driver.ssp import export_cross_check, write_ssp
 
     refusal = corrections_refusal(args)

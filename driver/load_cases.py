@@ -1,7 +1,7 @@
 """Load cases (`[[load_cases]]` of a scene, docs/scene_format.md) as scene files of their own.
 
 A load case is its scene with the point and torque forces named in `force_scale` scaled,
-another valve command and other hydraulic start values (`flexmbs.scene.LoadCase`, checked
+another valve command and other hydraulic start values (`flexmbs.scene_schema.LoadCase`, checked
 when the scene is loaded).  `case_scene(scene, case)` writes exactly that scene: the base
 file's TOML with the case applied and `[[load_cases]]` left out, into
 ``build/scenes/<base build folder>/load_cases/<case>-<sha>.toml`` (content-addressed, so a
@@ -64,7 +64,7 @@ def case_data(data, case, scene_name):
 
 def case_scene(scene, case):
     """The load case as a scene loaded from its own file (written once per content)."""
-    from flexmbs.scene import load_scene
+    from driver.scene_loading import load_scene
     text = tomli_w.dumps(case_data(scene_data(scene), case, scene.name))
     sha = hashlib.sha256(text.encode()).hexdigest()[:12]
     path = scene_build_folder(scene.source) / 'load_cases' / f"{re.sub(r'[^A-Za-z0-9_.-]', '_', case.name)}-{sha}.toml"
@@ -78,7 +78,7 @@ def case_scene(scene, case):
 
 def load_case(scene, table):
     """A load case from a `[[load_cases]]`-style table, checked as the scene's own cases are."""
-    from flexmbs.scene import load_scene
+    from driver.scene_loading import load_scene
     data = scene_data(scene)
     data['load_cases'] = [table]
     return load_scene(data).load_cases[0]

@@ -11,7 +11,7 @@ def monolithic(mechanism, hydraulic, step, end_time, command=constant_command(),
     """The reference coupling: Gauss–Seidel whose steps are corrected until the mechanism's force at the
     step end meets the hydraulic force, |F_law(t_n+1) − F_n+1| ≤ `tolerance` [N] (values; the first step
     holds F_0 as every scheme does).  Raises if a step needs more than MAX_COUPLING_CORRECTIONS passes."""
-    from flexmbs.scene import MAX_COUPLING_CORRECTIONS
+    from flexmbs.scene_schema import MAX_COUPLING_CORRECTIONS
     r = cosimulate(mechanism, hydraulic, step, end_time, 0, command, corrections=MAX_COUPLING_CORRECTIONS,
                    tolerance=tolerance)
     worst = int(np.argmax(np.abs(r.mismatch)))

@@ -86,7 +86,7 @@ class CoupledEvaluator:
     def __init__(self, scene, stress_limit, ks_rho, mechanism_start=None, hydraulic_start=None, end_time=None,
                  fmus=None, keep_instances=False, step=None, progress=None):
         from driver.fmus import build_pair
-        from flexmbs.scene import SceneError
+        from flexmbs.scene_schema import SceneError
         self.scene, self.stress_limit, self.ks_rho = scene, stress_limit, ks_rho
         self.mechanism_start = dict(mechanism_start or {})
         self.hydraulic_start = dict(hydraulic_start or {})
@@ -331,7 +331,8 @@ def reduced_scene(scene, reductions, folder):
     refused (SceneError naming the body and the counts it accepts)."""
     import tomli_w
     from driver.load_cases import scene_data
-    from flexmbs.scene import SceneError, load_scene
+    from driver.scene_loading import load_scene
+    from flexmbs.scene_schema import SceneError
     flexible = [n for n, b in scene.bodies.items() if b.flexible]
     for body in reductions:
         if body not in flexible:
@@ -457,7 +458,7 @@ def has_cosimulation_input(scene):
 
 def make_evaluator(kind, scene, args):
     """The evaluator of `--evaluator` (a scene with load cases: all of them, coupled, on a runner)."""
-    from flexmbs.scene import SceneError
+    from flexmbs.scene_schema import SceneError
     if kind == 'auto':
         kind = 'coupled' if has_cosimulation_input(scene) else 'inprocess'
     if scene.load_cases:
@@ -475,7 +476,7 @@ def step_refusal(scene, args):
     """Check --step: > 0, only for a single coupled scene (SceneError otherwise); print a note if it is coarser
     than the scene's own step, whose answer is the converged one."""
     from driver.master import communication_step
-    from flexmbs.scene import SceneError
+    from flexmbs.scene_schema import SceneError
     if not args.step > 0.0:
         raise SceneError(f"--step must be > 0 s, got {args.step:g}")
     if scene.load_cases or not has_cosimulation_input(scene):
@@ -490,7 +491,8 @@ def run(args):
     from driver.fmu_slave import CoSimulationError
     from driver.master import CouplingDivergedError
     from flexmbs.integrator import SolverError
-    from flexmbs.scene import SceneError, load_scene
+    from driver.scene_loading import load_scene
+    from flexmbs.scene_schema import SceneError
 
     try:
         scene = load_scene(resolve_scene(args.scene))

@@ -125,7 +125,7 @@ def local_file(payload, shipped=None):
 
 def _scene(payload):
     """The scene of a payload, loaded once per content in this process."""
-    from flexmbs.scene import load_scene
+    from driver.scene_loading import load_scene
     if payload not in _SCENES:
         _SCENES[payload] = load_scene(local_file(payload))
     return _SCENES[payload]

@@ -53,7 +53,7 @@ class Parameter:
 def parse_parameter(text, scene):
     """`PATH=LOW:HIGH` for this scene (SceneError naming what is wrong)."""
     from dataclasses import fields
-    from flexmbs.scene import SceneError
+    from flexmbs.scene_schema import SceneError
     from hydraulics.circuit import CircuitParameters
     path, _, span = text.partition('=')
     kind, _, name = path.partition('.')
@@ -236,7 +236,8 @@ def add_arguments(parser):
 def run(args):
     from driver.optimize import has_cosimulation_input
     from driver.runner import make_runner
-    from flexmbs.scene import SceneError, load_scene
+    from driver.scene_loading import load_scene
+    from flexmbs.scene_schema import SceneError
     try:
         scene = load_scene(resolve_scene(args.scene))
         cases = {c.name: c for c in scene.load_cases}

@@ -25,7 +25,8 @@ from pythonfmu.default_experiment import DefaultExperiment  # noqa: E402
 from fmi_xml import add_initial_unknowns, add_units, set_bounds, tangent_unit  # noqa: E402
 from flexmbs.cosim import SOLVER_KEYS, MechanismStepper  # noqa: E402
 from flexmbs.integrator import SolverError  # noqa: E402
-from flexmbs.scene import Scene, SceneError, load_scene  # noqa: E402
+from flexmbs.scene import Scene, load_scene  # noqa: E402
+from flexmbs.scene_schema import SceneError  # noqa: E402
 from flexmbs.sensitivity import DesignPartials  # noqa: E402
 from flexmbs.statics import StaticError  # noqa: E402
 from flexmbs.simulation import step_count  # noqa: E402
@@ -77,7 +78,7 @@ def scene_interface(path):
     the scene."""
     digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
     if digest not in _INTERFACES:
-        scene = load_scene(path, check_hydraulics=False)      # the hydraulic FMU checks its own parameters
+        scene = load_scene(path)                # its hydraulic values unchecked: the hydraulic FMU checks its own
         built = scene.build()
         if len(_INTERFACES) >= INTERFACES_KEPT:
             _INTERFACES.pop(next(iter(_INTERFACES)))

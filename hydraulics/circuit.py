@@ -314,3 +314,14 @@ def _recorded(n_inputs: int, equations, air_polytropic_exponent: float):
 def _balance_outputs(v, c):
     r, p, mdot, m, flows = Circuit.balance(v[0:3], v[3], v[4:7], v[7], v[8:10], c)
     return [*r, *p, *mdot, *m, *flows]
+
+
+def check_parameters(values: dict) -> None:
+    """Raise ParameterError naming the first of `values` (start values by parameter name, e.g. a scene's
+    `[cosimulation] hydraulics`) that is not a parameter or that the circuit refuses (ranges, a liquid fluid
+    state), as the hydraulic cylinder FMU refuses it at instantiation."""
+    known = [f.name for f in fields(CircuitParameters)]
+    for key in values:
+        if key not in known:
+            raise ParameterError(key, f"unknown hydraulic parameter (known: {', '.join(known)})")
+    Circuit(CircuitParameters(**values))

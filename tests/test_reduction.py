@@ -14,7 +14,8 @@ import pytest
 import scipy.linalg as sla
 
 from flexmbs.reduction import ReductionError, craig_bampton
-from flexmbs.scene import SceneError, load_scene
+from flexmbs.scene import load_scene
+from flexmbs.scene_schema import SceneError
 from flexmbs.sensitivity import simulate_with_sensitivities
 from test_sensitivity import H, T_END, response_groups, scene_data, tangent_groups
 

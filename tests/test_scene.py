@@ -5,7 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexmbs.scene import SceneError, load_scene
+from driver.scene_loading import load_scene as load_checked_scene
+from flexmbs.scene import load_scene
+from flexmbs.scene_schema import SceneError
 from flexmbs.simulation import simulate
 
 MODELS = Path(__file__).resolve().parent.parent / 'models'
@@ -254,14 +256,18 @@ def test_messages_show_plain_numbers_not_numpy_reprs():
     assert str(err.value).endswith('got [0.05, nan, 0.04]')
 
 
+def weir_data(**cosimulation):
+    """The coarse weir's scene data with entries of its [cosimulation] table replaced."""
+    import tomllib
+    with open(MODELS / 'tyrolean_weir_coarse.toml', 'rb') as fh:
+        d = tomllib.load(fh)
+    d['cosimulation'].update(cosimulation)
+    return d
+
+
 @pytest.mark.parametrize('change, message', [
-    ({'hydraulics': {'initial_presure_a': 7e5}}, 'cosimulation.hydraulics.initial_presure_a: unknown hydraulic parameter'),
-    ({'hydraulics': {'initial_pressure_a': -7e5}}, 'cosimulation.hydraulics.initial_pressure_a: must be > 0, got -700000.0'),
-    ({'hydraulics': {'initial_pressure_a': '7 bar'}}, "cosimulation.hydraulics.initial_pressure_a: must be a finite number, got '7 bar'"),
-    ({'hydraulics': {'fluid': 'Wasser'}}, "cosimulation.hydraulics.fluid: unknown CoolProp fluid 'Wasser'"),
-    ({'hydraulics': {'substeps': 0}}, 'cosimulation.hydraulics.substeps: must be an integer >= 1, got 0'),
-    ({'hydraulics': {'initial_force_balance': 'yes'}},
-     "cosimulation.hydraulics.initial_force_balance: must be true or false, got 'yes'"),
+    ({'hydraulics': {'bore': [0.05]}},
+     'cosimulation.hydraulics.bore: must be a number, a boolean or a string (a hydraulic FMU parameter), got [0.05]'),
     ({'valve_command': {'type': 'sine', 'amplitude': 1.2, 'frequency': 1.0}},
      'cosimulation.valve_command: the valve command must stay in [-1, 1], got 1.0'),
     ({'step': 10.0}, 'cosimulation.step: must not exceed solver.end_time = 2.4 s, got 10.0'),
@@ -269,27 +275,40 @@ def test_messages_show_plain_numbers_not_numpy_reprs():
     ({'stabilize': True}, 'cosimulation.stabilize: unknown key'),
 ])
 def test_cosimulation_table_is_checked_at_load(change, message):
-    import tomllib
-    with open(MODELS / 'tyrolean_weir_coarse.toml', 'rb') as fh:
-        d = tomllib.load(fh)
-    assert load_scene(d).cosimulation['hydraulics'] == {'initial_force_balance': True}
-    d['cosimulation'].update(change)
+    assert load_scene(weir_data()).cosimulation['hydraulics'] == {'initial_force_balance': True}
     with pytest.raises(SceneError) as err:
-        load_scene(d)
+        load_scene(weir_data(**change))
     assert str(err.value).startswith(message), str(err.value)
 
 
-def test_the_mechanism_fmus_load_keeps_hydraulic_values_unchecked_and_never_loads_coolprop():
-    """load_scene(..., check_hydraulics=False) (what the mechanism FMU calls: it never uses the hydraulics table)
-    keeps the table's values as written, misspelt names included, and does not import CoolProp, whose fluid
-    library costs seconds per process; the default load refuses the misspelt name (test above)."""
+@pytest.mark.parametrize('hydraulics, message', [
+    ({'initial_presure_a': 7e5}, 'cosimulation.hydraulics.initial_presure_a: unknown hydraulic parameter'),
+    ({'initial_pressure_a': -7e5}, 'cosimulation.hydraulics.initial_pressure_a: must be > 0, got -700000.0'),
+    ({'initial_pressure_a': '7 bar'}, "cosimulation.hydraulics.initial_pressure_a: must be a finite number, got '7 bar'"),
+    ({'fluid': 'Wasser'}, "cosimulation.hydraulics.fluid: unknown CoolProp fluid 'Wasser'"),
+    ({'substeps': 0}, 'cosimulation.hydraulics.substeps: must be an integer >= 1, got 0'),
+    ({'initial_force_balance': 'yes'}, "cosimulation.hydraulics.initial_force_balance: must be true or false, got 'yes'"),
+])
+def test_the_driver_load_checks_the_hydraulic_start_values_as_the_hydraulic_fmu(hydraulics, message):
+    """driver.scene_loading.load_scene (what every driver command calls) refuses what hydraulics.circuit refuses,
+    naming the key; the engine's load keeps the values as written (next test)."""
+    assert load_checked_scene(weir_data()).cosimulation['hydraulics'] == {'initial_force_balance': True}
+    with pytest.raises(SceneError) as err:
+        load_checked_scene(weir_data(hydraulics=hydraulics))
+    assert str(err.value).startswith(message), str(err.value)
+
+
+def test_the_engines_load_keeps_hydraulic_values_unchecked_and_never_loads_the_hydraulics():
+    """flexmbs.scene.load_scene (what the mechanism FMU calls: it never uses the hydraulics table) keeps the
+    table's values as written, misspelt names included, and imports neither the hydraulics package nor CoolProp,
+    whose fluid library costs seconds per process; the driver's load refuses the misspelt name (test above)."""
     import os
     import subprocess
     import sys
     code = ("import sys, tomllib; from flexmbs.scene import load_scene\n"
             f"d = tomllib.load(open({str(MODELS / 'tyrolean_weir_coarse.toml')!r}, 'rb'))\n"
             "d['cosimulation']['hydraulics']['initial_presure_a'] = 1.0\n"
-            "print(load_scene(d, check_hydraulics=False).cosimulation['hydraulics'], 'CoolProp' in sys.modules)")
+            "print(load_scene(d).cosimulation['hydraulics'], 'hydraulics' in sys.modules, 'CoolProp' in sys.modules)")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True,
                          cwd=MODELS.parent, env=dict(os.environ, PYTHONPATH=f'{MODELS.parent}:{MODELS.parent / "fmu_src"}'))
-    assert out.stdout.split() == ["{'initial_force_balance':", "True,", "'initial_presure_a':", "1.0}", 'False']
+    assert out.stdout.split() == ["{'initial_force_balance':", "True,", "'initial_presure_a':", "1.0}", 'False', 'False']

@@ -23,7 +23,8 @@ from driver.load_cases import case_scene
 from driver.optimize import CoupledEvaluator, LoadCaseEvaluator, optimise
 from driver.runner import DaskRunner, SerialRunner
 from driver.study import parse_parameter, run_study, samples
-from flexmbs.scene import SceneError, load_scene
+from driver.scene_loading import load_scene
+from flexmbs.scene_schema import SceneError
 
 SCENE = 'models/tyrolean_weir_coarse_cases.toml'
 END_TIME = 0.04

@@ -78,3 +78,19 @@ def test_cosim_runs_a_scene_file_given_by_path(tmp_path):
                           '--no-plot', '--out', str(tmp_path / 'out')], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert (tmp_path / 'out' / 'my_lever_cosim.csv').is_file()
+
+
+@pytest.mark.parametrize('command', ['cosim', 'simulate'])
+def test_a_scene_with_a_bad_hydraulic_parameter_is_refused_at_load_naming_the_key(tmp_path, command):
+    """The engine carries `[cosimulation] hydraulics` as data; the driver's load checks it as the hydraulic FMU
+    does (driver/scene_loading.py) before any build or step."""
+    import subprocess
+    import sys
+    scene = write(tmp_path, 'bad_bore', **{'hydraulics = { initial_force_balance = true }':
+                                           'hydraulics = { initial_force_balance = true, bore = -0.05 }'})
+    args = ['--scene', str(scene)] if command == 'cosim' else [str(scene)]
+    out = subprocess.run([sys.executable, '-m', 'driver', command, *args, '--no-plot', '--out', str(tmp_path / 'out')],
+                         cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 2, out.stderr
+    assert 'cosimulation.hydraulics.bore: must be > 0, got -0.05' in out.stderr, out.stderr
+    assert not (tmp_path / 'out').exists()

@@ -2,7 +2,7 @@
 
 The nodal elastic coordinates q_f (after the reference condition) are split into the
 boundary set b, the FE DOFs the markers of joints, actuator ends and forces read and the
-translations of output nodes (`scene.Scene._interface_dofs`; the reference node is clamped
+translations of output nodes (`scene.interface_dofs`; the reference node is clamped
 already), and the interior set i.
 Craig & Bampton (1968):
 
@@ -37,7 +37,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from .invariants import Invariants
+from .invariants import Invariants, compute_invariants, reduction_matrix
 
 METHODS = ('craig_bampton',)
 
@@ -76,11 +76,6 @@ def boundary_coordinates(keep, dofs):
     """Elastic coordinate indices (positions in `keep`, the kept FE DOFs) of the FE DOFs `dofs`, in the
     order of `keep`; DOFs not in `keep` (the clamped reference node's) are left out."""
     return np.flatnonzero(np.isin(keep, dofs))
-
-
-def available_modes(nf, boundary):
-    """Number of fixed-interface modes a body has: its interior elastic coordinates."""
-    return nf - len(boundary)
 
 
 def craig_bampton(K, M, boundary, modes, reference=None):
@@ -171,3 +166,34 @@ def interface_columns(rows):
     if not np.any(rows):
         return -np.ones(len(rows), dtype=int)
     return None
+
+
+class TrackedReduction:
+    """The Craig–Bampton reduction of one flexible body for any design: boundary `interface_dofs` (FE DOFs,
+    the reference node's left out), `reduction.modes` fixed-interface modes tracked to those of the first
+    design it is built for (the scene's start design; module docstring)."""
+
+    def __init__(self, reduction, reference_node, interface_dofs):
+        self.modes, self.reference_node, self.interface_dofs = reduction.modes, reference_node, interface_dofs
+        self.reference = None
+
+    def basis(self, mesh):
+        """The CraigBamptonBasis of the body's mesh; the first call sets the reference modes."""
+        return self._basis(mesh)[0]
+
+    def reduced(self, mesh):
+        """Reduced invariants of the body's mesh (`reduce_invariants`) and its basis BΦ over the FE DOFs."""
+        basis, nodal, keep = self._basis(mesh)
+        full = full_basis(basis.Phi, keep, mesh.n_dof)
+        return reduce_invariants(nodal, basis.Phi, full[mesh.element_dofs]), full
+
+    def _basis(self, mesh):
+        """The basis, the nodal invariants and the FE DOFs of the elastic coordinates (all but the clamped
+        reference node's)."""
+        nodal = compute_invariants(mesh, self.reference_node)
+        keep = reduction_matrix(mesh.n_dof, mesh.node_dofs(self.reference_node))[1]
+        basis = craig_bampton(nodal.K, nodal.Mff, boundary_coordinates(keep, self.interface_dofs), self.modes,
+                              self.reference)
+        if self.reference is None:
+            self.reference = basis.modes
+        return basis, nodal, keep
