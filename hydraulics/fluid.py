@@ -108,11 +108,6 @@ class Fluid:
         """Liquid density rho(p, T) by a p-T flash (initialisation only)."""
         return self._property(CP.PT_INPUTS, p, temperature, CP.iDmass, CP.iP, CP.iT)
 
-    def isothermal_bulk_modulus(self, p: float, temperature: float) -> float:
-        """Liquid isothermal bulk modulus K_T = rho (dp/drho)_T [Pa]."""
-        self._state.update(CP.PT_INPUTS, p, temperature)
-        return 1.0 / self._state.isothermal_compressibility()
-
 
 class AirMixture:
     """Liquid with an entrained free-air mass fraction x_a (constant: air travels with the liquid).
@@ -133,15 +128,3 @@ class AirMixture:
         air = alpha0 * self.rho_a0
         #: air mass fraction x_a = alpha0 rho_a0 / (alpha0 rho_a0 + (1 - alpha0) rho_l0)
         self.air_mass_fraction = air / (air + (1.0 - alpha0) * self.rho_l0)
-
-    def bulk_modulus(self, p: float) -> float:
-        """Effective bulk modulus K = rho (dp/drho) of the mixture at p [Pa] (reporting, floats)."""
-        xa = value(self.air_mass_fraction)
-        T = value(self.temperature)
-        rho_l = value(self.fluid.liquid_density(p, T))
-        k_l = self.fluid.isothermal_bulk_modulus(p, T)
-        rho_a = value(self.rho_a0) * (p / value(self.p0)) ** (1.0 / self.n)
-        # -dv/dp = (1-x_a)/(rho_l K_l) + x_a/(n p rho_a);  K = v / (-dv/dp)
-        v = (1.0 - xa) / rho_l + xa / rho_a
-        dvdp = (1.0 - xa) / (rho_l * k_l) + xa / (self.n * p * rho_a)
-        return v / dvdp

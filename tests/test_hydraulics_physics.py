@@ -127,16 +127,6 @@ def test_small_dead_volumes_with_relief_switching():
     assert np.abs(diff).max() < 0.05 and np.sqrt(np.mean(diff ** 2)) < 0.01
 
 
-def test_effective_bulk_modulus_of_the_air_mixture():
-    """The library's K_eff matches the independent one; air softens at low pressure only."""
-    par = CircuitParameters()
-    mix = HydraulicCylinder(par).mixture
-    for p in (2e5, 1e6, 1e7, 1.5e7):
-        assert mix.bulk_modulus(p) == pytest.approx(bulk_modulus(p, par), rel=1e-6)
-    k_liquid = 1 / PropsSI("isothermal_compressibility", "P", 1.5e7, "T", par.temperature, par.fluid)
-    assert mix.bulk_modulus(1e5) < 0.05 * k_liquid < mix.bulk_modulus(1.5e7)
-
-
 def test_interface_stiffness_at_rest_is_the_hydraulic_spring():
     """Instantaneous dF/dx at fixed masses = -(K_A A_A^2 / V_A + K_B A_B^2 / V_B); dF/dv = -(F_c/v_s + b)."""
     par = CircuitParameters(initial_pressure_a=1e7, initial_pressure_b=5e6)
