@@ -55,7 +55,7 @@ from flexmbs.fe.mesh import BeamMesh, Material
 from flexmbs.fe.sections import make_section
 from flexmbs.integrator import GeneralizedAlpha, alpha_parameters
 from flexmbs.invariants import compute_invariants, reduction_matrix
-from flexmbs.kinematics import rotation_homogeneous
+from flexmbs.compiled import kernels
 from flexmbs.model import Model
 
 warnings.filterwarnings('ignore', category=DeprecationWarning, module='exudyn')
@@ -124,7 +124,7 @@ class Ours:
         self.newton_per_step = st.newton_iterations / n
         self.jac_per_step = (self.n_jac - j0) / n
         q = st.q
-        tip = q[self.body.R_idx] + rotation_homogeneous(q[self.body.p_idx]) @ (self.mesh.nodes[self.tip]
+        tip = q[self.body.R_idx] + kernels.rotation_homogeneous(q[self.body.p_idx]) @ (self.mesh.nodes[self.tip]
                                                                                + q[self.tip_idx])
         return wall, n, tip
 

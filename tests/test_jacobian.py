@@ -12,7 +12,7 @@ import pytest
 from flexmbs.fe.mesh import BeamMesh, Material
 from flexmbs.fe.sections import make_section
 from flexmbs.functions import Sine
-from flexmbs.kinematics import rotation_homogeneous
+from flexmbs.compiled import kernels
 from flexmbs.model import Model, euler_parameters
 
 
@@ -28,7 +28,7 @@ def mixed_model():
     m.add_flexible_body('beam', mesh, reference_node=0, orientation=euler_parameters((1, 1, 0), 0.3),
                         rayleigh=(0.1, 1e-3), geometric_stiffening=True)
     m.add_revolute('pin', 'ground', 'beam', (0, 0, 0), (0, 1, 0), angle=Sine(amplitude=0.2, frequency=1.0))
-    A0, R0 = rotation_homogeneous(m.placed['beam'].p0), m.placed['beam'].R0
+    A0, R0 = kernels.rotation_homogeneous(m.placed['beam'].p0), m.placed['beam'].R0
     tip, mid = R0 + A0 @ nodes[-1], R0 + A0 @ nodes[2]
     m.add_rigid_body('mass', 1.0, np.diag([0.01, 0.02, 0.03]), com=(0.01, 0.02, 0.0), position=tip,
                      orientation=euler_parameters((0, 0, 1), 0.4))

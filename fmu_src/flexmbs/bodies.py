@@ -34,7 +34,6 @@ import numpy as np
 import scipy.sparse as sp
 
 from .compiled import kernels
-from .kinematics import cross
 from .numerics import sum_by
 from .reduction import interface_columns
 
@@ -240,7 +239,7 @@ class Body:
         inv = self.inv
         t, Iqf = self._velocity_terms(q, qd)
         Rd, w, qf, qfd = qd[self.R_idx], t.w, q[self.f_idx], qd[self.f_idx]
-        kin = (0.5 * inv.m * Rd @ Rd + Rd @ (t.A @ (cross(w, t.St) + t.Std)) + 0.5 * w @ t.Ith @ w
+        kin = (0.5 * inv.m * Rd @ Rd + Rd @ (t.A @ (kernels.cross(w, t.St) + t.Std)) + 0.5 * w @ t.Ith @ w
                + w @ Iqf + 0.5 * qfd @ (inv.Mff @ qfd))
         grav = -self.gravity @ (inv.m * q[self.R_idx] + t.A @ t.St)
         elastic = 0.5 * qf @ (inv.K @ qf)
@@ -255,8 +254,8 @@ class Body:
         inv = self.inv
         t, Iqf = self._velocity_terms(q, qd)
         A, Rd, w, St = t.A, qd[self.R_idx], t.w, t.St
-        P = inv.m * Rd + A @ (cross(w, St) + t.Std)
-        H = cross(q[self.R_idx], P) + A @ (cross(St, A.T @ Rd) + t.Ith @ w + Iqf)
+        P = inv.m * Rd + A @ (kernels.cross(w, St) + t.Std)
+        H = kernels.cross(q[self.R_idx], P) + A @ (kernels.cross(St, A.T @ Rd) + t.Ith @ w + Iqf)
         return P, H
 
     def stresses(self, inv, q):

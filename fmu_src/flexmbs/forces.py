@@ -24,7 +24,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .compiled import kernels
-from .kinematics import d_rot_transpose_times, gbar, gbar_transpose_jacobian, rotation_homogeneous
 
 
 class _VectorOfTime:
@@ -78,11 +77,11 @@ class BodyTorque:
         """−∂Q/∂q of Q_p = Ḡᵀ Aᵀ τ, Q_ψ = Aᵀ τ (the residual part is `kernels.applied_forces_add`)."""
         tau = self._value(t)
         p = q[self.body.p_idx]
-        tb = rotation_homogeneous(p).T @ tau
+        tb = kernels.rotation_homogeneous(p).T @ tau
         n = len(self.idx)
         Jq = np.zeros((n, n), dtype=q.dtype)
-        dtb = d_rot_transpose_times(p, tau)
-        Jq[:4, :4] = -(gbar_transpose_jacobian(tb) + gbar(p).T @ dtb)
+        dtb = kernels.d_rot_transpose_times(p, tau)
+        Jq[:4, :4] = -(kernels.gbar_transpose_jacobian(tb) + kernels.gbar(p).T @ dtb)
         if self.node_rot_idx is not None:
             Jq[4:, :4] = -dtb
         return Jq, None

@@ -24,7 +24,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .compiled import kernels
-from .kinematics import skew
 
 N_LOCAL = kernels.N_LOCAL
 _EXT = 7          # appended coordinates: identity quaternion (4) + zeros (3)
@@ -49,7 +48,7 @@ class Marker:
                 raise ValueError(f"marker '{name}': axis vector must be non-zero")
             self.y0 = self.y0 / n
         self.elastic_idx = None if elastic_idx is None else np.asarray(elastic_idx, dtype=int)
-        self.L = np.zeros((3, 3)) if elastic_idx is None else (np.eye(3) if kind == 'point' else -skew(self.y0))
+        self.L = np.zeros((3, 3)) if elastic_idx is None else (np.eye(3) if kind == 'point' else -kernels.skew(self.y0))
 
 
 @dataclass

@@ -11,9 +11,9 @@ import numpy as np
 
 from . import joints as J
 from .bodies import Body
+from .compiled import kernels
 from .forces import Actuator, BodyTorque, PointForce
 from .invariants import compute_invariants, reduction_matrix, rigid_invariants
-from .kinematics import gbar, rotation_homogeneous
 from .markers import Marker
 from .system import System
 
@@ -39,7 +39,7 @@ def perpendicular_pair(a):
 def node_at_point(nodes, position, orientation, point, body_name, tol=1e-6):
     """Index of the node (body-frame `nodes`) at a global point of a flexible body placed at
     `position` with Euler parameters `orientation` (ValueError if none)."""
-    local = rotation_homogeneous(orientation).T @ (np.asarray(point, float) - position)
+    local = kernels.rotation_homogeneous(orientation).T @ (np.asarray(point, float) - position)
     d = np.linalg.norm(nodes - local, axis=1)
     i = int(np.argmin(d))
     if d[i] > tol * max(1.0, np.max(np.abs(nodes))):
@@ -124,7 +124,7 @@ class Model:
         if pl is None:
             m = Marker(label, kind, v)
         else:
-            A0 = rotation_homogeneous(pl.p0)
+            A0 = kernels.rotation_homogeneous(pl.p0)
             local = A0.T @ (v - pl.R0) if kind == 'point' else A0.T @ v
             eidx = None
             if pl.body.is_flexible:
@@ -251,9 +251,9 @@ class Model:
         for pl in self.placed.values():
             b = pl.body
             q0[b.R_idx], q0[b.p_idx] = pl.R0, pl.p0
-            A0 = rotation_homogeneous(pl.p0)
+            A0 = kernels.rotation_homogeneous(pl.p0)
             w_body = A0.T @ pl.w0
             # Ṙ of the frame origin; ṗ = ¼ Ḡᵀ ω̄ = ½ Ēᵀ ω̄ (|p| = 1)
             qd0[b.R_idx] = pl.v0
-            qd0[b.p_idx] = 0.25 * gbar(pl.p0).T @ w_body
+            qd0[b.p_idx] = 0.25 * kernels.gbar(pl.p0).T @ w_body
         return system, q0, qd0

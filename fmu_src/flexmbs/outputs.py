@@ -8,7 +8,7 @@ stepper's direct-differentiation state (`stepper.tangents`: ∇q, ∇q̇, ∇λ)
 """
 import numpy as np
 
-from .kinematics import d_rot_times, rotation_homogeneous
+from .compiled import kernels
 from .responses import StressOperator, element_peak_stress
 
 _XYZ = ('x', 'y', 'z')
@@ -53,14 +53,14 @@ class NodePosition(_NodeOutput):
 
     def values(self, stepper, built):
         q = stepper.q
-        return q[self.body.R_idx] + rotation_homogeneous(q[self.body.p_idx]) @ (self.x0 + self.displacement(q))
+        return q[self.body.R_idx] + kernels.rotation_homogeneous(q[self.body.p_idx]) @ (self.x0 + self.displacement(q))
 
     def tangents(self, stepper, built):
         """∇r = ∇R + ∂(A ū)/∂p ∇p + A ∇u."""
         q, dq, b = stepper.q, stepper.tangents.dq, self.body
         p = q[b.p_idx]
-        return (dq[:, b.R_idx] + dq[:, b.p_idx] @ d_rot_times(p, self.x0 + self.displacement(q)).T
-                + self.displacement_tangents(dq) @ rotation_homogeneous(p).T)
+        return (dq[:, b.R_idx] + dq[:, b.p_idx] @ kernels.d_rot_times(p, self.x0 + self.displacement(q)).T
+                + self.displacement_tangents(dq) @ kernels.rotation_homogeneous(p).T)
 
 
 class NodeDisplacement(_NodeOutput):
@@ -172,7 +172,7 @@ def node_positions(body, q):
         u[free] = q[body.elastic_map[free]]
     else:
         u = body.basis @ q[body.f_idx]
-    return q[body.R_idx] + (body.mesh.nodes + u.reshape(-1, 6)[:, :3]) @ rotation_homogeneous(q[body.p_idx]).T
+    return q[body.R_idx] + (body.mesh.nodes + u.reshape(-1, 6)[:, :3]) @ kernels.rotation_homogeneous(q[body.p_idx]).T
 
 
 KINDS = {c.kind: c for c in (NodePosition, NodeDisplacement, BodyPosition, JointReaction, ActuatorState,
