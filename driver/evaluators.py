@@ -62,7 +62,7 @@ class CoupledEvaluator:
     def __init__(self, scene, stress_limit, ks_rho, mechanism_start=None, hydraulic_start=None, end_time=None,
                  fmus=None, keep_instances=False, step=None, progress=None):
         from driver.fmus import build_pair
-        from flexmbs.scene import SceneError
+        from flexmbs.scene_schema import SceneError
         self.scene, self.stress_limit, self.ks_rho = scene, stress_limit, ks_rho
         self.mechanism_start = dict(mechanism_start or {})
         self.hydraulic_start = dict(hydraulic_start or {})

@@ -1,4 +1,6 @@
-"""The scene a command runs: a scene argument as a file (`resolve_scene`) and whether the scene runs coupled
+"""The scene a command runs: a scene argument as a file (`resolve_scene`), its load with every check a coupled run
+makes (`load_scene`: the engine's, then the hydraulic cylinder's of the scene's hydraulic start values, so that
+every command refuses a scene the coupled run would refuse, naming the key) and whether it runs coupled
 (`has_cosimulation_input`)."""
 from pathlib import Path
 
@@ -20,3 +22,18 @@ def resolve_scene(scene):
 def has_cosimulation_input(scene):
     """The scene has an actuator driven by a co-simulation master (`input = true`)."""
     return any(f.kind == 'actuator' and getattr(f, 'is_input', False) for f in scene.forces)
+
+
+def load_scene(source):
+    """The scene of a TOML file path or a parsed dict (`flexmbs.scene.load_scene`), its hydraulic parameter tables
+    checked; a SceneError names the key, e.g. ``cosimulation.hydraulics.bore: must be > 0, got -0.05``."""
+    from flexmbs.scene import load_scene as load_mechanism_scene
+    from flexmbs.scene_schema import SceneError
+    from hydraulics.circuit import ParameterError, check_parameters      # loads CoolProp's fluids: only here
+    scene = load_mechanism_scene(source)
+    for path, values in scene.hydraulic_tables():
+        try:
+            check_parameters(values)
+        except ParameterError as exc:
+            raise SceneError(f"{path}.{exc}") from None
+    return scene

@@ -55,7 +55,8 @@ def plot(result, path):
 
 def run(args):
     from flexmbs.integrator import SolverError
-    from flexmbs.scene import SceneError, load_scene
+    from driver.scenes import load_scene
+    from flexmbs.scene_schema import SceneError
     from flexmbs.simulation import simulate
 
     path = resolve_scene(args.scene)
