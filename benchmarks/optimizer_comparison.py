@@ -4,19 +4,20 @@
                                                          [--cache DIR]
 
 Every method minimises m(d)/m(d0) subject to KS_e(d)/σ_lim − 1 ≤ 0 for every element, on the design scaled
-to [0, 1] (driver/optimize.py::scaled_responses), from the scene's start design, with the values and gradients
+to [0, 1] (driver/optimisers.py::scaled_responses), from the scene's start design, with the values and gradients
 of `CoupledEvaluator(scene, 100e6, 100.0)` (the two FMUs through the master at the scene's own step and
 coupling, models/tyrolean_weir_coarse.toml: H = h = 2.5 ms, 2 corrections, static start).  Each stops by the
-driver's rule (driver/optimize.py::settled: feasible within 0.5 %, max |Δx| < 0.02, mass change < 0.1 %) or
+driver's rule (driver/optimisers.py::settled: feasible within 0.5 %, max |Δx| < 0.02, mass change < 0.1 %) or
 after 20 iterates (the start included):
 
-* mma, mma_move01, mma_asyinit02: `driver.optimize.optimise` (mmapy `mmasub`, a0 = 1, a = 0, c = 1000,
-  d = 1) with today's move limit 0.2, with move 0.1, with the initial asymptotes at 0.2 instead of 0.5
-  of the (scaled) range;
+* mma, mma_move01, mma_asyinit02: `driver.optimisers.optimise(method='mma')` (mmapy `mmasub`, a0 = 1, a = 0,
+  c = 1000, d = 1) with the former default move limit 0.2, with move 0.1, with the initial asymptotes at 0.2
+  instead of 0.5 of the (scaled) range;
 * gcmma: mmapy `gcmmasub` (Svanberg 2007: `asymp`, then inner iterations `raaupdate` until the approximation
   is conservative at the trial point, `concheck`); every trial point is one more evaluation, counted;
-* slsqp: scipy.optimize.minimize(method='SLSQP') on the same scaled problem, gradients from the evaluator;
-  the driver's rule is checked in its callback.
+* slsqp: `driver.optimisers.optimise(method='slsqp')`, the driver's default: scipy.optimize.minimize
+  (method='SLSQP') on the same scaled problem, gradients from the evaluator, the driver's rule checked in its
+  callback.
 
 Evaluations are cached by the exact design vector (and, with --cache, on disk: a restarted run repeats
 none), so a design two methods share (the start) runs once; `evaluations` counts the distinct designs a
@@ -24,7 +25,7 @@ method asked for, as if it ran alone.  A replay from the disk cache (--cached-on
 bit for bit: the MMA and GCMMA runs replay, SLSQP's iterates differ in the last bits between processes (its
 replay is cut; a second live run gave the same row).  KKT residual of the final design: mmapy `kktcheck` with
 the multipliers of the MMA subproblem solved at that design with its gradients (the same for every method),
-and the NNLS residual of driver/optimize.py::kkt_residual (relative to |∇f|).
+and the NNLS residual of driver/optimisers.py::kkt_residual (relative to |∇f|).
 
 `--scene` names the shipped scene (default the coarse weir; the full weir's files carry its name:
 optimizer_comparison_tyrolean_weir.*).  Writes benchmarks/results/optimizer_comparison.{txt,json} after every method (rows of earlier runs of other
@@ -46,7 +47,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / 'fmu_src'), str(ROOT)]
 
 from driver.evaluators import CoupledEvaluator, Evaluation  # noqa: E402
-from driver.mma_loop import kkt_residual, optimise, scaled_responses, settled  # noqa: E402
+from driver.optimisers import kkt_residual, optimise, scaled_responses, settled  # noqa: E402
 from flexmbs.scene import load_scene  # noqa: E402
 
 DEFAULT_SCENE = 'tyrolean_weir_coarse'
@@ -55,10 +56,10 @@ STRESS_LIMIT, KS_RHO = 100e6, 100.0
 #: iterates per method, the start included
 MAX_ITER = 20
 #: the driver's stopping tolerances (optimise's defaults)
-XTOL, FTOL, CTOL = 2e-2, 1e-3, 5e-3
+XTOL, FTOL, CTOL, KKT_TOL = 2e-2, 1e-3, 5e-3, 1e-2
 #: acceptance rules of the default (issue 24): iterates, infeasibility after the fifth iterate, final infeasibility
 MAX_ITERATES, LATE_VIOLATION, FINAL_VIOLATION = 12, 0.01, 0.005
-#: MMA's subproblem constants (driver/optimize.py)
+#: MMA's subproblem constants (driver/optimisers.py)
 A0, C, D = 1.0, 1000.0, 1.0
 
 
@@ -147,15 +148,11 @@ def iterate_entry(number, design, ev):
     return dict(iteration=number, design=list(map(float, design)), mass=ev.mass, max_constraint=float(ev.ks.max()))
 
 
-def run_mma(scene, evaluate, iterates, **mma):
-    """driver.optimize.optimise with these mmasub settings (each of its evaluations is an iterate, appended to
-    `iterates`): (final design, reason)."""
-    def evaluate_iterate(design):
-        ev = evaluate(design)
-        iterates.append(iterate_entry(len(iterates) + 1, design, ev))
-        return ev
-
-    result = optimise(scene, evaluate_iterate, max_iter=MAX_ITER, xtol=XTOL, ftol=FTOL, ctol=CTOL, report=print, **mma)
+def run_driver(scene, evaluate, iterates, **settings):
+    """driver.optimisers.optimise with these settings (method and MMA's), its iterates appended to `iterates`:
+    (final design, reason)."""
+    result = optimise(scene, evaluate, max_iter=MAX_ITER, xtol=XTOL, ftol=FTOL, ctol=CTOL, kkt_tol=KKT_TOL, report=print, **settings)
+    iterates.extend({key: h[key] for key in ('iteration', 'design', 'mass', 'max_constraint')} for h in result.history)
     return result.design, result.reason
 
 
@@ -196,48 +193,20 @@ def run_gcmma(scene, evaluate, iterates):
         f_prev, xold2, xold1, x = f0, xold1, x, xtrial
         f0, df0, g, dg, ev = problem.responses(x)
         problem.iterate(x)
-        if settled(g, np.abs(x - xold1).max(), f0, f_prev, XTOL, FTOL, CTOL):
-            reason = 'design and objective changes below tolerance, constraints satisfied'
+        kkt = kkt_residual(scene, problem.design(x), ev, CTOL)
+        if settled(g, np.abs(x - xold1).max(), f0, f_prev, kkt, XTOL, FTOL, CTOL, KKT_TOL):
+            reason = 'design and objective changes below tolerance, constraints satisfied, first-order optimal'
             break
     return problem.design(x), f'{reason}; {trials} trial points in {outer} outer iterations'
 
 
-def run_slsqp(scene, evaluate, iterates):
-    """scipy SLSQP on the scaled problem (bounds [0, 1], 1 − KS_e ≥ 0), stopped by the driver's rule in its
-    callback or after MAX_ITER iterates."""
-    from scipy.optimize import minimize
-    problem = ScaledProblem(scene, evaluate, iterates)
-    problem.iterate(problem.x0)
-    last = dict(x=problem.x0.copy(), f0=problem.responses(problem.x0)[0])
-    stop = dict(reason=None)
-
-    def callback(intermediate_result):
-        x = np.asarray(intermediate_result.x, dtype=float).copy()
-        problem.iterate(x)
-        f0, _, g, _, _ = problem.responses(x)
-        print(f'  slsqp iterate {len(problem.history)}: f0 {f0:.5f}, max g {g.max():+.4f}', flush=True)
-        done = settled(g, np.abs(x - last['x']).max(), f0, last['f0'], XTOL, FTOL, CTOL)
-        last.update(x=x, f0=f0)
-        if done:
-            stop['reason'] = 'design and objective changes below tolerance, constraints satisfied'
-            raise StopIteration
-
-    res = minimize(lambda x: problem.responses(x)[:2], problem.x0, jac=True, method='SLSQP',
-                   bounds=[(0.0, 1.0)] * len(problem.x0),
-                   constraints=[dict(type='ineq', fun=lambda x: -problem.responses(x)[2],
-                                     jac=lambda x: -problem.responses(x)[3])],
-                   callback=callback, options=dict(maxiter=MAX_ITER - 1, ftol=1e-12))
-    if not np.array_equal(res.x, last['x']):                # SLSQP ended on a point its callback did not see
-        problem.iterate(res.x)
-    return problem.design(res.x), stop['reason'] or f'scipy: {res.message}'
-
-
 METHODS = {
-    'mma': ('mmasub, move 0.2 (today)', lambda s, e, i: run_mma(s, e, i, move=0.2)),
-    'mma_move01': ('mmasub, move 0.1', lambda s, e, i: run_mma(s, e, i, move=0.1)),
-    'mma_asyinit02': ('mmasub, move 0.2, asyinit 0.2', lambda s, e, i: run_mma(s, e, i, move=0.2, asyinit=0.2)),
+    'mma': ('mmasub, move 0.2 (the former default)', lambda s, e, i: run_driver(s, e, i, method='mma', move=0.2)),
+    'mma_move01': ('mmasub, move 0.1', lambda s, e, i: run_driver(s, e, i, method='mma', move=0.1)),
+    'mma_asyinit02': ('mmasub, move 0.2, asyinit 0.2',
+                      lambda s, e, i: run_driver(s, e, i, method='mma', move=0.2, asyinit=0.2)),
     'gcmma': ('gcmmasub', run_gcmma),
-    'slsqp': ('scipy SLSQP', run_slsqp),
+    'slsqp': ('scipy SLSQP', lambda s, e, i: run_driver(s, e, i, method='slsqp')),
 }
 
 

@@ -11,7 +11,7 @@ import sys
 COMMANDS = {
     'simulate': ('driver.simulate', 'run a scene and write its outputs (CSV, NPZ) and a plot'),
     'cosim': ('driver.cosim', 'co-simulate the mechanism and hydraulic FMUs with sensitivities; CSV, plot, SSP'),
-    'optimize': ('driver.optimize', 'minimise the structural mass under KS stress constraints with MMA'),
+    'optimize': ('driver.optimize', 'minimise the structural mass under KS stress constraints (SLSQP or MMA)'),
     'study': ('driver.study', 'design of experiments over design variables and loads: CSV table and plots'),
     'build': ('driver.build_fmus', 'build the FMUs (into $FLEXDESIGN_BUILD_DIR or ~/.cache/flexdesign/fmus)'),
 }

@@ -1,6 +1,6 @@
-"""`python -m driver optimize`: lightweight design by MMA on the semi-analytical design gradients.
+"""`python -m driver optimize`: lightweight design on the semi-analytical design gradients (SLSQP, or MMA).
 
-The problem, MMA's settings and the stopping rule: driver/mma_loop.py (`optimise`).  Each iteration
+The problem, the methods, the choice of the default and the stopping rule: driver/optimisers.py (`optimise`).  Each iteration
 is one simulation with direct-differentiation sensitivities (all design directions), through an
 *evaluator* (driver/evaluators.py): `coupled` runs the two FMUs through the fmpy master (the default
 when the scene has a hydraulic input), `inprocess` runs the library directly; a scene with
@@ -15,7 +15,7 @@ from pathlib import Path
 
 from driver.evaluators import CoupledEvaluator, InProcessEvaluator
 from driver.load_case_evaluator import LoadCaseError, LoadCaseEvaluator
-from driver.mma_loop import optimise
+from driver.optimisers import METHODS, optimise
 from driver.optimize_report import plot_results, summary_line, write_optimum, write_optimum_motion
 from driver.progress import print_progress
 from driver.runner import add_cluster_arguments, make_runner
@@ -32,7 +32,11 @@ def add_arguments(parser):
     parser.add_argument('--stress-limit', type=float, default=100e6, help='stress limit [Pa] (default 100e6)')
     parser.add_argument('--ks-rho', type=float, default=100.0, help='KS aggregation parameter (default 100)')
     parser.add_argument('--max-iter', type=int, default=30, help='iteration limit (default 30)')
-    parser.add_argument('--move', type=float, default=0.2, help='MMA move limit on the scaled design (default 0.2)')
+    parser.add_argument('--optimizer', choices=METHODS, default=METHODS[0],
+                        help=f'{METHODS[0]} (scipy SLSQP, the default: it settles on the weir where MMA wanders, '
+                             f'driver/optimisers.py) or mma (mmapy mmasub)')
+    parser.add_argument('--move', type=float, default=None, help='MMA move limit on the scaled design (default 0.2; '
+                                                                 'with --optimizer mma only)')
     parser.add_argument('--xtol', type=float, default=2e-2, help='stop when max |Δx| (design scaled to [0, 1]) is below '
                                                                  'this (default 0.02) ...')
     parser.add_argument('--ftol', type=float, default=1e-3, help='... and the relative mass change below this '
@@ -137,6 +141,11 @@ def run(args):
                   f"scene file {scene.source}")
         if args.step is not None:
             step_refusal(scene, args)
+        if args.move is not None and args.optimizer != 'mma':
+            raise SceneError(f"--move is MMA's move limit; it has no meaning for --optimizer {args.optimizer} "
+                             f"(add --optimizer mma)")
+        if args.move is not None and not 0.0 < args.move <= 1.0:
+            raise SceneError(f"--move must be in (0, 1] (a fraction of the scaled design range), got {args.move:g}")
         evaluator = make_evaluator(args.evaluator, scene, args)
     except SceneError as exc:
         print(f'error: {exc}', file=sys.stderr)
@@ -144,10 +153,10 @@ def run(args):
     cases = f", load cases {', '.join(c.name for c in scene.load_cases)}" if scene.load_cases else ''
     print(f"optimising {scene.name}: {len(scene.design)} design variables "
           f"({', '.join(v.name for v in scene.design)}), stress limit {args.stress_limit / 1e6:g} MPa, "
-          f"evaluator {type(evaluator).__name__}{cases}")
+          f"evaluator {type(evaluator).__name__}{cases}, optimizer {args.optimizer}")
     try:
-        result = optimise(scene, evaluator, max_iter=args.max_iter, xtol=args.xtol, ftol=args.ftol, ctol=args.ctol,
-                          move=args.move, out=args.out)
+        result = optimise(scene, evaluator, method=args.optimizer, max_iter=args.max_iter, xtol=args.xtol,
+                          ftol=args.ftol, ctol=args.ctol, move=0.2 if args.move is None else args.move, out=args.out)
     except (SolverError, CoSimulationError, CouplingDivergedError, LoadCaseError) as exc:
         print(f'error: the evaluation of a design failed: {exc}\nthe history so far is in {args.out}',
               file=sys.stderr)

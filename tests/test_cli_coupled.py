@@ -177,7 +177,7 @@ def test_optimize_two_iterations_write_a_consistent_result(tmp_path):
     assert history[0]['design'] == lever.start.tolist()
     design = [optimum['design'][v.name]['optimal'] for v in lever.design]
     lever.check_design(design)                                               # within the bounds
-    assert history[1]['design'] != history[0]['design']                     # MMA moved the design
+    assert history[1]['design'] != history[0]['design']                     # the optimiser moved the design
     assert optimum['optimal_mass'] == history[-1]['mass'] and optimum['iterations'] == 2
     for png in ('ks_per_element.png', 'convergence.png', 'mechanism_stress.png'):
         assert (out / png).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
@@ -199,6 +199,15 @@ def test_a_failing_co_simulation_is_one_message_and_frees_both_fmus(tmp_path, co
     assert message in proc.stderr
     assert 'Traceback' not in proc.stderr
     assert list(temporary.iterdir()) == []
+
+
+def test_optimize_refuses_an_mma_move_limit_for_another_optimizer(tmp_path):
+    scene = short_lever(tmp_path, 'valve_command = 1.0')
+    proc = run_driver('optimize', str(scene), '--move', '0.1', '--out', str(tmp_path / 'out'))
+    assert proc.returncode == 2 and "--move is MMA's move limit" in proc.stderr and '--optimizer mma' in proc.stderr
+    proc = run_driver('optimize', str(scene), '--optimizer', 'mma', '--move', '0', '--out', str(tmp_path / 'out'))
+    assert proc.returncode == 2 and '--move must be in (0, 1]' in proc.stderr
+    assert not (tmp_path / 'out').exists()
 
 
 def test_optimize_rejects_a_misspelt_hydraulic_parameter_before_building(tmp_path):

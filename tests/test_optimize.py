@@ -10,7 +10,7 @@
   another temperature, the derivative along one direction that moves all 8 variables at
   once (p_j = ±d0_j, alternating signs), which a wrong column would show unless it is
   below 1e-6 of that directional derivative.
-* A coarse optimisation converges to a feasible design lighter than a fully stressed
+* A coarse optimisation, by each method (SLSQP, the default, and MMA), converges to a feasible design lighter than a fully stressed
   start that violates the limit, which meets the first-order (KKT) conditions with the
   gradients of its last evaluation, and writes its history.
 
@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from driver.evaluators import CoupledEvaluator
-from driver.mma_loop import kkt_residual, optimise, write_history
+from driver.optimisers import METHODS, kkt_residual, optimise, write_history
 from flexmbs.scene import load_scene
 
 TIGHT_MECHANISM = {'solver.newton_tol': 1e-14}
@@ -100,16 +100,18 @@ def test_coupled_gradients_match_central_differences(fd_case, label):
     assert max(worst.values()) <= 1e-6, worst
 
 
-def test_coarse_optimisation_reaches_a_lighter_feasible_design(coarse, tmp_path):
+@pytest.mark.parametrize('method', [pytest.param(m, marks=pytest.mark.xdist_group(f'optimize_{m}')) for m in METHODS])
+def test_coarse_optimisation_reaches_a_lighter_feasible_design(coarse, tmp_path, method):
     ev = CoupledEvaluator(coarse, 100e6, 100.0, step=STEP)
     lines = []
-    result = optimise(coarse, ev, max_iter=20, out=tmp_path, report=lines.append)
+    result = optimise(coarse, ev, method=method, max_iter=20, out=tmp_path, report=lines.append)
     first, last = result.history[0], result.history[-1]
     assert result.converged, lines
     assert last['max_constraint'] <= 1.005                       # KS ≤ 100 MPa within 0.5 %
     assert first['max_constraint'] > 1.05                        # the start violates the limit ...
     assert last['mass'] < first['mass']                          # ... and the optimum is lighter
-    assert kkt_residual(coarse, result.design, result.evaluation) <= 1e-6   # a first-order optimum
+    # a first-order optimum: MMA's last step is one to its KKT point, SLSQP stops within the rule's 1e-2
+    assert kkt_residual(coarse, result.design, result.evaluation) <= {'mma': 1e-6, 'slsqp': 1e-2}[method]
     bodies = {b for (b, _), k in zip(result.evaluation.labels, result.evaluation.ks) if k > 0.99}
     assert bodies == {'trash_rack', 'cleaning_rack'}             # active in both flexible bodies
     hist = json.loads((tmp_path / 'history.json').read_text())

@@ -22,7 +22,7 @@ from driver.cli import main
 from driver.evaluators import CoupledEvaluator
 from driver.load_case_evaluator import LoadCaseEvaluator
 from driver.load_cases import case_scene
-from driver.mma_loop import optimise
+from driver.optimisers import optimise
 from driver.runner import DaskRunner, SerialRunner
 from driver.study import parse_parameter, run_study, samples
 from driver.scenes import load_scene
