@@ -47,16 +47,22 @@ def speed_arguments(p):
                                                          'median is reported')
     p.add_argument('--quick', action='store_true', help='a tenth of the simulated time')
     p.add_argument('--skip-compile', action='store_true', help='do not measure the compile into an empty cache')
-    p.add_argument('--worker', nargs=3, help=argparse.SUPPRESS)
+    p.add_argument('--scenes-at', metavar='REV', help="run the scene files (models/, and the weir's servo drive of "
+                   "benchmarks/weir_mesh_convergence.py) of this git revision on every engine, e.g. to repeat a "
+                   "comparison made before the scenes changed (default: this tree's)")
+    p.add_argument('--worker', nargs=4, help=argparse.SUPPRESS)
 
 
-def speed_worker(engine, name, end_time):
-    """Run one scene on the engine at `engine` (an fmu_src folder); print a JSON line."""
-    sys.path.insert(0, str(engine))
+def speed_worker(engine, name, end_time, scenes):
+    """Run one scene (models/NAME.toml under the folder `scenes`) on the engine at `engine` (an fmu_src
+    folder); print a JSON line."""
+    import tomllib
+    sys.path[:0] = [str(engine), str(scenes / 'benchmarks')]
     from flexmbs.scene import load_scene
     from flexmbs.simulation import simulate
     import flexmbs
-    data = H.scene_data(name)
+    with (scenes / 'models' / f'{name}.toml').open('rb') as fh:
+        data = tomllib.load(fh)
     data.setdefault('scene', {}).setdefault('name', name)
     if name in WEIR_CYCLES:
         data = weir_standalone(data)
@@ -74,8 +80,8 @@ def speed_worker(engine, name, end_time):
                           newton=r.stats['newton_iterations'], end_time=end_time)))
 
 
-def speed_child(engine, name, end_time, env=None):
-    out = subprocess.run([sys.executable, __file__, 'speed', '--worker', str(engine), name, str(end_time)],
+def speed_child(engine, name, end_time, scenes, env=None):
+    out = subprocess.run([sys.executable, __file__, 'speed', '--worker', str(engine), name, str(end_time), str(scenes)],
                          capture_output=True, text=True, env=env)
     if out.returncode:                # e.g. an older engine refusing a key this tree's scene has
         return dict(error=(out.stderr.strip().splitlines() or [f'exit code {out.returncode}'])[-1])
@@ -89,7 +95,8 @@ def speed(a):
     flexible pendulum and the slider-crank (0.5 s each).  Every (engine, scene) runs in its own process;
     each reference engine is `git archive`d from its revision (`--reference`, repeatable; without it only
     this engine is measured) and runs this tree's scene files: a reference that refuses a scene (a key it
-    does not know yet) is reported as failed for that scene.  Reported per run: CPU time of the time loop (process time, after one short
+    does not know yet) is reported as failed for that scene; --scenes-at REV runs the scene files of REV
+    instead.  Reported per run: CPU time of the time loop (process time, after one short
     warm-up run), CPU s per simulated s, ms per step, Newton iterations per step, the warm-up's time.
     The compile time is measured with an empty kernel cache for every compiled engine (a first process
     compiles, a second fresh one only loads).  With --repeat N every (engine, scene) runs N times, the
@@ -97,14 +104,16 @@ def speed(a):
     Writes benchmarks/results/engine_speed.{txt,json}.
     """
     if a.worker:
-        return speed_worker(Path(a.worker[0]), a.worker[1], float(a.worker[2]))
+        return speed_worker(Path(a.worker[0]), a.worker[1], float(a.worker[2]), Path(a.worker[3]))
     scale = 0.1 if a.quick else 1.0
-    for ref in a.reference:
+    for ref in a.reference + [a.scenes_at] * bool(a.scenes_at):
         H.commit_of(ref)                                   # a clear error before anything runs
     report = H.Report('engine_speed')
     report.line(f'this engine: {H.git("rev-parse", "--short", "HEAD")} (+ working tree); references: '
-                f'{", ".join(a.reference) or "none"}')
+                f'{", ".join(a.reference) or "none"}; scene files of {a.scenes_at or "this tree"}')
     with tempfile.TemporaryDirectory() as tmp:
+        scenes = (H.checkout(a.scenes_at, ['models', 'benchmarks/weir_mesh_convergence.py'], Path(tmp) / 'scenes')
+                  if a.scenes_at else H.ROOT)
         engines = {ref: H.checkout(ref, ['fmu_src'], Path(tmp) / f'ref{i}') / 'fmu_src'
                    for i, ref in enumerate(a.reference)}
         engines['this engine'] = H.ROOT / 'fmu_src'
@@ -114,7 +123,7 @@ def speed(a):
             report.line(f'{label}: compiling the kernels into an empty cache (minutes) ...')
             cold = dict(os.environ, FLEXMBS_CACHE_DIR=str(Path(tmp) / f'kernel-cache-{i}'))
             for what in ('compiling the kernels into an empty cache', 'a second fresh process, same cache'):
-                first = speed_child(eng, 'flexible_pendulum', 0.02, env=cold)
+                first = speed_child(eng, 'flexible_pendulum', 0.02, scenes, env=cold)
                 if 'error' in first:
                     raise SystemExit(f'{label}: the compile run failed: {first["error"]}')
                 report.line(f'{label}, {what}: import {first["kernel_load"]:.1f} s CPU '
@@ -124,7 +133,7 @@ def speed(a):
             runs = {label: [] for label in engines}
             for _ in range(a.repeat):
                 for label, eng in engines.items():
-                    runs[label].append(speed_child(eng, name, T * scale))
+                    runs[label].append(speed_child(eng, name, T * scale, scenes))
                     print(f'  {name}, {label}: ' + (f'{runs[label][-1]["cpu"]:.2f} s CPU' if 'cpu' in runs[label][-1]
                                                     else runs[label][-1]['error']), flush=True)
             res = {}

@@ -60,7 +60,7 @@ def engine_state():
     """The engine version measured: HEAD and the engine files with uncommitted changes."""
     dirty = git('status', '--porcelain', '--', 'fmu_src', 'hydraulics', 'driver').splitlines()
     return f"engine at {git('rev-parse', '--short', 'HEAD')}" + (
-        f" + uncommitted changes in {', '.join(line[3:] for line in dirty)}" if dirty else '')
+        f" + uncommitted changes in {', '.join(line.split(maxsplit=1)[1] for line in dirty)}" if dirty else '')
 
 
 def commit_of(rev):

@@ -94,7 +94,8 @@ def frequencies(data, modes_list, n=6):
             r = load_scene(d).body_invariants(body)
             f = np.sqrt(sla.eigvalsh(r.K.toarray(), r.Mff.toarray())[:n]) / (2 * np.pi)
             rows.append((data['scene']['name'], body, f'{used[body]} (+{r.nf - used[body]} interface)',
-                         *[f'{x:.2f}' for x in f], f'{np.max(f / full - 1):.2e}'))
+                         *[f'{x:.2f}' for x in f], *['-'] * (n - len(f)),        # a body with < n coordinates
+                         f'{np.max(f / full[:len(f)] - 1):.2e}'))
     return rows
 
 
@@ -142,12 +143,13 @@ def convergence_weir(cfg, factor):
 
 
 def partial_step_error(fields=('Mff', 'Sbar', 'S_sigma', 'K')):
-    """d·∂I_red/∂d of the slider-crank rod (8 modes: its fourfold frequency cluster kept whole) by
-    central differences with the tracked basis and with the modes as the eigensolver returns
-    them: per invariant the change between the steps δ = 1e-5 d and δ/2, relative to max |I_red|
-    (a smooth partial changes by O(δ²); a basis that jumps under the step by O(1))."""
-    data = load_data(MODELS / 'slider_crank.toml')
-    data['bodies']['rod']['reduction'] = {'method': 'craig_bampton', 'modes': 8}
+    """d·∂I_red/∂d of the slider-crank rod (8 modes, or the next count that keeps its clusters of equal
+    frequencies whole) by central differences with the tracked basis and with the modes as the
+    eigensolver returns them: per invariant the change between the steps δ = 1e-5 d and δ/2, relative to
+    max |I_red| (a smooth partial changes by O(δ²); a basis that jumps under the step by O(1)); and the
+    mode count used."""
+    data, used = reduced(load_data(MODELS / 'slider_crank.toml'), 8)
+    modes = used['rod']
     scene = load_scene(data)
     d0 = scene.start
     base = scene.body_invariants('rod')
@@ -155,7 +157,7 @@ def partial_step_error(fields=('Mff', 'Sbar', 'S_sigma', 'K')):
     def untracked(d):
         nodal = compute_invariants(scene.mesh('rod', d), scene.bodies['rod'].reference_node)
         boundary = scene.reduction_basis('rod', d).boundary
-        return reduce_invariants(nodal, craig_bampton(nodal.K, nodal.Mff, boundary, 8).Phi)
+        return reduce_invariants(nodal, craig_bampton(nodal.K, nodal.Mff, boundary, modes).Phi)
 
     rows = []
     for label, invariants in (('tracked (Procrustes)', lambda d: scene.body_invariants('rod', d)),
@@ -169,7 +171,7 @@ def partial_step_error(fields=('Mff', 'Sbar', 'S_sigma', 'K')):
         change = [_dense_max(getattr(partials[0], f) - getattr(partials[1], f)) / _dense_max(getattr(base, f))
                   for f in fields]
         rows.append((label, *[f'{c:.2e}' for c in change]))
-    return ['basis', *fields], rows
+    return ['basis', *fields], rows, modes
 
 
 def _dense_max(a):
@@ -330,10 +332,10 @@ def convergence(a):
                  key='frequencies',
                  title='Lowest eigenfrequencies [Hz] of the reduced bodies (clamped at the reference node) against '
                        'the full FE')
-    headers, rows = partial_step_error()
+    headers, rows, modes = partial_step_error()
     report.table(headers, rows, key='partial_step_error',
-                 title='Central-difference partials d*dI_red/d(rod_d) of the slider-crank rod (8 modes, a fourfold '
-                       'cluster kept whole): change between the steps 1e-5 d and 5e-6 d relative to max |I_red|')
+                 title=f'Central-difference partials d*dI_red/d(rod_d) of the slider-crank rod ({modes} modes, its '
+                       'clusters kept whole): change between the steps 1e-5 d and 5e-6 d relative to max |I_red|')
     report.write()
 
 

@@ -1,6 +1,6 @@
 """The reference coupling of the mechanism and the hydraulics: Gauss–Seidel steps corrected until the
 force law meets the hydraulic force at every step end (values only), against which the schemes'
-coupling error is measured (tests/test_coupling_convergence.py, benchmarks/cosim_work_precision.py).
+coupling error is measured (tests/test_coupling_convergence.py, `benchmarks/fmu.py cosim-work-precision`).
 """
 import numpy as np
 

@@ -12,7 +12,7 @@ likewise over the elements, the mass and its gradient.  This guards against chan
 numbers; it proves nothing about their correctness (that is what the other tests do).
 
 The bounds, per group of fields (issue 29), come from the spread of these numbers between machines,
-measured by `benchmarks/regression_spread.py` (`benchmarks/results/regression_spread.txt`): every
+measured by `benchmarks/suite.py regression-spread` (`benchmarks/results/regression_spread.txt`): every
 scene under each compiled target and solver path (the host CPU; numba's generic x86-64 target;
 OpenBLAS's Sandybridge and Nehalem kernels; numpy's loops without AVX2; 2 BLAS threads; the sparse
 LU) and the numpy engine of the reference itself, run on the measuring machine, deviated from the

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 
-from benchmarks.fmu_bad_input_sweep import QUICK, cases, classify, run
+from benchmarks.fmu import QUICK_BAD as QUICK, bad_input_cases as cases, classify, run_cases as run
 
 ROOT = Path(__file__).resolve().parents[1]
 NDIR = 8

@@ -2,7 +2,7 @@
  * from an unzipped FMU folder, runs instantiate, setup, initialisation, n steps of h and prints
  * the status of each call and the value of one Real output.  Used by tests/test_fmu_boundary.py
  * to check that a C host needs no LD_PRELOAD, PYTHONHOME or PYTHONPATH, and by
- * benchmarks/host_matrix.py.
+ * benchmarks/fmu.py hosts.
  *
  *     fmi2_host UNZIPPED_DIR MODEL_IDENTIFIER GUID OUTPUT_VR STEPS STEP_SIZE [VR=VALUE ...]
  *
