@@ -1,7 +1,7 @@
 """The FMUs and the co-simulation: adapter overhead, bad-input sweep, FMI hosts, the hydraulic cylinder's
 cost and work-precision, the co-simulation's work-precision.
 
-    python benchmarks/fmu.py overhead --before DIR|REV [--label TEXT] [--end-time T] [--repeats 3] [--scene FILE]
+    python benchmarks/fmu.py overhead --before DIR|REV [--after DIR|REV] [--label TEXT] [--end-time T] [--repeats 3] [--scene FILE]
     python benchmarks/fmu.py bad-input [--fmu FILE ...] [--before DIR] [--fresh] [--quick] [--only REGEX]
     python benchmarks/fmu.py hosts [--fmusim PATH] [--cross-check DIR] [--steps N] [--fmu FILE ...]
     python benchmarks/fmu.py hydraulics-cost [--quick] [--repeats 3] [--refs REV ...]
@@ -835,6 +835,7 @@ def overhead_listing(runs):
 def overhead_arguments(p):
     p.add_argument('--before', required=True, help='tree of the code to compare with: a folder (a checkout) or a '
                                                    'git revision of this repository (then git archive\'d)')
+    p.add_argument('--after', help='the tree compared with it, a folder or a git revision (default: this tree)')
     p.add_argument('--scene', type=Path, default=Path('models/tyrolean_weir.toml'),
                    help='scene file, relative to each tree (default: the weir)')
     p.add_argument('--end-time', type=float, default=None, help="stop the master at T s (default: the scene's)")
@@ -845,7 +846,7 @@ def overhead_arguments(p):
 def overhead(a):
     """Per-call overhead of the two FMUs and the master's FMU slave in one coupled evaluation, two trees side by side.
 
-    Each tree runs in its own child process (its own sys.path, its own FMU builds in <tree>/build): one
+    --after names the other tree (default: this one).  Each tree runs in its own child process (its own sys.path, its own FMU builds in <tree>/build): one
     coupled evaluation of the weir (driver.optimize.CoupledEvaluator at the scene's start design, stress
     limit 100 MPa, KS rho 100, all design directions) to warm up, then the two children take turns, one
     evaluation at a time, --repeats times each (wall time, median), then one evaluation each under
@@ -855,13 +856,14 @@ def overhead(a):
     gradients (max |difference|).  Writes benchmarks/results/fmu_overhead.{txt,json}.
     """
     with tempfile.TemporaryDirectory() as tmp:
-        before = Path(a.before)
-        if before.is_dir():
-            label = a.label or H.git('rev-parse', '--short', 'HEAD', tree=before)
-        else:
-            label = a.label or a.before
-            before = H.checkout(a.before, [], Path(tmp) / 'before')
-        trees = {'before': before.resolve(), 'this branch': H.ROOT}
+        trees, labels = {}, {}
+        for name, given in (('before', a.before), ('this branch', a.after)):
+            if given is None:
+                trees[name], labels[name] = H.ROOT, H.git('rev-parse', '--short', 'HEAD')
+            elif Path(given).is_dir():
+                trees[name], labels[name] = Path(given).resolve(), H.git('rev-parse', '--short', 'HEAD', tree=given)
+            else:
+                trees[name], labels[name] = H.checkout(given, [], Path(tmp) / name.replace(' ', '_')), given
         children = {name: OverheadChild(tree, tree / a.scene, a.end_time) for name, tree in trees.items()}
         runs = {name: [] for name in trees}
         for _ in range(a.repeats):
@@ -877,7 +879,7 @@ def overhead(a):
     end = f"{a.end_time:g} s" if a.end_time else "the scene's end time"
     report = H.Report('fmu_overhead')
     report.line(f"coupled evaluation of {a.scene} to {end}, {a.repeats} evaluations per tree taken in turns",
-                f"before: {a.before} ({label})", f"this branch: {H.git('rev-parse', '--short', 'HEAD')}", "",
+                f"before: {a.before} ({a.label or labels['before']})", f"this branch: {labels['this branch']}", "",
                 f"{'':30s}{'before':>12s}{'this branch':>14s}{'ratio':>8s}",
                 *overhead_table(f'evaluation, median of {a.repeats}', runs['before'], runs['this branch']),
                 *(f"  the evaluations, {name} [s]: {overhead_listing(runs[name])}" for name in trees),

@@ -265,8 +265,9 @@ def cost(a):
                      f"{median(label, 'calls', 'evaluate'):.0f}", f"{median(label, 'calls', 'lu'):.0f}", f'{step:.0f}',
                      f"{runs[label]['plain'][0]['newton']:.2f}",
                      f"{median(ref, 'plain', 'cpu') / median(label, 'plain', 'cpu'):.2f}"])
-    report.line(f"Stand-alone Tyrolean weir (servo drive); CPU, medians of {a.repeats} repeats in turns on one "
-                "machine; ratio = nodal / model")
+    report.line(f"Stand-alone Tyrolean weir (servo drive), h = {1e3 * models[0][1].solver['step_size']:g} ms, "
+                f"{a.end_time or models[0][1].solver['end_time']:g} s; CPU, medians of {a.repeats} repeats in turns on "
+                "one machine; ratio = nodal / model")
     report.table(['model', 'N', 'nf per body', 'body floats', 'residual [us]', 'Jacobian [us]', 'LU [us]', 'step [us]',
                   'Newton/step', 'step ratio'], rows, title='1. Plain run: per call, and per step of the whole run')
     rows = []
