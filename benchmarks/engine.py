@@ -1,7 +1,7 @@
 """The mechanism engine: speed against other commits, work-precision, sensitivity cost, stability,
 Newton iterations, the cost of geometric stiffening.
 
-    python benchmarks/engine.py speed [--reference REV ...] [--repeat N] [--quick] [--skip-compile]
+    python benchmarks/engine.py speed [--reference REV ...] [--repeat N] [--scenes-at REV] [--quick] [--skip-compile]
     python benchmarks/engine.py work-precision [--quick]
     python benchmarks/engine.py sensitivity [--quick]
     python benchmarks/engine.py stability [--quick]

@@ -155,9 +155,11 @@ def partial_step_error(fields=('Mff', 'Sbar', 'S_sigma', 'K')):
     base = scene.body_invariants('rod')
 
     def untracked(d):
-        nodal = compute_invariants(scene.mesh('rod', d), scene.bodies['rod'].reference_node)
-        boundary = scene.reduction_basis('rod', d).boundary
-        return reduce_invariants(nodal, craig_bampton(nodal.K, nodal.Mff, boundary, modes).Phi)
+        mesh = scene.mesh('rod', d)
+        nodal = compute_invariants(mesh, scene.bodies['rod'].reference_node)
+        keep = reduction_matrix(mesh.n_dof, mesh.node_dofs(scene.bodies['rod'].reference_node))[1]
+        Phi = craig_bampton(nodal.K, nodal.Mff, scene.reduction_basis('rod', d).boundary, modes).Phi
+        return reduce_invariants(nodal, Phi, full_basis(Phi, keep, mesh.n_dof)[mesh.element_dofs])
 
     rows = []
     for label, invariants in (('tracked (Procrustes)', lambda d: scene.body_invariants('rod', d)),
