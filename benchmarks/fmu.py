@@ -42,12 +42,13 @@ BUILT_FMUS = [H.ROOT / 'build' / 'HydraulicCylinder.fmu', H.ROOT / 'build' / 'Fl
 
 
 def fmu_files(files):
-    """The FMU files given, SystemExit naming the build command if one is missing."""
+    """The FMU files given, as absolute paths (some hosts run in another folder); SystemExit naming the build
+    command if one is missing."""
     missing = [str(f) for f in files if not Path(f).is_file()]
     if missing:
         raise SystemExit(f"no FMU at {', '.join(missing)}: build them first (python build.py --dest build) or "
                          f"name others with --fmu")
-    return files
+    return [Path(f).resolve() for f in files]
 
 
 # -------------------------------------------------------------------------------------- bad-input sweep
@@ -62,7 +63,7 @@ CLASSES = ("accepted", "refused", "unnamed", "NaN with OK", "Fatal", "crash", "h
 #: libraries the two FMUs import (the FMU's own modules, its wrapper and its instance are loaded in the case's process)
 PRELOAD = ("numpy", "scipy.linalg", "scipy.sparse.linalg", "scipy.special", "CoolProp.CoolProp")
 
-#: run_cases by each child: bad_input_cases as JSON lines on stdin, one JSON result line per case on stdout; with argv[2] = TIMEOUT
+#: run by each child: cases as JSON lines on stdin, one JSON result line per case on stdout; with argv[2] = TIMEOUT
 #: each case runs in a process forked for it, and the child reports its crash (a signal) or hang (killed after
 #: TIMEOUT s) as the outcome of the case
 SWEEP_CHILD = textwrap.dedent(r"""
@@ -93,7 +94,7 @@ SWEEP_CHILD = textwrap.dedent(r"""
         log.clear()
         calls = {}
         slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
-                          instanceName='bad_input_sweep')
+                          instanceName='sweep')
         def call(name, f, *args):
             try:
                 r = f(*args)
@@ -198,7 +199,7 @@ def fmu_env():
 
 
 def run_cases(fmu, todo, fresh=False, timeout=120.0, progress=False):
-    """Results of the bad_input_cases ``todo`` on ``fmu`` (list of dicts; see SWEEP_CHILD), children as in the module doc."""
+    """Results of the cases ``todo`` on ``fmu`` (list of dicts; see SWEEP_CHILD), children as in the module doc."""
     results = []
     todo = list(todo)
     fork = [repr(timeout)] if fresh else []
@@ -208,7 +209,7 @@ def run_cases(fmu, todo, fresh=False, timeout=120.0, progress=False):
                                  stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=fmu_env())
         ready = child.stdout.readline()
         if not ready:
-            raise RuntimeError(f"the bad_input_sweep child could not load {fmu}")
+            raise RuntimeError(f"the sweep child could not load {fmu}")
         for case in list(todo):
             try:
                 child.stdin.write(json.dumps(case) + "\n")
@@ -243,7 +244,7 @@ def counts_table(title, counts):
     rows = [f"{title}", f"{'class':<14}" + "".join(f"{n:>20}" for n in names)]
     for c in CLASSES:
         rows.append(f"{c:<14}" + "".join(f"{counts[n][c]:>20}" for n in names))
-    rows.append(f"{'bad_input_cases':<14}" + "".join(f"{sum(counts[n].values()):>20}" for n in names))
+    rows.append(f"{'cases':<14}" + "".join(f"{sum(counts[n].values()):>20}" for n in names))
     return "\n".join(rows)
 
 
@@ -256,7 +257,7 @@ def bad_input_sweep(fmus, values, fresh, timeout, progress=False, only=None):
         counts[Path(fmu).stem] = Counter(classes)
         worst[Path(fmu).stem] = [(r["name"], r["value"], c) for r, c in zip(results, classes)
                                  if c not in ("accepted", "refused")][:12]
-        print(f"{fmu}: {len(results)} bad_input_cases in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+        print(f"{fmu}: {len(results)} cases in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     return counts, worst
 
 
@@ -817,7 +818,7 @@ def overhead_split(run):
 
 
 def overhead_table(title, before, after):
-    """Lines of the median overhead_split of the evaluations `before` and `after` (lists of runs)."""
+    """Lines of the median split of the evaluations `before` and `after` (lists of runs)."""
     medians = [{key: statistics.median(overhead_split(run)[key] for run in runs) for key in overhead_split(runs[0])}
                for runs in (before, after)]
     labels = dict(total=title, engines="  engines' steps", overhead='  adapter overhead',
@@ -1148,7 +1149,7 @@ TEMPERATURES = (303.15, 313.15, 323.15)                         # K
 PRESSURES = (1.0e5, 1.0e6, 5.0e6, 1.0e7, 1.9e7)                 # Pa, tank to relief line
 
 
-# ------------------------------------------------------------------------------- recording and replay_hydraulic_calls
+# ------------------------------------------------------------------------------- recording and replay
 def record_hydraulic_calls(scene_name: str, k: int, end_time: float | None) -> dict:
     """The hydraulic calls of one coupled run: [('set', inputs) | ('get_state',) | ('set_state',) | ('step', t, h)]."""
     from driver.library_slaves import library_pair
