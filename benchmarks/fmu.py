@@ -1,7 +1,8 @@
 """The FMUs and the co-simulation: adapter overhead, bad-input sweep, FMI hosts, the hydraulic cylinder's
 cost and work-precision, the co-simulation's work-precision.
 
-    python benchmarks/fmu.py overhead --before DIR|REV [--after DIR|REV] [--label TEXT] [--end-time T] [--repeats 3] [--scene FILE]
+    python benchmarks/fmu.py overhead --before DIR|REV [--after DIR|REV] [--label TEXT] [--end-time T]
+        [--repeats 3] [--scene FILE]
     python benchmarks/fmu.py bad-input [--fmu FILE ...] [--before DIR] [--fresh] [--quick] [--only REGEX]
     python benchmarks/fmu.py hosts [--fmusim PATH] [--cross-check DIR] [--steps N] [--fmu FILE ...]
     python benchmarks/fmu.py hydraulics-cost [--quick] [--repeats 3] [--refs REV ...]
@@ -847,14 +848,15 @@ def overhead_arguments(p):
 def overhead(a):
     """Per-call overhead of the two FMUs and the master's FMU slave in one coupled evaluation, two trees side by side.
 
-    --after names the other tree (default: this one).  Each tree runs in its own child process (its own sys.path, its own FMU builds in <tree>/build): one
-    coupled evaluation of the weir (driver.optimize.CoupledEvaluator at the scene's start design, stress
-    limit 100 MPa, KS rho 100, all design directions) to warm up, then the two children take turns, one
-    evaluation at a time, --repeats times each (wall time, median), then one evaluation each under
-    cProfile.  The profile splits the per-step FMI calls (fmi2DoStep, fmi2SetReal, fmi2GetReal,
-    fmi2Get/Set/FreeFMUstate, from the master's side) into the engines' steps and the rest, the adapter
-    overhead.  The last unprofiled evaluations of the two trees are compared: mass, KS and their
-    gradients (max |difference|).  Writes benchmarks/results/fmu_overhead.{txt,json}.
+    --after names the other tree (default: this one). Each tree runs in its own child process (its own
+    sys.path, its own FMU builds in <tree>/build): one coupled evaluation of the weir
+    (driver.optimize.CoupledEvaluator at the scene's start design, stress limit 100 MPa, KS rho 100, all
+    design directions) to warm up, then the two children take turns, one evaluation at a time, --repeats
+    times each (wall time, median), then one evaluation each under cProfile. The profile splits the per-step
+    FMI calls (fmi2DoStep, fmi2SetReal, fmi2GetReal, fmi2Get/Set/FreeFMUstate, from the master's side) into
+    the engines' steps and the rest, the adapter overhead. The last unprofiled evaluations of the two trees
+    are compared: mass, KS and their gradients (max |difference|). Writes
+    benchmarks/results/fmu_overhead.{txt,json}.
     """
     with tempfile.TemporaryDirectory() as tmp:
         trees, labels = {}, {}

@@ -865,7 +865,8 @@ def exudyn(a):
     report.line('', f'flexmbs cProfile, h = 1e-3, {a.profile_steps} steps: {step_s * 1e6:.0f} us/step under the '
                     f'profiler, {nit:.2f} Newton iterations/step; top functions by own time:',
                 *('  ' + s for s in body[start:start + 16] if s.strip()))
-    report.data.update(rows=rows, refs={k: v.tolist() for k, v in refs.items()}, args={k: v for k, v in vars(a).items() if k not in ('run', 'command')},
+    report.data.update(rows=rows, refs={k: v.tolist() for k, v in refs.items()},
+                       args={k: v for k, v in vars(a).items() if k not in ('run', 'command')},
                        exudyn=exu.GetVersionString())
     report.write()
     fig, ax = H.figure(figsize=(6.5, 4.8))

@@ -68,7 +68,8 @@ def cpu_time(a):
     wall time, hardly moves with the other jobs on the machine.  Then sums per test file.
     Writes benchmarks/results/suite_cpu_time.{txt,json} beside the .tsv.
     """
-    args = (a.pytest_args[1:] if a.pytest_args[:1] == ['--'] else a.pytest_args) or ['-q', '-n', '2', '--dist', 'loadgroup', 'tests']
+    args = a.pytest_args[1:] if a.pytest_args[:1] == ['--'] else a.pytest_args
+    args = args or ['-q', '-n', '2', '--dist', 'loadgroup', 'tests']
     CPU_FILE.unlink(missing_ok=True)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(H.ROOT / 'benchmarks'), os.environ.get('PYTHONPATH', '')]),
                SUITE_CPU_FILE=str(CPU_FILE))
