@@ -746,7 +746,8 @@ def newton(a):
     Per scene (the stand-alone Tyrolean weir with the servo drive of weir_mesh_convergence.py, and any
     other models/ scene as it is), a plain run at the scene's step size and tolerance, every Newton
     iterate z_k = [q̈, λ] logged from the calls of `System.residual` / `System.evaluate` (the latter: a
-    fresh Jacobian; the stepper takes its Python iterations, whose steps are the compiled ones').
+    fresh Jacobian; the stepper takes its Python iterations on the sparse LU, whose steps are the compiled
+    ones' to round-off).
     Corrections are scaled like the stepper's convergence test.  Reported: 1. iterations and Jacobians
     per step (per phase of the weir's cycle); 2. the predictor error per group of unknowns, for the
     stepper's predictor and other linear ones; 3. the median scaled correction at iteration k and the
