@@ -5,7 +5,7 @@ cost and work-precision, the co-simulation's work-precision.
         [--repeats 3] [--scene FILE]
     python benchmarks/fmu.py bad-input [--fmu FILE ...] [--before DIR] [--fresh] [--quick] [--only REGEX]
     python benchmarks/fmu.py hosts [--fmusim PATH] [--cross-check DIR] [--steps N] [--fmu FILE ...]
-    python benchmarks/fmu.py hydraulics-cost [--quick] [--repeats 3] [--refs REV ...]
+    python benchmarks/fmu.py hydraulics-cost [--quick] [--repeats 3] [--refs REV ...] [--scenes-at REV]
     python benchmarks/fmu.py hydraulics-work-precision [--quick] [--repeats 3]
     python benchmarks/fmu.py cosim-work-precision [--end-time 0.192]
 
@@ -1152,12 +1152,13 @@ PRESSURES = (1.0e5, 1.0e6, 5.0e6, 1.0e7, 1.9e7)                 # Pa, tank to re
 
 
 # ------------------------------------------------------------------------------- recording and replay
-def record_hydraulic_calls(scene_name: str, k: int, end_time: float | None) -> dict:
-    """The hydraulic calls of one coupled run: [('set', inputs) | ('get_state',) | ('set_state',) | ('step', t, h)]."""
+def record_hydraulic_calls(scene_name: str, k: int, end_time: float | None, models: Path = H.MODELS) -> dict:
+    """The hydraulic calls of one coupled run of models/SCENE.toml under `models`: [('set', inputs) |
+    ('get_state',) | ('set_state',) | ('step', t, h)]."""
     from driver.library_slaves import library_pair
     from driver.master import communication_step, cosimulate, valve_command
     from flexmbs.scene import load_scene
-    scene = load_scene(H.ROOT / 'models' / f'{scene_name}.toml')
+    scene = load_scene(models / f'{scene_name}.toml')
     mechanism, hydraulic = library_pair(scene, k=k)
     calls = []
     for name in ('set', 'step', 'get_state', 'set_state'):
@@ -1290,6 +1291,8 @@ def hydraulics_cost_arguments(p):
     p.add_argument('--refs', nargs='+', default=list(HYD_COST_REFS), metavar='REV',
                    help=f'git revisions of earlier hydraulics, the first is the baseline (default '
                         f'{" ".join(HYD_COST_REFS)})')
+    p.add_argument('--scenes-at', metavar='REV', help="record the coupled runs on the scene files (models/) of this "
+                   "git revision, e.g. to repeat a comparison made before the scenes changed (default: this tree's)")
     p.add_argument('--replay', type=Path, help=argparse.SUPPRESS)
     p.add_argument('--root', type=Path, help=argparse.SUPPRESS)
     p.add_argument('--out', type=Path, help=argparse.SUPPRESS)
@@ -1304,7 +1307,8 @@ def hydraulics_cost(a):
        is the baseline) and of this tree, each in a fresh interpreter, in turns, --repeats times: CPU time per
        communication step (median over the steps, then over the repeats), ratios, CoolProp property calls per
        step; every variant's outputs are compared with the baseline's.  A revision whose cylinder refuses
-       this tree's hydraulic parameters is reported as failed.  This tree's kernels are then compiled into an
+       this tree's hydraulic parameters is reported as failed; --scenes-at REV records on the scene files
+       of REV instead.  This tree's kernels are then compiled into an
        empty cache and loaded from it: the CPU time of both.
     2. CoolProp's tabular backends against HEOS for the default fluid over the cylinder's pressures and
        temperatures: relative errors, table build and call cost, second partials.
@@ -1314,23 +1318,25 @@ def hydraulics_cost(a):
         sys.path.insert(0, str(a.root))
         a.out.write_text(json.dumps(replay_hydraulic_calls(pickle.loads(a.replay.read_bytes()))))
         return
-    for ref in a.refs:
+    for ref in a.refs + [a.scenes_at] * bool(a.scenes_at):
         H.commit_of(ref)
     repeats = 1 if a.quick else a.repeats
     status = H.git('status', '--porcelain', 'hydraulics')
     this = f"{H.git('rev-parse', '--short', 'HEAD')}{'+changes' if status else ''} (this checkout)"
     report = H.Report('hydraulics_cost')
-    report.line(f"hydraulics of {', '.join(a.refs)} and {this}; CPU per communication step, median over steps, "
+    report.line(f"hydraulics of {', '.join(a.refs)} and {this}, scene files of {a.scenes_at or 'this tree'}; "
+                f"CPU per communication step, median over steps, "
                 f"then over {repeats} repeats in turn; ratio = baseline ({a.refs[0]}) / variant")
     main_ref = a.refs[-1]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         variants = {ref: H.checkout(ref, ['hydraulics'], tmp / ref) for ref in a.refs}
+        models = H.checkout(a.scenes_at, ['models'], tmp / 'scenes') / 'models' if a.scenes_at else H.MODELS
         variants[this] = H.ROOT
         for scene, k in HYD_COST_SCENES.items():
             rec_file = tmp / f'{scene}.pkl'
-            rec = record_hydraulic_calls(scene, k, 0.4 if a.quick else None)
+            rec = record_hydraulic_calls(scene, k, 0.4 if a.quick else None, models)
             rec_file.write_bytes(pickle.dumps(rec))
             runs = {name: [] for name in variants}
             for _ in range(repeats):
