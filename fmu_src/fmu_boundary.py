@@ -9,8 +9,10 @@
   a non-finite Real; each refusal is logged at Error naming the variable and the value,
   then raised as :class:`FmiCallError`, which the project's pythonfmu wrapper
   (fmu_wrapper/) answers with fmi2Error, leaving the instance usable;
-* steps transactionally: a step is refused before any work if the step size is not
-  finite and positive or the subclass's ``step_limit`` refuses it; a step that fails or
+* steps transactionally: a step is refused before any work (Discard) if the step size is not
+  finite and positive, if its communication point is not the FMU's time (the start time, then
+  the end of the last step taken, or the time of an FMU state set: a host may not jump ahead
+  or back), or the subclass's ``step_limit`` refuses it; a step that fails or
   produces a non-finite output is answered with Discard and the FMU is put back at its
   last good state, so the host may retry with a smaller step; repeating the discarded
   step unchanged (same time, no smaller step, no input changed, no FMU state set) is
@@ -46,6 +48,9 @@ START_VALUES = "start_values.json"
 
 #: inputs and parameters with a larger magnitude are named when an output overflows
 SUSPECT_MAGNITUDE = 1e150
+#: relative (and absolute, in s) tolerance of a communication point against the FMU's time: the round-off of a
+#: host that sums its steps or multiplies them out
+TIME_TOLERANCE = 1e-12
 
 
 class FmiCallError(RuntimeError):
@@ -111,6 +116,9 @@ class CheckedSlave(Fmi2Slave):
         self.phase = "instantiated"
         #: (t, dt) of the last discarded step while nothing changed since, else None
         self.discarded = None
+        #: the FMU's time [s]: the communication point of the next step (fmi2SetupExperiment's startTime, then
+        #: the end of each step taken)
+        self.time = 0.0
         #: closed ranges of parameters and inputs, name -> (min, max) with None for an open side;
         #: written as min/max into the modelDescription (fmi_xml.set_bounds)
         self.bounds = {}
@@ -227,6 +235,7 @@ class CheckedSlave(Fmi2Slave):
         self._require("fmi2SetupExperiment", "instantiated")
         if not math.isfinite(start_time):
             self.refuse(f"fmi2SetupExperiment: startTime must be finite, got {start_time!r}")
+        self.time = float(start_time)
 
     def enter_initialization_mode(self):
         self._require("fmi2EnterInitializationMode", "instantiated")
@@ -259,7 +268,7 @@ class CheckedSlave(Fmi2Slave):
             self.refuse(f"fmi2DoStep at t={current_time:g} s, dt={step_size:g} s repeats the step discarded before "
                         f"with the same inputs and state; retry with a smaller step, other inputs or an earlier "
                         f"FMU state")
-        limit = self.step_limit(step_size)
+        limit = self._time_mismatch(current_time) or self.step_limit(step_size)
         if limit:
             self.log(f"step at t={current_time:g} s refused before integrating: {limit}", Fmi2Status.discard)
             self.discarded = current_time, step_size
@@ -277,7 +286,15 @@ class CheckedSlave(Fmi2Slave):
             self.discarded = current_time, step_size
             return False
         self.discarded = None
+        self.time = current_time + step_size
         return True
+
+    def _time_mismatch(self, current_time):
+        """'' or why a step from `current_time` does not continue from the FMU's time."""
+        if math.isclose(current_time, self.time, rel_tol=TIME_TOLERANCE, abs_tol=TIME_TOLERANCE):
+            return ""
+        return (f"currentCommunicationPoint = {current_time!r} s is not the FMU's time, {self.time!r} s (a step "
+                f"starts at the start time, where the last step ended, or at the time of an FMU state set)")
 
     def terminate(self):
         self._require("fmi2Terminate", "stepping")
@@ -285,14 +302,14 @@ class CheckedSlave(Fmi2Slave):
 
     def _get_fmu_state(self):
         self._require("fmi2GetFMUstate", "stepping", "terminated")
-        return dict(phase=self.phase, model=self.save())
+        return dict(phase=self.phase, time=self.time, model=self.save())
 
     def _set_fmu_state(self, state):
         self._require("fmi2SetFMUstate", "stepping", "terminated")
-        if not (isinstance(state, dict) and state.keys() == {"phase", "model"}):
+        if not (isinstance(state, dict) and state.keys() == {"phase", "time", "model"}):
             self.refuse("fmi2SetFMUstate: not a state of this FMU")
         self.restore(state["model"])
-        self.phase = state["phase"]
+        self.phase, self.time = state["phase"], state["time"]
         self.discarded = None
 
     def _set(self, kind, vrs, values, check=None):

@@ -122,8 +122,12 @@ class FlexibleMechanism(CheckedSlave):
                         dstroke_tangent=np.zeros(ndir), dvelocity_tangent=np.zeros(ndir), rate=0.0,
                         rate_tangent=np.zeros(ndir))
         self.units = {}
+        #: min/max of the bounded parameters; an open end (step size, tolerance, KS parameter and stress limit
+        #: > 0, tolerance < 1e-3) is refused by `_check`
         self.bounds = {f"design.{d.name}": (d.lower, d.upper) for d in base.design} | {
-            "solver.rho_inf": (0.0, 1.0), "solver.baumgarte_alpha": (0.0, None), "solver.baumgarte_beta": (0.0, None)}
+            "solver.rho_inf": (0.0, 1.0), "solver.baumgarte_alpha": (0.0, None), "solver.baumgarte_beta": (0.0, None),
+            "solver.step_size": (0.0, None), "solver.newton_tol": (0.0, 1e-3), "ks_rho": (0.0, None),
+            "stress_limit": (0.0, None)}
         self.default_experiment = DefaultExperiment(0.0, base.solver["end_time"],
                                                     (base.cosimulation or {}).get("step") or base.solver["step_size"])
         self.stepper = None
@@ -150,13 +154,14 @@ class FlexibleMechanism(CheckedSlave):
                             f"design variable: {d.dimension} of section '{d.section}' [{d.unit}], "
                             f"bounds [{d.lower:g}, {d.upper:g}]",
                             lambda n=d.name: p["design"][n], lambda v, n=d.name: p["design"].__setitem__(n, v))
-        for key, unit, doc in (("step_size", "s", "generalized-alpha step size h [s] (substeps of a communication step)"),
-                               ("rho_inf", "", "generalized-alpha spectral radius at infinity, 0..1 [-]"),
-                               ("baumgarte_alpha", "1/s", "Baumgarte stabilisation alpha_B [1/s]"),
-                               ("baumgarte_beta", "1/s", "Baumgarte stabilisation beta_B [1/s]"),
-                               ("newton_tol", "", "Newton-Raphson tolerance, scaled correction [-]"),
-                               ("ks_rho", "", "KS aggregation parameter rho [-]"),
-                               ("stress_limit", "Pa", "stress limit sigma_lim normalising the KS aggregates [Pa]")):
+        for key, unit, doc in (("step_size", "s", "generalized-alpha step size h [s] (substeps of a communication step), > 0"),
+                               ("rho_inf", "", "generalized-alpha spectral radius at infinity [-], range [0, 1]"),
+                               ("baumgarte_alpha", "1/s", "Baumgarte stabilisation alpha_B [1/s], >= 0"),
+                               ("baumgarte_beta", "1/s", "Baumgarte stabilisation beta_B [1/s], >= 0"),
+                               ("newton_tol", "", "Newton-Raphson tolerance, scaled correction [-], range (0, 1e-3)"),
+                               ("ks_rho", "", "KS aggregation parameter rho [-], > 0"),
+                               ("stress_limit", "Pa", "stress limit sigma_lim normalising the KS aggregates [Pa], "
+                                                      "> 0")):
             name = key if key in ("ks_rho", "stress_limit") else f"solver.{key}"
             self._parameter(name, unit, doc, lambda k=key: p[k], lambda v, k=key: p.__setitem__(k, v))
         self._parameter("sensitivities", "", "compute the directional design derivatives (false: all tangents 0)",
@@ -275,7 +280,7 @@ class FlexibleMechanism(CheckedSlave):
         return interface
 
     def _check(self):
-        """The open ranges (closed ones are min/max in `bounds`, checked by CheckedSlave)."""
+        """The open ends of the ranges (min/max in `bounds`, checked by CheckedSlave)."""
         p = self.p
         checks = (("solver.step_size", p["step_size"] > 0.0, "must be > 0"),
                   ("solver.newton_tol", 0.0 < p["newton_tol"] < 1e-3, "must be in (0, 1e-3)"),
@@ -296,7 +301,7 @@ class FlexibleMechanism(CheckedSlave):
         solver = {k: self.p[k] for k in SOLVER_KEYS}
         try:
             self.stepper = MechanismStepper(scene, design, seeds, self.p["ks_rho"], self.p["stress_limit"], solver,
-                                            partials=partials)
+                                            t0=self.time, partials=partials)
         except (SolverError, StaticError) as exc:
             raise ValueError(f"(initial state) {exc}") from None
         self._set_inputs()

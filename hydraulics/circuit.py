@@ -31,6 +31,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, fields
 from types import SimpleNamespace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -38,9 +39,60 @@ from .dual import Dual, value
 from .fluid import AirMixture, Fluid, FluidError
 from .tape import Tape, eos_pressure, logistic, softplus, tanh
 
-def _param(default, unit: str, doc: str):
-    """Dataclass field with its FMI unit name ('' if none) and description (with the SI unit)."""
-    return dataclasses.field(default=default, metadata={"unit": unit, "doc": doc})
+def _number(x) -> str:
+    """x as written in a range: '%g', or the power-of-ten form '1e9', '1e-3' where that is exact and shorter."""
+    text = f"{x:g}"
+    mantissa, _, exponent = f"{x:.0e}".partition("e")
+    power = f"{mantissa}e{int(exponent)}"
+    return power if len(text) > 4 and len(power) < len(text) and float(power) == x else text
+
+
+class Range(NamedTuple):
+    """The range of a parameter in its SI unit, from `low` to `high` (an open end excluded); `origin` says where
+    the maximum comes from."""
+    low: float
+    high: float
+    origin: str
+    low_open: bool = False
+    high_open: bool = False
+
+    def interval(self) -> str:
+        """'(0, 2]'"""
+        return (f"{'(' if self.low_open else '['}{_number(self.low)}, {_number(self.high)}"
+                f"{')' if self.high_open else ']'}")
+
+    def violation(self, v, kind: str = "") -> str:
+        """'' if v is in the range, else why not: 'must be > 0, got 0.0 (range (0, 2]; ...)'; `kind`: 'an integer '
+        for an Integer parameter."""
+        if v < self.low or (self.low_open and v == self.low):
+            bound = f"{'>' if self.low_open else '>='} {_number(self.low)}"
+        elif v > self.high or (self.high_open and v == self.high):
+            bound = f"{'<' if self.high_open else '<='} {_number(self.high)}"
+        else:
+            return ""
+        return f"must be {kind}{bound}, got {v!r} (range {self.interval()}; maximum: {self.origin})"
+
+
+# The largest circuit the lumped model stands for; the maximum of every parameter follows from these scales:
+# a chamber or line is lumped only while it is short against the pressure wavelength, c/f = 13 m for oil
+# (c = 1300 m/s) at f = 100 Hz; no cylinder bore beyond the largest press cylinders' (about 1.5 m); no pressure
+# beyond ultra-high-pressure hydraulics (waterjet intensifiers: about 0.6 GPa); no speed an order of magnitude
+# beyond the speed rating of cylinder seals (about 1 m/s).  Area pi/4 (2 m)^2 = 3.1 m^2.
+_LENGTH = "10 m: a longer chamber or line is not lumped (pressure wavelength 1300 m/s / 100 Hz = 13 m)"
+_BORE = "2 m: above the bores of the largest press cylinders (about 1.5 m)"
+_PRESSURE = "1e9 Pa: above ultra-high-pressure hydraulics (waterjet intensifiers, about 6e8 Pa)"
+_SPEED = "10 m/s: ten times the speed rating of cylinder seals (about 1 m/s)"
+_VOLUME = "100 m^3: above the swept volume of the largest cylinder, pi/4 (2 m)^2 10 m = 31 m^3"
+_FLOW = "100 m^3/s: above the largest cylinder at the largest speed, pi/4 (2 m)^2 10 m/s = 31 m^3/s"
+_FORCE = "1e10 N: above the largest pressure force, pi/4 (2 m)^2 1e9 Pa = 3.1e9 N"
+_DAMPING = "1e13 N s/m: the largest force, 1e10 N, at 1 mm/s"
+PRESSURE = Range(0.0, 1e9, _PRESSURE, low_open=True)
+VOLUME = Range(0.0, 100.0, _VOLUME)
+
+
+def _param(default, unit: str, doc: str, limits: Range | None = None):
+    """Dataclass field with its FMI unit name ('' if none), description (with the SI unit) and range."""
+    return dataclasses.field(default=default, metadata={"unit": unit, "doc": doc, "range": limits})
 
 
 class ParameterError(ValueError):
@@ -56,84 +108,82 @@ class CircuitParameters:
     """Circuit parameters, SI units (absolute pressures unless stated). Defaults: see docs/hydraulics.md."""
 
     fluid: str = _param("n-Dodecane", "", "CoolProp EOS fluid name")
-    temperature: float = _param(313.15, "K", "fluid temperature, isothermal circuit [K]")
-    air_fraction: float = _param(0.005, "", "free-air volume fraction at tank pressure [-]")
-    air_polytropic_exponent: float = _param(1.0, "", "polytropic exponent of the air [-]")
-    tank_pressure: float = _param(101325.0, "Pa", "tank and ambient pressure [Pa]")
-    bore: float = _param(0.050, "m", "piston diameter [m]")
-    rod: float = _param(0.028, "m", "rod diameter [m]")
-    stroke_length: float = _param(0.5, "m", "stroke between end stops [m]")
-    dead_volume_a: float = _param(5.0e-5, "m3", "piston-side volume at stroke 0 [m^3]")
-    dead_volume_b: float = _param(5.0e-5, "m3", "rod-side volume at full stroke [m^3]")
-    line_volume_a: float = _param(2.5e-4, "m3", "valve-to-chamber A line volume [m^3]")
-    line_volume_b: float = _param(2.5e-4, "m3", "valve-to-chamber B line volume [m^3]")
-    pump_line_volume: float = _param(5.0e-4, "m3", "pump-to-valve line volume [m^3]")
-    pump_flow: float = _param(2.0e-4, "m3/s", "pump delivery [m^3/s]")
-    relief_pressure: float = _param(1.8e7, "Pa", "relief cracking pressure above tank [Pa]")
-    relief_override: float = _param(1.0e6, "Pa", "pressure rise over cracking at full pump flow [Pa]")
+    temperature: float = _param(313.15, "K", "fluid temperature, isothermal circuit [K]",
+                                Range(0.0, 800.0, "800 K: no CoolProp fluid is a liquid above its critical temperature, "
+                                                  "the highest of which is 799 K (MethylLinoleate)", low_open=True))
+    air_fraction: float = _param(0.005, "", "free-air volume fraction at tank pressure [-]",
+                                 Range(0.0, 0.5, "0.5: the air is dispersed in the liquid, the continuous phase",
+                                       low_open=True, high_open=True))
+    air_polytropic_exponent: float = _param(1.0, "", "polytropic exponent of the air [-]",
+                                            Range(1.0, 1.4, "1.4: adiabatic air (1: isothermal)"))
+    tank_pressure: float = _param(101325.0, "Pa", "tank and ambient pressure [Pa]", PRESSURE)
+    bore: float = _param(0.050, "m", "piston diameter [m]", Range(0.0, 2.0, _BORE, low_open=True))
+    rod: float = _param(0.028, "m", "rod diameter [m]", Range(0.0, 2.0, _BORE))
+    stroke_length: float = _param(0.5, "m", "stroke between end stops [m]", Range(0.0, 10.0, _LENGTH, low_open=True))
+    dead_volume_a: float = _param(5.0e-5, "m3", "piston-side volume at stroke 0 [m^3]", VOLUME)
+    dead_volume_b: float = _param(5.0e-5, "m3", "rod-side volume at full stroke [m^3]", VOLUME)
+    line_volume_a: float = _param(2.5e-4, "m3", "valve-to-chamber A line volume [m^3]", VOLUME)
+    line_volume_b: float = _param(2.5e-4, "m3", "valve-to-chamber B line volume [m^3]", VOLUME)
+    pump_line_volume: float = _param(5.0e-4, "m3", "pump-to-valve line volume [m^3]", VOLUME._replace(low_open=True))
+    pump_flow: float = _param(2.0e-4, "m3/s", "pump delivery [m^3/s]", Range(0.0, 100.0, _FLOW))
+    relief_pressure: float = _param(1.8e7, "Pa", "relief cracking pressure above tank [Pa]", PRESSURE)
+    relief_override: float = _param(1.0e6, "Pa", "pressure rise over cracking at full pump flow [Pa]", PRESSURE)
     valve_flow_coefficient: float = _param(3.333e-7, "m3/(s.Pa0.5)",
                                            "orifice coefficient C_v per metering edge at full opening, "
-                                           "Q = C_v a(u) sqrt(dp) [m^3/(s Pa^0.5)]")
-    valve_leakage: float = _param(1.0e-13, "m3/(s.Pa)", "laminar leakage per metering edge [m^3/(s Pa)]")
-    piston_leakage: float = _param(1.0e-14, "m3/(s.Pa)", "laminar piston leakage A->B [m^3/(s Pa)]")
-    regularisation_pressure: float = _param(1.0e4, "Pa", "orifice laminar-zone pressure drop [Pa]")
-    relief_smoothing: float = _param(1.0e5, "Pa", "relief valve opening smoothing width [Pa]")
-    coulomb_friction: float = _param(400.0, "N", "Coulomb seal friction [N]")
-    friction_velocity: float = _param(1.0e-3, "m/s", "tanh velocity scale of the Coulomb friction [m/s]")
-    viscous_friction: float = _param(3000.0, "N.s/m", "viscous friction coefficient [N s/m]")
-    end_stop_stiffness: float = _param(1.0e8, "N/m", "end stop contact stiffness [N/m]")
-    end_stop_damping: float = _param(1.0e5, "N.s/m", "end stop contact damping [N s/m]")
-    end_stop_smoothing: float = _param(1.0e-4, "m", "end stop softplus width [m]")
-    initial_pressure_p: float = _param(101325.0, "Pa", "initial pump line pressure [Pa]")
-    initial_pressure_a: float = _param(101325.0, "Pa", "initial chamber A pressure [Pa]")
-    initial_pressure_b: float = _param(101325.0, "Pa", "initial chamber B pressure [Pa]")
+                                           "Q = C_v a(u) sqrt(dp) [m^3/(s Pa^0.5)]",
+                                           Range(0.0, 1.0, "1 m^3/(s Pa^0.5): passes 100 m^3/s, the largest flow, "
+                                                           "at 1e4 Pa"))
+    valve_leakage: float = _param(1.0e-13, "m3/(s.Pa)", "laminar leakage per metering edge [m^3/(s Pa)]",
+                                  Range(0.0, 1e-3, "1e-3 m^3/(s Pa): leaks 100 m^3/s, the largest flow, at 1e5 Pa"))
+    piston_leakage: float = _param(1.0e-14, "m3/(s.Pa)", "laminar piston leakage A->B [m^3/(s Pa)]",
+                                   Range(0.0, 1e-3, "1e-3 m^3/(s Pa): leaks 100 m^3/s, the largest flow, at 1e5 Pa"))
+    regularisation_pressure: float = _param(1.0e4, "Pa", "orifice laminar-zone pressure drop [Pa]", PRESSURE)
+    relief_smoothing: float = _param(1.0e5, "Pa", "relief valve opening smoothing width [Pa]", PRESSURE)
+    coulomb_friction: float = _param(400.0, "N", "Coulomb seal friction [N]", Range(0.0, 1e10, _FORCE))
+    friction_velocity: float = _param(1.0e-3, "m/s", "tanh velocity scale of the Coulomb friction [m/s]",
+                                      Range(0.0, 10.0, _SPEED, low_open=True))
+    viscous_friction: float = _param(3000.0, "N.s/m", "viscous friction coefficient [N s/m]",
+                                     Range(0.0, 1e13, _DAMPING))
+    end_stop_stiffness: float = _param(1.0e8, "N/m", "end stop contact stiffness [N/m]",
+                                       Range(0.0, 1e15, "1e15 N/m: the largest force, 1e10 N, at 10 um"))
+    end_stop_damping: float = _param(1.0e5, "N.s/m", "end stop contact damping [N s/m]", Range(0.0, 1e13, _DAMPING))
+    end_stop_smoothing: float = _param(1.0e-4, "m", "end stop softplus width [m]",
+                                       Range(0.0, 10.0, _LENGTH, low_open=True))
+    initial_pressure_p: float = _param(101325.0, "Pa", "initial pump line pressure [Pa]", PRESSURE)
+    initial_pressure_a: float = _param(101325.0, "Pa", "initial chamber A pressure [Pa]", PRESSURE)
+    initial_pressure_b: float = _param(101325.0, "Pa", "initial chamber B pressure [Pa]", PRESSURE)
     initial_force_balance: bool = _param(False, "", "chamber A starts at the pressure at which the rod force equals "
                                                     "the input holding_force at the initial stroke and velocity "
                                                     "(the mechanism's static start); initial_pressure_a is then "
                                                     "not used [-]")
-    substeps: int = _param(4, "", "implicit sub-steps per communication step [-]")
-    newton_tolerance: float = _param(1.0e-10, "", "Newton pressure tolerance, relative [-]")
-    max_newton_iterations: int = _param(30, "", "Newton iterations per stage [-]")
+    substeps: int = _param(4, "", "implicit sub-steps per communication step [-]",
+                           Range(1, 1000, "1000: bounded work per communication step"))
+    newton_tolerance: float = _param(1.0e-10, "", "Newton pressure tolerance, relative [-]",
+                                     Range(0.0, 1e-3, "1e-3: a looser tolerance is not a converged stage",
+                                           low_open=True, high_open=True))
+    max_newton_iterations: int = _param(30, "", "Newton iterations per stage [-]",
+                                        Range(1, 1000, "1000: bounded work per communication step"))
 
     def validate(self) -> None:
-        """Raise ParameterError naming the first parameter out of range."""
+        """Raise ParameterError naming the first parameter out of its range (the fields' `Range`) or of the type
+        its field declares, then the ranges between parameters."""
         for f in fields(self):
-            v = getattr(self, f.name)
-            if f.type == "float" and not (isinstance(v, (int, float)) and math.isfinite(v)):
+            v, limits = getattr(self, f.name), f.metadata["range"]
+            if f.type == "float" and not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
                 raise ParameterError(f.name, f"must be a finite number, got {v!r}")
-        positive = ("temperature", "tank_pressure", "bore", "stroke_length", "pump_line_volume",
-                    "relief_pressure", "relief_override", "regularisation_pressure", "relief_smoothing",
-                    "friction_velocity", "end_stop_smoothing", "initial_pressure_p",
-                    "initial_pressure_a", "initial_pressure_b", "newton_tolerance")
-        non_negative = ("rod", "dead_volume_a", "dead_volume_b", "line_volume_a", "line_volume_b",
-                        "pump_flow", "valve_flow_coefficient", "valve_leakage", "piston_leakage",
-                        "coulomb_friction", "viscous_friction", "end_stop_stiffness",
-                        "end_stop_damping")
-        for name in positive:
-            if getattr(self, name) <= 0.0:
-                raise ParameterError(name, f"must be > 0, got {getattr(self, name)!r}")
-        for name in non_negative:
-            if getattr(self, name) < 0.0:
-                raise ParameterError(name, f"must be >= 0, got {getattr(self, name)!r}")
+            if f.type == "int" and (not isinstance(v, int) or isinstance(v, bool)):
+                raise ParameterError(f.name, f"must be an integer in {limits.interval()}, got {v!r}")
+            why = limits and limits.violation(v, "an integer " if f.type == "int" else "")
+            if why:
+                raise ParameterError(f.name, why)
         if self.rod >= self.bore:
             raise ParameterError("rod", f"rod diameter {self.rod!r} m must be smaller than bore {self.bore!r} m")
-        if not 0.0 < self.air_fraction < 0.5:
-            raise ParameterError("air_fraction", f"must be in (0, 0.5), got {self.air_fraction!r}")
-        if not 1.0 <= self.air_polytropic_exponent <= 1.4:
-            raise ParameterError("air_polytropic_exponent",
-                                 f"must be in [1, 1.4], got {self.air_polytropic_exponent!r}")
         for side in ("a", "b"):
             if getattr(self, f"dead_volume_{side}") + getattr(self, f"line_volume_{side}") <= 0.0:
                 raise ParameterError(f"dead_volume_{side}",
                                      f"dead_volume_{side} + line_volume_{side} must be > 0")
-        if self.newton_tolerance >= 1e-3:
-            raise ParameterError("newton_tolerance", f"must be < 1e-3, got {self.newton_tolerance!r}")
         if not isinstance(self.initial_force_balance, bool):
             raise ParameterError("initial_force_balance", f"must be true or false, got {self.initial_force_balance!r}")
-        for name in ("substeps", "max_newton_iterations"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ParameterError(name, f"must be an integer >= 1, got {v!r}")
 
     def replace(self, **changes) -> "CircuitParameters":
         """Copy with some parameters changed."""

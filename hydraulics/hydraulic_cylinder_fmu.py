@@ -26,9 +26,8 @@ from hydraulics.cylinder import HydraulicCylinder  # noqa: E402
 from hydraulics.fluid import Fluid, FluidError  # noqa: E402
 from hydraulics.integrator import StepError  # noqa: E402
 
-#: closed ranges checked at fmi2ExitInitializationMode (bounded work per doStep); the other ranges
-#: are CircuitParameters.validate()'s
-BOUNDS = {"substeps": (1, 1000), "max_newton_iterations": (1, 1000)}
+#: the valve command's range: the spool fully open towards B (-1) or A (+1)
+VALVE_COMMAND_RANGE = (-1.0, 1.0)
 
 
 class UnitReal(Real):
@@ -66,7 +65,10 @@ class HydraulicCylinderSlave(CheckedSlave):
         self.holding_force_tangent = np.zeros(ndir)
         self.model = None
         self.out = None
-        self.bounds = dict(BOUNDS)
+        #: min/max of every bounded parameter (its CircuitParameters range; an open end is refused by
+        #: CircuitParameters.validate) and of the valve command
+        self.bounds = {f.name: f.metadata["range"][:2] for f in fields(CircuitParameters) if f.metadata["range"]}
+        self.bounds["valve_command"] = VALVE_COMMAND_RANGE
         self.default_experiment = DefaultExperiment(0.0, 1.0, 5e-3)
         self._register_parameters()
         self._register_inputs()
@@ -76,16 +78,17 @@ class HydraulicCylinderSlave(CheckedSlave):
     def _register_parameters(self):
         kinds = {"float": UnitReal, "int": Integer, "str": String, "bool": Boolean}
         for f in fields(CircuitParameters):
-            meta = f.metadata
+            meta, limits = f.metadata, f.metadata["range"]
             extra = {"unit": meta["unit"]} if f.type == "float" else {}
             self.register_variable(kinds[f.type](
                 f.name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                description=meta["doc"], getter=lambda n=f.name: getattr(self.params, n),
+                description=meta["doc"] + (f", range {limits.interval()}, maximum {limits.origin}" if limits else ""),
+                getter=lambda n=f.name: getattr(self.params, n),
                 setter=lambda v, n=f.name: setattr(self.params, n, v), **extra))
         for i in range(self.ndir):
             self.register_variable(String(
                 f"parameter_seed[{i}]", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                description=f"circuit parameter whose derivative w.r.t. design variable {i} is 1 "
+                description=f"circuit parameter whose derivative in direction {i} is 1 "
                             f"('' for none; one of: {', '.join(DIFFERENTIABLE)})",
                 getter=lambda i=i: self.parameter_seed[i],
                 setter=lambda v, i=i: self.parameter_seed.__setitem__(i, v)))
@@ -93,7 +96,8 @@ class HydraulicCylinderSlave(CheckedSlave):
     def _register_inputs(self):
         for name, unit, doc in (("stroke", "m", "cylinder stroke, 0 = retracted [m]"),
                                 ("velocity", "m/s", "stroke velocity [m/s]"),
-                                ("valve_command", "", "proportional valve command, -1..1, > 0 extends [-]"),
+                                ("valve_command", "", "proportional valve command, > 0 extends [-], range [-1, 1] (+-1: the "
+                                                      "spool fully open)"),
                                 ("holding_force", "N", "rod force that chamber A's initial pressure balances when "
                                                        "initial_force_balance is true (the mechanism FMU's output "
                                                        "holding_force); read at initialisation only [N]")):
@@ -105,7 +109,7 @@ class HydraulicCylinderSlave(CheckedSlave):
             for i in range(self.ndir):
                 self.register_variable(UnitReal(
                     f"{name}[{i}]", tangent_unit(unit), causality=Fmi2Causality.input,
-                    description=f"derivative of the {doc} w.r.t. design variable {i} [{unit} per design unit]",
+                    description=f"derivative of the {doc} in direction {i} [{unit} per design unit]",
                     getter=lambda a=arr, i=i: a[i], setter=lambda v, a=arr, i=i: a.__setitem__(i, v)))
 
     def _register_outputs(self):
@@ -132,7 +136,7 @@ class HydraulicCylinderSlave(CheckedSlave):
             for i in range(self.ndir):
                 self.register_variable(UnitReal(
                     f"{name}[{i}]", tangent_unit(unit), causality=Fmi2Causality.output,
-                    description=f"derivative of the {what} w.r.t. design variable {i} [{unit} per design unit]",
+                    description=f"derivative of the {what} in direction {i} [{unit} per design unit]",
                     getter=lambda n=name, i=i: getattr(self.out, n)[i] if self.out else 0.0))
 
     def outputs_finite(self):
@@ -168,7 +172,7 @@ class HydraulicCylinderSlave(CheckedSlave):
         self._set_inputs()
         self.model.set_holding_force(self.holding_force, self.holding_force_tangent)
         try:
-            self.out = self.model.initialize()
+            self.out = self.model.initialize(self.time)
         except StepError as exc:
             raise ValueError(f"(initial state) {exc} (stroke = {self.stroke!r} m)") from None
 

@@ -5,6 +5,7 @@ reproduce the continuation bit for bit, free after a failed initialisation, and 
 Every host runs in a child process (`in_child`): a crash of the host is a failed test, not a lost session.
 """
 import json
+import math
 import os
 import re
 import subprocess
@@ -127,6 +128,9 @@ def test_model_descriptions_declare_units_bounds_and_default_experiment(fmus):
     m = {v.name: v for v in mechanism.modelVariables}
     for d in load_scene(ROOT / "models" / "tyrolean_weir.toml").design:
         assert (float(m[f"design.{d.name}"].min), float(m[f"design.{d.name}"].max)) == (d.lower, d.upper)
+    assert [(m[n].min, m[n].max) for n in ("solver.rho_inf", "solver.newton_tol", "solver.step_size", "ks_rho",
+                                           "stress_limit", "solver.baumgarte_alpha")] == [
+        ("0.0", "1.0"), ("0.0", "0.001"), ("0.0", None), ("0.0", None), ("0.0", None), ("0.0", None)]
 
 
 def test_strict_fmi_calls_are_answered_with_error_and_the_host_survives(fmus):
@@ -162,6 +166,97 @@ def test_strict_fmi_calls_are_answered_with_error_and_the_host_survives(fmus):
                  "Integer setter on a Real": 3, "step of inf": 2, "Terminated after Discard": False,
                  "step after Discard": 0, "terminate": 0, "second terminate": 3, "wrong GUID instantiated": False,
                  "GUID logged": True}
+
+
+#: parameters of the hydraulic FMU that were accepted at 1e300 before they declared a finite maximum
+UNBOUNDED_BEFORE = ("stroke_length", "dead_volume_a", "dead_volume_b", "line_volume_a", "line_volume_b",
+                    "coulomb_friction", "viscous_friction", "end_stop_stiffness", "end_stop_damping",
+                    "end_stop_smoothing", "friction_velocity")
+
+
+def test_out_of_range_values_are_refused_naming_them_and_the_host_goes_on(fmus):
+    """A parameter above its maximum fails fmi2ExitInitializationMode, a valve command outside [-1, 1] fails
+    fmi2SetReal, each with an Error naming the variable and the value; in the same process a good instance
+    initialises and steps."""
+    r = in_child(f"""
+        r = {{}}
+        for k, name in enumerate({UNBOUNDED_BEFORE!r}):
+            fmu, md = open_fmu({fmus[0]!r}, f'p{{k}}')
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            fmu.setReal(refs(md, name), [1e300])
+            r[name] = status(fmu.exitInitializationMode)
+            fmu.freeInstance()
+        fmu, md = initialised({fmus[0]!r}, 'valve')
+        for value in (1e300, -1e300, 1.5):
+            r[f'valve_command = {{value!r}}'] = status(fmu.setReal, refs(md, 'valve_command'), [value])
+        r['valve_command = 1.0'] = status(fmu.setReal, refs(md, 'valve_command'), [1.0])
+        r['step'] = status(fmu.doStep, 0.0, float(md.defaultExperiment.stepSize))
+        r['force finite'] = math.isfinite(fmu.getReal(refs(md, 'force'))[0])
+        print(json.dumps(dict(r, log=[(s, m) for s, m in LOG if s == 3])))""")
+    log = r.pop("log")
+    assert r == dict({name: 3 for name in UNBOUNDED_BEFORE}, **{
+        "valve_command = 1e+300": 3, "valve_command = -1e+300": 3, "valve_command = 1.5": 3,
+        "valve_command = 1.0": 0, "step": 0, "force finite": True})
+    for name in UNBOUNDED_BEFORE:
+        assert any(m.startswith(f"invalid parameter {name}: must be in [") and m.endswith("got 1e+300")
+                   for s, m in log), name
+    for value in ("1e+300", "-1e+300", "1.5"):
+        assert [3, f"valve_command: must be in [-1, 1], got {value}"] in log, value
+
+
+def test_hydraulic_model_description_declares_every_range_with_where_its_maximum_comes_from(fmus):
+    """Every Real and Integer parameter of the cylinder declares a finite min and max (read from the XML with
+    xml.etree), and its description gives the range and why that maximum; the valve command is in [-1, 1]."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+    with zipfile.ZipFile(fmus[0]) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    declared = {}
+    for sv in root.iter("ScalarVariable"):
+        node = sv.find("Real") if sv.find("Real") is not None else sv.find("Integer")
+        if node is not None and (sv.get("causality") == "parameter" or sv.get("name") == "valve_command"):
+            declared[sv.get("name")] = (node.get("min"), node.get("max"), sv.get("description"))
+    assert len(declared) == 33
+    for name, (low, high, description) in declared.items():
+        assert low is not None and high is not None and math.isfinite(float(high)), name
+        assert "range [" in description or "range (" in description, (name, description)
+    limits = {name: (float(low), float(high)) for name, (low, high, _) in declared.items()}
+    assert limits["valve_command"] == (-1.0, 1.0)
+    assert {n: limits[n] for n in ("stroke_length", "dead_volume_a", "line_volume_b", "coulomb_friction",
+                                   "end_stop_stiffness", "temperature", "relief_pressure", "substeps")} == {
+        "stroke_length": (0.0, 10.0), "dead_volume_a": (0.0, 100.0), "line_volume_b": (0.0, 100.0),
+        "coulomb_friction": (0.0, 1e10), "end_stop_stiffness": (0.0, 1e15), "temperature": (0.0, 800.0),
+        "relief_pressure": (0.0, 1e9), "substeps": (1.0, 1000.0)}
+    assert "maximum 10 m: a longer chamber or line is not lumped" in declared["stroke_length"][2]
+
+
+@pytest.mark.parametrize("which", [0, 1], ids=["HydraulicCylinder", "FlexibleMechanism"])
+def test_a_communication_point_that_jumps_ahead_or_back_is_discarded(fmus, which):
+    """A step from another time than the FMU's is Discarded before any work with a log line naming
+    currentCommunicationPoint; the same step repeated is an Error; the step from the FMU's time then runs, as
+    does a step from the time of an FMU state set, and from a start time that is not 0."""
+    r = in_child(f"""
+        fmu, md = initialised({fmus[which]!r})
+        h = float(md.defaultExperiment.stepSize)
+        r = [status(fmu.doStep, 0.0, h), status(fmu.doStep, 3 * h, h), status(fmu.doStep, 3 * h, h),
+             status(fmu.doStep, 0.0, h)]
+        state = fmu.getFMUstate()
+        r += [status(fmu.doStep, h, h), status(fmu.doStep, 2 * h, h)]
+        fmu.setFMUstate(state)
+        r += [status(fmu.doStep, h, h)]
+        fmu.terminate()
+        fmu.freeInstance()
+        late, md = open_fmu({fmus[which]!r}, 'late')
+        late.setupExperiment(startTime=1.0)
+        late.enterInitializationMode()
+        late.exitInitializationMode()
+        r += [status(late.doStep, 0.0, h), status(late.doStep, 1.0, h)]
+        print(json.dumps(dict(statuses=r, log=[(s, m) for s, m in LOG if s in (2, 3)])))""")
+    assert r["statuses"] == [0, 2, 3, 2, 0, 0, 0, 2, 0]
+    discards = [m for s, m in r["log"] if s == 2]
+    assert len(discards) == 3 and all("currentCommunicationPoint = " in m for m in discards), discards
+    assert "currentCommunicationPoint = 0.015 s is not the FMU's time" in discards[0] or which == 1, discards
 
 
 CONTINUATION = textwrap.dedent("""
@@ -441,7 +536,6 @@ def test_set_real_checks_a_batch_at_once_and_refuses_as_the_value_by_value_path(
     from fmu_boundary import FmiCallError
     from hydraulics.hydraulic_cylinder_fmu import HydraulicCylinderSlave
     fmu = HydraulicCylinderSlave(instance_name="probe", resources=str(tmp_path))
-    fmu.bounds["valve_command"] = (-1.0, 1.0)            # an input range, as a subclass may declare it
     vr = {v.name: r for r, v in fmu.vars.items()}
     batch = [vr["stroke"], vr["velocity"], vr["stroke_tangent[3]"]]
     fmu.set_real(batch, [0.1, 0.2, 0.3])

@@ -62,6 +62,9 @@ def test_model_description_names_units_and_directions(fmu):
         for name in ("stroke_tangent", "velocity_tangent", "force_tangent", "parameter_seed"):
             assert f"{name}[{i}]" in names
     assert f"force_tangent[{NDIR}]" not in names
+    assert not [v.name for v in md.modelVariables if "design variable" in v.description]
+    assert names["force_tangent[3]"].description == "derivative of the rod force in direction 3 [N per design unit]"
+    assert names["parameter_seed[3]"].description.startswith("circuit parameter whose derivative in direction 3 is 1")
     units = {"stroke": "m", "velocity": "m/s", "force": "N", "pressure_a": "Pa", "flow_a": "m3/s",
              "dforce_dstroke": "N/m", "dforce_dvelocity": "N.s/m", "bore": "m", "temperature": "K"}
     assert {k: names[k].unit for k in units} == units
