@@ -32,7 +32,7 @@ import flexmbs.compiled
 from flexmbs.scene import load_scene
 from flexmbs.sensitivity import simulate_with_sensitivities
 r = simulate_with_sensitivities(load_scene({scene!r}), end_time={end_time!r})
-import kernel_loader
+kernel_loader = flexmbs.compiled.kernel_loader      # top-level in older trees, fmu_common's since
 count = getattr(getattr(kernel_loader, 'REPORT', None), 'count', None)   # trees with a compile report
 print(json.dumps(dict(cpu=time.process_time() - cpu, wall=time.perf_counter() - wall, steps=r.stats['steps'],
                       compiled=count)))

@@ -131,11 +131,12 @@ class FmuSpec:
         return [module_source(m) for m in self.modules] + [shipped(f) for f in self.folders]
 
 
-BOUNDARY = ("kernel_loader", "fmu_boundary", "fmi_xml")      # kernel cache and FMI boundary both adapters share
+#: the package both FMUs bundle (FMI boundary, modelDescription additions, kernel cache, step count and progress)
+SHARED = "fmu_common"
 FMUS = [
-    FmuSpec("HydraulicCylinder", ("hydraulics", "hydraulic_cylinder_fmu.py"), ("hydraulics", *BOUNDARY),
+    FmuSpec("HydraulicCylinder", ("hydraulics", "hydraulic_cylinder_fmu.py"), ("hydraulics", SHARED),
             requirements=("numpy", "CoolProp", "numba")),
-    FmuSpec("FlexibleMechanism", (None, "mechanism_fmu.py"), ("flexmbs", *BOUNDARY), ("models",),
+    FmuSpec("FlexibleMechanism", (None, "mechanism_fmu.py"), ("flexmbs", SHARED), ("models",),
             ("numpy", "scipy", "numba", "threadpoolctl"), bundles_scene=True),
 ]
 SPECS = {spec.name: spec for spec in FMUS}

@@ -145,7 +145,7 @@ class FmuSlave:
 
     def substeps(self, step):
         """The mechanism FMU's substeps ⌈H/h⌉ of a communication step H (h: its parameter solver.step_size)."""
-        from flexmbs.simulation import step_count
+        from fmu_common.progress import step_count
         return step_count(step, self.read(['solver.step_size'])[0])
 
     def holding_force(self):

@@ -141,12 +141,12 @@ def cosimulate(mechanism, hydraulic, step, end_time, k, command=constant_command
     step stops once |F_law(t_n+1) − F_n+1| ≤ tolerance, and passes after the first correction are secant
     steps (the reference coupling, values).  `warn_mismatch` (fraction, None: off): the coupling error
     indicator's tolerance (module doc).
-    `after_step(n)` is called after communication step n (1-based), `progress(Progress)` as by the mechanism's own runs (flexmbs.simulation.ProgressReporter)."""
+    `after_step(n)` is called after communication step n (1-based), `progress(Progress)` as by the mechanism's own runs (fmu_common.progress.ProgressReporter)."""
     if scheme not in ('gauss-seidel', 'jacobi'):
         raise ValueError(f"scheme must be 'gauss-seidel' or 'jacobi', got {scheme!r}")
     if corrections and scheme != 'gauss-seidel':
         raise ValueError("corrections repeat Gauss–Seidel steps; the Jacobi scheme has none")
-    from flexmbs.simulation import ProgressReporter, step_count   # here: importing driver.master compiles nothing
+    from fmu_common.progress import ProgressReporter, step_count
     stabilise = stabilise or corrections > 0
     n_steps = step_count(end_time, step)
     substeps = mechanism.substeps(step)

@@ -11,7 +11,7 @@ a copy is checked against its digest once per process), runs the request there t
 text: a failed case never raises out of a task).  Each process keeps one evaluator per scene,
 FMU pair and settings, whose FMU instances stay instantiated and are reset (fmi2Reset) between
 evaluations; a process-wide lock runs one evaluation at a time (pythonfmu instances share the
-interpreter).  Content folders no process has used for `kernel_loader.STALE_DAYS` are removed.
+interpreter).  Content folders no process has used for `fmu_common.kernel_loader.STALE_DAYS` are removed.
 
 `SerialRunner` runs the requests one after the other in this process; `DaskRunner` on a
 dask.distributed cluster: a LocalCluster with one single-threaded worker process per core
@@ -36,7 +36,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 #: the packages whose sources a request runs on (compared between the client and every worker)
-ENGINE_PACKAGES = ('driver', 'flexmbs', 'hydraulics', 'kernel_loader')
+ENGINE_PACKAGES = ('driver', 'flexmbs', 'hydraulics', 'fmu_common')
 #: the dependencies whose versions the results depend on (compared as well)
 ENGINE_DEPENDENCIES = ('numpy', 'scipy', 'numba', 'CoolProp', 'fmpy', 'pythonfmu')
 
@@ -101,7 +101,7 @@ def task_folder():
 def local_file(payload, shipped=None):
     """The payload as the file `<task folder>/content-<sha256[:16]>/<name>`, written once per content (its
     bytes: `payload.data`, else `shipped[payload.sha256]`) and checked against the digest once per process."""
-    from kernel_loader import LAST_USED, prune_stale
+    from fmu_common.kernel_loader import LAST_USED, prune_stale
     if Path(payload.name).name != payload.name or payload.name in ('', '.', '..', LAST_USED):
         raise ValueError(f"a payload is named by a plain file name, got {payload.name!r}")
     if payload not in _FILES:

@@ -8,13 +8,13 @@ the same interface (design variables, flexible bodies and elements, recorded col
 input actuator); anything else is refused with an Error naming it.
 Arrays use the structured names ``name[i]`` / ``name[e,i]`` (i: direction, e: element);
 see docs/fmu_and_master.md for the full list.  Numerics live in MechanismStepper; the FMI
-boundary (call order, value checks, transactional steps) in fmu_boundary.CheckedSlave.
+boundary (call order, value checks, transactional steps) in fmu_common.fmu_boundary.CheckedSlave.
 """
 import hashlib
 from pathlib import Path
 from typing import NamedTuple
 
-from fmu_boundary import CheckedSlave, check_runtime
+from fmu_common.fmu_boundary import CheckedSlave, check_runtime
 
 check_runtime(Path(__file__).parent)             # before the packages it names are imported
 
@@ -22,13 +22,13 @@ import numpy as np  # noqa: E402
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Real, String  # noqa: E402
 from pythonfmu.default_experiment import DefaultExperiment  # noqa: E402
 
-from fmi_xml import add_initial_unknowns, add_units, set_bounds, tangent_unit  # noqa: E402
+from fmu_common.fmi_xml import add_initial_unknowns, add_units, set_bounds, tangent_unit  # noqa: E402
+from fmu_common.progress import step_count  # noqa: E402
 from flexmbs.cosim import SOLVER_KEYS, MechanismStepper  # noqa: E402
 from flexmbs.integrator import SolverError  # noqa: E402
 from flexmbs.scene import Scene, SceneError, load_scene  # noqa: E402
 from flexmbs.sensitivity import DesignPartials  # noqa: E402
 from flexmbs.statics import StaticError  # noqa: E402
-from flexmbs.simulation import step_count  # noqa: E402
 
 #: the scene file this FMU is built for, in its resources (build.py)
 BUNDLED_SCENE = "scene.toml"

@@ -6,7 +6,7 @@ import; the time this took is `LOAD_SECONDS` (wall) and `LOAD_CPU_SECONDS` (CPU)
 """
 from pathlib import Path
 
-import kernel_loader
+from fmu_common import kernel_loader
 
 SOURCE = Path(__file__).resolve().parent / 'kernels.py'
 

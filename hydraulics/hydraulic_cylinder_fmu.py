@@ -5,14 +5,14 @@ passes it to pythonfmu as the new default of ``__init__(ndir=...)`` (environment
 variable ``HYDRAULICS_NDIR``, default 8).  Arrays use the structured name ``name[i]``,
 i = 0 .. ndir-1.  Outputs are ``initial="calculated"`` and listed in
 ModelStructure/InitialUnknowns; units are declared in UnitDefinitions.  The FMI boundary
-(call order, value checks, transactional steps, FMU state) is fmu_boundary.CheckedSlave;
-build.py bundles fmu_boundary.py and fmi_xml.py next to this script.
+(call order, value checks, transactional steps, FMU state) is fmu_common.fmu_boundary.CheckedSlave;
+build.py bundles the package fmu_common next to this script.
 """
 from dataclasses import fields
 from pathlib import Path
 from xml.etree.ElementTree import Element
 
-from fmu_boundary import CheckedSlave, check_runtime
+from fmu_common.fmu_boundary import CheckedSlave, check_runtime
 
 check_runtime(Path(__file__).parent)             # before the packages it names are imported
 
@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real, String  # noqa: E402
 from pythonfmu.default_experiment import DefaultExperiment  # noqa: E402
 
-from fmi_xml import add_initial_unknowns, add_units, set_bounds, tangent_unit  # noqa: E402
+from fmu_common.fmi_xml import add_initial_unknowns, add_units, set_bounds, tangent_unit  # noqa: E402
 from hydraulics.circuit import DIFFERENTIABLE, CircuitParameters, ParameterError  # noqa: E402
 from hydraulics.cylinder import HydraulicCylinder  # noqa: E402
 from hydraulics.fluid import Fluid, FluidError  # noqa: E402

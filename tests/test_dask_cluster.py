@@ -25,11 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-import kernel_loader
 from driver.build_fmus import build_folder
 from driver.fmus import build_pair
 from driver.load_cases import case_scene
 from driver.runner import DaskRunner, Payload, Request, SerialRunner
+from fmu_common import kernel_loader
 from flexmbs.scene import load_scene
 
 REPO = Path(__file__).resolve().parent.parent

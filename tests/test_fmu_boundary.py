@@ -533,7 +533,7 @@ def test_set_real_checks_a_batch_at_once_and_refuses_as_the_value_by_value_path(
     """CheckedSlave.set_real checks a whole fmi2SetReal at once; any refusal takes the value-by-value path: the
     values before the bad one are set, the error names the variable and the value, nothing after it is set.
     (The slave class in this process, no FMU host: its calls are the ones the wrapper makes.)"""
-    from fmu_boundary import FmiCallError
+    from fmu_common.fmu_boundary import FmiCallError
     from hydraulics.hydraulic_cylinder_fmu import HydraulicCylinderSlave
     fmu = HydraulicCylinderSlave(instance_name="probe", resources=str(tmp_path))
     vr = {v.name: r for r, v in fmu.vars.items()}

@@ -2,6 +2,7 @@
 import os
 import subprocess
 import sys
+import zipfile
 from dataclasses import fields
 from pathlib import Path
 
@@ -38,16 +39,23 @@ def test_build_is_idempotent(fmu):
 
 
 def test_fmu_runs_on_its_bundled_package_alone(fmu, tmp_path):
-    """In a fresh interpreter without the repository on the path, the FMU imports resources/hydraulics."""
+    """In a fresh interpreter without the repository on the path, the FMU imports resources/hydraulics and the
+    shared package resources/fmu_common, which it bundles (no loose modules of the mechanism's folder)."""
     script = ("import sys, fmpy; r = fmpy.simulate_fmu(sys.argv[1], stop_time=0.01, output_interval=0.005);"
-              "print(r['force'][-1]); print(sys.modules['hydraulics.cylinder'].__file__)")
+              "print(r['force'][-1]); print(sys.modules['hydraulics.cylinder'].__file__);"
+              "print(sys.modules['fmu_common.fmu_boundary'].__file__)")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     run = subprocess.run([sys.executable, "-c", script, fmu], cwd=tmp_path, env=env, check=True,
                          capture_output=True, text=True)
-    force, module = run.stdout.split()[-2:]
+    force, module, boundary = run.stdout.split()[-3:]
     assert np.isfinite(float(force))
     assert Path(module).parts[-3:] == ("resources", "hydraulics", "cylinder.py")
-    assert not Path(module).is_relative_to(ROOT)
+    assert Path(boundary).parts[-3:] == ("resources", "fmu_common", "fmu_boundary.py")
+    assert not Path(module).is_relative_to(ROOT) and not Path(boundary).is_relative_to(ROOT)
+    with zipfile.ZipFile(fmu) as z:
+        resources = {n.split("/")[1] for n in z.namelist() if n.startswith("resources/")}
+    assert {"hydraulics", "fmu_common"} <= resources
+    assert not resources & {"fmu_boundary.py", "fmi_xml.py", "kernel_loader.py", "flexmbs"}
 
 
 def test_fmpy_validate_reports_no_problems(fmu):

@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 COMMANDS = ('simulate', 'cosim', 'optimize', 'study', 'build')
 LIGHT = "import sys; from driver.cli import main\ntry:\n    main({argv!r})\nexcept SystemExit:\n    pass\n" \
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'flexmbs', 'hydraulics', " \
-        "'kernel_loader', 'pythonfmu')))"
+        "'fmu_common', 'pythonfmu')))"
 
 
 @pytest.fixture(scope='module')
@@ -75,9 +75,11 @@ def short_lever(folder):
 
 def test_the_installed_package_is_the_venv_s(venv):
     """Every module and shipped folder comes from the venv, none from the checkout."""
-    out = run(venv, '-c', "import driver, flexmbs, hydraulics, kernel_loader, fmu_boundary, fmi_xml, mechanism_fmu\n"
+    out = run(venv, '-c', "import driver, flexmbs, hydraulics, fmu_common, mechanism_fmu\n"
+                          "from fmu_common import fmi_xml, fmu_boundary, kernel_loader, progress\n"
                           "from driver.build_fmus import shipped\n"
-                          "for m in (driver, flexmbs, hydraulics, kernel_loader, fmu_boundary, fmi_xml):\n"
+                          "for m in (driver, flexmbs, hydraulics, fmu_common, fmi_xml, fmu_boundary, kernel_loader,\n"
+                          "          progress, mechanism_fmu):\n"
                           "    print(m.__file__)\n"
                           "print(shipped('models')); print(shipped('fmu_wrapper'))")
     assert out.returncode == 0, out.stderr

@@ -1,4 +1,4 @@
-"""The kernel cache (fmu_src/kernel_loader.py) never fails an import: a file where the cache folder should be,
+"""The kernel cache (fmu_src/fmu_common/kernel_loader.py) never fails an import: a file where the cache folder should be,
 a read-only folder (a read-only bind mount when the suite runs as root, which ignores permissions; a chmod
 otherwise), a kernel copy whose bytes differ from the source: each falls back to the system's temporary
 folder with one warning, or repairs the copy.  Stale digest folders are removed, recent ones kept.  Every
@@ -25,7 +25,7 @@ def twice(x):
 PROBE = """
 import json, sys, warnings
 sys.path.insert(0, {fmu_src!r})
-import kernel_loader
+from fmu_common import kernel_loader
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter('always')
     loaded = kernel_loader.load({source!r}, 'probe_kernels')
@@ -143,7 +143,7 @@ def test_corrupt_numba_cache_files_are_recompiled(tmp_path):
 
 
 def test_stale_digest_folders_are_pruned_recent_ones_kept(tmp_path):
-    import kernel_loader
+    from fmu_common import kernel_loader
     base = tmp_path / 'cache'
     stale, recent, other = base / 'probe_kernels-00stale', base / 'probe_kernels-01recent', base / 'other-00stale'
     for folder in (stale, recent, other):

@@ -137,3 +137,15 @@ def test_discard_stops_the_master_naming_the_fmu_time_and_log(pair):
     assert "FMU 'hydraulics': fmi2DoStep returned Discard at t = " in message and 'rejected' in message
     mechanism.close()
     hydraulics.close()
+
+
+def test_the_master_and_its_fmu_slaves_import_nothing_from_the_engine_or_the_circuit():
+    """driver/master.py and driver/fmu_slave.py (the master on FMUs) import no module of flexmbs or hydraulics,
+    at the top or inside a function (read with ast): the step count and the progress reports are fmu_common's."""
+    import ast
+    for name in ('master.py', 'fmu_slave.py'):
+        tree = ast.parse((ROOT / 'driver' / name).read_text())
+        imported = [a.name for node in ast.walk(tree) if isinstance(node, ast.Import) for a in node.names]
+        imported += [node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.module]
+        assert not [m for m in imported if m.split('.')[0] in ('flexmbs', 'hydraulics')], (name, imported)
+        assert 'fmu_common.progress' in imported, (name, imported)

@@ -15,7 +15,7 @@ the time of the import itself (copying and importing the kernel file).
 """
 from pathlib import Path
 
-import kernel_loader
+from fmu_common import kernel_loader
 
 SOURCE = Path(__file__).resolve().parent / 'kernels.py'
 

@@ -6,8 +6,8 @@
 
 The pieces of every run of a scene, shared with the sensitivity run (sensitivity.py):
 `step_count`, `new_stepper`, the `Recorder` of the outputs and `run_steps`, the one
-stepping loop.  `ProgressReporter` is the one progress protocol, also of the co-simulation
-master (driver/master.py).
+stepping loop.  `step_count` and `ProgressReporter`, the one progress protocol, are
+fmu_common.progress's, shared with the co-simulation master (driver/master.py).
 """
 import math
 import time
@@ -15,13 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fmu_common.progress import ProgressReporter, step_count
+
 from .integrator import GeneralizedAlpha
 from .statics import StaticError
-
-
-def step_count(end_time, h):
-    """Steps of size h that cover [0, end_time]: ⌈end_time / h⌉ (1e-9 of slack for round-off), at least 1."""
-    return max(1, math.ceil(end_time / h - 1e-9))
 
 
 def new_stepper(built, h, tangents=None, t0=0.0):
@@ -41,29 +38,6 @@ def start(stepper, built):
     if len(built.inputs) > 1:
         raise StaticError(f"static start: holds one input actuator, the scene has {len(built.inputs)}")
     return stepper.start_static(built.inputs[0] if built.inputs else None)
-
-
-@dataclass
-class Progress:
-    """State of a running simulation, handed to the progress callback."""
-    t: float
-    end_time: float
-    steps: int
-    n_steps: int
-    wall_time: float
-
-    @property
-    def fraction(self):
-        return self.steps / self.n_steps
-
-    @property
-    def steps_per_second(self):
-        return self.steps / self.wall_time if self.wall_time > 0 else math.inf
-
-    @property
-    def eta(self):
-        """Estimated remaining wall time [s]."""
-        return (self.n_steps - self.steps) / self.steps_per_second
 
 
 @dataclass
@@ -126,23 +100,6 @@ class Recorder:
     def after_step(self, stepper, step):
         if step % self.every == 0 or step == self.n_steps:
             self.record(stepper)
-
-
-class ProgressReporter:
-    """`progress(Progress)` about once per `interval` s of wall time and after the last of `n_steps` steps
-    (none if `progress` is None); call it with the step count k and the time t after each step."""
-
-    def __init__(self, progress, n_steps, end_time, interval=1.0):
-        self.progress, self.n_steps, self.end_time, self.interval = progress, n_steps, end_time, interval
-        self.wall0 = self.last_report = time.perf_counter()
-
-    def __call__(self, k, t):
-        if self.progress is None:
-            return
-        now = time.perf_counter()
-        if now - self.last_report >= self.interval or k == self.n_steps:
-            self.progress(Progress(t, self.end_time, k, self.n_steps, now - self.wall0))
-            self.last_report = now
 
 
 def run_steps(stepper, n_steps, after_step, progress=None, progress_interval=1.0):
