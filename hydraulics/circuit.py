@@ -88,6 +88,8 @@ _FORCE = "1e10 N: above the largest pressure force, pi/4 (2 m)^2 1e9 Pa = 3.1e9 
 _DAMPING = "1e13 N s/m: the largest force, 1e10 N, at 1 mm/s"
 PRESSURE = Range(0.0, 1e9, _PRESSURE, low_open=True)
 VOLUME = Range(0.0, 100.0, _VOLUME)
+#: the rod force the chambers can hold, either way (the FMU's input holding_force)
+FORCE = Range(-1e10, 1e10, _FORCE)
 
 
 def _param(default, unit: str, doc: str, limits: Range | None = None):

@@ -21,7 +21,7 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Integer, Real, St
 from pythonfmu.default_experiment import DefaultExperiment  # noqa: E402
 
 from fmu_common.fmi_xml import add_initial_unknowns, add_units, set_bounds, tangent_unit  # noqa: E402
-from hydraulics.circuit import DIFFERENTIABLE, CircuitParameters, ParameterError  # noqa: E402
+from hydraulics.circuit import DIFFERENTIABLE, FORCE, CircuitParameters, ParameterError  # noqa: E402
 from hydraulics.cylinder import HydraulicCylinder  # noqa: E402
 from hydraulics.fluid import Fluid, FluidError  # noqa: E402
 from hydraulics.integrator import StepError  # noqa: E402
@@ -66,9 +66,10 @@ class HydraulicCylinderSlave(CheckedSlave):
         self.model = None
         self.out = None
         #: min/max of every bounded parameter (its CircuitParameters range; an open end is refused by
-        #: CircuitParameters.validate) and of the valve command
+        #: CircuitParameters.validate), of the valve command and of the holding force
         self.bounds = {f.name: f.metadata["range"][:2] for f in fields(CircuitParameters) if f.metadata["range"]}
         self.bounds["valve_command"] = VALVE_COMMAND_RANGE
+        self.bounds["holding_force"] = FORCE[:2]
         self.default_experiment = DefaultExperiment(0.0, 1.0, 5e-3)
         self._register_parameters()
         self._register_inputs()
@@ -100,7 +101,8 @@ class HydraulicCylinderSlave(CheckedSlave):
                                                       "spool fully open)"),
                                 ("holding_force", "N", "rod force that chamber A's initial pressure balances when "
                                                        "initial_force_balance is true (the mechanism FMU's output "
-                                                       "holding_force); read at initialisation only [N]")):
+                                                       "holding_force); read at initialisation only [N], range "
+                                                       f"{FORCE.interval()}, maximum {FORCE.origin}")):
             self.register_variable(UnitReal(name, unit, causality=Fmi2Causality.input, description=doc))
         for name, arr, unit, doc in (("stroke_tangent", self.stroke_tangent, "m", "stroke"),
                                      ("velocity_tangent", self.velocity_tangent, "m/s", "velocity"),

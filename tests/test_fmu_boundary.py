@@ -175,9 +175,9 @@ UNBOUNDED_BEFORE = ("stroke_length", "dead_volume_a", "dead_volume_b", "line_vol
 
 
 def test_out_of_range_values_are_refused_naming_them_and_the_host_goes_on(fmus):
-    """A parameter above its maximum fails fmi2ExitInitializationMode, a valve command outside [-1, 1] fails
-    fmi2SetReal, each with an Error naming the variable and the value; in the same process a good instance
-    initialises and steps."""
+    """A parameter above its maximum fails fmi2ExitInitializationMode, a valve command outside [-1, 1] or a
+    holding force beyond 1e10 N fails fmi2SetReal, each with an Error naming the variable and the value; in the
+    same process a good instance initialises and steps."""
     r = in_child(f"""
         r = {{}}
         for k, name in enumerate({UNBOUNDED_BEFORE!r}):
@@ -191,23 +191,26 @@ def test_out_of_range_values_are_refused_naming_them_and_the_host_goes_on(fmus):
         for value in (1e300, -1e300, 1.5):
             r[f'valve_command = {{value!r}}'] = status(fmu.setReal, refs(md, 'valve_command'), [value])
         r['valve_command = 1.0'] = status(fmu.setReal, refs(md, 'valve_command'), [1.0])
+        r['holding_force = 1e+300'] = status(fmu.setReal, refs(md, 'holding_force'), [1e300])
         r['step'] = status(fmu.doStep, 0.0, float(md.defaultExperiment.stepSize))
         r['force finite'] = math.isfinite(fmu.getReal(refs(md, 'force'))[0])
         print(json.dumps(dict(r, log=[(s, m) for s, m in LOG if s == 3])))""")
     log = r.pop("log")
     assert r == dict({name: 3 for name in UNBOUNDED_BEFORE}, **{
         "valve_command = 1e+300": 3, "valve_command = -1e+300": 3, "valve_command = 1.5": 3,
-        "valve_command = 1.0": 0, "step": 0, "force finite": True})
+        "valve_command = 1.0": 0, "holding_force = 1e+300": 3, "step": 0, "force finite": True})
     for name in UNBOUNDED_BEFORE:
         assert any(m.startswith(f"invalid parameter {name}: must be in [") and m.endswith("got 1e+300")
                    for s, m in log), name
     for value in ("1e+300", "-1e+300", "1.5"):
         assert [3, f"valve_command: must be in [-1, 1], got {value}"] in log, value
+    assert [3, "holding_force: must be in [-1e+10, 1e+10], got 1e+300"] in log
 
 
 def test_hydraulic_model_description_declares_every_range_with_where_its_maximum_comes_from(fmus):
     """Every Real and Integer parameter of the cylinder declares a finite min and max (read from the XML with
-    xml.etree), and its description gives the range and why that maximum; the valve command is in [-1, 1]."""
+    xml.etree), and its description gives the range and why that maximum; so do the valve command, in [-1, 1],
+    and the holding force."""
     import xml.etree.ElementTree as ET
     import zipfile
     with zipfile.ZipFile(fmus[0]) as z:
@@ -215,14 +218,15 @@ def test_hydraulic_model_description_declares_every_range_with_where_its_maximum
     declared = {}
     for sv in root.iter("ScalarVariable"):
         node = sv.find("Real") if sv.find("Real") is not None else sv.find("Integer")
-        if node is not None and (sv.get("causality") == "parameter" or sv.get("name") == "valve_command"):
+        if node is not None and (sv.get("causality") == "parameter" or sv.get("name") in ("valve_command",
+                                                                                          "holding_force")):
             declared[sv.get("name")] = (node.get("min"), node.get("max"), sv.get("description"))
-    assert len(declared) == 33
+    assert len(declared) == 34
     for name, (low, high, description) in declared.items():
         assert low is not None and high is not None and math.isfinite(float(high)), name
         assert "range [" in description or "range (" in description, (name, description)
     limits = {name: (float(low), float(high)) for name, (low, high, _) in declared.items()}
-    assert limits["valve_command"] == (-1.0, 1.0)
+    assert limits["valve_command"] == (-1.0, 1.0) and limits["holding_force"] == (-1e10, 1e10)
     assert {n: limits[n] for n in ("stroke_length", "dead_volume_a", "line_volume_b", "coulomb_friction",
                                    "end_stop_stiffness", "temperature", "relief_pressure", "substeps")} == {
         "stroke_length": (0.0, 10.0), "dead_volume_a": (0.0, 100.0), "line_volume_b": (0.0, 100.0),
