@@ -8,13 +8,13 @@ the same interface (design variables, flexible bodies and elements, recorded col
 input actuator); anything else is refused with an Error naming it.
 Arrays use the structured names ``name[i]`` / ``name[e,i]`` (i: direction, e: element);
 see docs/fmu_and_master.md for the full list.  Numerics live in MechanismStepper; the FMI
-boundary (call order, value checks, transactional steps) in fmu_boundary.CheckedSlave.
+boundary (call order, value checks, transactional steps) in fmu_common.fmu_boundary.CheckedSlave.
 """
 import hashlib
 from pathlib import Path
 from typing import NamedTuple
 
-from fmu_boundary import CheckedSlave, check_runtime
+from fmu_common.fmu_boundary import CheckedSlave, check_runtime
 
 check_runtime(Path(__file__).parent)             # before the packages it names are imported
 
@@ -22,14 +22,14 @@ import numpy as np  # noqa: E402
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Variability, Real, String  # noqa: E402
 from pythonfmu.default_experiment import DefaultExperiment  # noqa: E402
 
-from fmi_xml import add_initial_unknowns, add_units, set_bounds, tangent_unit  # noqa: E402
+from fmu_common.fmi_xml import add_initial_unknowns, add_units, set_bounds, tangent_unit  # noqa: E402
+from fmu_common.progress import step_count  # noqa: E402
 from flexmbs.cosim import SOLVER_KEYS, MechanismStepper  # noqa: E402
 from flexmbs.integrator import SolverError  # noqa: E402
 from flexmbs.scene import Scene, load_scene  # noqa: E402
 from flexmbs.scene_schema import SceneError  # noqa: E402
 from flexmbs.sensitivity import DesignPartials  # noqa: E402
 from flexmbs.statics import StaticError  # noqa: E402
-from flexmbs.simulation import step_count  # noqa: E402
 
 #: the scene file this FMU is built for, in its resources (build.py)
 BUNDLED_SCENE = "scene.toml"
@@ -123,8 +123,12 @@ class FlexibleMechanism(CheckedSlave):
                         dstroke_tangent=np.zeros(ndir), dvelocity_tangent=np.zeros(ndir), rate=0.0,
                         rate_tangent=np.zeros(ndir))
         self.units = {}
+        #: min/max of the bounded parameters; an open end (step size, tolerance, KS parameter and stress limit
+        #: > 0, tolerance < 1e-3) is refused by `_check`
         self.bounds = {f"design.{d.name}": (d.lower, d.upper) for d in base.design} | {
-            "solver.rho_inf": (0.0, 1.0), "solver.baumgarte_alpha": (0.0, None), "solver.baumgarte_beta": (0.0, None)}
+            "solver.rho_inf": (0.0, 1.0), "solver.baumgarte_alpha": (0.0, None), "solver.baumgarte_beta": (0.0, None),
+            "solver.step_size": (0.0, None), "solver.newton_tol": (0.0, 1e-3), "ks_rho": (0.0, None),
+            "stress_limit": (0.0, None)}
         self.default_experiment = DefaultExperiment(0.0, base.solver["end_time"],
                                                     (base.cosimulation or {}).get("step") or base.solver["step_size"])
         self.stepper = None
@@ -151,13 +155,14 @@ class FlexibleMechanism(CheckedSlave):
                             f"design variable: {d.dimension} of section '{d.section}' [{d.unit}], "
                             f"bounds [{d.lower:g}, {d.upper:g}]",
                             lambda n=d.name: p["design"][n], lambda v, n=d.name: p["design"].__setitem__(n, v))
-        for key, unit, doc in (("step_size", "s", "generalized-alpha step size h [s] (substeps of a communication step)"),
-                               ("rho_inf", "", "generalized-alpha spectral radius at infinity, 0..1 [-]"),
-                               ("baumgarte_alpha", "1/s", "Baumgarte stabilisation alpha_B [1/s]"),
-                               ("baumgarte_beta", "1/s", "Baumgarte stabilisation beta_B [1/s]"),
-                               ("newton_tol", "", "Newton-Raphson tolerance, scaled correction [-]"),
-                               ("ks_rho", "", "KS aggregation parameter rho [-]"),
-                               ("stress_limit", "Pa", "stress limit sigma_lim normalising the KS aggregates [Pa]")):
+        for key, unit, doc in (("step_size", "s", "generalized-alpha step size h [s] (substeps of a communication step), > 0"),
+                               ("rho_inf", "", "generalized-alpha spectral radius at infinity [-], range [0, 1]"),
+                               ("baumgarte_alpha", "1/s", "Baumgarte stabilisation alpha_B [1/s], >= 0"),
+                               ("baumgarte_beta", "1/s", "Baumgarte stabilisation beta_B [1/s], >= 0"),
+                               ("newton_tol", "", "Newton-Raphson tolerance, scaled correction [-], range (0, 1e-3)"),
+                               ("ks_rho", "", "KS aggregation parameter rho [-], > 0"),
+                               ("stress_limit", "Pa", "stress limit sigma_lim normalising the KS aggregates [Pa], "
+                                                      "> 0")):
             name = key if key in ("ks_rho", "stress_limit") else f"solver.{key}"
             self._parameter(name, unit, doc, lambda k=key: p[k], lambda v, k=key: p.__setitem__(k, v))
         self._parameter("sensitivities", "", "compute the directional design derivatives (false: all tangents 0)",
@@ -276,7 +281,7 @@ class FlexibleMechanism(CheckedSlave):
         return interface
 
     def _check(self):
-        """The open ranges (closed ones are min/max in `bounds`, checked by CheckedSlave)."""
+        """The open ends of the ranges (min/max in `bounds`, checked by CheckedSlave)."""
         p = self.p
         checks = (("solver.step_size", p["step_size"] > 0.0, "must be > 0"),
                   ("solver.newton_tol", 0.0 < p["newton_tol"] < 1e-3, "must be in (0, 1e-3)"),
@@ -297,7 +302,7 @@ class FlexibleMechanism(CheckedSlave):
         solver = {k: self.p[k] for k in SOLVER_KEYS}
         try:
             self.stepper = MechanismStepper(scene, design, seeds, self.p["ks_rho"], self.p["stress_limit"], solver,
-                                            partials=partials)
+                                            t0=self.time, partials=partials)
         except (SolverError, StaticError) as exc:
             raise ValueError(f"(initial state) {exc}") from None
         self._set_inputs()
