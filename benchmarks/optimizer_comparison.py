@@ -56,7 +56,7 @@ STRESS_LIMIT, KS_RHO = 100e6, 100.0
 #: iterates per method, the start included
 MAX_ITER = 20
 #: the driver's stopping tolerances (optimise's defaults)
-XTOL, FTOL, CTOL, KKT_TOL = 2e-2, 1e-3, 5e-3, 1e-2
+XTOL, FTOL, CTOL = 2e-2, 1e-3, 5e-3
 #: acceptance rules of the default (issue 24): iterates, infeasibility after the fifth iterate, final infeasibility
 MAX_ITERATES, LATE_VIOLATION, FINAL_VIOLATION = 12, 0.01, 0.005
 #: MMA's subproblem constants (driver/optimisers.py)
@@ -151,7 +151,7 @@ def iterate_entry(number, design, ev):
 def run_driver(scene, evaluate, iterates, **settings):
     """driver.optimisers.optimise with these settings (method and MMA's), its iterates appended to `iterates`:
     (final design, reason)."""
-    result = optimise(scene, evaluate, max_iter=MAX_ITER, xtol=XTOL, ftol=FTOL, ctol=CTOL, kkt_tol=KKT_TOL, report=print, **settings)
+    result = optimise(scene, evaluate, max_iter=MAX_ITER, xtol=XTOL, ftol=FTOL, ctol=CTOL, report=print, **settings)
     iterates.extend({key: h[key] for key in ('iteration', 'design', 'mass', 'max_constraint')} for h in result.history)
     return result.design, result.reason
 
@@ -193,8 +193,8 @@ def run_gcmma(scene, evaluate, iterates):
         f_prev, xold2, xold1, x = f0, xold1, x, xtrial
         f0, df0, g, dg, ev = problem.responses(x)
         problem.iterate(x)
-        kkt = kkt_residual(scene, problem.design(x), ev, CTOL)
-        if settled(g, np.abs(x - xold1).max(), f0, f_prev, kkt, XTOL, FTOL, CTOL, KKT_TOL):
+        stationarity = kkt_residual(scene, problem.design(x), ev, CTOL) * np.linalg.norm(df0)
+        if settled(g, np.abs(x - xold1).max(), f0, f_prev, stationarity, XTOL, FTOL, CTOL):
             reason = 'design and objective changes below tolerance, constraints satisfied, first-order optimal'
             break
     return problem.design(x), f'{reason}; {trials} trial points in {outer} outer iterations'

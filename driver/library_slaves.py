@@ -24,7 +24,7 @@ class LibraryMechanism:
 
     def substeps(self, step):
         """Mechanism substeps ⌈H/h⌉ of a communication step H."""
-        from flexmbs.simulation import step_count
+        from fmu_common.progress import step_count
         return step_count(step, self.m.h)
 
     def holding_force(self):

@@ -25,9 +25,9 @@ outer iterations.  On the coarse weir (benchmarks/results/optimizer_comparison.t
 iterates and SLSQP takes 7 with +1.003 % after the fifth; both end at the same design there.
 
 Stopping: (1) max |Δx| between iterates < `xtol` (0.02) and the relative change of the mass < `ftol` (1e-3)
-while every constraint is satisfied within `ctol` (0.5 % of the limit) and the design is a first-order optimum
-within `kkt_tol` (`kkt_residual` ≤ 1e-2: small steps alone do not make an optimum; SLSQP took a step of 0.019
-at a KKT residual of 0.45 on the coarse weir at 20 ms), or (2) the iteration limit (30
+while every constraint is satisfied within `ctol` (0.5 % of the limit) and the first-order decrease of the mass
+still open to a step of xtol, |∇f0 + Σ λ_i ∇g_i ∓ μ| · xtol (the KKT residual), is below ftol too: small steps
+alone do not make an optimum (SLSQP stepped 0.019 at a KKT residual of 0.45 |∇f0| on the coarse weir at 20 ms), or (2) the iteration limit (30
 iterates, the start included), or (3) for SLSQP, scipy's own end.  The history of the iterates is written
 after every one, so an interrupted run keeps what it has done.
 """
@@ -56,10 +56,12 @@ def scaled_responses(evaluation, span, mass0):
             evaluation.ks_grad * span[None, :])
 
 
-def settled(g, change, f0, f_prev, kkt, xtol, ftol, ctol, kkt_tol):
-    """Stopping rule (1) of the module doc: max g ≤ ctol, max |Δx| < xtol, |f0 − f0_prev| ≤ ftol |f0_prev| and the
-    KKT residual (`kkt_residual`) ≤ kkt_tol."""
-    return g.max() <= ctol and change < xtol and abs(f0 - f_prev) <= ftol * abs(f_prev) and kkt <= kkt_tol
+def settled(g, change, f0, f_prev, stationarity, xtol, ftol, ctol):
+    """Stopping rule (1) of the module doc: max g ≤ ctol, max |Δx| < xtol, |f0 − f0_prev| ≤ ftol |f0_prev| and
+    `stationarity` · xtol ≤ ftol |f0|, with `stationarity` = |∇f0 + Σ λ_i ∇g_i ∓ μ| in the scaled design (the KKT
+    residual, `kkt_residual` · |∇f0|): the first-order decrease of f0 still open to a step of xtol is below ftol."""
+    return (g.max() <= ctol and change < xtol and abs(f0 - f_prev) <= ftol * abs(f_prev)
+            and stationarity * xtol <= ftol * abs(f0))
 
 
 def kkt_residual(scene, design, evaluation, ctol=5e-3, at_bound=1e-3):
@@ -85,9 +87,9 @@ class Iterates:
     """The accepted iterates of a run: the report line and the history files after each, the stopping rule.
     `accept(x, ev)` appends the iterate at the scaled design x and says whether the run has settled."""
 
-    def __init__(self, scene, lower, span, xtol, ftol, ctol, kkt_tol, out, report):
+    def __init__(self, scene, lower, span, xtol, ftol, ctol, out, report):
         self.scene, self.lower, self.span = scene, lower, span
-        self.xtol, self.ftol, self.ctol, self.kkt_tol, self.out, self.report = xtol, ftol, ctol, kkt_tol, out, report
+        self.xtol, self.ftol, self.ctol, self.out, self.report = xtol, ftol, ctol, out, report
         self.history, self.mass0, self.last, self.evaluations = [], None, None, 0
         self.t_last = time.perf_counter()
         report(f"{'it':>3} {'mass [kg]':>11} {'max KS/lim':>10} {'change':>8} {'KKT':>8} {'time [s]':>8}")
@@ -98,7 +100,7 @@ class Iterates:
         return scaled_responses(ev, self.span, self.mass0)
 
     def accept(self, x, ev):
-        f0, _, g, _ = self.responses(ev)
+        f0, df0, g, _ = self.responses(ev)
         change = np.max(np.abs(x - self.last[0])) if self.last is not None else np.nan
         design = self.lower + x * self.span
         kkt = float(kkt_residual(self.scene, design, ev, self.ctol))
@@ -112,13 +114,13 @@ class Iterates:
                     f"{entry['time']:8.2f}")
         if self.out is not None:
             write_history(self.out, self.scene, self.history)
-        done = self.last is not None and settled(g, change, f0, self.last[1], kkt, self.xtol, self.ftol, self.ctol,
-                                                 self.kkt_tol)
+        done = self.last is not None and settled(g, change, f0, self.last[1], kkt * np.linalg.norm(df0), self.xtol,
+                                                 self.ftol, self.ctol)
         self.last = (x.copy(), f0, ev)
         return done
 
 
-def optimise(scene, evaluator, method='slsqp', max_iter=30, xtol=2e-2, ftol=1e-3, ctol=5e-3, kkt_tol=1e-2, move=0.2,
+def optimise(scene, evaluator, method='slsqp', max_iter=30, xtol=2e-2, ftol=1e-3, ctol=5e-3, move=0.2,
              asyinit=0.5, asyincr=1.2, asydecr=0.7, out=None, report=print):
     """Minimise the mass subject to KS_e ≤ 1 by `method` (METHODS, module doc) from the scene's design; returns the
     last iterate (feasible within `ctol` when converged).  `move`, `asyinit`, `asyincr`, `asydecr`: mmasub's move
@@ -128,7 +130,7 @@ def optimise(scene, evaluator, method='slsqp', max_iter=30, xtol=2e-2, ftol=1e-3
     lower = np.array([v.lower for v in scene.design])
     span = np.array([v.upper for v in scene.design]) - lower
     x0 = (scene.check_design() - lower) / span
-    log = Iterates(scene, lower, span, xtol, ftol, ctol, kkt_tol, out, report)
+    log = Iterates(scene, lower, span, xtol, ftol, ctol, out, report)
     cache = {}
 
     def evaluate(x):

@@ -65,7 +65,7 @@ def record_motion(scene, design=None, end_time=None, step_size=None, every=1, co
     scene has a co-simulation input; False: its input actuators at zero force); `coupling`: keyword arguments of
     driver.master.cosimulate that replace the scene's (step, command, scheme, stabilise, corrections)."""
     from flexmbs.cosim import MechanismStepper
-    from flexmbs.simulation import step_count
+    from fmu_common.progress import step_count
     from driver.library_slaves import library_pair
     from driver.master import communication_step, cosimulate, valve_command
     from driver.scenes import has_cosimulation_input

@@ -20,7 +20,7 @@ from driver.library_slaves import library_pair
 from driver.master import COUPLING_WARNING, CouplingWarning, communication_step, cosimulate, valve_command
 from flexmbs.scene import load_scene
 from flexmbs.scene_schema import SceneError
-from flexmbs.simulation import step_count
+from fmu_common.progress import step_count
 
 WEIR = Path(__file__).resolve().parent.parent / 'models' / 'tyrolean_weir_coarse.toml'
 
