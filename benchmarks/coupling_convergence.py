@@ -5,7 +5,8 @@ against the reference coupling at a fine step (issue 24), values only, in proces
                                               [--optimum docs/optimize_history/optimum.json]
 
 Each run is `cosimulate` as `python -m driver optimize` runs it (the scene's static start, stabilised
-Gauss–Seidel) with H, h and the corrections c of its SPEC "H,h,c" [s, s, -]; SPEC "H,h,ref" is the
+Gauss–Seidel) with H, h and the corrections c of its SPEC "H,h,c" [s, s, -] (and "H,h,c,s": s implicit hydraulic substeps
+per communication step instead of the scene's); SPEC "H,h,ref" is the
 reference coupling (`driver.monolithic`: every step corrected until the end-force mismatch is below
 1e-2 N).  The reference of the table is the finest reference run.  Per run: max KS / limit and its
 element, the worst element among those with KS ≥ 20 % of the limit (|KS/KS_ref − 1|), the stroke error
@@ -14,7 +15,8 @@ and the wall time (one run, on whatever else the machine did).  A Richardson est
 own error, KS_ref(h) − KS_ref(h/2) for first order, is printed too.  Writes
 benchmarks/results/coupling_convergence_<scene>.{txt,json} and a plot of the most loaded element's
 stress against time at several steps, docs/img/<scene>_stress_vs_step.png.  `--optimum`: run the design of
-an optimum.json of `python -m driver optimize` instead of the start design (files <scene>_optimum).
+an optimum.json of `python -m driver optimize` instead of the start design (files <scene>_optimum); `--tag T`
+appends _T to the file names.
 """
 import argparse
 import json
@@ -41,10 +43,12 @@ DEFAULT_RUNS = ([f'{H},{H},{c}' for H in (0.02, 0.01, 0.005, 0.0025, 0.00125) fo
                 + [f'{H},{H},ref' for H in (0.02, 0.005, 0.0025, 0.00125, 0.000625)])
 
 
-def run(scene, H, h, corrections, design=None):
-    """One coupled cycle at `design` (default: the start design): KS per element, the stroke history, the
-    element stresses per step, the result."""
-    mechanism, hydraulics = library_pair(scene, design, mechanism_solver={'step_size': h})
+def run(scene, H, h, corrections, design=None, hydraulic_substeps=None):
+    """One coupled cycle at `design` (default: the start design), with `hydraulic_substeps` implicit hydraulic steps
+    per communication step (default: the scene's): KS per element, the stroke history, the element stresses per
+    step, the result."""
+    mechanism, hydraulics = library_pair(scene, design, mechanism_solver={'step_size': h}, hydraulic_parameters=(
+        None if hydraulic_substeps is None else {'substeps': hydraulic_substeps}))
     stresses = []
     record = lambda n: stresses.append(np.concatenate(list(mechanism.m.element_stress().values())))
     t0 = time.perf_counter()
@@ -57,10 +61,11 @@ def run(scene, H, h, corrections, design=None):
                 r = cosimulate(mechanism, hydraulics, H, scene.solver['end_time'], 0, valve_command(scene),
                                'gauss-seidel', True, int(corrections), after_step=record)
         except CouplingDivergedError as exc:
-            return dict(H=H, h=h, corrections=corrections, wall=time.perf_counter() - t0, failed=str(exc))
+            return dict(H=H, h=h, corrections=corrections, substeps=hydraulic_substeps, wall=time.perf_counter() - t0,
+                        failed=str(exc))
     wall = time.perf_counter() - t0
     ks = np.concatenate([v for v, _ in mechanism.m.ks_values().values()])
-    return dict(H=H, h=h, corrections=corrections, wall=wall, ks=ks.tolist(), times=r.times.tolist(),
+    return dict(H=H, h=h, corrections=corrections, substeps=hydraulic_substeps, wall=wall, ks=ks.tolist(), times=r.times.tolist(),
                 stroke=r.stroke.tolist(), indicator=r.coupling_error, stress=np.array(stresses).tolist())
 
 
@@ -79,6 +84,8 @@ def table(rows, scene):
               '|---|---|---|---|---|---|---|---|']
     for r in rows:
         scheme = 'reference' if r['corrections'] == 'ref' else f"{r['corrections']} corrections"
+        if r.get('substeps') is not None:
+            scheme += f", {r['substeps']} hydraulic substeps"
         if 'failed' in r:
             reason = r['failed'].splitlines()
             lines.append(f"| {r['H'] * 1e3:g} | {r['h'] * 1e3:g} | {scheme} | failed: {reason[0][:90]} | – | – | "
@@ -118,17 +125,18 @@ def plot(rows, scene, path):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--scene', default='tyrolean_weir_coarse')
-    ap.add_argument('--runs', nargs='+', default=DEFAULT_RUNS, help='H,h,corrections or H,h,ref [s, s, -]')
+    ap.add_argument('--runs', nargs='+', default=DEFAULT_RUNS, help='H,h,corrections[,hydraulic substeps] or H,h,ref [s, s, -, -]')
+    ap.add_argument('--tag', help='a suffix of the result files, e.g. hydraulic_substeps (default: none)')
     ap.add_argument('--optimum', help='an optimum.json whose design to run (default: the start design)')
     args = ap.parse_args()
     scene = load_scene(ROOT / 'models' / f'{args.scene}.toml')
     design = None if args.optimum is None else optimum_design(scene, args.optimum)
-    name = args.scene + ('' if design is None else '_optimum')
+    name = args.scene + ('' if design is None else '_optimum') + (f'_{args.tag}' if args.tag else '')
     results = ROOT / 'benchmarks' / 'results'
     rows = []
     for spec in args.runs:
-        H, h, c = spec.split(',')
-        rows.append(run(scene, float(H), float(h), c, design))
+        H, h, c, *s = spec.split(',')
+        rows.append(run(scene, float(H), float(h), c, design, int(s[0]) if s else None))
         r = rows[-1]
         print(f"H = {r['H'] * 1e3:g} ms, h = {r['h'] * 1e3:g} ms, {c}: " + (
             f"failed: {r['failed']}" if 'failed' in r else
