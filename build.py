@@ -8,7 +8,7 @@ from pathlib import Path
 
 sys.path[:0] = [str(Path(__file__).resolve().parent), str(Path(__file__).resolve().parent / 'fmu_src')]
 
-from driver.build_fmus import main  # noqa: E402  (needs the path above)
+from driver.cli import main  # noqa: E402  (needs the path above)
 
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(main(['build', *sys.argv[1:]]))

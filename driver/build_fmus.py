@@ -408,9 +408,3 @@ def run(args) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     return 0
-
-
-def main(argv=None) -> int:
-    """`python build.py`: the `build` command of `python -m driver`."""
-    from driver.cli import main as driver_main
-    return driver_main(["build", *(sys.argv[1:] if argv is None else argv)])

@@ -5,8 +5,8 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-#: the cycle docs/layout.md names as left (build_fmus.main runs cli.main; cli reports build_fmus.BuildError)
-KNOWN_CYCLES = {('build_fmus', 'cli')}
+#: import cycles among the driver's modules that docs/layout.md names as left (none)
+KNOWN_CYCLES = set()
 
 
 def driver_imports(path):
@@ -54,5 +54,5 @@ def test_the_module_map_lists_every_module_and_its_imports():
     assert documented_map() == imports_of_every_module()
 
 
-def test_no_import_cycle_but_the_named_one():
+def test_the_driver_modules_import_no_cycle():
     assert cycles(imports_of_every_module()) == KNOWN_CYCLES
