@@ -8,6 +8,7 @@ cost and work-precision, the co-simulation's work-precision.
     python benchmarks/fmu.py hydraulics-cost [--quick] [--repeats 3] [--refs REV ...] [--scenes-at REV]
     python benchmarks/fmu.py hydraulics-work-precision [--quick] [--repeats 3]
     python benchmarks/fmu.py cosim-work-precision [--end-time 0.192]
+    python benchmarks/fmu.py split [--scene tyrolean_weir] [--directions 0 8] [--end-time T]
 
 `bad-input` and `hosts` take the FMUs of `python build.py` (build/HydraulicCylinder.fmu,
 build/FlexibleMechanism.fmu) unless --fmu names others.  Each subcommand prints its tables and writes
@@ -1387,6 +1388,49 @@ def hydraulics_cost(a):
     report.write()
 
 
+def split_arguments(p):
+    p.add_argument('--scene', default='tyrolean_weir', help='a shipped scene with a [cosimulation] table')
+    p.add_argument('--directions', type=int, nargs='+', default=[0, 8], help='design directions of each run')
+    p.add_argument('--end-time', type=float, default=None, help="stop the master at T s (default: the scene's)")
+
+
+def split(a):
+    """Where the time of one coupled evaluation goes: mechanism, hydraulics, state copies, the master.
+
+    The scene's coupled cycle at its own settings (`driver.master.cosimulate`, the libraries in process behind
+    the slave interface: the FMU boundary's own cost is `overhead`), once per direction count, each run once
+    to warm up and once under cProfile in CPU time; the split of `cosimulate` by the slaves' calls.  Writes
+    benchmarks/results/evaluation_split_<scene>.{txt,json}."""
+    from driver.library_slaves import library_pair
+    from driver.master import communication_step, cosimulate, valve_command
+    from driver.scenes import load_scene
+    scene = load_scene(H.MODELS / f"{a.scene}.toml")
+    end = a.end_time or scene.solver['end_time']
+    H_step = communication_step(scene)
+    c = scene.cosimulation
+    report = H.Report(f'evaluation_split_{a.scene}')
+    report.line(f"{a.scene}: one coupled evaluation to {end:g} s at H = {H_step * 1e3:g} ms, {c['corrections']} "
+                f"corrections, in process; CPU time under cProfile (cProfile adds to the Python parts)")
+    slaves = 'driver.library_slaves:Library'
+    parts = [('mechanism steps (Newton, tangents, responses)', [f'{slaves}Mechanism.step'], []),
+             ('hydraulic steps (TR-BDF2, CoolProp, tangents)', [f'{slaves}Hydraulic.step'], []),
+             ('state copies for the correction passes', [f'{slaves}Mechanism.get_state', f'{slaves}Mechanism.set_state',
+                                                         f'{slaves}Hydraulic.get_state', f'{slaves}Hydraulic.set_state'],
+              []),
+             ('inputs and outputs of the slaves', [f'{slaves}Mechanism.set', f'{slaves}Mechanism.get',
+                                                   f'{slaves}Hydraulic.set', f'{slaves}Hydraulic.get'], [])]
+    for k in a.directions:
+        def run():
+            m, h = library_pair(scene, k=k)
+            cosimulate(m, h, H_step, end, k, valve_command(scene), stabilise=c['stabilise'],
+                       corrections=c['corrections'])
+        wall, cpu, _ = H.timed(run)
+        stats = H.profile(run)
+        report.line('', f'{k} directions: {wall:.2f} s wall, {cpu:.2f} s CPU without the profiler; under it:',
+                    H.breakdown(stats, 'driver.master:cosimulate', parts))
+    report.write()
+
+
 COMMANDS = {
     'overhead': (overhead_arguments, overhead),
     'bad-input': (bad_input_arguments, bad_input),
@@ -1394,6 +1438,7 @@ COMMANDS = {
     'hydraulics-cost': (hydraulics_cost_arguments, hydraulics_cost),
     'hydraulics-work-precision': (hydraulics_work_precision_arguments, hydraulics_work_precision),
     'cosim-work-precision': (cosim_work_precision_arguments, cosim_work_precision),
+    'split': (split_arguments, split),
 }
 
 if __name__ == '__main__':
