@@ -100,10 +100,17 @@ def test_second_order_convergence_in_step_size():
     assert 1.8 < order < 2.3, (errors, order)
 
 
+def joint_residual(st):
+    """max |Φ| over the joint equations at the stepper's state, from the marker positions of the jets:
+    Φ = Σ_t c_t (y_a·y_b) + c0 (the definition of `joints.py`, in numpy)."""
+    y, index = st.sys.jets(st.q, st.qd, st.qdd).y, st.sys.markerset.index
+    return max(abs(e.offset(st.t)[0] + sum(cf(st.t)[0] * (y[index[id(a)]] @ y[index[id(b)]]) for cf, a, b in e.terms))
+               for e in st.sys.constraints.equations)
+
+
 def test_constraint_drift_bounded_with_baumgarte():
     system, body, q0, qd0 = pendulum(0.0, E=2.1e11, baumgarte=(10.0, 10.0))
-    drift = lambda st: max(np.max(np.abs(st.sys.constraints.phi(st.t, st.sys.jets(st.q, st.qd, st.qdd))[0][0])),
-                           abs(st.q[body.p_idx] @ st.q[body.p_idx] - 1.0))
+    drift = lambda st: max(joint_residual(st), abs(st.q[body.p_idx] @ st.q[body.p_idx] - 1.0))
     d = run(system, q0, qd0, 2e-3, 3.0, record=drift)[1]
     assert np.max(d) < 2e-5                       # metres (and |p|² − 1)
     assert np.max(d[len(d) // 2:]) <= 2.0 * np.max(d[:len(d) // 2]) + 1e-12    # does not grow

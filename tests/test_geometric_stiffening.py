@@ -27,9 +27,10 @@ from scipy.optimize import brentq
 from flexmbs.fe.mesh import BeamMesh, Material
 from flexmbs.fe.sections import make_section
 from flexmbs.invariants import compute_invariants
-from flexmbs.bodies import Body, BodySet
+from flexmbs.bodies import Body
 from flexmbs.scene import load_scene
 from flexmbs.simulation import simulate
+from flexmbs.system import System
 
 MODELS = Path(__file__).resolve().parents[1] / 'models'
 L, E, RHO = 1.0, 2.1e11, 7850.0
@@ -48,18 +49,11 @@ def cantilever(n_el=16, stiffening=True):
 
 
 def elastic_blocks(body, q, qd, qdd):
-    """Elastic residual and dense ∂/∂q, ∂/∂q̈ of the elastic–elastic block (the system's body kernel with this
-    body alone; the body's coordinates start at 0)."""
-    alone = BodySet([body])
-    rows, cols = alone.pattern
-    F, data = np.zeros(body.n), np.zeros((3, len(rows)))
-    alone.jacobian(q, qd, qdd, F, *data)
-    blocks = []
-    for i in (0, 2):
-        J = np.zeros((body.n, body.n))
-        np.add.at(J, (rows, cols), data[i])
-        blocks.append(J[7:, 7:])
-    return F[7:], blocks[0], blocks[1]
+    """Elastic residual and dense ∂/∂q, ∂/∂q̈ of the elastic–elastic block (`System.evaluate` of this body alone,
+    its coordinates from 0, λ = 0)."""
+    system = System([body], [], [], [])
+    F = system.evaluate(0.0, q, qd, np.concatenate([qdd, np.zeros(system.m)]))
+    return F[7:body.n], system.jacobian_dense('q')[7:body.n, 7:], system.jacobian_dense('z')[7:body.n, 7:body.n]
 
 
 def steady_state(body, omega, tip_force=0.0):

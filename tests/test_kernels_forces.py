@@ -8,16 +8,27 @@
   numpy's solve, for a matrix that needs row interchanges;
 * `kernels.scatter_add` against np.add.at; the iteration matrix of `System` (dense and sparse,
   `kernels.weighted_scatter`) against J_z + γ' J_q̇ + β' J_q from the dense Jacobians.
-* The residual (`kernels.system_residual` on the tables packed at build) follows an actuator's k, c and
+* The residual (`kernels.joints_and_forces` on the records packed at build) follows an actuator's k, c and
   input force changed after the build, as a co-simulation slave changes them before every step: the
   change of F is −ΔF ∂ℓ/∂q with ΔF = −Δk (ℓ − ℓ0) − Δc ℓ̇ + Δu from the numpy length and rate above.
+* The typed records: a field of another dtype, layout or dimension is refused when it is packed, naming
+  the field; after a run of a shipped scene with design tangents no kernel has two compiled variants whose
+  argument types differ only in an array's layout or a literal value.
 """
+from pathlib import Path
+
+import numba
 import numpy as np
 import pytest
+from numba.core import types
 
 from flexmbs.compiled import kernels
 from flexmbs.forces import Actuator
+from flexmbs.scene import load_scene
+from flexmbs.sensitivity import simulate_with_sensitivities
 from test_jacobian import state  # noqa: F401  (the fixture: the mixed model at a random state)
+
+MODELS = Path(__file__).resolve().parents[1] / 'models'
 
 H = 1e-30
 
@@ -145,3 +156,37 @@ def test_lu_substitution_solves_with_the_getrf_factors():
     x = np.empty(40)
     kernels.lu_solve_into(lu, piv, b, x)
     np.testing.assert_allclose(x, np.linalg.solve(S, b), rtol=1e-10, atol=1e-12)
+
+
+def test_a_record_field_of_another_type_is_refused_when_packed():
+    good = dict(floats=np.zeros(3), indices=np.zeros(2, np.int64), table=np.zeros((1, kernels.BODY_COLUMNS), np.int64))
+    assert kernels.pack(kernels.Bodies, **good).indices is good['indices']
+    with pytest.raises(TypeError, match=r"Bodies\.indices: expected a C-contiguous writable 1-d int64 array, got a "
+                                        r"1-d int32 array"):
+        kernels.pack(kernels.Bodies, **(good | {'indices': np.zeros(2, np.int32)}))
+    with pytest.raises(TypeError, match=r"Bodies\.table: .* got a 2-d int64 array \(C-contiguous: False"):
+        kernels.pack(kernels.Bodies, **(good | {"table": np.zeros((kernels.BODY_COLUMNS, 2), np.int64).T}))
+    with pytest.raises(TypeError, match=r"Bodies\.floats: expected .* 1-d float64 array, got list"):
+        kernels.pack(kernels.Bodies, **(good | {'floats': [0.0, 1.0]}))
+    with pytest.raises(TypeError, match=r"Bodies: field 'table' missing"):
+        kernels.pack(kernels.Bodies, floats=good['floats'], indices=good['indices'])
+
+
+def _type_up_to_layout_and_literal(t):
+    t = types.unliteral(t)
+    if isinstance(t, types.Array):
+        return t.dtype, t.ndim
+    if isinstance(t, types.BaseTuple):
+        return tuple(_type_up_to_layout_and_literal(x) for x in t)
+    return t
+
+
+def test_every_kernel_compiles_once_per_argument_dtypes():
+    """A run with design tangents (all kernels of a step, the stress tangents, the compiled Newton iterations)
+    compiles no kernel twice for argument types that differ only in layout or in a literal (each such variant
+    costs a compile of the kernel and of everything it calls)."""
+    simulate_with_sensitivities(load_scene(MODELS / 'slider_crank.toml'), end_time=0.01)
+    for name, fn in vars(kernels).items():
+        if isinstance(fn, numba.core.dispatcher.Dispatcher):
+            reduced = {tuple(_type_up_to_layout_and_literal(a) for a in sig) for sig in fn.signatures}
+            assert len(reduced) == len(fn.signatures), (name, fn.signatures)

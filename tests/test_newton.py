@@ -24,7 +24,7 @@ MODELS = Path(__file__).resolve().parents[1] / 'models'
 
 class RecordingSystem:
     """A System that records the z of every residual-only and every Jacobian evaluation.  It offers no
-    tables for the compiled iterations (`System.residual_tables`), so every iteration goes through
+    records for the compiled iterations (`System.residual_records`), so every iteration goes through
     `residual` or `evaluate` (the same rule, `kernels.newton_verdict`; the compiled iterations are
     compared with these in `test_compiled_iterations_take_the_steps_of_the_python_ones`)."""
 
@@ -34,7 +34,7 @@ class RecordingSystem:
     def __getattr__(self, name):
         return getattr(self._system, name)
 
-    def residual_tables(self, t):
+    def residual_records(self, t):
         return None
 
     def residual(self, t, q, qd, z):
@@ -141,7 +141,7 @@ def test_compiled_iterations_take_the_steps_of_the_python_ones():
         for compiled in (True, False):
             st, rec = recorded_stepper(name, with_tangents)
             if compiled:
-                rec.residual_tables = rec._system.residual_tables
+                rec.residual_records = rec._system.residual_records
             counts = []
             for _ in range(25):
                 before = st.newton_iterations

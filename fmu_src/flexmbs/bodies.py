@@ -287,8 +287,8 @@ class BodySet:
     """All bodies of a system, evaluated by one kernel call per residual (`kernels.bodies_residual`,
     `kernels.bodies_jacobian`: loops over the bodies; a `Body` alone is a `BodySet` of one).  Every body's
     fields (`Body.packed_fields`) are packed into one float and one index array; row b of `table` says where
-    body b's fields start (the columns of `kernels.body_arguments`).  Geometric stiffening is added per body
-    afterwards, in numpy.
+    body b's fields start (the columns of `kernels.body_arguments`); the three form the `kernels.Bodies` record
+    `record`.  Geometric stiffening is added per body afterwards, in numpy.
 
     The Jacobian data of all bodies come as one array per kind (∂/∂q, ∂/∂q̇, ∂/∂q̈) on one pattern: per body
     the reference rows × all its columns, the elastic rows × the reference columns, the elastic–elastic
@@ -319,13 +319,13 @@ class BodySet:
             if body.geometric_stiffening:
                 self._geometric.append((body, inv, size + 7 * body.n + 7 * body.nf))
             size += sum(len(r) for r in rows[-len(blocks):])
-        self.floats = np.concatenate(floats).astype(float)
-        self.indices = np.concatenate(indices).astype(np.int64)
+        self.record = kernels.pack(kernels.Bodies, floats=np.concatenate(floats).astype(float),
+                                   indices=np.concatenate(indices).astype(np.int64), table=self.table)
         self.pattern = np.concatenate(rows), np.concatenate(cols)
 
     def residual(self, q, qd, qdd, out):
         """out[:n] += the residual of every body at (q, q̇, q̈): C-contiguous, of one dtype (that of `out`)."""
-        kernels.bodies_residual(q, qd, qdd, self.floats, self.indices, self.table, out)
+        kernels.bodies_residual(q, qd, qdd, self.record, out)
         return self.add_geometric_forces(q, out)
 
     @property
@@ -340,10 +340,9 @@ class BodySet:
             out[body.f_idx] += body._geometric_force(inv, q[body.f_idx])
         return out
 
-    def jacobian(self, q, qd, qdd, out, data_q, data_qd, data_z):
-        """`residual` and the Jacobian data (float64) on `pattern` written into data_q, data_qd, data_z
-        (with each body's own invariants)."""
-        kernels.bodies_jacobian(q, qd, qdd, self.floats, self.indices, self.table, out, data_q, data_qd, data_z)
+    def add_geometric_stiffness(self, q, out, data_q):
+        """`add_geometric_forces` and their partials ∂/∂q_f added into the bodies' Jacobian data data_q (on
+        `pattern`), after `kernels.bodies_jacobian` wrote the rest."""
         for body, inv, start in self._geometric:
             qf = q[body.f_idx]
             out[body.f_idx] += body._geometric_force(inv, qf)

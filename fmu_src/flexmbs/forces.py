@@ -11,20 +11,17 @@
   (`ActuatorTangents`, e.g. a co-simulation force law whose gains depend on the design)
   enter the pseudo-load as −∇F ∂ℓ/∂q, ∇F = ∇u − ∇k (ℓ − ℓ0) − ∇c ℓ̇.
 
-The residual part −Q of every force is computed by `kernels.applied_forces_add`, inside the one kernel
-call of a residual (`kernels.system_residual`), from the tables `ForceTables` packs once at System build:
-the markers, bodies and parameters of each force, with the time-dependent values (F(t), τ(t), u) filled in
-per call.  `jacobian(t, jets, ms, q, qd)` of a force returns its partials −∂Q/∂q, −∂Q/∂q̇ over the force's
-columns `idx` (−∂Q/∂q̇ None where it is zero for every state, as for `PointForce` and `BodyTorque`).  A
-force's time functions are evaluated once per time t (`_VectorOfTime`): Newton evaluates the residual
-several times at one t.
+The residual part −Q of every force and its partials −∂Q/∂q, −∂Q/∂q̇ are computed by
+`kernels.applied_forces_add`, inside one kernel call of an evaluation (`kernels.joints_and_forces`), from
+the `kernels.Forces` record `ForceTables` packs once at System build: the markers, bodies and parameters of
+each force, with the time-dependent values (F(t), τ(t), u) filled in per call.  A force's time functions
+are evaluated once per time t (`_VectorOfTime`): Newton evaluates the residual several times at one t.
 """
 from dataclasses import dataclass
 
 import numpy as np
 
 from .compiled import kernels
-from .kinematics import d_rot_transpose_times, gbar, gbar_transpose_jacobian, rotation_homogeneous
 
 
 class _VectorOfTime:
@@ -54,9 +51,6 @@ class PointForce:
         """F(t) (3,)."""
         return self._value(t)
 
-    def jacobian(self, t, jets, ms, q, qd):
-        return -ms.hessian(jets, self.i, self._value(t)), None
-
 
 class BodyTorque:
     """Global torque τ(t) on a body frame or, with `node_rot_idx`, at a beam node."""
@@ -73,19 +67,6 @@ class BodyTorque:
     def value(self, t):
         """τ(t) (3,)."""
         return self._value(t)
-
-    def jacobian(self, t, jets, ms, q, qd):
-        """−∂Q/∂q of Q_p = Ḡᵀ Aᵀ τ, Q_ψ = Aᵀ τ (the residual part is `kernels.applied_forces_add`)."""
-        tau = self._value(t)
-        p = q[self.body.p_idx]
-        tb = rotation_homogeneous(p).T @ tau
-        n = len(self.idx)
-        Jq = np.zeros((n, n), dtype=q.dtype)
-        dtb = d_rot_transpose_times(p, tau)
-        Jq[:4, :4] = -(gbar_transpose_jacobian(tb) + gbar(p).T @ dtb)
-        if self.node_rot_idx is not None:
-            Jq[4:, :4] = -dtb
-        return Jq, None
 
 
 class Actuator:
@@ -135,21 +116,13 @@ class Actuator:
         _, _, l_q, ld_q = motion
         return dq[:, self.idx] @ l_q, dq[:, self.idx] @ ld_q + dqd[:, self.idx] @ l_q
 
-    def jacobian(self, t, jets, ms, q, qd):
-        """−∂Q/∂q = −(ℓ_q F_qᵀ + F ℓ_qq), −∂Q/∂q̇ = −ℓ_q F_q̇ᵀ of Q = F ℓ_q
-        (F_q = −k ℓ_q − c ℓ̇_q, F_q̇ = −c ℓ_q)."""
-        length, vel, l_q, ld_q = self.kinematics(jets)
-        F = self.force(t, length, vel)
-        l_qq = kernels.actuator_length_hessian(jets.y, jets.J, jets.p, jets.ub, ms.L, ms.valid, self.i1, self.i2)
-        F_q = -self.k * l_q - self.c * ld_q
-        F_qd = -self.c * l_q
-        return -(np.outer(l_q, F_q) + F * l_qq), -np.outer(l_q, F_qd)
-
 
 class ForceTables:
-    """The applied forces of a system as the tables of `kernels.applied_forces_add`: point forces (marker,
-    F(t)), torques (Euler-parameter columns, node-rotation columns or −1, τ(t)), actuators (markers, a row of
-    k, c, ℓ0, u).  Indices are fixed at build; `at(t)` fills in the values that may change."""
+    """The applied forces of a system as the `kernels.Forces` record of `kernels.applied_forces_add`: point forces
+    (marker, F(t)), torques (Euler-parameter columns, node-rotation columns or −1, τ(t)), actuators (markers, a
+    row of k, c, ℓ0, u).  Indices are fixed at build; `at(t)` fills in the values that may change.  `pattern`:
+    (rows, cols) of the kernel's Jacobian data per kind ('q', 'qd'), each force's columns × its columns, row by
+    row: point forces, then torques, then actuators (the kernel's order)."""
 
     def __init__(self, forces, markerset):
         ms, k = markerset, kernels
@@ -159,37 +132,44 @@ class ForceTables:
         unknown = [f for f in forces if not isinstance(f, (PointForce, BodyTorque, Actuator))]
         if unknown:
             raise TypeError(f"unknown force type {type(unknown[0]).__name__} of force '{unknown[0].name}'")
-        self.point_marker = np.array([ms.index[id(f.marker)] for f in self.points], dtype=np.int64)
-        self.torque_p = np.array([f.body.p_idx for f in self.torques], dtype=np.int64).reshape(-1, 4)
-        self.torque_node = np.array([-np.ones(3) if f.node_rot_idx is None else f.node_rot_idx
-                                     for f in self.torques], dtype=np.int64).reshape(-1, 3)
-        self.act_markers = np.array([[ms.index[id(f.m1)], ms.index[id(f.m2)]] for f in self.actuators],
-                                    dtype=np.int64).reshape(-1, 2)
-        self.act_table = np.zeros((len(self.actuators), k.ACT_COLUMNS))
-        self._t, self._arguments = None, None
+        self.record = k.pack(
+            k.Forces, point_marker=np.array([ms.index[id(f.marker)] for f in self.points], dtype=np.int64),
+            point_value=np.zeros((len(self.points), 3)),
+            torque_p=np.array([f.body.p_idx for f in self.torques], dtype=np.int64).reshape(-1, 4),
+            torque_node=np.array([-np.ones(3) if f.node_rot_idx is None else f.node_rot_idx
+                                  for f in self.torques], dtype=np.int64).reshape(-1, 3),
+            torque_value=np.zeros((len(self.torques), 3)),
+            act_markers=np.array([[ms.index[id(f.m1)], ms.index[id(f.m2)]] for f in self.actuators],
+                                 dtype=np.int64).reshape(-1, 2),
+            act_table=np.zeros((len(self.actuators), k.ACT_COLUMNS)))
+        square = lambda idx: [x.ravel() for x in np.meshgrid(idx, idx, indexing='ij')]
+        blocks_q = ([square(ms.cols[i]) for i in self.record.point_marker] + [square(f.idx) for f in self.torques]
+                    + [square(f.idx) for f in self.actuators])
+        blocks_qd = [square(f.idx) for f in self.actuators]
+        self.pattern = {kind: tuple(np.concatenate([b[i] for b in blocks] or [np.zeros(0, np.int64)]).astype(np.int64)
+                                    for i in (0, 1))
+                        for kind, blocks in (('q', blocks_q), ('qd', blocks_qd))}
+        self._t = None
 
     def at(self, t):
-        """(point_marker, F(t) (P, 3), torque_p, torque_node, τ(t) (K, 3), act_markers, act_table): the force
-        arguments of `kernels.system_residual`; F(t) and τ(t) are kept for the last t asked, the actuators'
-        k, c, ℓ0 and u are read on every call (a co-simulation slave sets u and, with its interface gains,
-        k and c before every step: `cosim.py`)."""
+        """The record with F(t) and τ(t) (for the last t asked) and the actuators' k, c, ℓ0 and u, read on every
+        call (a co-simulation slave sets u and, with its interface gains, k and c before every step:
+        `cosim.py`)."""
+        r, k = self.record, kernels
         if t != self._t:
             self._t = t
-            self._arguments = (self.point_marker, _values_at(self.points, t), self.torque_p, self.torque_node,
-                               _values_at(self.torques, t), self.act_markers, self.act_table)
-        k = kernels
-        for row, f in zip(self.act_table, self.actuators):
+            _values_at(self.points, t, r.point_value)
+            _values_at(self.torques, t, r.torque_value)
+        for row, f in zip(r.act_table, self.actuators):
             row[k.ACT_STIFFNESS], row[k.ACT_DAMPING], row[k.ACT_FREE_LENGTH] = f.k, f.c, f.l0
             row[k.ACT_EXTERNAL] = f.external_force(t)
-        return self._arguments
+        return r
 
 
-def _values_at(forces, t):
-    """The vectors value(t) of `forces` as rows (len(forces), 3)."""
-    values = np.zeros((len(forces), 3))
+def _values_at(forces, t, values):
+    """The vectors value(t) of `forces` into the rows of `values` (len(forces), 3)."""
     for row, f in zip(values, forces):
         row[:] = f.value(t)
-    return values
 
 
 @dataclass

@@ -245,7 +245,7 @@ class GeneralizedAlpha:
                                     f"reduce the step size h = {h:g} s or check the model")
         qdd = z[:n]
         a_new = (1.0 - af) / (1.0 - am) * qdd + a_base
-        q, qd = q_pred + self.beta_p * qdd, qd_pred + self.gamma_p * qdd
+        q, qd = self._state(q_pred, qd_pred, z)
         if self.tangents is not None:
             t_tan = time.perf_counter()
             if not exact:         # stalled at the round-off floor, or out of iterations: S at the result
@@ -257,6 +257,13 @@ class GeneralizedAlpha:
         self.t, self.n_steps = t1, self.n_steps + 1
         self._check_deformation()
         return self
+
+    def _state(self, q_pred, qd_pred, z):
+        """q = q_pred + β′q̈, q̇ = q̇_pred + γ′q̈ at the iterate z = [q̈, λ] (`kernels.newton_state`, the update of
+        the compiled iterations too)."""
+        q, qd = np.empty_like(q_pred), np.empty_like(qd_pred)
+        kernels.newton_state(q_pred, qd_pred, self.beta_p, self.gamma_p, z, q, qd)
+        return q, qd
 
     def _newton(self, t1, q_pred, qd_pred, z0, reuse):
         """Newton–Raphson for z_{n+1} from the predictor z0; (z, corrections, exact), z None if it
@@ -273,12 +280,12 @@ class GeneralizedAlpha:
         exact_wanted = self.tangents is not None
         z = z0.copy()
         errors = np.zeros(self.max_iter)
-        tables = self.sys.residual_tables(t1) if self.dense else None
+        records = self.sys.residual_records(t1) if self.dense else None
         it, refresh = 0, self._factor is None or not reuse
         while it < self.max_iter:
             start, fresh = it, refresh
-            if fresh or tables is None:
-                q, qd = q_pred + self.beta_p * z[:n], qd_pred + self.gamma_p * z[:n]
+            if fresh or records is None:
+                q, qd = self._state(q_pred, qd_pred, z)
                 F = self._refresh_jacobian(t1, q, qd, z) if fresh else self.sys.residual(t1, q, qd, z)
                 errors[it] = self._factor.correct(F, z, n)
                 it += 1
@@ -288,10 +295,10 @@ class GeneralizedAlpha:
             else:
                 verdict, it = k.modified_newton(q_pred, qd_pred, self.beta_p, self.gamma_p, z, *self._factor.lu,
                                                 errors, it, self.max_iter, self.tol, exact_wanted,
-                                                self.SLOWEST_CONTRACTION, *tables)
+                                                self.SLOWEST_CONTRACTION, *records)
             self.newton_iterations += it - start
             if verdict == k.NEWTON_NONFINITE:          # z untouched: the residual or its correction at z
-                q, qd = q_pred + self.beta_p * z[:n], qd_pred + self.gamma_p * z[:n]
+                q, qd = self._state(q_pred, qd_pred, z)
                 F = self.sys.residual(t1, q, qd, z)
                 self._check_finite(F, "residual", t1)
                 self._check_finite(-self._factor.solve(F), "Newton correction", t1)

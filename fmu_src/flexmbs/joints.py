@@ -29,9 +29,9 @@ class Equation:
 
 
 class ConstraintSet:
-    """All joint equations and the Euler-parameter normalisations, as the tables of
-    `kernels.constraint_terms_into`: the constraint rows and the forces Φ_qᵀλ are computed inside the one
-    kernel call of a residual (`kernels.system_residual`), the Jacobian values by `jacobian_values`.
+    """All joint equations and the Euler-parameter normalisations, as the `kernels.Joints` record of
+    `kernels.constraint_terms_into` (`at(t)`): the constraint rows, the forces Φ_qᵀλ and their Jacobian values
+    are computed inside one kernel call of an evaluation (`kernels.joints_and_forces`).
 
     Terms of all equations are stacked (T terms); marker jets come from the
     `MarkerSet`; the forces Φ_qᵀλ enter the rows `force_rows`, the Jacobian values are COO data on fixed
@@ -41,7 +41,7 @@ class ConstraintSet:
     side b, then 2p and 2pᵀ of the normalisations].
     """
 
-    def __init__(self, equations, markerset, n, bodies):
+    def __init__(self, equations, markerset, n, bodies, baumgarte=(10.0, 10.0)):
         self.equations = list(equations)
         ms = markerset
         eq, a, b, coefs = [], [], [], []
@@ -72,40 +72,26 @@ class ConstraintSet:
                         'qd': (cat([rows, rows, norm_rows]), cat([ca, cb, pc])),
                         'z': (cat([rows, ca, rows, cb, norm_rows, pc]), cat([ca, rows, cb, rows, pc, norm_rows]))}
         self.force_rows = cat([ca, cb, pc])
-        self._coefficients_t = self._coefficients_value = None
-
-    def coefficients(self, t):
-        """c, ċ, c̈ of every term and c0, ċ0, c̈0 of every equation at t (kept for the last t asked:
-        Newton evaluates several times at one t; the kernels only read them)."""
-        if t != self._coefficients_t:
-            self._coefficients_t, self._coefficients_value = t, self._coefficients_at(t)
-        return self._coefficients_value
-
-    def _coefficients_at(self, t):
         T = len(self.eq)
-        c, cd, cdd = self.c_const.copy(), np.zeros(T), np.zeros(T)
-        for k, cf in self.c_timed:
-            c[k], cd[k], cdd[k] = cf(t)
-        o = np.zeros((3, self.mj))
-        o[0] = self.o_const
-        for i, fn in self.o_timed:
-            o[:, i] = fn(t)
-        return c, cd, cdd, o
+        self.record = kernels.pack(kernels.Joints, eq=self.eq, a=self.a, b=self.b, c=np.zeros(T), cd=np.zeros(T),
+                                   cdd=np.zeros(T), offset=np.zeros((3, self.mj)), norm_p=self.p_idx,
+                                   force_rows=self.force_rows, baumgarte=np.array(baumgarte, dtype=float))
+        self._t = None
 
-    def phi(self, t, jets):
-        """Φ, Φ̇, Φ̈ of the joint equations (3, mj) (`kernels.joint_phi`)."""
-        return kernels.joint_phi(jets.y, jets.yd, jets.ydd, self.eq, self.a, self.b, *self.coefficients(t))
-
-    def jacobian_values(self, t, jets, markerset, q, qd, qdd, lam, alpha, beta, add):
-        """The Jacobian data of the constraint rows and of Φ_qᵀλ, handed to `add(kind, rows, cols, values)`
-        (`kernels.constraint_terms` with the partials; float64)."""
-        p, pd, pdd = (np.ascontiguousarray(x[self.p_idx]) for x in (q, qd, qdd))
-        _, _, vq, vqd, vz = kernels.constraint_terms(
-            jets.y, jets.yd, jets.ydd, jets.J, jets.yd_q, jets.ydd_q, jets.p, jets.ub, markerset.L, markerset.valid,
-            self.eq, self.a, self.b, *self.coefficients(t), p, pd, pdd, np.ascontiguousarray(lam), float(alpha),
-            float(beta), True)
-        for kind, values in zip(('q', 'qd', 'z'), (vq, vqd, vz)):
-            add(kind, *self.pattern[kind], values)
+    def at(self, t):
+        """The record with c, ċ, c̈ of every term and c0, ċ0, c̈0 of every equation at t, written in place (for
+        the last t asked only: Newton evaluates several times at one t; the kernels only read them)."""
+        if t != self._t:
+            r = self.record
+            r.c[:], r.cd[:], r.cdd[:] = self.c_const, 0.0, 0.0
+            for k, cf in self.c_timed:
+                r.c[k], r.cd[k], r.cdd[k] = cf(t)
+            r.offset[:] = 0.0
+            r.offset[0] = self.o_const
+            for i, fn in self.o_timed:
+                r.offset[:, i] = fn(t)
+            self._t = t
+        return self.record
 
 
 def _const(v):

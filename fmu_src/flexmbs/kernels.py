@@ -7,7 +7,15 @@ import nothing from the package: numba validates a cached kernel by the contents
 own source file only, and `compiled.py` imports this file from a per-user copy named by
 its content digest (never import it directly: see `compiled.py`).
 
-* small dense algebra: `csr_times`, `mat_vec`, `mat_t_vec`, `cross`;
+The tables of a system reach the kernels as a few typed records (`RECORD_FIELDS`: `Bodies`, `Markers`,
+`Joints`, `Forces` and the `Jacobian` data views), named tuples of arrays packed once per system by `pack`,
+which refuses a field of another type: numba compiles a kernel once per combination of argument types
+(dtype, dimensions, layout, and the value of a literal argument), so each kernel is called with one type
+per argument (matrices C-contiguous, flags as run-time values) and compiles once per state dtype.  numba
+re-optimises a kernel's callees inside every kernel that calls them, so an evaluation is two entry kernels,
+the bodies' and `joints_and_forces`, each with the Jacobian or without.
+
+* small dense algebra: `csr_times`, `mat_vec`, `mat_t_vec`, `mat_mat`, `mat_t_mat`, `cross`;
 * Euler-parameter kinematics (`kinematics.py` explains A(p), C(p, w) and Ḡ(p)): `skew`,
   `rotation_homogeneous`, `bilinear_times_add`, `bilinear`, `d_rot_times_add`, `d_rot_times`,
   `d_rot_transpose_times`, `gbar` (the `_add` forms accumulate into a given array: no allocation);
@@ -16,28 +24,86 @@ its content digest (never import it directly: see `compiled.py`).
   one float and one index array (`body_arguments`, `bodies.BodySet`); `bodies_jacobian`: the same with the
   partials, written straight into the Jacobian data (with `contract`, `levi_civita`,
   `gbar_transpose_jacobian`, `write_body_blocks`);
-* `marker_jets` (`marker_jets_into`, `marker_partials_add`): y, ẏ, ÿ and their partials of every
+* `marker_jets` (`new_jets`, `marker_jets_into`, `marker_partials_add`): y, ẏ, ÿ and their partials of every
   marker (`markers.py`);
 * `marker_hessian`: ∂²(f·y)/∂q² of a marker (`markers.py`);
-* `joint_phi`, `constraint_terms` (`constraint_terms_into`): Φ, Φ̇, Φ̈ of the joint equations, the
-  constraint rows g, the forces Φ_qᵀλ and the Jacobian values of `joints.ConstraintSet`;
+* `joint_phi`, `constraint_terms_into`: Φ, Φ̇, Φ̈ of the joint equations, the constraint rows g, the forces
+  Φ_qᵀλ and the Jacobian values of `joints.ConstraintSet`;
 * `actuator_length`, `actuator_kinematics`, `actuator_length_hessian`: ℓ, ℓ̇ and their partials of an
   actuator between two markers; `actuator_force`: its force law; `applied_forces_add`: −Q of all point
-  forces, torques and actuators (`forces.py`);
-* `system_residual`: the whole residual F of `system.System` in one call (bodies, marker jets, applied
-  forces, constraint rows and forces), on the tables the Python classes pack once;
+  forces, torques and actuators and its partials (`forces.py`);
+* `joints_and_forces`: the residual F of `system.System` after the bodies (marker jets, applied forces,
+  constraint rows and forces), with its Jacobian data or without;
 * `scatter_add`, `weighted_scatter`: sums into a vector and into the iteration matrix
   (`system.System`);
-* `scaled_correction`, `newton_update`: the Newton update and its convergence measure (`integrator.py`);
+* `scaled_correction`, `newton_update`, `newton_state`: the Newton update, its convergence measure and the
+  state at an iterate (`integrator.py`);
 * `newton_verdict`, `modified_newton`, `lu_solve_into`: the rule of the Newton iteration, and its iterations
   with a kept matrix in one call (`integrator.py`);
 * `stress_with_tangents`: the von Mises stress at the recovery points with its design tangents
   (`responses.py`).
 """
+from collections import namedtuple
+
 import numba
 import numpy as np
 
 N_LOCAL = 10      # local columns of a marker: [R (3) | p (4) | e (3)]
+
+#: The typed records the kernels take, packed once per system (`pack`): name -> its fields (name, dtype,
+#: dimensions), every field a C-contiguous writable array.  Each kernel compiles once per state dtype
+#: because every call passes the same record types.
+RECORD_FIELDS = {
+    # packed bodies (`bodies.BodySet`): the columns of `table` are below (BODY_OFFSET, ...)
+    'Bodies': (('floats', 'float64', 1), ('indices', 'int64', 1), ('table', 'int64', 2)),
+    # markers (`markers.MarkerSet`): coordinate indices on the extended coordinates, δ, y0, L, valid and
+    # global columns of the local columns
+    'Markers': (('R_idx', 'int64', 2), ('p_idx', 'int64', 2), ('e_idx', 'int64', 2), ('delta', 'float64', 1),
+                ('y0', 'float64', 2), ('L', 'float64', 3), ('valid', 'bool', 2), ('cols', 'int64', 2)),
+    # joint equations (`joints.ConstraintSet`): terms (equation, markers), their coefficients c, ċ, c̈ and the
+    # offsets c0, ċ0, c̈0 at the time of the call (filled in place), the Euler-parameter columns of the
+    # normalisations, the rows of the forces Φ_qᵀλ, Baumgarte's (α, β)
+    'Joints': (('eq', 'int64', 1), ('a', 'int64', 1), ('b', 'int64', 1), ('c', 'float64', 1), ('cd', 'float64', 1),
+               ('cdd', 'float64', 1), ('offset', 'float64', 2), ('norm_p', 'int64', 2), ('force_rows', 'int64', 1),
+               ('baumgarte', 'float64', 1)),
+    # applied forces (`forces.ForceTables`): point forces, torques, actuators; values at the time of the call
+    'Forces': (('point_marker', 'int64', 1), ('point_value', 'float64', 2), ('torque_p', 'int64', 2),
+               ('torque_node', 'int64', 2), ('torque_value', 'float64', 2), ('act_markers', 'int64', 2),
+               ('act_table', 'float64', 2)),
+    # the Jacobian data of a system evaluation (`system.System`), views per part and kind (empty: residual only)
+    'Jacobian': tuple((f'{part}_{kind}', None, 1) for part, kinds in (('bodies', 'q qd z'), ('forces', 'q qd'),
+                                                                      ('joints', 'q qd z'))
+                      for kind in kinds.split()),
+}
+Bodies, Markers, Joints, Forces, Jacobian = (namedtuple(name, [f[0] for f in RECORD_FIELDS[name]])
+                                             for name in ('Bodies', 'Markers', 'Joints', 'Forces', 'Jacobian'))
+
+
+def pack(record, dtype=None, **fields):
+    """record(**fields), each field checked against its declaration in RECORD_FIELDS (dtype, dimensions,
+    C-contiguous, writable; the Jacobian's fields: `dtype`): a field of another type would make numba compile
+    another variant of every kernel that takes the record, silently, so it is refused here, naming the field."""
+    name = record.__name__
+    values = []
+    for field, declared, ndim in RECORD_FIELDS[name]:
+        if field not in fields:
+            raise TypeError(f"{name}: field '{field}' missing")
+        value = fields.pop(field)
+        want = np.dtype(declared or dtype)
+        if not (isinstance(value, np.ndarray) and value.dtype == want and value.ndim == ndim
+                and value.flags.c_contiguous and value.flags.writeable):
+            got = (f'a {value.ndim}-d {value.dtype} array (C-contiguous: {value.flags.c_contiguous}, writable: '
+                   f'{value.flags.writeable})' if isinstance(value, np.ndarray) else type(value).__name__)
+            raise TypeError(f"{name}.{field}: expected a C-contiguous writable {ndim}-d {want} array, got {got}")
+        values.append(value)
+    if fields:
+        raise TypeError(f"{name}: unknown fields {sorted(fields)}")
+    return record(*values)
+
+
+def no_jacobian(dtype):
+    """The `Jacobian` record of an evaluation without the Jacobian (empty arrays of the state's dtype)."""
+    return pack(Jacobian, dtype, **{f: np.zeros(0, dtype) for f, _, _ in RECORD_FIELDS['Jacobian']})
 
 
 def kernel(fn):
@@ -72,23 +138,35 @@ def mat_vec(M, x):
 
 @kernel
 def mat_mat(A, B):
-    """A B for small dense matrices (any layout; explicit loops: numba's BLAS call costs more)."""
+    """A B for small dense matrices (C-contiguous; explicit loops: numba's BLAS call costs more).  Every
+    product here sums innermost (C_ij = Σ_k A_ik B_kj in order of k): LLVM does not vectorise such a loop (that
+    would reorder the sum), so it compiles to little code, and these matrices are 3 or 4 wide."""
     C = np.zeros((A.shape[0], B.shape[1]), dtype=(A[:1, :1] * B[:1, :1]).dtype)
     for i in range(A.shape[0]):
-        for k in range(A.shape[1]):
-            a = A[i, k]
-            for j in range(B.shape[1]):
-                C[i, j] += a * B[k, j]
+        for j in range(B.shape[1]):
+            acc = C[i, j]
+            for k in range(A.shape[1]):
+                acc += A[i, k] * B[k, j]
+            C[i, j] = acc
     return C
+
+
+@kernel
+def mat_t_mat(A, B):
+    """Aᵀ B: `mat_mat` of a C-contiguous copy of Aᵀ (a transposed view would be another argument type, and so
+    another compiled variant of `mat_mat`)."""
+    return mat_mat(np.ascontiguousarray(A.T), B)
 
 
 @kernel
 def mat_t_vec(M, x):
     """Mᵀ x for a dense M, in the dtype of x."""
     y = np.zeros(M.shape[1], dtype=x.dtype)
-    for j in range(M.shape[0]):
-        for i in range(M.shape[1]):
-            y[i] += M[j, i] * x[j]
+    for i in range(M.shape[1]):
+        acc = y[i]
+        for j in range(M.shape[0]):
+            acc += M[j, i] * x[j]
+        y[i] = acc
     return y
 
 
@@ -168,7 +246,7 @@ def d_rot_times_add(p, v, s, D):
 def d_rot_times(p, v):
     """∂(A(p) v)/∂p (3×4) (`d_rot_times_add`)."""
     D = np.zeros((3, 4), dtype=(p[:1] * v[:1]).dtype)
-    d_rot_times_add(p, v, 1.0, D)
+    d_rot_times_add(p, v, 1.0, D[:, :])      # a strided view's type, as every other call: one compiled variant
     return D
 
 
@@ -219,11 +297,12 @@ def contract(c, G):
     """Σ_kl c[i, k, l] G[k, l, :] for c (3, 3, 3), G (3, 3, nf) -> (3, nf)."""
     out = np.zeros((3, G.shape[2]), dtype=(c[:1, :1, :1] * G[:1, :1, :1]).dtype)
     for i in range(3):
-        for k in range(3):
-            for l in range(3):
-                cikl = c[i, k, l]
-                for n in range(G.shape[2]):
-                    out[i, n] += cikl * G[k, l, n]
+        for n in range(G.shape[2]):
+            acc = out[i, n]
+            for k in range(3):
+                for l in range(3):
+                    acc += c[i, k, l] * G[k, l, n]
+            out[i, n] = acc
     return out
 
 
@@ -293,10 +372,11 @@ BODY_COLUMNS = 24
 
 
 @kernel
-def body_arguments(q, qd, qdd, floats, indices, table, b):
-    """The arguments of `body_terms` for body b of packed bodies: its slices of (q, q̇, q̈) and views of its
-    fields in `floats`, `indices` (`table`, above)."""
-    row = table[b]
+def body_arguments(q, qd, qdd, bodies, b):
+    """The arguments of `body_terms` for body b of packed bodies (a `Bodies` record): its slices of (q, q̇, q̈)
+    and views of its fields in `floats`, `indices` (`table`, above)."""
+    floats, indices = bodies.floats, bodies.indices
+    row = bodies.table[b]
     o, nf = row[BODY_OFFSET], row[BODY_NF]
     f = o + 7
     e = f + nf
@@ -312,14 +392,14 @@ def body_arguments(q, qd, qdd, floats, indices, table, b):
 
 
 @kernel
-def bodies_residual(q, qd, qdd, floats, indices, table, out):
+def bodies_residual(q, qd, qdd, bodies, out):
     """out[body coordinates] += r (`body_terms`) for every body of packed bodies (`body_arguments`)."""
-    for b in range(table.shape[0]):
+    for b in range(bodies.table.shape[0]):
         (Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1_, Sbar, P0_, h, S_data, S_ind, S_ptr, M_data, M_ind, M_ptr,
-         K_data, K_ind, K_ptr, J0_, J1_, ray_a, ray_b) = body_arguments(q, qd, qdd, floats, indices, table, b)
+         K_data, K_ind, K_ptr, J0_, J1_, ray_a, ray_b) = body_arguments(q, qd, qdd, bodies, b)
         r = body_terms(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1_, Sbar, P0_, h, S_data, S_ind, S_ptr,
                        M_data, M_ind, M_ptr, K_data, K_ind, K_ptr, J0_, J1_, ray_a, ray_b)[0]
-        o = table[b, BODY_OFFSET]
+        o = bodies.table[b, BODY_OFFSET]
         for i in range(len(r)):
             out[o + i] += r[i]
 
@@ -341,29 +421,36 @@ def write_body_blocks(J, elastic, data, c):
 
 
 @kernel
-def marker_jets(q, qd, qdd, R_idx, p_idx, e_idx, delta, y0, L, valid):
-    """y, ẏ, ÿ, J, ∂ẏ/∂q, ∂ÿ/∂q, p, ū of every marker (`marker_jets_into`, with the partials) as new arrays."""
-    M = len(delta)
-    dt = q.dtype
-    y, yd, ydd, P, UB = (np.zeros((M, 3), dtype=dt), np.zeros((M, 3), dtype=dt), np.zeros((M, 3), dtype=dt),
-                         np.zeros((M, 4), dtype=dt), np.zeros((M, 3), dtype=dt))
-    J, yd_q, ydd_q = (np.zeros((M, 3, N_LOCAL), dtype=dt), np.zeros((M, 3, N_LOCAL), dtype=dt),
-                      np.zeros((M, 3, N_LOCAL), dtype=dt))
-    marker_jets_into(q, qd, qdd, R_idx, p_idx, e_idx, delta, y0, L, valid, y, yd, ydd, J, yd_q, ydd_q, P, UB, True)
+def new_jets(M, dt, partials):
+    """Zero arrays y, ẏ, ÿ (M, 3), J (M, 3, 10), ∂ẏ/∂q, ∂ÿ/∂q (M, 3, 10, or 0 rows without `partials`), p (M, 4),
+    ū (M, 3) of dtype dt for `marker_jets_into`."""
+    K = M if partials else 0
+    return (np.zeros((M, 3), dtype=dt), np.zeros((M, 3), dtype=dt), np.zeros((M, 3), dtype=dt),
+            np.zeros((M, 3, N_LOCAL), dtype=dt), np.zeros((K, 3, N_LOCAL), dtype=dt),
+            np.zeros((K, 3, N_LOCAL), dtype=dt), np.zeros((M, 4), dtype=dt), np.zeros((M, 3), dtype=dt))
+
+
+@kernel
+def marker_jets(q, qd, qdd, markers, partials):
+    """y, ẏ, ÿ, J, ∂ẏ/∂q, ∂ÿ/∂q, p, ū of every marker (`marker_jets_into`; ∂ẏ/∂q, ∂ÿ/∂q empty without
+    `partials`) as new arrays."""
+    y, yd, ydd, J, yd_q, ydd_q, P, UB = new_jets(len(markers.delta), q.dtype, partials)
+    marker_jets_into(q, qd, qdd, markers, y, yd, ydd, J, yd_q, ydd_q, P, UB, partials)
     return y, yd, ydd, J, yd_q, ydd_q, P, UB
 
 
 @kernel
-def marker_jets_into(q, qd, qdd, R_idx, p_idx, e_idx, delta, y0, L, valid, y, yd, ydd, J, yd_q, ydd_q, P, UB,
-                     partials):
-    """y, ẏ, ÿ, J, ∂ẏ/∂q, ∂ÿ/∂q, p, ū of every marker (the formulas of `markers.py`) on the
-    extended coordinates, written into the given arrays (J, ∂ẏ/∂q, ∂ÿ/∂q zero on entry); columns that are not
-    `valid` carry zeros.
+def marker_jets_into(q, qd, qdd, markers, y, yd, ydd, J, yd_q, ydd_q, P, UB, partials):
+    """y, ẏ, ÿ, J, ∂ẏ/∂q, ∂ÿ/∂q, p, ū of every marker (the formulas of `markers.py`, a `Markers` record) on the
+    extended coordinates, written into the given arrays (`new_jets`); columns that are not `valid` carry zeros.
     With B = C(p, ṗ) etc.:
     J = [δI | ∂(Aū)/∂p | A L], ∂ẏ/∂q = [0 | D(ṗ, ū) + D(p, u̇) | 2C(p, ṗ) L],
     ∂ÿ/∂q = [0 | D(p̈, ū) + 2D(ṗ, u̇) + D(p, ü) | (2C(p, p̈) + 2C(ṗ, ṗ)) L], D = ∂(A v)/∂p.
     Without `partials` ∂ẏ/∂q and ∂ÿ/∂q are not touched (the residual needs y, ẏ, ÿ and J only; they may then
-    be empty)."""
+    be empty).  (`partials` is passed on as a run-time value by every caller: a literal True or False would
+    compile this kernel once for each.)"""
+    R_idx, p_idx, e_idx, delta, y0, L, valid = (markers.R_idx, markers.p_idx, markers.e_idx, markers.delta,
+                                                markers.y0, markers.L, markers.valid)
     M = len(delta)
     dt = q.dtype
     pd, pdd, ud, udd = np.empty(4, dtype=dt), np.empty(4, dtype=dt), np.empty(3, dtype=dt), np.empty(3, dtype=dt)
@@ -382,13 +469,15 @@ def marker_jets_into(q, qd, qdd, R_idx, p_idx, e_idx, delta, y0, L, valid, y, yd
         for i in range(3):
             y[m, i], yd[m, i], ydd[m, i] = d * q[R_idx[m, i]], d * qd[R_idx[m, i]], d * qdd[R_idx[m, i]]
             J[m, i, i] = d
-        bilinear_times_add(p, p, ub, 1.0, y[m])
-        bilinear_times_add(p, pd, ub, 2.0, yd[m])
-        bilinear_times_add(p, p, ud, 1.0, yd[m])
-        bilinear_times_add(p, pdd, ub, 2.0, ydd[m])
-        bilinear_times_add(pd, pd, ub, 2.0, ydd[m])
-        bilinear_times_add(p, pd, ud, 4.0, ydd[m])
-        bilinear_times_add(p, p, udd, 1.0, ydd[m])
+        # strided views (::1), the type of the column views below: one compiled variant of bilinear_times_add
+        ym, ydm, yddm = y[m, ::1], yd[m, ::1], ydd[m, ::1]
+        bilinear_times_add(p, p, ub, 1.0, ym)
+        bilinear_times_add(p, pd, ub, 2.0, ydm)
+        bilinear_times_add(p, p, ud, 1.0, ydm)
+        bilinear_times_add(p, pdd, ub, 2.0, yddm)
+        bilinear_times_add(pd, pd, ub, 2.0, yddm)
+        bilinear_times_add(p, pd, ud, 4.0, yddm)
+        bilinear_times_add(p, p, udd, 1.0, yddm)
         d_rot_times_add(p, ub, 1.0, J[m, :, 3:7])
         for k in range(3):
             for i in range(3):
@@ -459,10 +548,11 @@ def marker_hessian(p, ub, L, valid, f):
 
 
 @kernel
-def joint_phi(y, yd, ydd, eq, a, b, c, cd, cdd, offset):
+def joint_phi(y, yd, ydd, joints):
     """Φ, Φ̇, Φ̈ (3, mj) of the equations Φ_k = Σ_{t: eq_t = k} c_t D_t + c0_k with D_t = y_a·y_b
-    (a, b: marker of each term t): Ḋ = ẏ_a·y_b + y_a·ẏ_b, D̈ = ÿ_a·y_b + 2 ẏ_a·ẏ_b + y_a·ÿ_b;
+    (a, b: marker of each term t; a `Joints` record): Ḋ = ẏ_a·y_b + y_a·ẏ_b, D̈ = ÿ_a·y_b + 2 ẏ_a·ẏ_b + y_a·ÿ_b;
     `offset` holds c0, ċ0, c̈0."""
+    eq, a, b, c, cd, cdd, offset = joints.eq, joints.a, joints.b, joints.c, joints.cd, joints.cdd, joints.offset
     phi = np.zeros(offset.shape, dtype=y.dtype)
     zero = np.zeros(1, dtype=y.dtype)[0]
     for t in range(len(eq)):
@@ -479,25 +569,8 @@ def joint_phi(y, yd, ydd, eq, a, b, c, cd, cdd, offset):
 
 
 @kernel
-def constraint_terms(y, yd, ydd, J, yd_q, ydd_q, P, UB, L, valid, eq, a, b, c, cd, cdd, offset,
-                     p_norm, pd_norm, pdd_norm, lam, alpha, beta, jacobian):
-    """g, Φ_qᵀλ and (with `jacobian`) the Jacobian values of `constraint_terms_into`, as new arrays."""
-    T, mj, nb = len(eq), offset.shape[1], p_norm.shape[0]
-    dt = y.dtype
-    n_q, n_qd, n_z = (2 * T * N_LOCAL + 4 * T * N_LOCAL * N_LOCAL + 8 * nb, 2 * T * N_LOCAL + 4 * nb,
-                      4 * T * N_LOCAL + 8 * nb)
-    if not jacobian:
-        n_q, n_qd, n_z = 0, 0, 0
-    g, forces = np.empty(mj + nb, dtype=dt), np.empty(2 * T * N_LOCAL + 4 * nb, dtype=dt)
-    vq, vqd, vz = np.empty(n_q, dtype=dt), np.empty(n_qd, dtype=dt), np.empty(n_z, dtype=dt)
-    constraint_terms_into(y, yd, ydd, J, yd_q, ydd_q, P, UB, L, valid, eq, a, b, c, cd, cdd, offset,
-                          p_norm, pd_norm, pdd_norm, lam, alpha, beta, jacobian, g, forces, vq, vqd, vz)
-    return g, forces, vq, vqd, vz
-
-
-@kernel
-def constraint_terms_into(y, yd, ydd, J, yd_q, ydd_q, P, UB, L, valid, eq, a, b, c, cd, cdd, offset,
-                          p_norm, pd_norm, pdd_norm, lam, alpha, beta, jacobian, g, forces, vq, vqd, vz):
+def constraint_terms_into(y, yd, ydd, J, yd_q, ydd_q, P, UB, markers, joints, p_norm, pd_norm, pdd_norm, lam,
+                          jacobian, g, forces, vq, vqd, vz):
     """The constraint rows g = Φ̈ + 2αΦ̇ + β²Φ (joint equations of `joint_phi`, then the
     normalisations Φ = p·p − 1 of every body), the forces Φ_qᵀλ and, with `jacobian`, the values
     of ∂g/∂q, ∂g/∂q̇, ∂g/∂z, ∂(Φ_qᵀλ)/∂q in the order of `joints.ConstraintSet` (its docstring),
@@ -506,10 +579,13 @@ def constraint_terms_into(y, yd, ydd, J, yd_q, ydd_q, P, UB, L, valid, eq, a, b,
     Per term t and side s (o the other marker): D_q = y_oᵀ J_s, Ḋ_q = y_oᵀ ẏ_q,s + ẏ_oᵀ J_s,
     D̈_q = y_oᵀ ÿ_q,s + ÿ_oᵀ J_s + 2 ẏ_oᵀ ẏ_q,s, ∂D̈/∂q̇ = 2 Ḋ_q; Φ_q = c D_q;
     ∂²D/∂q² = J_aᵀ J_b + J_bᵀ J_a + H_a(y_b) + H_b(y_a), weighted by λ c."""
+    eq, a, b, c, cd, cdd, offset = joints.eq, joints.a, joints.b, joints.c, joints.cd, joints.cdd, joints.offset
+    L, valid = markers.L, markers.valid
+    alpha, beta = joints.baumgarte[0], joints.baumgarte[1]
     T, mj, nb = len(eq), offset.shape[1], p_norm.shape[0]
     dt = y.dtype
     zero = np.zeros(1, dtype=dt)[0]
-    phi = joint_phi(y, yd, ydd, eq, a, b, c, cd, cdd, offset)
+    phi = joint_phi(y, yd, ydd, joints)
     bb = beta * beta
     for k in range(mj):
         g[k] = phi[2, k] + 2.0 * alpha * phi[1, k] + bb * phi[0, k]
@@ -577,17 +653,18 @@ def constraint_terms_into(y, yd, ydd, J, yd_q, ydd_q, P, UB, L, valid, eq, a, b,
 
 
 @kernel
-def bodies_jacobian(q, qd, qdd, floats, indices, table, out, data_q, data_qd, data_z):
+def bodies_jacobian(q, qd, qdd, bodies, out, data_q, data_qd, data_z):
     """`bodies_residual` and the exact partials of every body's residual w.r.t. q, q̇, q̈ of its own coordinates,
     written into data_q, data_qd, data_z from the body's BODY_JACOBIAN entry on (`write_body_blocks`): the
     reference rows × all the body's columns, the elastic rows × the reference columns, and the elastic–elastic
     block as data on the body's sparse pattern, coef @ basis_data with basis_data the rows S_kl (9), K, M_ff.
     The formulas are the partials of the module docstring of `bodies.py`, term by term
     (ω = Ḡ(p)ṗ: ∂ω/∂p = −Ḡ(ṗ), ∂ω̇/∂p = −Ḡ(p̈))."""
-    for b in range(table.shape[0]):
-        row = table[b]
+    floats = bodies.floats
+    for b in range(bodies.table.shape[0]):
+        row = bodies.table[b]
         (Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_data, S_ind, S_ptr, M_data, M_ind, M_ptr,
-         K_data, K_ind, K_ptr, J0, J1, ray_a, ray_b) = body_arguments(q, qd, qdd, floats, indices, table, b)
+         K_data, K_ind, K_ptr, J0, J1, ray_a, ray_b) = body_arguments(q, qd, qdd, bodies, b)
         basis_data = floats[row[BASIS_DATA]:row[FLOATS_END]].reshape((11, (row[FLOATS_END] - row[BASIS_DATA]) // 11))
         (r, A, Gp, w, wd, gb, G, Sqd, Sqdd, St, Std, Ith, Gam, J1qd, a_c, rot,
          W) = body_terms(Rdd, p, pd, pdd, qf, qfd, qfdd, gravity, m, I1, Sbar, P0, h, S_data, S_ind, S_ptr,
@@ -599,7 +676,6 @@ def bodies_jacobian(q, qd, qdd, floats, indices, table, out, data_q, data_qd, da
         Wp, Wdp = -gbar(pd), -gbar(pdd)
         dgb_dp = d_rot_transpose_times(p, Rdd - gravity)
         Jq, Jqd, Jqdd = np.zeros((n, n), dtype=dt), np.zeros((n, n), dtype=dt), np.zeros((n, n), dtype=dt)
-        GpT, AT = Gp.T, A.T
 
         # translation
         da_dw = ((w[0] * St[0] + w[1] * St[1] + w[2] * St[2]) * I3 + np.outer(w, St) - 2.0 * np.outer(St, w)
@@ -614,11 +690,11 @@ def bodies_jacobian(q, qd, qdd, floats, indices, table, out, data_q, data_qd, da
         drot_dw = (mat_mat(skew(w), Ith) - skew(mat_vec(Ith, w)) + 2.0 * ((Gam[0, 0] + Gam[1, 1] + Gam[2, 2]) * I3 - Gam)
                    - skew(J1qd))
         StT = skew(St)
-        Jqdd[3:7, 0:3] = mat_mat(mat_mat(GpT, StT), AT)
-        Jq[3:7, 3:7] = (mat_mat(GpT, mat_mat(StT, dgb_dp) + mat_mat(drot_dw, Wp) + mat_mat(Ith, Wdp))
+        Jqdd[3:7, 0:3] = mat_mat(A, mat_t_mat(StT, Gp)).T            # Ḡᵀ S̃t Aᵀ
+        Jq[3:7, 3:7] = (mat_t_mat(Gp, mat_mat(StT, dgb_dp) + mat_mat(drot_dw, Wp) + mat_mat(Ith, Wdp))
                         + gbar_transpose_jacobian(rot))
-        Jqd[3:7, 3:7] = mat_mat(mat_mat(GpT, drot_dw), Gp)
-        Jqdd[3:7, 3:7] = mat_mat(mat_mat(GpT, Ith), Gp)
+        Jqd[3:7, 3:7] = mat_mat(mat_t_mat(Gp, drot_dw), Gp)
+        Jqdd[3:7, 3:7] = mat_mat(mat_t_mat(Gp, Ith), Gp)
         ff = np.zeros((3, basis_data.shape[1]), dtype=dt)
         if nf:
             Ws = skew(w)
@@ -641,12 +717,12 @@ def bodies_jacobian(q, qd, qdd, floats, indices, table, out, data_q, data_qd, da
                     G_sym[k, l] = G[k, l] + G[l, k]
                     Sqd_t[k, l], Sqdd_t[k, l] = Sqd[l, k], Sqdd[l, k]
             drot_dq = -mat_mat(skew(gb), Sbar) + contract(cPi, G_sym) + contract(cGam, Sqd_t) + contract(cT, Sqdd_t)
-            Jq[3:7, 7:] = mat_mat(GpT, drot_dq)
-            Jqd[3:7, 7:] = mat_mat(GpT, contract(cGam, G) + mat_mat(Ws, J1))
-            Jqdd[3:7, 7:] = mat_mat(GpT, contract(cT, G) + J1)
+            Jq[3:7, 7:] = mat_t_mat(Gp, drot_dq)
+            Jqd[3:7, 7:] = mat_t_mat(Gp, contract(cGam, G) + mat_mat(Ws, J1))
+            Jqdd[3:7, 7:] = mat_t_mat(Gp, contract(cT, G) + J1)
 
             # elastic rows: ∂R_f/∂ω̇ = −ε:G + J1ᵀ, ∂R_f/∂ω = Σ_l G_ml w_l + Σ_k G_km w_k − 2 tr G ω − 2 ε:S q̇_f
-            drf_dwd = -contract(eps, G).T + J1.T
+            drf_dwd_t = J1 - contract(eps, G)                 # (∂R_f/∂ω̇)ᵀ
             drf_dw = np.zeros((nf, 3), dtype=dt)
             eSqd = contract(eps, Sqd)
             for mm in range(3):
@@ -655,11 +731,10 @@ def bodies_jacobian(q, qd, qdd, floats, indices, table, out, data_q, data_qd, da
                     for l in range(3):
                         acc += G[mm, l, nn] * w[l] + G[l, mm, nn] * w[l]
                     drf_dw[nn, mm] = acc
-            SbarT = Sbar.T
-            Jqdd[7:, 0:3] = mat_mat(SbarT, AT)
-            Jq[7:, 3:7] = mat_mat(SbarT, dgb_dp) + mat_mat(drf_dw, Wp) + mat_mat(drf_dwd, Wdp)
+            Jqdd[7:, 0:3] = mat_mat(A, Sbar).T                 # S̄ᵀ Aᵀ
+            Jq[7:, 3:7] = mat_t_mat(Sbar, dgb_dp) + mat_mat(drf_dw, Wp) + mat_t_mat(drf_dwd_t, Wdp)
             Jqd[7:, 3:7] = mat_mat(drf_dw, Gp)
-            Jqdd[7:, 3:7] = mat_mat(drf_dwd, Gp)
+            Jqdd[7:, 3:7] = mat_t_mat(drf_dwd_t, Gp)
             # elastic–elastic: Σ W_kl S_kl + K, Σ 2ω̃_kl S_kl + b K + a M_ff, M_ff
             for j in range(basis_data.shape[1]):
                 acc0 = basis_data[9, j] + 0.0 * W[0, 0]
@@ -746,12 +821,20 @@ ACT_STIFFNESS, ACT_DAMPING, ACT_FREE_LENGTH, ACT_EXTERNAL, ACT_COLUMNS = range(5
 
 
 @kernel
-def applied_forces_add(q, y, yd, J, cols, point_marker, point_value, torque_p, torque_node, torque_value,
-                       act_markers, act_table, out):
-    """out += −Q of every applied force (`forces.py`), scattered to the global columns `cols` of the markers:
-    point forces Q = J_iᵀ F (marker point_marker[k], force point_value[k]); torques Q_p = Ḡ(p)ᵀ A(p)ᵀ τ on
-    the body's Euler parameters torque_p[k] and Q_ψ = A(p)ᵀ τ on the node rotations torque_node[k] (−1: none);
-    actuators Q = F ℓ_q (`actuator_force`, `actuator_length` between act_markers[k])."""
+def applied_forces_add(q, y, yd, J, yd_q, P, UB, markers, forces, out, jacobian, data_q, data_qd):
+    """out += −Q of every applied force (`forces.py`, a `Forces` record), scattered to the global columns `cols`
+    of the markers: point forces Q = J_iᵀ F (marker point_marker[k], force point_value[k]); torques
+    Q_p = Ḡ(p)ᵀ A(p)ᵀ τ on the body's Euler parameters torque_p[k] and Q_ψ = A(p)ᵀ τ on the node rotations
+    torque_node[k] (−1: none); actuators Q = F ℓ_q (`actuator_force`, `actuator_length` between act_markers[k]).
+    With `jacobian` also −∂Q/∂q into data_q and −∂Q/∂q̇ into data_qd, row by row over each force's columns, in
+    the order of `forces.ForceTables.pattern`: point forces −H_i(F) (`marker_hessian`, 10×10); torques over
+    [p | node rotations]: −(∂(Ḡᵀ t)/∂p + Ḡ(p)ᵀ ∂t/∂p) and −∂t/∂p, t = A(p)ᵀ τ; actuators (20×20 each)
+    −(ℓ_q F_qᵀ + F ℓ_qq) and −ℓ_q F_q̇ᵀ with F_q = −k ℓ_q − c ℓ̇_q, F_q̇ = −c ℓ_q (`actuator_kinematics`,
+    `actuator_length_hessian`)."""
+    cols, point_marker, point_value = markers.cols, forces.point_marker, forces.point_value
+    torque_p, torque_node, torque_value = forces.torque_p, forces.torque_node, forces.torque_value
+    act_markers, act_table = forces.act_markers, forces.act_table
+    cq = cqd = 0
     for k in range(len(point_marker)):
         i = point_marker[k]
         for c in range(N_LOCAL):
@@ -759,26 +842,55 @@ def applied_forces_add(q, y, yd, J, cols, point_marker, point_value, torque_p, t
             for d in range(3):
                 acc -= J[i, d, c] * point_value[k, d]
             out[cols[i, c]] = acc
+        if jacobian:
+            H = marker_hessian(P[i], UB[i], markers.L[i], markers.valid[i], point_value[k])
+            for r in range(N_LOCAL):
+                for c in range(N_LOCAL):
+                    data_q[cq] = -H[r, c]
+                    cq += 1
     p = np.empty(4, dtype=q.dtype)
     for k in range(torque_p.shape[0]):
         for a in range(4):
             p[a] = q[torque_p[k, a]]
         tb = mat_t_vec(rotation_homogeneous(p), torque_value[k] + 0.0 * p[0])
-        Qp = mat_t_vec(gbar(p), tb)
+        Gp = gbar(p)
+        Qp = mat_t_vec(Gp, tb)
+        node = torque_node[k, 0] >= 0
         for a in range(4):
             out[torque_p[k, a]] -= Qp[a]
-        if torque_node[k, 0] >= 0:
+        if node:
             for d in range(3):
                 out[torque_node[k, d]] -= tb[d]
+        if jacobian:
+            dtb = d_rot_transpose_times(p, torque_value[k])
+            Jp = gbar_transpose_jacobian(tb) + mat_t_mat(Gp, dtb)
+            n = 7 if node else 4
+            for r in range(n):
+                for c in range(n):
+                    data_q[cq] = -Jp[r, c] if r < 4 and c < 4 else (-dtb[r - 4, c] if r >= 4 and c < 4 else 0.0)
+                    cq += 1
     for k in range(act_markers.shape[0]):
         i1, i2 = act_markers[k, 0], act_markers[k, 1]
-        length, velocity, _, l_q = actuator_length(y, yd, J, i1, i2)
         row = act_table[k]
+        if jacobian:
+            length, velocity, l_q, ld_q = actuator_kinematics(y, yd, J, yd_q, i1, i2)
+        else:
+            length, velocity, _, l_q = actuator_length(y, yd, J, i1, i2)
         F = actuator_force(row[ACT_STIFFNESS], row[ACT_DAMPING], row[ACT_FREE_LENGTH], row[ACT_EXTERNAL], length,
                            velocity)
         for c in range(N_LOCAL):
             out[cols[i1, c]] -= F * l_q[c]
             out[cols[i2, c]] -= F * l_q[N_LOCAL + c]
+        if jacobian:
+            l_qq = actuator_length_hessian(y, J, P, UB, markers.L, markers.valid, i1, i2)
+            stiffness, damping = row[ACT_STIFFNESS], row[ACT_DAMPING]
+            for r in range(2 * N_LOCAL):
+                for c in range(2 * N_LOCAL):
+                    F_q = -stiffness * l_q[c] - damping * ld_q[c]
+                    data_q[cq] = -(l_q[r] * F_q + F * l_qq[r, c])
+                    data_qd[cqd] = -(l_q[r] * (-damping * l_q[c]))
+                    cq += 1
+                    cqd += 1
 
 
 @kernel
@@ -792,37 +904,34 @@ def extended(x, first):
 
 
 @kernel
-def system_residual(q, qd, qdd, lam, body_floats, body_indices, body_table,
-                    R_idx, p_idx, e_idx, delta, y0, L, valid, cols,
-                    eq, a, b, c, cd, cdd, offset, norm_p, constraint_rows, alpha, beta,
-                    point_marker, point_value, torque_p, torque_node, torque_value, act_markers, act_table, out):
-    """out += F(z; q, q̇, t) of `system.System` without geometric stiffening: every body's residual
-    (`bodies_residual`), −Q of the applied forces (`applied_forces_add`) on the marker jets (`marker_jets_into`,
-    without their partials) and the constraint rows with the forces Φ_qᵀλ (`constraint_terms_into`); out has
-    n + m entries, the time functions are evaluated by the caller (c, ċ, c̈, offset, point and torque values,
-    the actuators' external forces)."""
+def joints_and_forces(q, qd, qdd, lam, markers, joints, forces, out, jac):
+    """out += F(z; q, q̇, t) of `system.System` after the bodies' part (`bodies_residual`, `bodies_jacobian`):
+    −Q of the applied forces (`applied_forces_add`) on the marker jets (`marker_jets_into`) and the constraint
+    rows with the forces Φ_qᵀλ (`constraint_terms_into`), on the records of the system; out has n + m entries,
+    the time functions are evaluated by the caller into the records (c, ċ, c̈, offset, point and torque
+    values, the actuators' external forces).  With the Jacobian when `jac` (a `Jacobian` record) holds data
+    (`no_jacobian`: F only): the partials of every part written into its views.  (Two kernel calls per
+    evaluation, the bodies and this: numba compiles a kernel's callees into it, so a kernel calling both
+    `bodies_jacobian` and this would compile everything once more.)"""
     n = len(q)
     dt = out.dtype
-    bodies_residual(q, qd, qdd, body_floats, body_indices, body_table, out)
-    M = len(delta)
-    y, yd, ydd, P, UB = (np.zeros((M, 3), dtype=dt), np.zeros((M, 3), dtype=dt), np.zeros((M, 3), dtype=dt),
-                         np.zeros((M, 4), dtype=dt), np.zeros((M, 3), dtype=dt))
-    J, none = np.zeros((M, 3, N_LOCAL), dtype=dt), np.zeros((0, 3, N_LOCAL), dtype=dt)
-    marker_jets_into(extended(q, 1.0), extended(qd, 0.0), extended(qdd, 0.0), R_idx, p_idx, e_idx, delta, y0, L,
-                     valid, y, yd, ydd, J, none, none, P, UB, False)
-    applied_forces_add(q, y, yd, J, cols, point_marker, point_value, torque_p, torque_node, torque_value,
-                       act_markers, act_table, out)
+    jacobian = jac.bodies_q.shape[0] > 0              # a run-time value (see `marker_jets_into`)
+    y, yd, ydd, J, yd_q, ydd_q, P, UB = new_jets(len(markers.delta), dt, jacobian)
+    marker_jets_into(extended(q, 1.0), extended(qd, 0.0), extended(qdd, 0.0), markers, y, yd, ydd, J, yd_q, ydd_q,
+                     P, UB, jacobian)
+    applied_forces_add(q, y, yd, J, yd_q, P, UB, markers, forces, out, jacobian, jac.forces_q, jac.forces_qd)
+    norm_p = joints.norm_p
     nb = norm_p.shape[0]
     p_norm, pd_norm, pdd_norm = np.empty((nb, 4), dtype=dt), np.empty((nb, 4), dtype=dt), np.empty((nb, 4), dtype=dt)
     for k in range(nb):
         for i in range(4):
             p_norm[k, i], pd_norm[k, i], pdd_norm[k, i] = q[norm_p[k, i]], qd[norm_p[k, i]], qdd[norm_p[k, i]]
-    forces = np.empty(len(constraint_rows), dtype=dt)
-    nothing = np.empty(0, dtype=dt)
-    constraint_terms_into(y, yd, ydd, J, none, none, P, UB, L, valid, eq, a, b, c, cd, cdd, offset, p_norm, pd_norm,
-                          pdd_norm, lam, alpha, beta, False, out[n:], forces, nothing, nothing, nothing)
-    for k in range(len(forces)):
-        out[constraint_rows[k]] += forces[k]
+    constraint_rows = joints.force_rows
+    forces_lam = np.empty(len(constraint_rows), dtype=dt)
+    constraint_terms_into(y, yd, ydd, J, yd_q, ydd_q, P, UB, markers, joints, p_norm, pd_norm, pdd_norm, lam,
+                          jacobian, out[n:], forces_lam, jac.joints_q, jac.joints_qd, jac.joints_z)
+    for k in range(len(forces_lam)):
+        out[constraint_rows[k]] += forces_lam[k]
 
 
 @kernel
@@ -876,6 +985,14 @@ def newton_update(F, dz, z, n):
         z[i] += dz[i]
     return scaled_correction(dz, z, n)
 
+
+@kernel
+def newton_state(q_pred, qd_pred, beta_p, gamma_p, z, q, qd):
+    """The state at a Newton iterate z = [q̈, λ] of generalized-α, into q, qd:
+    q = q_pred + β′q̈, q̇ = q̇_pred + γ′q̈ (`integrator.GeneralizedAlpha`)."""
+    for i in range(len(q_pred)):
+        q[i] = q_pred[i] + beta_p * z[i]
+        qd[i] = qd_pred[i] + gamma_p * z[i]
 
 
 @kernel
@@ -941,28 +1058,25 @@ def newton_verdict(errors, it, fresh, exact_wanted, reuse, tol, max_iter, slowes
 
 @kernel
 def modified_newton(q_pred, qd_pred, beta_p, gamma_p, z, lu, piv, errors, it, max_iter, tol, exact_wanted, slowest,
-                    body_floats, body_indices, body_table, R_idx, p_idx, e_idx, delta, y0, L, valid, cols,
-                    eq, a, b, c, cd, cdd, offset, norm_p, constraint_rows, alpha, beta,
-                    point_marker, point_value, torque_p, torque_node, torque_value, act_markers, act_table):
+                    bodies, markers, joints, forces):
     """Newton iterations on z = [q̈, λ] with the kept factorised iteration matrix (lu, piv of getrf), from
-    iteration it + 1 on, until `newton_verdict` says other than CONTINUE: each one q = q_pred + β' q̈,
-    q̇ = q̇_pred + γ' q̈, F = `system_residual` (the tables after the state), z += −S⁻¹F (`newton_update`),
-    its scaled correction into errors.  Returns (verdict, it); NONFINITE (z untouched) if F or the
-    correction is not finite."""
+    iteration it + 1 on, until `newton_verdict` says other than CONTINUE: each one q, q̇ = `newton_state`,
+    F = `bodies_residual` + `joints_and_forces` (the system's records), z += −S⁻¹F (`newton_update`), its scaled correction into
+    errors.  Returns (verdict, it); NONFINITE (z untouched) if F or the correction is not finite."""
     n, N = len(q_pred), len(z)
     q, qd, qdd, lam = np.empty(n), np.empty(n), np.empty(n), np.empty(N - n)
     F, dz = np.empty(N), np.empty(N)
+    residual_only = no_jacobian_record()
+    fresh, reuse = it < 0, it >= 0       # False and True as run-time values (literals: another compiled variant)
     while True:
+        newton_state(q_pred, qd_pred, beta_p, gamma_p, z, q, qd)
         for i in range(n):
-            q[i] = q_pred[i] + beta_p * z[i]
-            qd[i] = qd_pred[i] + gamma_p * z[i]
             qdd[i] = z[i]
         for i in range(N - n):
             lam[i] = z[n + i]
         F[:] = 0.0
-        system_residual(q, qd, qdd, lam, body_floats, body_indices, body_table, R_idx, p_idx, e_idx, delta, y0, L,
-                        valid, cols, eq, a, b, c, cd, cdd, offset, norm_p, constraint_rows, alpha, beta,
-                        point_marker, point_value, torque_p, torque_node, torque_value, act_markers, act_table, F)
+        bodies_residual(q, qd, qdd, bodies, F)
+        joints_and_forces(q, qd, qdd, lam, markers, joints, forces, F, residual_only)
         lu_solve_into(lu, piv, F, dz)
         for i in range(N):
             dz[i] = -dz[i]
@@ -971,9 +1085,16 @@ def modified_newton(q_pred, qd_pred, beta_p, gamma_p, z, lu, piv, errors, it, ma
         if err != err:
             return NEWTON_NONFINITE, it
         errors[it - 1] = err
-        verdict = newton_verdict(errors, it, False, exact_wanted, True, tol, max_iter, slowest)
+        verdict = newton_verdict(errors, it, fresh, exact_wanted, reuse, tol, max_iter, slowest)
         if verdict != NEWTON_CONTINUE:
             return verdict, it
+
+
+@kernel
+def no_jacobian_record():
+    """`no_jacobian(float64)` inside a kernel."""
+    e = np.zeros(0)
+    return Jacobian(e, e.copy(), e.copy(), e.copy(), e.copy(), e.copy(), e.copy(), e.copy())
 
 
 @kernel

@@ -80,7 +80,7 @@ class MarkerSet:
         self.delta = np.zeros(M)
         self.y0 = np.zeros((M, 3))
         self.L = np.zeros((M, 3, 3))
-        self.cols = np.zeros((M, N_LOCAL), dtype=int)        # global columns (0 where unused)
+        self.cols = np.zeros((M, N_LOCAL), dtype=np.int64)   # global columns (0 where unused)
         self.valid = np.zeros((M, N_LOCAL), dtype=bool)
         self._subsets = {}
         for i, m in enumerate(self.markers):
@@ -96,6 +96,12 @@ class MarkerSet:
             if m.elastic_idx is not None:
                 self.e_idx[i] = m.elastic_idx
                 self.cols[i, 7:10], self.valid[i, 7:10] = m.elastic_idx, True
+        self.record = self._record(slice(None))
+
+    def _record(self, rows):
+        """The `kernels.Markers` record of the markers `rows` (a slice or a list of indices)."""
+        return kernels.pack(kernels.Markers, **{name: np.ascontiguousarray(getattr(self, name)[rows])
+                                                for name in kernels.Markers._fields})
 
     def _extend(self, q, qd, qdd):
         """q, q̇, q̈ followed by the coordinates of ground markers: identity quaternion, zero translations.
@@ -111,13 +117,9 @@ class MarkerSet:
     def jets(self, q, qd, qdd, rows=None):
         """Jets of all markers at global q, q̇, q̈, or of the markers `rows` (a tuple of indices) only, in that
         order."""
-        tables = (self.R_idx, self.p_idx, self.e_idx, self.delta, self.y0, self.L, self.valid)
+        record = self.record
         if rows is not None:
             if rows not in self._subsets:
-                self._subsets[rows] = tuple(np.ascontiguousarray(a[list(rows)]) for a in tables)
-            tables = self._subsets[rows]
-        return Jets(*kernels.marker_jets(*self._extend(q, qd, qdd), *tables))
-
-    def hessian(self, jets, i, f):
-        """∂²(f · y_i)/∂q² (10, 10) of marker i for a vector f (3,) (`kernels.marker_hessian`)."""
-        return kernels.marker_hessian(jets.p[i], jets.ub[i], self.L[i], self.valid[i], f)
+                self._subsets[rows] = self._record(list(rows))
+            record = self._subsets[rows]
+        return Jets(*kernels.marker_jets(*self._extend(q, qd, qdd), record, True))
