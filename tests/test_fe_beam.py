@@ -11,6 +11,7 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 from scipy.optimize import brentq
 
+from flexmbs.compiled import kernels
 from flexmbs.fe import beam
 from flexmbs.fe.mesh import BeamMesh, Material
 from flexmbs.fe.sections import make_section
@@ -423,7 +424,7 @@ def test_von_mises_on_combined_load(orientation):
     N, P, T, r = 2e4, 300.0, 500.0, 0.03
     u = clamped_solve(mesh, nodal_load(mesh, TIP, force=N * ex + P * ey, moment=T * ex))
     sigma, tau = element_end_stress(mesh, u, 0, 0)
-    s_eq = beam.equivalent_stress(sigma, tau)
+    s_eq = kernels.von_mises(sigma, tau)
     hand = np.sqrt((N / tube.A + P * LENGTH * r / tube.Iz) ** 2 + 3 * (T * r / tube.J) ** 2)
     assert s_eq.max() == pytest.approx(hand, rel=1e-9)
     assert np.allclose(tube.points[np.argmax(s_eq)], [-r, 0.0])

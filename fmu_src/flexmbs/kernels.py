@@ -40,8 +40,8 @@ the bodies' and `joints_and_forces`, each with the Jacobian or without.
   state at an iterate (`integrator.py`);
 * `newton_verdict`, `modified_newton`, `lu_solve_into`: the rule of the Newton iteration, and its iterations
   with a kept matrix in one call (`integrator.py`);
-* `stress_with_tangents`: the von Mises stress at the recovery points with its design tangents
-  (`responses.py`).
+* `von_mises`, `stress_with_tangents`: the von Mises stress, and at the recovery points with its design
+  tangents (`responses.py`).
 """
 from collections import namedtuple
 
@@ -1098,6 +1098,13 @@ def no_jacobian_record():
 
 
 @kernel
+def von_mises(sigma, tau):
+    """σ_eq = √(σ² + 3τ²), the von Mises stress of normal stress σ and shear τ (numbers or arrays): the one
+    implementation of every stress output (`responses.py`)."""
+    return np.sqrt(sigma * sigma + 3.0 * tau * tau)
+
+
+@kernel
 def stress_with_tangents(indptr, indices, s_sigma, s_tau, ds_sigma, ds_tau, qf, dqf, seq, dseq):
     """Von Mises stress at the recovery points p and its tangents in k directions, on one CSR pattern
     (indptr, indices) of S_σ, S_τ (values s_sigma, s_tau) and of their design tangents (ds_sigma, ds_tau,
@@ -1110,7 +1117,7 @@ def stress_with_tangents(indptr, indices, s_sigma, s_tau, ds_sigma, ds_tau, qf, 
         for c in range(indptr[p], indptr[p + 1]):
             sig += s_sigma[c] * qf[indices[c]]
             tau += s_tau[c] * qf[indices[c]]
-        e = np.sqrt(sig * sig + 3.0 * tau * tau)
+        e = von_mises(sig, tau)
         seq[p] = e
         for d in range(k):
             dsig = dtau = 0.0

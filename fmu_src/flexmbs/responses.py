@@ -23,7 +23,6 @@ import numpy as np
 import scipy.sparse as sp
 
 from .compiled import kernels
-from .fe.beam import equivalent_stress
 
 
 class StressOperator:
@@ -144,7 +143,7 @@ class StressResponses:
 
 
 def element_peak_stress(body, q):
-    """The largest σ_eq = √(σ² + 3τ²) [Pa] over the recovery points of each element of a flexible body at
-    state q."""
+    """The largest σ_eq = √(σ² + 3τ²) [Pa] (`kernels.von_mises`) over the recovery points of each element of a
+    flexible body at state q."""
     sigma, tau = body.stresses(body.inv, q)
-    return equivalent_stress(sigma, tau).reshape(len(body.mesh.elements), -1).max(axis=1)
+    return kernels.von_mises(sigma, tau).reshape(len(body.mesh.elements), -1).max(axis=1)

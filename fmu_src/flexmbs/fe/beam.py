@@ -195,8 +195,3 @@ def stress_matrices(E: float, G: float, sec: Section, L: float, frame):
     R1, R2 = -f[:6], f[6:]
     return (np.vstack([C_sigma @ R1, C_sigma @ R2]),
             np.vstack([C_tau @ R1, C_tau @ R2]))
-
-
-def equivalent_stress(sigma, tau):
-    """von Mises equivalent stress ``sqrt(sigma^2 + 3 tau^2)`` (elementwise)."""
-    return np.sqrt(np.square(sigma) + 3.0 * np.square(tau))
