@@ -5,7 +5,7 @@ any other models/ scene as it is), a plain run at the scene's step size and tole
 Newton iterate z_k = [q̈, λ] logged from the calls of `System.residual` / `System.evaluate` (the
 latter: a fresh Jacobian; the run takes the Python iterations, which take the steps of the compiled
 ones, tests/test_newton.py).  Corrections Δz_k = z_{k+1} − z_k (the last one to the step's result)
-are scaled like the stepper's convergence test (`integrator.scaled_correction`).  Reported:
+are scaled like the stepper's convergence test (`kernels.scaled_correction`).  Reported:
 
 1. iterations and Jacobians per step, also per phase of the weir's cleaning cycle;
 2. the predictor error z_{n+1} − z⁰ per group of unknowns (each body's frame and elastic q̈,
@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(ROOT / 'fmu_src'), str(ROOT / 'benchmarks')]
 
 from _common import engine_state  # noqa: E402  (needs the path above)
-from flexmbs.integrator import scaled_correction  # noqa: E402
+from flexmbs.compiled import kernels  # noqa: E402
 from flexmbs.scene import load_scene  # noqa: E402
 from flexmbs.simulation import new_stepper, step_count  # noqa: E402
 from weir_mesh_convergence import CYCLES, standalone  # noqa: E402
@@ -130,7 +130,7 @@ def predictor_section(st, steps, groups):
         z0 = [steps[m]['iterates'][0][0] if own else sum(ci * Z[m - len(c) + i] for i, ci in enumerate(c))
               for m in range(4, len(Z))]
         rows[label] = [group_errors(Z[m] - p, Z[m], n, groups) for m, p in zip(range(4, len(Z)), z0)]
-        total = [scaled_correction(Z[m] - p, Z[m], n) for m, p in zip(range(4, len(Z)), z0)]
+        total = [kernels.scaled_correction(Z[m] - p, Z[m], n) for m, p in zip(range(4, len(Z)), z0)]
         lines.append(f'   {label:46s} all {np.median(total):9.2e}')
     stepper = rows['z⁰ = (1−ρ∞) z_n + ρ∞ z_{n−1} (the stepper)']
     lines += ['', f'   per group, the stepper\'s predictor: {"median":>9s} {"90 %":>9s}']
@@ -144,7 +144,7 @@ def corrections(step, n):
     """Scaled corrections of one step and the corrections themselves."""
     zs = [z for z, _ in step['iterates']] + [step['z']]
     dz = [b - a for a, b in zip(zs[:-1], zs[1:])]
-    return [scaled_correction(d, z, n) for d, z in zip(dz, zs[1:])], dz
+    return [kernels.scaled_correction(d, z, n) for d, z in zip(dz, zs[1:])], dz
 
 
 def fall_section(st, steps, groups):

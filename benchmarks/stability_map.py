@@ -28,6 +28,7 @@ import time
 import numpy as np
 
 import _common as C
+from flexmbs.compiled import kernels
 from flexmbs.integrator import DesignTangents, GeneralizedAlpha, SolverError
 from flexmbs.sensitivity import DesignPartials
 
@@ -53,7 +54,8 @@ def run(partials, seeds, rho, baumgarte, h, end_time):
         times.append(st.t)
         pos.append(np.concatenate([o.values(st, built) for o in built.outputs])[cols])
         tans.append(np.concatenate([o.tangents(st, built) for o in built.outputs], axis=1)[:, cols])
-        phi = sysm.constraints.phi(st.t, sysm.jets(st.q, st.qd, st.qdd))[0][0]
+        jets = sysm.jets(st.q, st.qd, st.qdd)
+        phi = kernels.joint_phi(jets.y, jets.yd, jets.ydd, sysm.constraints.at(st.t))[0]
         p = st.q[sysm.constraints.p_idx]
         return max(np.max(np.abs(phi)), np.max(np.abs(np.sum(p * p, axis=1) - 1.0)))
 

@@ -109,7 +109,7 @@ def test_scatter_add_equals_add_at():
 
 def test_iteration_matrix_sums_the_jacobians(state):
     """S = J_z + γ' J_q̇ + β' J_q on the q̈ columns, and J_q ∇q + J_q̇ ∇q̇, from the dense Jacobians
-    (`System.jacobian_dense`: a plain scatter of each Jacobian's triplets)."""
+    (`System.jacobian_dense`: a plain scatter of each Jacobian's COO data)."""
     system, q, qd, z = state                    # the fixture evaluated the Jacobians at (q, q̇, z)
     N, n = system.N, system.n
     beta_p, gamma_p = 123.0, 4.5

@@ -68,12 +68,6 @@ def alpha_parameters(rho_inf):
     return am, af, gamma, 0.25 * (gamma + 0.5) ** 2
 
 
-def scaled_correction(dz, z, n):
-    """The Newton convergence measure: max(max|Δq̈|/(1 + max|q̈|), max|Δλ|/(1 + max|λ|)) for a
-    correction dz of z = [q̈, λ] (n accelerations; `kernels.scaled_correction`)."""
-    return kernels.scaled_correction(np.ascontiguousarray(dz, dtype=float), np.ascontiguousarray(z, dtype=float), n)
-
-
 class _Factor:
     """LU of the iteration matrix, dense below `dense_limit` unknowns (LAPACK getrf/getrs), SuperLU above."""
 
@@ -101,7 +95,7 @@ class _Factor:
 
     def correct(self, F, z, n):
         """z += dz, the Newton correction dz = −S⁻¹F, in place; returns the scaled correction
-        (`scaled_correction`), or NaN (z untouched) if F or dz is not finite (`kernels.newton_update`)."""
+        (`kernels.scaled_correction`), or NaN (z untouched) if F or dz is not finite (`kernels.newton_update`)."""
         dz = self.solve(F)
         np.negative(dz, out=dz)
         return kernels.newton_update(F, dz, z, n)
