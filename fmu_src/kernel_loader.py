@@ -113,15 +113,15 @@ def _prepare(source: Path, folder: Path, name: str) -> Path:
         _write_atomically(target, data)
     stamp = folder / LAST_USED
     _write_atomically(stamp, b'')             # also proves the folder writable (numba writes __pycache__ here)
-    discard_unreadable_numba_files(folder / '__pycache__')
     return target
 
 
 def discard_unreadable_numba_files(pycache: Path) -> list:
     """Remove the numba cache index files (`.nbi`: the numba version, then the pickled source stamp and
     index) in `pycache` that do not unpickle (truncated or overwritten), with their data files (`.nbc`):
-    numba would raise on them at the kernel's first call; without them it compiles again.  (The data
-    files unpickle only with the kernel module imported; numba writes both atomically.)"""
+    numba would raise on them at the kernel's first call; without them it compiles again.  Run with the kernel
+    module imported: an index names its kernel's argument types, which may be the module's own classes (named
+    tuples); so do the data files.  (numba writes both atomically.)"""
     import pickle
     removed = []
     for index in sorted(pycache.glob('*.nbi')):
@@ -324,6 +324,7 @@ def load(source: Path, name: str, signatures: Callable[[], dict] = dict) -> Load
         return Loaded(module, Path(module.__file__).parent, 0.0, 0.0)
     folder = cache_folder(source, name, key)
     module = _import(folder / f'{name}.py', module_name)
+    discard_unreadable_numba_files(folder / '__pycache__')
     REPORT.watch(module_name, name, folder)
     _compile_shared(module, folder, signatures())
     return Loaded(module, folder, time.perf_counter() - wall, time.process_time() - cpu)
