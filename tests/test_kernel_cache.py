@@ -22,6 +22,22 @@ KERNEL = '''import numba
 def twice(x):
     return 2.0 * x
 '''
+#: a kernel taking a named tuple of its own module, as the engine's kernels take their typed records
+RECORD_KERNEL = '''from collections import namedtuple
+
+import numba
+
+Scale = namedtuple('Scale', 'factor')
+
+
+@numba.njit(cache=True)
+def scaled(record, x):
+    return record.factor * x
+
+
+def twice(x):
+    return scaled(Scale(2.0), x)
+'''
 PROBE = """
 import json, sys, warnings
 sys.path.insert(0, {fmu_src!r})
@@ -63,6 +79,17 @@ def test_a_usable_cache_compiles_once_and_announces_it(tmp_path):
     assert 'compiling kernels into' in stderr and 'compiled probe_kernels.twice' in stderr
     second, stderr = load_in_fresh_interpreter(tmp_path, tmp_path / 'cache')
     assert second['folder'] == first['folder'] and second['compiled'] == 0 and stderr == ''
+
+
+def test_a_kernel_taking_a_named_tuple_of_its_module_is_loaded_from_the_cache(tmp_path):
+    """numba's index names the kernel's argument types, here a class of the kernel module: it unpickles only with
+    the module imported, and is not taken for a corrupt one (which would compile the kernel in every process)."""
+    source = tmp_path / 'probe_source.py'
+    source.write_text(RECORD_KERNEL)
+    first, _ = load_in_fresh_interpreter(tmp_path, tmp_path / 'cache', source)
+    assert first['value'] == 42.0 and first['compiled'] == 1
+    second, stderr = load_in_fresh_interpreter(tmp_path, tmp_path / 'cache', source)
+    assert second['value'] == 42.0 and second['compiled'] == 0 and stderr == ''
 
 
 def test_a_file_where_the_cache_folder_should_be(tmp_path):
