@@ -7,8 +7,8 @@ holds across runs, processes and FMU instances.
 cache falls back to the system's temporary folder; see `kernel_loader`).  No kernel is compiled on
 import: each compiles on its first call, for the argument types the engine passes, and is cached,
 so a run compiles only the kernels (and argument types) its scene and options call: the
-tyrolean_weir_coarse scene with all design directions compiles 62 kernel variants
-(benchmarks/results/compile_time.txt), a scene without joints or actuators fewer.
+tyrolean_weir_coarse scene with all design directions compiles 60 kernel variants, 11 of them the
+hydraulic circuit's (benchmarks/results/compile_time.txt), a scene without joints or actuators fewer.
 Every compile is announced on stderr (`kernel_loader.CompileReport`; its CPU time is
 `kernel_loader.REPORT.cpu_seconds`).  `LOAD_SECONDS` (wall) and `LOAD_CPU_SECONDS` (CPU) are
 the time of the import itself (copying and importing the kernel file).
