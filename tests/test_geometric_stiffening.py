@@ -16,7 +16,6 @@ Frequencies come from the engine's own exact Jacobian: the elastic block of the 
 residual linearised about the steady state (rotating or tensioned) that the same
 residual defines (reference motion prescribed).
 """
-import tomllib
 from pathlib import Path
 
 import numpy as np
