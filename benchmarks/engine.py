@@ -367,6 +367,7 @@ BOUND_POS, BOUND_TAN = 10.0, 100.0
 
 def stability_run(partials, seeds, rho, baumgarte, h, end_time):
     """One run: times, positions (n_t, P, 3), tangents (n_t, k, P, 3), max drift; raises SolverError."""
+    from flexmbs.compiled import kernels
     from flexmbs.integrator import DesignTangents, GeneralizedAlpha
     scene = H.scene('slider_crank', rho_inf=rho, baumgarte_alpha=baumgarte, baumgarte_beta=baumgarte)
     built = scene.build()
@@ -380,7 +381,8 @@ def stability_run(partials, seeds, rho, baumgarte, h, end_time):
         times.append(st.t)
         pos.append(np.concatenate([o.values(st, built) for o in built.outputs])[cols])
         tans.append(np.concatenate([o.tangents(st, built) for o in built.outputs], axis=1)[:, cols])
-        phi = sysm.constraints.phi(st.t, sysm.jets(st.q, st.qd, st.qdd))[0][0]
+        jets = sysm.jets(st.q, st.qd, st.qdd)
+        phi = kernels.joint_phi(jets.y, jets.yd, jets.ydd, sysm.constraints.at(st.t))[0]
         p = st.q[sysm.constraints.p_idx]
         return max(np.max(np.abs(phi)), np.max(np.abs(np.sum(p * p, axis=1) - 1.0)))
 
@@ -528,13 +530,6 @@ def newton_scene(name):
     return load_scene(weir_standalone(data) if data['scene']['name'] in WEIR_CYCLES else data)
 
 
-def scaled_correction(dz, z, n):
-    """The stepper's convergence measure max(max|Δq̈|/(1 + max|q̈|), max|Δλ|/(1 + max|λ|)) of a correction dz
-    of z = [q̈, λ] with n accelerations."""
-    return max(np.max(np.abs(dz[:n])) / (1.0 + np.max(np.abs(z[:n]))),
-               np.max(np.abs(dz[n:]), initial=0.0) / (1.0 + np.max(np.abs(z[n:]), initial=0.0)))
-
-
 def groups_of(system):
     """(label, indices into z) of every body's frame and elastic q̈, every joint's λ, the normalisations."""
     groups = []
@@ -603,6 +598,7 @@ def counts_section(name, st, steps):
 
 
 def predictor_section(st, steps, groups):
+    from flexmbs.compiled import kernels
     n, rho = st.sys.n, st.rho_inf
     Z = [s['z'] for s in steps]
     predictors = {'z⁰ = z_n': [1.0], 'z⁰ = (1−ρ∞) z_n + ρ∞ z_{n−1} (the stepper)': [1.0, -rho],
@@ -617,7 +613,7 @@ def predictor_section(st, steps, groups):
         z0 = [steps[m]['iterates'][0][0] if own else sum(ci * Z[m - len(c) + i] for i, ci in enumerate(c))
               for m in range(4, len(Z))]
         rows[label] = [group_errors(Z[m] - p, Z[m], n, groups) for m, p in zip(range(4, len(Z)), z0)]
-        total = [scaled_correction(Z[m] - p, Z[m], n) for m, p in zip(range(4, len(Z)), z0)]
+        total = [kernels.scaled_correction(Z[m] - p, Z[m], n) for m, p in zip(range(4, len(Z)), z0)]
         lines.append(f'   {label:46s} all {np.median(total):9.2e}')
     stepper = rows['z⁰ = (1−ρ∞) z_n + ρ∞ z_{n−1} (the stepper)']
     lines += ['', f'   per group, the stepper\'s predictor: {"median":>9s} {"90 %":>9s}']
@@ -629,9 +625,10 @@ def predictor_section(st, steps, groups):
 
 def corrections(step, n):
     """Scaled corrections of one step and the corrections themselves."""
+    from flexmbs.compiled import kernels
     zs = [z for z, _ in step['iterates']] + [step['z']]
     dz = [b - a for a, b in zip(zs[:-1], zs[1:])]
-    return [scaled_correction(d, z, n) for d, z in zip(dz, zs[1:])], dz
+    return [kernels.scaled_correction(d, z, n) for d, z in zip(dz, zs[1:])], dz
 
 
 def fall_section(st, steps, groups):

@@ -68,12 +68,6 @@ def alpha_parameters(rho_inf):
     return am, af, gamma, 0.25 * (gamma + 0.5) ** 2
 
 
-def scaled_correction(dz, z, n):
-    """The Newton convergence measure: max(max|Δq̈|/(1 + max|q̈|), max|Δλ|/(1 + max|λ|)) for a
-    correction dz of z = [q̈, λ] (n accelerations; `kernels.scaled_correction`)."""
-    return kernels.scaled_correction(np.ascontiguousarray(dz, dtype=float), np.ascontiguousarray(z, dtype=float), n)
-
-
 class _Factor:
     """LU of the iteration matrix, dense below `dense_limit` unknowns (LAPACK getrf/getrs), SuperLU above."""
 
@@ -101,7 +95,7 @@ class _Factor:
 
     def correct(self, F, z, n):
         """z += dz, the Newton correction dz = −S⁻¹F, in place; returns the scaled correction
-        (`scaled_correction`), or NaN (z untouched) if F or dz is not finite (`kernels.newton_update`)."""
+        (`kernels.scaled_correction`), or NaN (z untouched) if F or dz is not finite (`kernels.newton_update`)."""
         dz = self.solve(F)
         np.negative(dz, out=dz)
         return kernels.newton_update(F, dz, z, n)
@@ -245,7 +239,7 @@ class GeneralizedAlpha:
                                     f"reduce the step size h = {h:g} s or check the model")
         qdd = z[:n]
         a_new = (1.0 - af) / (1.0 - am) * qdd + a_base
-        q, qd = q_pred + self.beta_p * qdd, qd_pred + self.gamma_p * qdd
+        q, qd = self._state(q_pred, qd_pred, z)
         if self.tangents is not None:
             t_tan = time.perf_counter()
             if not exact:         # stalled at the round-off floor, or out of iterations: S at the result
@@ -257,6 +251,13 @@ class GeneralizedAlpha:
         self.t, self.n_steps = t1, self.n_steps + 1
         self._check_deformation()
         return self
+
+    def _state(self, q_pred, qd_pred, z):
+        """q = q_pred + β′q̈, q̇ = q̇_pred + γ′q̈ at the iterate z = [q̈, λ] (`kernels.newton_state`, the update of
+        the compiled iterations too)."""
+        q, qd = np.empty_like(q_pred), np.empty_like(qd_pred)
+        kernels.newton_state(q_pred, qd_pred, self.beta_p, self.gamma_p, z, q, qd)
+        return q, qd
 
     def _newton(self, t1, q_pred, qd_pred, z0, reuse):
         """Newton–Raphson for z_{n+1} from the predictor z0; (z, corrections, exact), z None if it
@@ -273,12 +274,12 @@ class GeneralizedAlpha:
         exact_wanted = self.tangents is not None
         z = z0.copy()
         errors = np.zeros(self.max_iter)
-        tables = self.sys.residual_tables(t1) if self.dense else None
+        records = self.sys.residual_records(t1) if self.dense else None
         it, refresh = 0, self._factor is None or not reuse
         while it < self.max_iter:
             start, fresh = it, refresh
-            if fresh or tables is None:
-                q, qd = q_pred + self.beta_p * z[:n], qd_pred + self.gamma_p * z[:n]
+            if fresh or records is None:
+                q, qd = self._state(q_pred, qd_pred, z)
                 F = self._refresh_jacobian(t1, q, qd, z) if fresh else self.sys.residual(t1, q, qd, z)
                 errors[it] = self._factor.correct(F, z, n)
                 it += 1
@@ -288,10 +289,10 @@ class GeneralizedAlpha:
             else:
                 verdict, it = k.modified_newton(q_pred, qd_pred, self.beta_p, self.gamma_p, z, *self._factor.lu,
                                                 errors, it, self.max_iter, self.tol, exact_wanted,
-                                                self.SLOWEST_CONTRACTION, *tables)
+                                                self.SLOWEST_CONTRACTION, *records)
             self.newton_iterations += it - start
             if verdict == k.NEWTON_NONFINITE:          # z untouched: the residual or its correction at z
-                q, qd = q_pred + self.beta_p * z[:n], qd_pred + self.gamma_p * z[:n]
+                q, qd = self._state(q_pred, qd_pred, z)
                 F = self.sys.residual(t1, q, qd, z)
                 self._check_finite(F, "residual", t1)
                 self._check_finite(-self._factor.solve(F), "Newton correction", t1)
