@@ -75,8 +75,10 @@ def kkt_residual(scene, design, evaluation, ctol=5e-3, at_bound=1e-3):
     span = upper - lower
     x = (np.asarray(design) - lower) / span
     df, dg = evaluation.mass_grad * span, evaluation.ks_grad[evaluation.ks >= 1.0 - ctol] * span
-    normals = [dg.T, -np.eye(len(x))[:, x <= at_bound], np.eye(len(x))[:, x >= 1.0 - at_bound]]
-    _, residual = nnls(np.hstack(normals), -df)
+    normals = np.hstack([dg.T, -np.eye(len(x))[:, x <= at_bound], np.eye(len(x))[:, x >= 1.0 - at_bound]])
+    if normals.shape[1] == 0:           # nothing active: no multipliers (and scipy 1.17's nnls aborts on 0 columns)
+        return 1.0
+    _, residual = nnls(normals, -df)
     return residual / np.linalg.norm(df)
 
 

@@ -19,13 +19,14 @@ converged 2.5 ms: the gradients are the derivatives of whatever discretisation r
 optimiser's machinery is the same, at an eighth of the cost; tests/test_coupling_convergence.py checks
 that the scene's own step is converged.
 """
+import dataclasses
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from driver.evaluators import CoupledEvaluator
+from driver.evaluators import CoupledEvaluator, Evaluation
 from driver.optimisers import METHODS, kkt_residual, optimise, write_history
 from flexmbs.scene import load_scene
 
@@ -119,3 +120,14 @@ def test_coarse_optimisation_reaches_a_lighter_feasible_design(coarse, tmp_path,
     assert len(hist['history']) == len(result.history)
     assert (tmp_path / 'history.csv').read_text().count('\n') == len(result.history) + 1
     write_history(tmp_path, coarse, result.history)               # idempotent
+
+
+def test_kkt_residual_of_a_design_with_nothing_active_is_the_whole_gradient(coarse):
+    """No constraint near the limit and no variable at a bound: no multiplier can cancel ∇f, the residual is 1
+    (and the optimiser's stopping rule, which asks for it at every iterate, does not call scipy's nnls with a
+    matrix of no columns, which aborts the process in scipy 1.17)."""
+    n = len(coarse.design)
+    ev = Evaluation(250.0, np.linspace(1.0, 2.0, n), np.full(3, 0.5), -np.ones((3, n)), [('b', e) for e in range(3)])
+    inside = np.array([0.5 * (v.lower + v.upper) for v in coarse.design])
+    assert kkt_residual(coarse, inside, ev) == 1.0
+    assert kkt_residual(coarse, inside, dataclasses.replace(ev, ks=np.array([0.5, 1.0, 0.5]))) < 1.0

@@ -16,7 +16,7 @@ re-optimises a kernel's callees inside every kernel that calls them, so an evalu
 the bodies' and `joints_and_forces`, each with the Jacobian or without.
 
 * small dense algebra: `csr_times`, `mat_vec`, `mat_t_vec`, `mat_mat`, `mat_t_mat`, `cross`;
-* Euler-parameter kinematics (`kinematics.py` explains A(p), C(p, w) and Ḡ(p)): `skew`,
+* Euler-parameter kinematics (docs/engine.md explains A(p), C(p, w) and Ḡ(p)): `skew`,
   `rotation_homogeneous`, `bilinear_times_add`, `bilinear`, `d_rot_times_add`, `d_rot_times`,
   `d_rot_transpose_times`, `gbar` (the `_add` forms accumulate into a given array: no allocation);
 * `body_terms`: the FFRF body residual [R_R, R_p, R_f] of `bodies.py` and the terms its
@@ -196,7 +196,7 @@ def rotation_homogeneous(p):
 @kernel
 def bilinear_times_add(p, w, v, s, out):
     """out += s C(p, w) v,  C(p, w) v = (p0 w0 − θ_p·θ_w) v + θ_p (θ_w·v) + θ_w (θ_p·v) + p0 θ_w×v + w0 θ_p×v:
-    the symmetric bilinear form with C(p, p) = A(p) (`kinematics.py`); ∂(A(p) v)/∂p_a = 2 C(p, e_a) v."""
+    the symmetric bilinear form with C(p, p) = A(p) (docs/engine.md); ∂(A(p) v)/∂p_a = 2 C(p, e_a) v."""
     c0 = p[0] * w[0] - p[1] * w[1] - p[2] * w[2] - p[3] * w[3]
     tw_v = w[1] * v[0] + w[2] * v[1] + w[3] * v[2]
     tp_v = p[1] * v[0] + p[2] * v[1] + p[3] * v[2]
