@@ -6,8 +6,8 @@ as its resources/scene.toml, see driver/build_fmus.py) into
 (the file name stays the model identifier): an edited copy of a shipped scene, even
 with the same ``[scene] name``, gets its own build, and an unchanged file reuses its build.
 The hydraulic FMU goes to ``<dest>/HydraulicCylinder.fmu`` for the default number of
-directions, and to ``<dest>/ndir<n>/`` for another one: a run with another number of
-directions does not rebuild the FMU that other runs are loading.  ``dest`` defaults to the
+directions; both FMUs for another number go to an ``ndir<n>/`` folder below theirs: a run
+with another number of directions does not rebuild the FMUs that other runs are loading.  ``dest`` defaults to the
 build folder (`build_fmus.build_folder()`: FLEXDESIGN_BUILD_DIR or ~/.cache/flexdesign/fmus).
 """
 import hashlib
@@ -34,10 +34,12 @@ def hydraulic_build_folder(ndir, dest=None):
 
 
 def build_mechanism(scene_file, dest=None, ndir=DEFAULT_NDIR, force=False):
-    """FlexibleMechanism.fmu for the scene file `scene_file`, rebuilt only when its digest changed."""
+    """FlexibleMechanism.fmu for the scene file `scene_file` and `ndir` directions, rebuilt only when its digest
+    changed."""
     if not _pythonfmu_usable():
         return _in_subprocess('build_mechanism', scene_file, dest, ndir, force)
     folder = scene_build_folder(scene_file, dest)
+    folder = folder if ndir == DEFAULT_NDIR else folder / f'ndir{ndir}'
     return build_fmus.build([SPECS['FlexibleMechanism']], folder, ndir, force, Path(scene_file))[0]
 
 

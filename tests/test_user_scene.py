@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from driver.build_fmus import DEFAULT_NDIR
 from driver.fmus import build_mechanism, scene_build_folder
 from driver.evaluators import CoupledEvaluator
 from flexmbs.scene import load_scene
@@ -94,3 +95,17 @@ def test_a_scene_with_a_bad_hydraulic_parameter_is_refused_at_load_naming_the_ke
     assert out.returncode == 2, out.stderr
     assert 'cosimulation.hydraulics.bore: must be > 0, got -0.05' in out.stderr, out.stderr
     assert not (tmp_path / 'out').exists()
+
+
+def test_another_number_of_directions_builds_beside_the_default_build(scenes, tmp_path):
+    """The mechanism FMU declares its directions (mass_tangent[i], ...): a run with another number builds its own
+    FMU in an ndir<n> folder and leaves the default one, which other runs may be loading, untouched."""
+    from fmpy import read_model_description
+    path = write(tmp_path, 'directions')
+    default = build_mechanism(path, tmp_path / 'build')
+    stamp = default.stat().st_mtime_ns
+    three = build_mechanism(path, tmp_path / 'build', ndir=3)
+    assert three.parent == default.parent / 'ndir3' and default.stat().st_mtime_ns == stamp
+    for fmu, ndir in ((default, DEFAULT_NDIR), (three, 3)):
+        names = {v.name for v in read_model_description(str(fmu)).modelVariables}
+        assert {n for n in names if n.startswith('mass_tangent[')} == {f'mass_tangent[{i}]' for i in range(ndir)}
