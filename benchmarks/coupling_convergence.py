@@ -33,6 +33,7 @@ sys.path[:0] = [str(ROOT / 'fmu_src'), str(ROOT)]
 from driver.library_slaves import library_pair  # noqa: E402
 from driver.master import CouplingDivergedError, cosimulate, valve_command  # noqa: E402
 from driver.monolithic import monolithic  # noqa: E402
+from driver.progress import print_progress  # noqa: E402
 from flexmbs.scene import load_scene  # noqa: E402
 from weir_mesh_convergence import design_text, optimum_design  # noqa: E402  (benchmarks/, the script's folder)
 
@@ -56,10 +57,12 @@ def run(scene, H, h, corrections, design=None, hydraulic_substeps=None):
         warnings.simplefilter('ignore')
         try:
             if corrections == 'ref':
-                r = monolithic(mechanism, hydraulics, H, scene.solver['end_time'], valve_command(scene))
+                r = monolithic(mechanism, hydraulics, H, scene.solver['end_time'], valve_command(scene),
+                               progress=print_progress, progress_interval=4.0)
             else:
                 r = cosimulate(mechanism, hydraulics, H, scene.solver['end_time'], 0, valve_command(scene),
-                               'gauss-seidel', True, int(corrections), after_step=record)
+                               'gauss-seidel', True, int(corrections), after_step=record, progress=print_progress,
+                               progress_interval=4.0)
         except CouplingDivergedError as exc:
             return dict(H=H, h=h, corrections=corrections, substeps=hydraulic_substeps, wall=time.perf_counter() - t0,
                         failed=str(exc))

@@ -8,7 +8,9 @@ cost and work-precision, the co-simulation's work-precision.
     python benchmarks/fmu.py hydraulics-cost [--quick] [--repeats 3] [--refs REV ...] [--scenes-at REV]
     python benchmarks/fmu.py hydraulics-work-precision [--quick] [--repeats 3]
     python benchmarks/fmu.py cosim-work-precision [--end-time 0.192]
-    python benchmarks/fmu.py split [--scene tyrolean_weir] [--directions 0 8] [--end-time T]
+    python benchmarks/fmu.py split [--scene tyrolean_weir] [--directions 0 8] [--hydraulic-substeps S ...]
+        [--end-time T]
+    python benchmarks/fmu.py substep-gradients [--hydraulic-substeps 4 1] [--columns 0 1] [--end-time 0.4]
 
 `bad-input` and `hosts` take the FMUs of `python build.py` (build/HydraulicCylinder.fmu,
 build/FlexibleMechanism.fmu) unless --fmu names others.  Each subcommand prints its tables and writes
@@ -1392,6 +1394,9 @@ def split_arguments(p):
     p.add_argument('--scene', default='tyrolean_weir', help='a shipped scene with a [cosimulation] table')
     p.add_argument('--directions', type=int, nargs='+', default=[0, 8], help='design directions of each run')
     p.add_argument('--end-time', type=float, default=None, help="stop the master at T s (default: the scene's)")
+    p.add_argument('--hydraulic-substeps', type=int, nargs='+', default=None,
+                   help="implicit hydraulic steps per communication step, one run each (default: the scene's); "
+                        "the files then end in _hydraulic_substeps")
 
 
 def split(a):
@@ -1400,15 +1405,16 @@ def split(a):
     The scene's coupled cycle at its own settings (`driver.master.cosimulate`, the libraries in process behind
     the slave interface: the FMU boundary's own cost is `overhead`), once per direction count, each run once
     to warm up and once under cProfile in CPU time; the split of `cosimulate` by the slaves' calls.  Writes
-    benchmarks/results/evaluation_split_<scene>.{txt,json}."""
+    benchmarks/results/evaluation_split_<scene>[_hydraulic_substeps].{txt,json}."""
     from driver.library_slaves import library_pair
     from driver.master import communication_step, cosimulate, valve_command
+    from driver.progress import print_progress
     from driver.scenes import load_scene
     scene = load_scene(H.MODELS / f"{a.scene}.toml")
     end = a.end_time or scene.solver['end_time']
     H_step = communication_step(scene)
     c = scene.cosimulation
-    report = H.Report(f'evaluation_split_{a.scene}')
+    report = H.Report(f'evaluation_split_{a.scene}' + ('' if a.hydraulic_substeps is None else '_hydraulic_substeps'))
     report.line(f"{a.scene}: one coupled evaluation to {end:g} s at H = {H_step * 1e3:g} ms, {c['corrections']} "
                 f"corrections, in process; CPU time under cProfile (cProfile adds to the Python parts)")
     slaves = 'driver.library_slaves:Library'
@@ -1419,15 +1425,72 @@ def split(a):
               []),
              ('inputs and outputs of the slaves', [f'{slaves}Mechanism.set', f'{slaves}Mechanism.get',
                                                    f'{slaves}Hydraulic.set', f'{slaves}Hydraulic.get'], [])]
-    for k in a.directions:
+    for substeps, k in [(s, k) for s in (a.hydraulic_substeps or [None]) for k in a.directions]:
+        hydraulic = None if substeps is None else {'substeps': substeps}
+
         def run():
-            m, h = library_pair(scene, k=k)
+            m, h = library_pair(scene, k=k, hydraulic_parameters=hydraulic)
             cosimulate(m, h, H_step, end, k, valve_command(scene), stabilise=c['stabilise'],
-                       corrections=c['corrections'])
+                       corrections=c['corrections'], progress=print_progress, progress_interval=4.0)
+        label = f'{k} directions' + ('' if substeps is None else f', {substeps} hydraulic substeps')
+        print(f'{label}: the run, then the same under cProfile (each prints its progress)', flush=True)
         wall, cpu, _ = H.timed(run)
         stats = H.profile(run)
-        report.line('', f'{k} directions: {wall:.2f} s wall, {cpu:.2f} s CPU without the profiler; under it:',
+        report.line('', f'{label}: {wall:.2f} s wall, {cpu:.2f} s CPU without the profiler; under it:',
                     H.breakdown(stats, 'driver.master:cosimulate', parts))
+    report.write()
+
+
+def substep_gradients_arguments(p):
+    p.add_argument('--scene', default='tyrolean_weir_coarse', help='a shipped scene with a [cosimulation] table')
+    p.add_argument('--hydraulic-substeps', type=int, nargs='+', default=[4, 1])
+    p.add_argument('--columns', type=int, nargs='+', default=[0, 1], help='design variables j to check')
+    p.add_argument('--end-time', type=float, default=0.4, help='end of the coupled run [s] (default 0.4)')
+
+
+def substep_gradients(a):
+    """The coupled KS gradients against central differences, per hydraulic substep count.
+
+    The run of tests/test_static_start.py (in process, the scene's static start and coupling, Newton tolerances at
+    the round-off floor, to `--end-time`) with S implicit hydraulic steps per communication step: per design
+    column j, max |∇KS_j − FD| / max |FD| for plain central differences at δ = 1, 2, 4e-6 d_j and the Richardson
+    extrapolations (4 D(δ/2) − D(δ))/3 from (1, 2) and (2, 4)e-6 d_j.  Writes
+    benchmarks/results/substep_gradients_<scene>.{txt,json}."""
+    from driver.library_slaves import library_pair
+    from driver.master import cosimulate, valve_command
+    from driver.scenes import load_scene
+    scene = load_scene(H.MODELS / f"{a.scene}.toml")
+    lower = np.array([v.lower for v in scene.design])
+    d0 = np.maximum(scene.start, lower * (1.0 + 1e-5))
+    report = H.Report(f'substep_gradients_{a.scene}')
+    rows = []
+    for substeps in a.hydraulic_substeps:
+        def ks(design, k):
+            m, h = library_pair(scene, design, k, mechanism_solver={'newton_tol': 1e-14},
+                                hydraulic_parameters={'newton_tolerance': 1e-13, 'substeps': substeps})
+            cosimulate(m, h, scene.solver['step_size'], a.end_time, k, valve_command(scene), 'gauss-seidel', True,
+                       scene.cosimulation['corrections'])
+            values = m.m.ks_values()
+            return (np.concatenate([values[b][0] for b in sorted(values)]),
+                    np.concatenate([values[b][1] for b in sorted(values)], axis=1) if k else None)
+        print(f'{substeps} hydraulic substeps: the run with tangents, then central differences', flush=True)
+        _, dks = ks(d0, len(d0))
+        for j in a.columns:
+            central = {}
+            for delta in (1e-6, 2e-6, 4e-6):
+                plus, minus = (ks(d0 + s * delta * d0[j] * np.eye(len(d0))[j], 0)[0] for s in (1, -1))
+                central[delta] = (plus - minus) / (2 * delta * d0[j])
+            rich12 = (4 * central[1e-6] - central[2e-6]) / 3
+            rich24 = (4 * central[2e-6] - central[4e-6]) / 3
+            scale = np.abs(rich12).max()
+            error = lambda fd: f'{np.abs(dks[j] - fd).max() / scale:.2e}'
+            rows.append([substeps, f'{j} ({scene.design[j].name})', *(error(central[d]) for d in (1e-6, 2e-6, 4e-6)),
+                         error(rich12), error(rich24)])
+            print(f'  column {j}: done', flush=True)
+    report.line(f'{a.scene}: coupled KS gradients to {a.end_time:g} s against central differences, per hydraulic '
+                f'substep count (max |∇KS_j − FD| / max |FD|)')
+    report.table(['substeps', 'column', 'δ = 1e-6 d', '2e-6 d', '4e-6 d', 'Richardson (1, 2)', 'Richardson (2, 4)'],
+                 rows)
     report.write()
 
 
@@ -1439,6 +1502,7 @@ COMMANDS = {
     'hydraulics-work-precision': (hydraulics_work_precision_arguments, hydraulics_work_precision),
     'cosim-work-precision': (cosim_work_precision_arguments, cosim_work_precision),
     'split': (split_arguments, split),
+    'substep-gradients': (substep_gradients_arguments, substep_gradients),
 }
 
 if __name__ == '__main__':

@@ -48,6 +48,7 @@ sys.path[:0] = [str(ROOT / 'fmu_src'), str(ROOT)]
 
 from driver.evaluators import CoupledEvaluator, Evaluation  # noqa: E402
 from driver.optimisers import kkt_residual, optimise, scaled_responses, settled  # noqa: E402
+from driver.progress import print_progress  # noqa: E402
 from flexmbs.scene import load_scene  # noqa: E402
 
 DEFAULT_SCENE = 'tyrolean_weir_coarse'
@@ -74,7 +75,7 @@ class CachedEvaluator:
 
     def __init__(self, scene, folder=None, cached_only=False):
         self.cached_only = cached_only
-        self.evaluator = CoupledEvaluator(scene, STRESS_LIMIT, KS_RHO, keep_instances=True)
+        self.evaluator = CoupledEvaluator(scene, STRESS_LIMIT, KS_RHO, keep_instances=True, progress=print_progress)
         self.salt = hashlib.sha1(Path(scene.source).read_bytes()).hexdigest()
         self.folder, self.memory, self.asked = folder, {}, None
         if folder is not None:
